@@ -1,0 +1,34 @@
+"""rrlqr: robust recursive regulator for discrete-time systems with polytopic uncertainty.
+
+Implements Bueno, Rocha and Terra, "Robust Recursive Regulator for Systems Subject to Polytopic
+Uncertainties", IEEE Access, 2021: Lemma 3 (block form), Theorem 1 (closed form) and Theorem 2 (DARE).
+The core is pure numpy/scipy.
+"""
+
+from . import examples
+from ._model import PolytopicModel, TimeVaryingModel, Weights
+from ._riccati import (
+    ConvergenceError,
+    HorizonResult,
+    RegulatorResult,
+    block_step,
+    closed_step,
+    design,
+    finite_horizon,
+    riccati_map,
+)
+
+__all__ = [
+    "ConvergenceError",
+    "HorizonResult",
+    "PolytopicModel",
+    "RegulatorResult",
+    "TimeVaryingModel",
+    "Weights",
+    "block_step",
+    "closed_step",
+    "design",
+    "examples",
+    "finite_horizon",
+    "riccati_map",
+]

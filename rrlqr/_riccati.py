@@ -1,0 +1,572 @@
+"""The robust recursive regulator: Lemma 3 (block form), Theorem 1 (closed form) and Theorem 2 (DARE).
+
+Notation follows the paper. For a model with V vertices,
+
+* ``F_hat_V = V [F_1; ...; F_V]`` (nV, n) and ``G_hat_V = V [G_1; ...; G_V]`` (nV, m), eq. (15);
+* ``Phi = mu^-1 (1 - 1/beta) I_nV`` and ``Sigma = (beta mu)^-1 I_nV`` in the block form (Lemma 3);
+* ``Sigma = mu_bar^-1 I_nV`` in the closed form (Theorem 1).
+
+Numerics
+--------
+Written literally, Theorem 1 inverts ``Sigma + G_hat_V R^-1 G_hat_V^T`` (nV x nV, rank m), whose condition
+number grows like ``mu_bar``: the gains are wrong from ``mu_bar ~ 1e10`` on. With ``s = 1/mu_bar`` the
+push-through identity ``R^-1 G^T (s I + G R^-1 G^T)^-1 = (s R + G^T G)^-1 G^T`` shows that Theorem 1 is the
+regularized least-squares problem
+
+    K2 = argmin_K ||F_hat_V - G_hat_V K||^2 + s ||R^{1/2} K||^2,
+
+and that, after scaling the cost by ``s`` (``P_tilde = s P``), eqs. (17)-(19) are the Riccati recursion of
+``(F_bar, G0, Q_tilde, R_tilde)`` with
+
+    F_bar = F0 - G0 K2,  R_tilde = s R + G_hat_V^T G_hat_V = s R_bar^-1,
+    Q_tilde = s Q + (residual Gram matrix of the least-squares problem) = s Q_bar,
+
+and ``K = -(R_tilde + G0^T P_tilde G0)^-1 G0^T P_tilde F_bar - K2``. One QR factorization of the stacked
+``[G_hat_V, F_hat_V; sqrt(s) R^{1/2}, 0]`` gives ``K2``, ``R_tilde`` and ``Q_tilde`` (a square-root form), so
+no ill-conditioned matrix is ever inverted and ``mu_bar`` from 1e-2 to 1e16 gives consistent gains.
+
+The block form (Lemma 3) is solved literally, one LU factorization of the 7x7 block matrix per step. Its
+fixed point also solves a standard DARE: eliminating ``x_{k+1}`` from (15) shows that the block form is the
+LQR of ``x_{k+1} = F0 x + G0 u + v`` with a fictitious input ``v`` weighted by ``w V I_n``
+(``w = beta mu / (beta - 1)``, the ``W(lambda)`` of Lemma 1) and the vertex penalty weighted by
+``lambda = beta mu``. :func:`design` uses that equivalence for ``method="dare"`` and checks the result with
+one literal step of Lemma 3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._model import PolytopicModel, TimeVaryingModel, Weights
+from ._validation import as_positive_scalar
+
+__all__ = [
+    "ConvergenceError",
+    "Form",
+    "HorizonResult",
+    "Method",
+    "RegulatorResult",
+    "block_step",
+    "closed_step",
+    "design",
+    "finite_horizon",
+    "riccati_map",
+]
+
+Form = Literal["block", "closed"]
+Method = Literal["iterate", "dare", "doubling"]
+_FORMS = ("block", "closed")
+_METHODS = ("iterate", "dare", "doubling")
+
+
+class ConvergenceError(np.linalg.LinAlgError):
+    """The Riccati iteration did not converge; ``iterations`` and ``residual`` say how far it got."""
+
+    def __init__(self, message: str, *, iterations: int, residual: float) -> None:
+        super().__init__(message)
+        self.iterations = iterations
+        self.residual = residual
+
+
+@dataclass(frozen=True, eq=False)
+class RegulatorResult:
+    """A converged infinite-horizon design.
+
+    Attributes
+    ----------
+    K : (m, n) ndarray
+        Feedback gain, ``u_k = K x_k``.
+    P : (n, n) ndarray
+        Converged cost matrix (unscaled: the paper's ``P``).
+    L : (n, n) ndarray
+        ``L`` of eq. (14)/(17): the predicted closed loop ``x_{k+1} = L x_k`` of the design.
+    iterations : int
+        Riccati iterations performed (0 for the DARE).
+    residual : float
+        Relative fixed-point residual ``||T(P) - P||_F / ||P||_F`` of the form's one-step map ``T``.
+    form, method : str
+        Which form and which solver produced the result.
+    mu, beta : float
+        The penalty (Lemma 3's ``mu`` or Theorem 1's ``mu_bar``) and ``beta`` (``nan`` for the closed form).
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    L: np.ndarray
+    iterations: int
+    residual: float
+    form: str
+    method: str
+    mu: float
+    beta: float
+
+
+@dataclass(frozen=True, eq=False)
+class HorizonResult:
+    """A finite-horizon design: gains ``K[k]`` (N, m, n), ``L[k]`` (N, n, n) and ``P[k]`` (N+1, n, n).
+
+    ``P[N]`` is the terminal weight; ``K[0]`` is the gain applied first.
+    """
+
+    K: np.ndarray
+    L: np.ndarray
+    P: np.ndarray
+    form: str
+    mu: float
+    beta: float
+
+
+def _check_form(form: str) -> str:
+    if form not in _FORMS:
+        raise ValueError(f"form must be one of {', '.join(_FORMS)}, got {form!r}")
+    return form
+
+
+def _check_penalties(form: str, mu: float, beta: float | None) -> tuple[float, float]:
+    mu = as_positive_scalar("mu", mu)
+    if form == "block":
+        if beta is None:
+            raise ValueError("beta is required for the block form (beta > 1)")
+        b = as_positive_scalar("beta", beta, greater_than=1.0)
+        return mu, b
+    return mu, float("nan")
+
+
+def _hat(model: PolytopicModel) -> tuple[np.ndarray, np.ndarray]:
+    """``F_hat_V`` (nV, n) and ``G_hat_V`` (nV, m) of eq. (15)."""
+    V = model.V
+    return V * model.F.reshape(V * model.n, model.n), V * model.G.reshape(V * model.n, model.m)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The scaled Riccati data shared by the closed-form recursion and both DAREs.
+# ---------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class _Data:
+    """Riccati data of one step, scaled by ``s``: ``P_tilde = s P``.
+
+    ``A (n, n)``, ``B (n, p)``, ``Q (n, n)``, ``R (p, p)`` define ``P = Q + A^T P A - A^T P B (R + B^T P B)^-1
+    B^T P A``; the gain on the model's input is ``K = Kb[:m] - K2`` with ``Kb = -(R + B^T P B)^-1 B^T P A``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    K2: np.ndarray
+    s: float
+    m: int
+
+
+def _penalized_lsq(Gv: np.ndarray, Fv: np.ndarray, weight: float, s: float, R: np.ndarray, Q: np.ndarray):
+    """Square-root solution of ``min_K weight ||F_v - G_v K||^2 + s ||R^1/2 K||^2``.
+
+    Returns ``K2 (m, n)``, ``R_tilde = weight G_v^T G_v + s R`` and ``Q_tilde = s Q + residual Gram``.
+    """
+    m, n = Gv.shape[1], Fv.shape[1]
+    U = np.linalg.cholesky(R).T  # R = U^T U
+    sw = np.sqrt(weight)
+    rows = Gv.shape[0]
+    stacked = np.zeros((rows + m, m + n))
+    stacked[:rows, :m] = sw * Gv
+    stacked[:rows, m:] = sw * Fv
+    stacked[rows:, :m] = np.sqrt(s) * U
+    T = np.linalg.qr(stacked, mode="r")
+    if T.shape[0] < m + n:  # fewer rows than columns: pad the triangle
+        T = np.vstack([T, np.zeros((m + n - T.shape[0], m + n))])
+    T11, T12, T22 = T[:m, :m], T[:m, m:], T[m:, m:]
+    K2 = sla.solve_triangular(T11, T12, check_finite=False)
+    return K2, T11.T @ T11, s * Q + T22.T @ T22
+
+
+def _closed_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu_bar: float) -> _Data:
+    Fv, Gv = _hat(model)
+    s = 1.0 / mu_bar
+    K2, Rt, Qt = _penalized_lsq(Gv, Fv, 1.0, s, R, Q)
+    return _Data(model.F0 - model.G0 @ K2, model.G0, Qt, Rt, K2, s, model.m)
+
+
+def _block_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, beta: float) -> _Data:
+    """The block form as an LQR with the fictitious input ``v = x_{k+1} - F0 x - G0 u`` (scaled by 1/mu)."""
+    Fv, Gv = _hat(model)
+    s = 1.0 / mu
+    n, m = model.n, model.m
+    K2, Rt, Qt = _penalized_lsq(Gv, Fv, beta, s, R, Q)
+    c = beta * model.V / (beta - 1.0)
+    B = np.hstack([model.G0, np.eye(n)])
+    Raug = sla.block_diag(Rt, c * np.eye(n))
+    return _Data(model.F0 - model.G0 @ K2, B, Qt, Raug, K2, s, m)
+
+
+def _data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, form: str, mu: float, beta: float) -> _Data:
+    return _closed_data(model, Q, R, mu) if form == "closed" else _block_data(model, Q, R, mu, beta)
+
+
+def _data_step(d: _Data, Pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One scaled Riccati step: returns ``(Kb, P_tilde_k)``, the latter symmetric by construction."""
+    BtP = d.B.T @ Pt
+    H = d.R + BtP @ d.B
+    Kb = -np.linalg.solve(H, BtP @ d.A)
+    Acl = d.A + d.B @ Kb
+    Pn = d.Q + Kb.T @ d.R @ Kb + Acl.T @ Pt @ Acl
+    return Kb, 0.5 * (Pn + Pn.T)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# One step of each form (public: the building blocks of the recursion).
+# ---------------------------------------------------------------------------------------------------------
+def closed_step(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, P_next: np.ndarray, *,
+                mu_bar: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of Theorem 1, eqs. (17)-(19).
+
+    Parameters
+    ----------
+    model : PolytopicModel
+        The model at step k.
+    Q : (n, n) ndarray
+        State weight ``Q_k`` (symmetric positive definite).
+    R : (m, m) ndarray
+        Input weight ``R_k`` (symmetric positive definite).
+    P_next : (n, n) ndarray
+        ``P_{k+1}``.
+    mu_bar : float
+        Penalty ``mu_bar > 0`` (``Sigma = mu_bar^-1 I``).
+
+    Returns
+    -------
+    L : (n, n) ndarray
+        Eq. (17); it equals ``F0 + G0 K``.
+    K : (m, n) ndarray
+        Eq. (18).
+    P : (n, n) ndarray
+        Eq. (19), ``P_k``.
+    """
+    mu_bar = as_positive_scalar("mu_bar", mu_bar)
+    d = _closed_data(model, np.asarray(Q, float), np.asarray(R, float), mu_bar)
+    Kb, Pt = _data_step(d, d.s * np.asarray(P_next, float))
+    K = Kb - d.K2
+    return model.F0 + model.G0 @ K, K, Pt / d.s
+
+
+class _BlockSystem:
+    """The 7x7 block matrix of Lemma 3, eq. (15), assembled once; only ``P_{k+1}^-1`` changes per step."""
+
+    def __init__(self, model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, beta: float) -> None:
+        n, m, V = model.n, model.m, model.V
+        nV = n * V
+        sizes = [n, m, n, nV, nV, n, m]
+        off = np.concatenate([[0], np.cumsum(sizes)])
+        self.off, self.n, self.m = off, n, m
+        N = int(off[-1])
+        Fv, Gv = _hat(model)
+        Ihat = np.tile(np.eye(n), (V, 1))
+        G0hat = np.tile(model.G0, (V, 1))
+        F0hat = np.tile(model.F0, (V, 1))
+        phi = (1.0 - 1.0 / beta) / mu
+        sigma = 1.0 / (beta * mu)
+        M = np.zeros((N, N))
+
+        def put(i: int, j: int, block: np.ndarray) -> None:
+            M[off[i]:off[i + 1], off[j]:off[j + 1]] = block
+            if i != j:
+                M[off[j]:off[j + 1], off[i]:off[i + 1]] = block.T
+
+        # rows/cols: 0 a (n), 1 b (m), 2 c (n), 3 d (nV), 4 e (nV), 5 L (n), 6 K (m)
+        put(0, 5, np.eye(n))
+        put(1, 1, np.linalg.inv(R))
+        put(1, 6, np.eye(m))
+        put(2, 2, np.linalg.inv(Q))
+        put(3, 3, phi * np.eye(nV))
+        put(3, 5, Ihat)
+        put(3, 6, -G0hat)
+        put(4, 4, sigma * np.eye(nV))
+        put(4, 6, -Gv)
+        self.M = M
+        rhs = np.zeros((N, n))
+        rhs[off[2]:off[3]] = -np.eye(n)
+        rhs[off[3]:off[4]] = F0hat
+        rhs[off[4]:off[5]] = Fv
+        self.rhs = rhs
+
+    def step(self, P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        off, n = self.off, self.n
+        M = self.M.copy()
+        c, low = sla.cho_factor(P_next)
+        M[:n, :n] = sla.cho_solve((c, low), np.eye(n))
+        # Partial pivoting stays accurate here even when rcond ~ 1/mu (checked by the DARE cross-test).
+        X = sla.lu_solve(sla.lu_factor(M, check_finite=False), self.rhs, check_finite=False)
+        L = X[off[5]:off[6]]
+        K = X[off[6]:off[7]]
+        P = self.rhs.T @ X
+        return L, K, 0.5 * (P + P.T)
+
+
+def block_step(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, P_next: np.ndarray, *,
+               mu: float, beta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of Lemma 3: solve the block system (15) for ``(L_k, K_k, P_k)``.
+
+    Parameters
+    ----------
+    model : PolytopicModel
+        The model at step k.
+    Q, R : ndarray
+        Weights ``Q_k (n, n)`` and ``R_k (m, m)``, symmetric positive definite.
+    P_next : (n, n) ndarray
+        ``P_{k+1}``, symmetric positive definite.
+    mu : float
+        Penalty ``mu > 0``.
+    beta : float
+        ``beta > 1`` (the Lagrange multiplier is approximated by ``lambda = beta mu``, Remark 2).
+
+    Returns
+    -------
+    L, K, P : ndarray
+        ``L_k (n, n)``, ``K_k (m, n)``, ``P_k (n, n)`` of eq. (15).
+    """
+    mu, beta = _check_penalties("block", mu, beta)
+    return _BlockSystem(model, np.asarray(Q, float), np.asarray(R, float), mu, beta).step(
+        np.asarray(P_next, float))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Recursions.
+# ---------------------------------------------------------------------------------------------------------
+def _setup(model: PolytopicModel, weights: Weights, form: str, mu: float, beta: float):
+    """Scaled Riccati data and the form's one-step map, built once per (model, weights, settings)."""
+    Q, R = np.asarray(weights.Q), np.asarray(weights.R)
+    d = _data(model, Q, R, form, mu, beta)
+    if form == "block":
+        return d, _BlockSystem(model, Q, R, mu, beta).step
+    F0, G0 = model.F0, model.G0
+
+    def step(P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Kb, Pt = _data_step(d, d.s * P_next)
+        K = Kb - d.K2
+        return F0 + G0 @ K, K, Pt / d.s
+
+    return d, step
+
+
+def riccati_map(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu: float,
+                beta: float | None = None):
+    """The one-step map ``P_{k+1} -> (L_k, K_k, P_k)`` of a form, for a time-invariant model.
+
+    Returns a function of one ``(n, n)`` array. The set-up (QR or block assembly) is done once here, so the
+    returned function is what the infinite-horizon iteration calls.
+    """
+    form = _check_form(form)
+    mu, beta_f = _check_penalties(form, mu, beta)
+    weights.check_sizes(model.n, model.m)
+    return _setup(model, weights, form, mu, beta_f)[1]
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), np.finfo(float).tiny))
+
+
+def _iterate_closed(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
+    """The recursion (19) in scaled form, lean: ~10 small products per step. Returns (P_tilde, it, change)."""
+    A, B, Q, R = d.A, d.B, d.Q, d.R
+    At, Bt = A.T, B.T
+    tol2 = tol * tol
+    change2 = np.inf
+    for it in range(1, max_iter + 1):
+        PA = Pt @ A
+        BtPA = Bt @ PA
+        Kb = -np.linalg.solve(R + Bt @ (Pt @ B), BtPA)
+        Pn = Q + At @ PA + BtPA.T @ Kb
+        Pn = 0.5 * (Pn + Pn.T)  # the skew part of this form is an unstable mode: remove it every step
+        D = Pn - Pt
+        Pt = Pn
+        change2 = float(np.vdot(D, D)) / (float(np.vdot(Pn, Pn)) + np.finfo(float).tiny)
+        if not change2 <= tol2:
+            if not np.isfinite(change2):
+                raise ConvergenceError(f"Riccati iteration diverged (non-finite P) at iteration {it}",
+                                       iterations=it, residual=float("inf"))
+            continue
+        return Pt, it, float(np.sqrt(change2))
+    raise ConvergenceError(f"Riccati iteration did not converge in {max_iter} iterations "
+                           f"(relative change {np.sqrt(change2):.3g} > tol {tol:.3g})", iterations=max_iter,
+                           residual=float(np.sqrt(change2)))
+
+
+def _iterate_map(step, P: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
+    """Iterate any one-step map ``P -> (L, K, P)`` until the relative change of P is below ``tol``."""
+    change = float("inf")
+    for it in range(1, max_iter + 1):
+        try:
+            _, _, Pn = step(P)
+            change = _rel(Pn, P)
+        except (np.linalg.LinAlgError, ValueError):
+            change = float("nan")
+        if not np.isfinite(change):
+            raise ConvergenceError(f"Riccati iteration diverged (non-finite P) at iteration {it}",
+                                   iterations=it, residual=float("inf"))
+        P = Pn
+        if change <= tol:
+            return P, it, change
+    raise ConvergenceError(f"Riccati iteration did not converge in {max_iter} iterations "
+                           f"(relative change {change:.3g} > tol {tol:.3g})", iterations=max_iter,
+                           residual=change)
+
+
+def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
+    """Stabilizing DARE solution by the structure-preserving doubling algorithm (SDA).
+
+    Chu, Fan and Lin, "A structure-preserving doubling algorithm for discrete-time algebraic Riccati
+    equations", Linear Algebra Appl. 396 (2005): with ``A_0 = A``, ``G_0 = B R^-1 B^T``, ``H_0 = Q``,
+    ``W = I + G_k H_k``, ``A_{k+1} = A_k W^-1 A_k``, ``G_{k+1} = G_k + A_k W^-1 G_k A_k^T``,
+    ``H_{k+1} = H_k + A_k^T H_k W^-1 A_k``. ``H_k`` is the Riccati recursion after ``2^k`` steps from zero
+    terminal cost, so it converges quadratically to the stabilizing solution.
+    """
+    n = d.A.shape[0]
+    Ak, Hk = d.A, d.Q
+    Gk = d.B @ np.linalg.solve(d.R, d.B.T)
+    Gk = 0.5 * (Gk + Gk.T)
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        X = np.linalg.solve(eye + Gk @ Hk, np.hstack([Ak, Gk]))
+        V1, V2 = X[:, :n], X[:, n:]
+        Hn = Hk + Ak.T @ (Hk @ V1)
+        Gk = Gk + Ak @ V2 @ Ak.T
+        Ak = Ak @ V1
+        D = Hn - Hk
+        Hk = 0.5 * (Hn + Hn.T)
+        num, den = float(np.vdot(D, D)), float(np.vdot(Hk, Hk))
+        if not np.isfinite(num + den):
+            break
+        if num <= tol * tol * den:
+            return Hk
+    raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "
+                           "(no stabilizing solution?)", iterations=max_iter, residual=float("inf"))
+
+
+def design(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu: float,
+           beta: float | None = None, method: Method = "iterate", tol: float = 1e-12,
+           max_iter: int = 100_000) -> RegulatorResult:
+    """Infinite-horizon robust regulator: the converged gain of Lemma 3 or Theorem 1.
+
+    Parameters
+    ----------
+    model : PolytopicModel
+        Time-invariant polytopic model (eqs. (1)-(3)).
+    weights : Weights
+        ``Q``, ``R`` and the initial ``P0`` of the recursion (the terminal weight ``P_N``).
+    form : {"closed", "block"}
+        Theorem 1 (``mu`` is ``mu_bar``) or Lemma 3 (``mu`` and ``beta > 1``).
+    mu : float
+        Penalty parameter, ``> 0``.
+    beta : float, optional
+        Block form only, ``> 1`` (the paper's Table 1 uses 1.2).
+    method : {"iterate", "dare", "doubling"}
+        ``"iterate"`` runs the recursion (15) or (19) from ``P0`` until the relative change of ``P`` is below
+        ``tol`` (the paper's procedure). ``"dare"`` solves the algebraic Riccati equation of Theorem 2 with
+        :func:`scipy.linalg.solve_discrete_are` (generalized Schur method). ``"doubling"`` solves the same
+        equation by the structure-preserving doubling algorithm (quadratic convergence, the fastest for
+        small n). With ``"dare"`` and ``"doubling"``, ``P0`` is irrelevant.
+    tol : float
+        Relative convergence tolerance on ``P`` for ``"iterate"``.
+    max_iter : int
+        Iteration limit for ``"iterate"``.
+
+    Returns
+    -------
+    RegulatorResult
+        ``K`` and ``L`` come from one final step of the form's own map at the converged ``P``, and
+        ``residual`` is the relative change that step makes: every method is checked the same way.
+
+    Raises
+    ------
+    ValueError
+        Bad form, method, penalties or weight shapes.
+    ConvergenceError
+        The iteration reached ``max_iter``, or diverged, or the DARE has no stabilizing solution.
+
+    Examples
+    --------
+    >>> from rrlqr import examples, design
+    >>> ex = examples.paper1()
+    >>> r = design(ex.model, ex.weights, form="closed", mu=1e10)
+    >>> r.K.shape
+    (1, 4)
+    """
+    form = _check_form(form)
+    if method not in _METHODS:
+        raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+    mu, beta_f = _check_penalties(form, mu, beta)
+    weights.check_sizes(model.n, model.m)
+    max_iter = int(max_iter)
+    d, step = _setup(model, weights, form, mu, beta_f)
+    iterations = 0
+    with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected, not warned about
+        if method == "iterate":
+            if form == "closed":
+                Pt, iterations, _ = _iterate_closed(d, d.s * np.asarray(weights.P0), tol, max_iter)
+                P = Pt / d.s
+            else:
+                P, iterations, _ = _iterate_map(step, np.asarray(weights.P0, dtype=float), tol, max_iter)
+        elif method == "doubling":
+            P = _doubling(d) / d.s
+        else:
+            try:
+                Pt = sla.solve_discrete_are(d.A, d.B, d.Q, d.R)
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                raise ConvergenceError(f"the DARE of Theorem 2 has no stabilizing solution: {exc}",
+                                       iterations=0, residual=float("inf")) from None
+            P = 0.5 * (Pt + Pt.T) / d.s
+        L, K, P1 = step(P)
+    residual = _rel(P1, P)
+    if not np.isfinite(residual):
+        raise ConvergenceError("the Riccati solution is not finite", iterations=iterations, residual=residual)
+    return RegulatorResult(K, P, L, iterations, residual, form, method, mu, beta_f)
+
+
+def finite_horizon(model: PolytopicModel | TimeVaryingModel, weights: Weights, *, horizon: int | None = None,
+                   form: Form = "closed", mu: float, beta: float | None = None) -> HorizonResult:
+    """Finite-horizon recursion ``k = N-1, ..., 0`` of Lemma 3 or Theorem 1, eq. (14)/(16).
+
+    Parameters
+    ----------
+    model : PolytopicModel or TimeVaryingModel
+        One model for every step (then ``horizon`` is required) or one per step.
+    weights : Weights
+        ``Q``, ``R`` (every step) and the terminal ``P0`` (= ``P_N``).
+    horizon : int, optional
+        N, for a time-invariant ``model``; must match ``model.horizon`` if given with a time-varying one.
+    form, mu, beta
+        As in :func:`design`.
+
+    Returns
+    -------
+    HorizonResult
+        ``K[k]`` is the gain at step k (``u_k = K[k] x_k``).
+    """
+    if isinstance(model, PolytopicModel):
+        if horizon is None:
+            raise ValueError("horizon is required with a time-invariant model")
+        tv = TimeVaryingModel.constant(model, horizon)
+    elif isinstance(model, TimeVaryingModel):
+        tv = model
+        if horizon is not None and int(horizon) != tv.horizon:
+            raise ValueError(f"horizon={horizon} does not match the time-varying model's {tv.horizon} steps")
+    else:
+        raise ValueError("model must be a PolytopicModel or a TimeVaryingModel")
+    form = _check_form(form)
+    mu, beta_f = _check_penalties(form, mu, beta)
+    m0 = tv[0]
+    weights.check_sizes(m0.n, m0.m)
+    N, n, m = tv.horizon, m0.n, m0.m
+    Ks, Ls, Ps = np.empty((N, m, n)), np.empty((N, n, n)), np.empty((N + 1, n, n))
+    Ps[N] = weights.P0
+    maps: dict[int, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for k in range(N - 1, -1, -1):
+        mk = tv[k]
+        if id(mk) not in maps:  # a model repeated over steps is set up once
+            maps[id(mk)] = _setup(mk, weights, form, mu, beta_f)[1]
+        Ls[k], Ks[k], Ps[k] = maps[id(mk)](Ps[k + 1])
+    return HorizonResult(Ks, Ls, Ps, form, mu, beta_f)

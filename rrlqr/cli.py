@@ -1,0 +1,333 @@
+"""Command-line interface ``rrlqr``: design, export, margin, compare, montecarlo.
+
+Exit codes: 0 success; 2 bad input (one line on stderr, no traceback); 3 the Riccati iteration did not
+converge (the residual reached is printed); 4 an optional dependency is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from . import examples
+from ._io import load_gain, load_model_file, model_digest
+from ._model import PolytopicModel, Weights
+from ._riccati import ConvergenceError, design, finite_horizon
+from ._stability import robustness_margin, spectral_radius
+
+__all__ = ["Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr with exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+class MissingDependency(RuntimeError):
+    """An optional extra (``lmi``, ``plot``) is not installed."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Model, weights and design settings resolved from ``--example``/``--model`` and overrides."""
+
+    model: PolytopicModel
+    weights: Weights
+    form: str
+    mu: float
+    beta: float | None
+    label: str
+
+
+_EXAMPLE_HELP = "; ".join(f"{name}: {fn().description}" for name, fn in examples.EXAMPLES.items())
+
+
+def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None:
+    """Add ``--example | --model``, ``--form``, ``--mu``, ``--beta`` (and ``--rho``) to a sub-parser."""
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--example", metavar="NAME", help=f"built-in example ({_EXAMPLE_HELP})")
+    src.add_argument("--model", metavar="FILE", type=Path, help="model file (JSON or TOML)")
+    p.add_argument("--form", choices=("block", "closed"),
+                   help="Lemma 3 block form or Theorem 1 closed form "
+                   "(default: the example's or the file's, else closed)")
+    p.add_argument("--mu", type=float, metavar="X",
+                   help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed); default per example")
+    p.add_argument("--beta", type=float, metavar="X", help="block form only, > 1 (paper1 default 1.2)")
+    if rho:
+        p.add_argument("--rho", type=float, metavar="X", default=1.0,
+                       help="scale the vertex matrices F_i by rho (as in the paper's margin search); "
+                       "default 1")
+
+
+def resolve_settings(args: argparse.Namespace) -> Settings:
+    """Turn the parsed model arguments into :class:`Settings`, applying the example or file defaults."""
+    if args.example is not None:
+        ex = examples.get(args.example)
+        model, weights, form, mu, beta, label = ex.model, ex.weights, ex.form, ex.mu, ex.beta, ex.name
+    else:
+        mf = load_model_file(args.model)
+        model, weights, label = mf.model, mf.weights, mf.model.name
+        form, mu, beta = mf.form or "closed", mf.mu, mf.beta
+    if args.form is not None:
+        form = args.form
+    if args.mu is not None:
+        mu = args.mu
+    if args.beta is not None:
+        if form != "block":
+            raise ValueError("--beta applies to the block form only (use --form block)")
+        beta = args.beta
+    if mu is None:
+        raise ValueError("no penalty given: pass --mu (the model file has no 'mu')")
+    if not (math.isfinite(mu) and mu > 0):
+        raise ValueError(f"mu must be a finite number > 0, got {mu}")
+    if form == "block":
+        beta = 1.2 if beta is None else beta
+        if not (math.isfinite(beta) and beta > 1):
+            raise ValueError(f"beta must be a finite number > 1, got {beta}")
+    else:
+        beta = None
+    rho = getattr(args, "rho", 1.0)
+    if rho is not None:
+        if not (math.isfinite(rho) and rho >= 0):
+            raise ValueError(f"rho must be a finite number >= 0, got {rho}")
+        if rho != 1.0:
+            model = model.scaled(rho)
+    return Settings(model, weights, form, float(mu), beta, label)
+
+
+def progress_bar(total: int, desc: str):
+    """A tqdm progress bar on stderr."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True, mininterval=0.2)
+
+
+def _rows(a: np.ndarray) -> list:
+    return np.asarray(a, dtype=float).tolist()
+
+
+def _json_number(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# design / export
+# ---------------------------------------------------------------------------------------------------------
+def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
+    st = resolve_settings(args)
+    payload: dict[str, Any] = {
+        "format": "rrlqr-gain", "version": 1, "model": st.label, "model_sha256": model_digest(st.model),
+        "n": st.model.n, "m": st.model.m, "dt": st.model.dt, "form": st.form, "mu": st.mu, "beta": st.beta,
+        "rho": args.rho,
+    }
+    if args.horizon is not None:
+        if args.horizon < 1:
+            raise ValueError(f"--horizon must be >= 1, got {args.horizon}")
+        hr = finite_horizon(st.model, st.weights, horizon=args.horizon, form=st.form, mu=st.mu, beta=st.beta)
+        K, P, L = hr.K[0], hr.P[0], hr.L[0]
+        change = float(np.linalg.norm(hr.P[0] - hr.P[1]) / max(np.linalg.norm(hr.P[0]), 1e-300))
+        payload.update(method="horizon", horizon=args.horizon, iterations=args.horizon, residual=change,
+                       K_sequence=[_rows(k) for k in hr.K])
+    else:
+        r = design(st.model, st.weights, form=st.form, mu=st.mu, beta=st.beta, method=args.method,
+                   tol=args.tol, max_iter=args.max_iter)
+        K, P, L = r.K, r.P, r.L
+        payload.update(method=r.method, iterations=r.iterations, residual=r.residual)
+    payload.update(K=_rows(K), P=_rows(P), L=_rows(L), spectral_radius=spectral_radius(st.model, K))
+    return payload
+
+
+def _csv(matrix: Any) -> str:
+    buf = io.StringIO()
+    np.savetxt(buf, np.atleast_2d(np.asarray(matrix, dtype=float)), delimiter=",", fmt="%.17g")
+    return buf.getvalue()
+
+
+def _text(payload: dict[str, Any]) -> str:
+    lines = [f"model {payload['model']}  form {payload['form']}  mu {payload['mu']}"
+             + (f"  beta {payload['beta']}" if payload.get("beta") is not None else "")
+             + (f"  rho {payload['rho']:g}" if payload.get("rho") not in (None, 1.0) else "")]
+    if "iterations" in payload:
+        lines.append(f"method {payload.get('method')}  iterations {payload['iterations']}  "
+                     f"residual {payload['residual']:.3e}  spectral radius {payload['spectral_radius']:.6f}")
+    lines.append("K =")
+    lines.extend("  " + "  ".join(f"{v:12.6g}" for v in row) for row in payload["K"])
+    return "\n".join(lines) + "\n"
+
+
+def _c_header(payload: dict[str, Any]) -> str:
+    K = np.asarray(payload["K"], dtype=float)
+    m, n = K.shape
+    body = ",\n".join("    {" + ", ".join(f"{v:.17g}" for v in row) + "}" for row in K)
+    return (f"/* rrlqr gain for model '{payload.get('model')}' (u = K x), form {payload.get('form')}, "
+            f"mu {payload.get('mu')}, dt {payload.get('dt')} s */\n"
+            f"#define RRLQR_N {n}\n#define RRLQR_M {m}\n"
+            f"static const double RRLQR_DT = {float(payload.get('dt', 1.0)):.17g};\n"
+            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n")
+
+
+def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
+    if fmt == "npz":
+        if output is None:
+            raise ValueError("--format npz needs --output FILE (binary output)")
+        keys = ("K", "P", "L", "K_sequence")
+        arrays = {k: np.asarray(v, dtype=float) for k, v in payload.items() if k in keys}
+        meta = {k: v for k, v in payload.items() if k not in arrays}
+        np.savez(output, **arrays, meta=json.dumps(meta))
+        return
+    if fmt == "json":
+        text = json.dumps({k: (_json_number(v) if isinstance(v, float) else v) for k, v in payload.items()},
+                          indent=None) + "\n"
+    elif fmt == "csv":
+        text = _csv(payload["K"])
+    elif fmt == "c":
+        text = _c_header(payload)
+    else:
+        text = _text(payload)
+    if output is None:
+        sys.stdout.write(text)
+    else:
+        try:
+            output.write_text(text)
+        except OSError as exc:
+            raise ValueError(f"cannot write {output}: {exc.strerror or exc}") from None
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    _write(_design_payload(args), args.format, args.output)
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    g = load_gain(args.gain)
+    payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
+               "model_sha256": g.model_sha256}
+    _write(payload, args.format, args.output)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# margin
+# ---------------------------------------------------------------------------------------------------------
+def _cmd_margin(args: argparse.Namespace) -> int:
+    st = resolve_settings(args)
+    bar = progress_bar(0, "margin")
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        res = robustness_margin(st.model, st.weights, form=st.form, mu=st.mu, beta=st.beta,
+                                method=args.method, rho_max=args.rho_max, rho_step=args.rho_step,
+                                tol=args.tol, points=args.points, progress=progress)
+    finally:
+        bar.close()
+    payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
+               "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
+               "evaluations": res.evaluations, "rho_step": args.rho_step, "tol": args.tol,
+               "points": args.points}
+    if args.format == "json":
+        sys.stdout.write(json.dumps(payload) + "\n")
+    else:
+        sys.stdout.write(f"rho_bar = {res.rho_bar:.5f} (closed-loop radius there {res.radius:.6f}; "
+                         f"unstable at {res.rho_unstable:.5f}; {res.evaluations} designs)\n")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# parser
+# ---------------------------------------------------------------------------------------------------------
+def _optional_commands() -> list[Callable[[Any], None]]:
+    registrars = []
+    for module in ("_cli_compare", "_cli_montecarlo"):
+        try:
+            mod = __import__(f"{__package__}.{module}", fromlist=["register"])
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.{module}":
+                raise
+            continue
+        registrars.append(mod.register)
+    return registrars
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``rrlqr`` argument parser."""
+    parser = _Parser(prog="rrlqr", description="Robust recursive regulator for polytopic systems "
+                     "(Bueno, Rocha, Terra, IEEE Access 2021).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+
+    d = sub.add_parser("design", help="design a gain (infinite or finite horizon)",
+                       description="Design the robust regulator gain. Defaults per example are the paper's "
+                       f"settings: {_EXAMPLE_HELP}.")
+    add_model_arguments(d)
+    d.add_argument("--horizon", type=int, metavar="N",
+                   help="finite horizon N (K is K_0; K_sequence lists K_0..K_{N-1})")
+    d.add_argument("--method", choices=("iterate", "dare", "doubling"), default="iterate",
+                   help="iterate the recursion from P0 (default, the paper's procedure), or solve the DARE "
+                   "of Theorem 2 by scipy's Schur method (dare) or by structure-preserving doubling")
+    d.add_argument("--tol", type=float, default=1e-12, help="relative convergence tolerance on P (iterate)")
+    d.add_argument("--max-iter", type=int, default=100_000, help="iteration limit (iterate)")
+    d.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="text")
+    d.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
+    d.set_defaults(func=_cmd_design)
+
+    e = sub.add_parser("export", help="convert a gain file (from design --format json) to another format")
+    e.add_argument("gain", type=Path, metavar="GAIN_FILE")
+    e.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="c",
+                   help="c writes a C header with K; default c")
+    e.add_argument("--output", type=Path, metavar="FILE")
+    e.set_defaults(func=_cmd_export)
+
+    mg = sub.add_parser("margin", help="robustness margin rho_bar (scan, then bisect)",
+                        description="Largest rho such that for every rho' <= rho the gain designed for the "
+                        "vertices (rho' F_i, G_i) keeps the closed loop Schur stable over that polytope.")
+    add_model_arguments(mg, rho=False)
+    mg.add_argument("--method", choices=("iterate", "dare", "doubling"), default="dare")
+    mg.add_argument("--rho-max", type=float, default=20.0)
+    mg.add_argument("--rho-step", type=float, default=0.01, help="scan step (default 0.01)")
+    mg.add_argument("--tol", type=float, default=1e-5, help="bisection tolerance on rho")
+    mg.add_argument("--points", type=int, default=201, help="simplex grid points for the spectral radius")
+    mg.add_argument("--format", choices=("json", "text"), default="text")
+    mg.set_defaults(func=_cmd_margin)
+
+    for register in _optional_commands():
+        register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``rrlqr`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConvergenceError as exc:
+        print(f"rrlqr: did not converge: {exc} (residual {exc.residual:.3e} after {exc.iterations} "
+              "iterations)", file=sys.stderr)
+        return 3
+    except MissingDependency as exc:
+        print(f"rrlqr: error: {exc}", file=sys.stderr)
+        return 4
+    except ValueError as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"rrlqr: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rrlqr: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

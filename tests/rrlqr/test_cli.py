@@ -1,0 +1,130 @@
+"""The rrlqr command line: outputs and one-line errors with exit codes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rrlqr import design, examples
+from rrlqr.cli import main
+
+
+def run(*argv):
+    return subprocess.run([sys.executable, "-m", "rrlqr.cli", *argv], capture_output=True, text=True)
+
+
+def test_design_json_has_the_documented_keys(capsys):
+    assert main(["design", "--example", "quadrotor", "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    keys = ("K", "P", "L", "iterations", "residual", "spectral_radius", "form", "mu", "dt", "model_sha256")
+    assert all(key in out for key in keys)
+    K = np.array(out["K"])
+    assert K.shape == (4, 8) and np.abs(K - examples.K_PAPER_QUADROTOR).max() < 1.0
+    assert out["spectral_radius"] < 1.0 and out["form"] == "closed" and out["mu"] == 1e10
+
+
+def test_design_horizon_gives_the_sequence(capsys):
+    assert main(["design", "--example", "paper1", "--horizon", "7", "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["K_sequence"]) == 7 and out["K"] == out["K_sequence"][0]
+
+
+def test_design_rho_and_overrides_match_the_library(capsys):
+    assert main(["design", "--example", "paper1", "--rho", "1.5", "--mu", "10", "--beta", "1.3",
+                 "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    ex = examples.paper1()
+    r = design(ex.model.scaled(1.5), ex.weights, form="block", mu=10.0, beta=1.3)
+    np.testing.assert_allclose(out["K"], r.K)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "npz", "text", "c"])
+def test_design_formats_and_export(tmp_path, fmt, capsys):
+    gain = tmp_path / "gain.json"
+    assert main(["design", "--example", "paper1", "--format", "json", "--output", str(gain)]) == 0
+    K = np.array(json.loads(gain.read_text())["K"])
+    out = tmp_path / f"out.{fmt}"
+    assert main(["design", "--example", "paper1", "--format", fmt, "--output", str(out)]) == 0
+    if fmt == "csv":
+        np.testing.assert_allclose(np.atleast_2d(np.loadtxt(out, delimiter=",")), K)
+    elif fmt == "npz":
+        np.testing.assert_allclose(np.load(out)["K"], K)
+    else:
+        assert out.read_text().strip()
+    assert main(["export", str(gain), "--format", "csv"]) == 0
+    np.testing.assert_allclose(np.atleast_2d(np.loadtxt(capsys.readouterr().out.splitlines(),
+                                                        delimiter=",")), K)
+
+
+def test_model_file_json_and_toml(tmp_path, capsys):
+    ex = examples.paper1()
+    data = {"F0": ex.model.F0.tolist(), "G0": ex.model.G0.tolist(), "F": ex.model.F.tolist(),
+            "G": ex.model.G.tolist(), "Q": np.eye(4).tolist(), "R": [[1.0]], "mu": 1e5, "beta": 1.2,
+            "form": "block"}
+    jf = tmp_path / "m.json"
+    jf.write_text(json.dumps(data))
+    assert main(["design", "--model", str(jf), "--format", "json"]) == 0
+    kj = json.loads(capsys.readouterr().out)["K"]
+    tf = tmp_path / "m.toml"
+    tf.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in data.items()))
+    assert main(["design", "--model", str(tf), "--format", "json"]) == 0
+    np.testing.assert_allclose(json.loads(capsys.readouterr().out)["K"], kj)
+    np.testing.assert_allclose(kj, design(ex.model, ex.weights, form="block", mu=1e5, beta=1.2).K)
+
+
+def test_margin_json_with_progress_on_stderr():
+    p = run("margin", "--example", "paper1", "--mu", "1", "--format", "json")
+    assert p.returncode == 0, p.stderr
+    assert abs(json.loads(p.stdout)["rho_bar"] - 1.20730) < 2e-3
+    assert "margin" in p.stderr  # the progress bar
+
+
+BAD_MODELS = {
+    "ragged": '{"F0": [[1, 0], [0]], "G0": [[1], [0]], "F": [[[0, 0], [0, 0]]], "G": [[[0], [0]]], '
+              '"Q": [[1, 0], [0, 1]], "R": [[1]], "mu": 1}',
+    "mismatch": '{"F0": [[1, 0], [0, 1]], "G0": [[1], [0], [0]], "F": [[[0, 0], [0, 0]]], "G": [[[0], [0]]], '
+                '"Q": [[1, 0], [0, 1]], "R": [[1]], "mu": 1}',
+    "nan": '{"F0": [[NaN, 0], [0, 1]], "G0": [[1], [0]], "F": [[[0, 0], [0, 0]]], "G": [[[0], [0]]], '
+           '"Q": [[1, 0], [0, 1]], "R": [[1]], "mu": 1}',
+    "q_not_pd": '{"F0": [[1, 0], [0, 1]], "G0": [[1], [0]], "F": [[[0, 0], [0, 0]]], "G": [[[0], [0]]], '
+                '"Q": [[1, 0], [0, -1]], "R": [[1]], "mu": 1}',
+    "r_not_pd": '{"F0": [[1, 0], [0, 1]], "G0": [[1], [0]], "F": [[[0, 0], [0, 0]]], "G": [[[0], [0]]], '
+                '"Q": [[1, 0], [0, 1]], "R": [[0]], "mu": 1}',
+    "malformed": '{"F0": [[1, 0], [0, 1]',
+    "missing": '{"F0": [[1, 0], [0, 1]]}',
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_MODELS))
+def test_bad_model_files_fail_in_one_line(tmp_path, case):
+    f = tmp_path / "bad.json"
+    f.write_text(BAD_MODELS[case])
+    p = run("design", "--model", str(f))
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert p.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["design", "--example", "nope"], "unknown example"),
+        (["design", "--example", "paper1", "--beta", "1.0"], "beta must be"),
+        (["design", "--example", "paper1", "--mu", "-1"], "mu must be"),
+        (["design", "--example", "quadrotor", "--beta", "1.5"], "block form only"),
+        (["design", "--model", "/nonexistent/model.json"], "cannot read"),
+        (["design"], "required"),
+        (["design", "--example", "paper1", "--format", "npz"], "needs --output"),
+    ],
+)
+def test_bad_arguments_fail_in_one_line(argv, needle):
+    p = run(*argv)
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr
+
+
+def test_non_convergence_exit_code_3():
+    p = run("design", "--example", "quadrotor", "--max-iter", "3")
+    assert p.returncode == 3 and "residual" in p.stderr and len(p.stderr.strip().splitlines()) == 1

@@ -1,0 +1,217 @@
+"""The regulator: paper numbers, and properties checked against independent computations."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rrlqr import (
+    ConvergenceError,
+    PolytopicModel,
+    TimeVaryingModel,
+    Weights,
+    block_step,
+    closed_step,
+    design,
+    examples,
+    finite_horizon,
+)
+
+
+def lqr(F, G, Q, R):
+    """Nominal LQR with u = K x, from scipy's DARE."""
+    P = sla.solve_discrete_are(F, G, Q, R)
+    return -np.linalg.solve(R + G.T @ P @ G, G.T @ P @ F), P
+
+
+def literal_theorem1(model, Q, R, P, mu_bar):
+    """Eqs. (17)-(19) exactly as printed (the nV x nV inverse); fine for moderate mu_bar only."""
+    V, n = model.V, model.n
+    Fv = V * model.F.reshape(V * n, n)
+    Gv = V * model.G.reshape(V * n, model.m)
+    Ri = np.linalg.inv(R)
+    S = np.linalg.inv(np.eye(V * n) / mu_bar + Gv @ Ri @ Gv.T)
+    Fb = model.F0 - model.G0 @ Ri @ Gv.T @ S @ Fv
+    Rb = Ri @ (np.eye(model.m) - Gv.T @ S @ Gv @ Ri)
+    Qb = Q + Fv.T @ S @ Fv
+    G0 = model.G0
+    K = (-Rb @ G0.T @ np.linalg.inv(np.eye(n) + P @ G0 @ Rb @ G0.T) @ P @ Fb - Ri @ Gv.T @ S @ Fv)
+    Gb = G0 @ sla.sqrtm(Rb).real
+    Pk = Qb + Fb.T @ P @ Fb - Fb.T @ P @ Gb @ np.linalg.inv(np.eye(model.m) + Gb.T @ P @ Gb) @ Gb.T @ P @ Fb
+    L = Fb - G0 @ np.linalg.inv(np.linalg.inv(Rb) + G0.T @ P @ G0) @ G0.T @ P @ Fb
+    return L, K, Pk
+
+
+@st.composite
+def systems(draw):
+    """Random polytopic systems with n in 2..4, m in 1..2, V in 1..3 and an SPD P_{k+1}."""
+    n = draw(st.integers(2, 4))
+    m = draw(st.integers(1, 2))
+    V = draw(st.integers(1, 3))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    F0 = rng.normal(size=(n, n))
+    G0 = rng.normal(size=(n, m))
+    F = 0.3 * rng.normal(size=(V, n, n))
+    G = 0.3 * rng.normal(size=(V, n, m))
+    A = rng.normal(size=(n, n))
+    P = A @ A.T + n * np.eye(n)
+    return PolytopicModel(F0, G0, F, G), P
+
+
+def test_example2_gain_matches_the_paper():
+    ex = examples.quadrotor()
+    r = design(ex.model, ex.weights, form="closed", mu=1e10, method="iterate")
+    assert np.abs(r.K - examples.K_PAPER_QUADROTOR).max() < 1.0
+    assert r.residual < 1e-10
+    assert 500 < r.iterations < 2000  # converges from P0 = 1e12 I8 in several hundred steps
+
+
+@pytest.mark.parametrize("example", ["paper1", "quadrotor"])
+@pytest.mark.parametrize("form", ["block", "closed"])
+def test_iteration_and_dare_agree(example, form):
+    ex = examples.get(example)
+    mu = 1e10 if example == "quadrotor" else 1e5
+    it = design(ex.model, ex.weights, form=form, mu=mu, beta=1.2, method="iterate")
+    dr = design(ex.model, ex.weights, form=form, mu=mu, beta=1.2, method="dare")
+    db = design(ex.model, ex.weights, form=form, mu=mu, beta=1.2, method="doubling")
+    for other in (it, db):
+        np.testing.assert_allclose(other.K, dr.K, rtol=1e-6, atol=1e-8 * np.abs(dr.K).max())
+        np.testing.assert_allclose(other.P, dr.P, rtol=1e-6, atol=1e-8 * np.abs(dr.P).max())
+        assert other.residual < 1e-10
+    assert dr.residual < 1e-10
+
+
+@pytest.mark.parametrize("mu", [1e-2, 1.0, 1e6, 1e15])
+def test_zero_vertices_give_nominal_lqr(mu):
+    ex = examples.quadrotor()
+    nominal = ex.model.nominal()
+    K_ref, P_ref = lqr(nominal.F0, nominal.G0, ex.weights.Q, ex.weights.R)
+    for method in ("dare", "iterate"):
+        r = design(nominal, ex.weights, form="closed", mu=mu, method=method)
+        np.testing.assert_allclose(r.K, K_ref, rtol=1e-6, atol=1e-9 * np.abs(K_ref).max())
+        np.testing.assert_allclose(r.P, P_ref, rtol=1e-6, atol=1e-9 * np.abs(P_ref).max())
+
+
+def test_block_form_with_zero_vertices_tends_to_lqr_as_mu_grows():
+    ex = examples.paper1()
+    nominal = ex.model.nominal()
+    K_ref, _ = lqr(nominal.F0, nominal.G0, ex.weights.Q, ex.weights.R)
+    errs = [np.abs(design(nominal, ex.weights, form="block", mu=mu, beta=1.2, method="dare").K - K_ref).max()
+            for mu in (1e2, 1e4, 1e6)]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4
+
+
+@settings(max_examples=40, deadline=None)
+@given(systems())
+def test_block_form_tends_to_closed_form_as_beta_tends_to_one(sys_and_P):
+    model, P = sys_and_P
+    Q, R = np.eye(model.n), np.eye(model.m)
+    mu = 10.0
+    _, Kc, _ = closed_step(model, Q, R, P, mu_bar=mu)
+    diffs = []
+    for eps in (1e-3, 1e-5):
+        _, Kb, _ = block_step(model, Q, R, P, mu=mu, beta=1.0 + eps)
+        diffs.append(np.abs(Kb - Kc).max() / max(1.0, np.abs(Kc).max()))
+    assert diffs[1] < 1e-3
+    assert diffs[1] <= diffs[0] * 0.1 + 1e-9  # O(beta - 1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(systems())
+def test_closed_step_equals_the_printed_formulas(sys_and_P):
+    model, P = sys_and_P
+    Q, R = np.eye(model.n), np.eye(model.m)
+    for mu in (0.5, 100.0):
+        L, K, Pk = closed_step(model, Q, R, P, mu_bar=mu)
+        L0, K0, P0 = literal_theorem1(model, Q, R, P, mu)
+        scale = max(1.0, np.abs(K0).max())
+        np.testing.assert_allclose(K, K0, atol=1e-7 * scale)
+        np.testing.assert_allclose(L, L0, atol=1e-7 * max(1.0, np.abs(L0).max()))
+        np.testing.assert_allclose(Pk, P0, rtol=1e-7, atol=1e-7 * np.abs(P0).max())
+        np.testing.assert_allclose(L, model.F0 + model.G0 @ K, atol=1e-9 * max(1.0, np.abs(L).max()))
+
+
+def test_literal_formula_collapses_where_ours_does_not():
+    """The reason for the square-root form (REPRODUCTION.md): same gain at mu_bar 1e12 and 1.2e15."""
+    ex = examples.paper1()
+    K12 = design(ex.model, ex.weights, form="closed", mu=1e12).K
+    K15 = design(ex.model, ex.weights, form="closed", mu=1.2e15).K
+    np.testing.assert_allclose(K15, K12, rtol=1e-6)
+    for mu in (1e12, 1.2e15):
+        r = design(ex.model, ex.weights, form="closed", mu=mu, method="dare")
+        np.testing.assert_allclose(r.K, K12, rtol=1e-6)
+
+
+def test_riccati_residual_of_the_fixed_point_is_small():
+    ex = examples.quadrotor()
+    r = design(ex.model, ex.weights, form="closed", mu=1e10, method="dare")
+    _, K1, P1 = closed_step(ex.model, ex.weights.Q, ex.weights.R, r.P, mu_bar=1e10)
+    assert np.linalg.norm(P1 - r.P) / np.linalg.norm(r.P) < 1e-10
+    np.testing.assert_allclose(K1, r.K, rtol=1e-8, atol=1e-8)
+    # Theorem 2: the nominal closed loop L is Schur.
+    assert np.abs(np.linalg.eigvals(r.L)).max() < 1.0
+
+
+def test_finite_horizon_runs_backwards_and_converges_to_the_infinite_gain():
+    ex = examples.paper1()
+    hr = finite_horizon(ex.model, ex.weights, horizon=60, form="closed", mu=1e5)
+    assert hr.K.shape == (60, 1, 4) and hr.P.shape == (61, 4, 4)
+    np.testing.assert_array_equal(hr.P[60], ex.weights.P0)
+    _, K, _ = closed_step(ex.model, ex.weights.Q, ex.weights.R, hr.P[1], mu_bar=1e5)
+    np.testing.assert_allclose(hr.K[0], K)
+    inf = design(ex.model, ex.weights, form="closed", mu=1e5)
+    np.testing.assert_allclose(hr.K[0], inf.K, rtol=1e-6)
+
+
+def test_finite_horizon_with_time_varying_models():
+    ex = examples.paper1()
+    models = tuple(ex.model.scaled(r) for r in np.linspace(0.5, 1.5, 5))
+    hr = finite_horizon(TimeVaryingModel(models), ex.weights, form="block", mu=10.0, beta=1.2)
+    P = np.asarray(ex.weights.P0)
+    for k in range(4, -1, -1):
+        _, K, P = block_step(models[k], ex.weights.Q, ex.weights.R, P, mu=10.0, beta=1.2)
+        np.testing.assert_allclose(hr.K[k], K)
+    with pytest.raises(ValueError, match="does not match"):
+        finite_horizon(TimeVaryingModel(models), ex.weights, horizon=3, form="closed", mu=1.0)
+
+
+def test_non_convergence_is_its_own_error():
+    ex = examples.quadrotor()
+    with pytest.raises(ConvergenceError) as info:
+        design(ex.model, ex.weights, form="closed", mu=1e10, max_iter=5)
+    assert info.value.iterations == 5 and info.value.residual > 0
+
+
+def test_unstabilizable_system_fails_cleanly():
+    model = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
+    w = Weights.identity(2, 1)
+    for method in ("dare", "doubling"):
+        with pytest.raises(ConvergenceError):
+            design(model, w, form="closed", mu=1.0, method=method)
+    with pytest.raises(ConvergenceError):
+        design(model, w, form="closed", mu=1.0, max_iter=2000)
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        (dict(form="closed", mu=0.0), "mu must be a finite number > 0"),
+        (dict(form="closed", mu=float("nan")), "mu must be"),
+        (dict(form="block", mu=1.0, beta=1.0), "beta must be a finite number > 1"),
+        (dict(form="block", mu=1.0), "beta is required"),
+        (dict(form="nope", mu=1.0), "form must be one of"),
+        (dict(form="closed", mu=1.0, method="newton"), "method must be one of"),
+    ],
+)
+def test_bad_settings_are_rejected(kw, message):
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match=message):
+        design(ex.model, ex.weights, **kw)
+
+
+def test_weights_must_match_the_model():
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match=r"Q must have shape \(4, 4\)"):
+        design(ex.model, Weights.identity(3, 1), form="closed", mu=1.0)
