@@ -146,10 +146,12 @@ class PolytopicModel:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         a = np.asarray(alpha, dtype=float)
+        n, V = self.n, self.V
         nominal = x @ self.F0.T + u @ self.G0.T
-        # (..., V, n): the perturbation of every vertex, then weighted by alpha.
-        per_vertex = np.einsum("vij,...j->...vi", self.F, x) + np.einsum("vij,...j->...vi", self.G, u)
-        return nominal + np.einsum("...v,...vi->...i", a, per_vertex)
+        # (..., V, n): the perturbation of every vertex (one product for all of them), weighted by alpha.
+        per_vertex = (x @ self.F.reshape(V * n, n).T + u @ self.G.reshape(V * n, self.m).T)
+        per_vertex = per_vertex.reshape(*per_vertex.shape[:-1], V, n)
+        return nominal + (a[..., :, None] * per_vertex).sum(axis=-2)
 
     def closed_loop(self, K: Any, alpha: Any) -> np.ndarray:
         """Closed-loop matrices ``F(alpha) + G(alpha) K`` for ``u = K x``, shape ``(..., n, n)``."""

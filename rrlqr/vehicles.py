@@ -29,19 +29,43 @@ The tracking error is ``x = s - s_ref`` (measured minus reference), so the paper
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from . import examples
 from ._model import PolytopicModel, Weights
 
-__all__ = ["STATE_LABELS", "VEHICLES", "VehicleModel", "get_vehicle", "px4", "quadrotor"]
+__all__ = [
+    "STATE_LABELS", "VEHICLES", "VehicleModel", "get_vehicle", "px4", "quadrotor", "trajectory_states",
+]
 
 #: Names of the 8 states, in order.
 STATE_LABELS = ("vn_m_s", "ve_m_s", "vd_m_s", "yaw_rate_rad_s", "north_m", "east_m", "down_m", "yaw_rad")
 
 InputKind = Literal["m/s", "normalized"]
+
+
+def trajectory_states(trajectory: Any, t: np.ndarray) -> np.ndarray:
+    """A NED trajectory sampled into the 8-state layout of :data:`rrlqr.vehicles.STATE_LABELS`.
+
+    Parameters
+    ----------
+    trajectory : trajectories.Trajectory
+        Any object with ``sample(t)`` returning a ``TrajectorySample``; must have ``frame == "ned"``.
+    t : (...) array_like
+        Times, s.
+
+    Returns
+    -------
+    (..., 8) ndarray
+        ``[v_north, v_east, v_down (m/s), yaw_rate (rad/s), north, east, down (m), yaw (rad)]``.
+    """
+    if getattr(trajectory, "frame", None) != "ned":
+        raise ValueError(f"trajectory must be in the NED frame, got {getattr(trajectory, 'frame', None)!r}")
+    smp = trajectory.sample(np.asarray(t, dtype=float))
+    return np.concatenate([smp.velocity_m_s, smp.yaw_rate_rad_s[..., None],
+                           smp.position_m, smp.yaw_rad[..., None]], axis=-1)
 
 
 @dataclass(frozen=True, eq=False)
