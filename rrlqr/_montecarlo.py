@@ -57,11 +57,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from trajectories import Figure8, Trajectory
 
-from ._model import PolytopicModel, Weights
+from ._model import PolytopicModel
+from ._riccati import nominal_lqr
 from ._validation import as_matrix
 from .vehicles import trajectory_states
 
@@ -73,7 +73,6 @@ __all__ = [
     "Reference",
     "TrackingMetrics",
     "monte_carlo",
-    "nominal_lqr",
     "paper_gains",
     "paper_trajectory",
     "paper_x0",
@@ -146,18 +145,6 @@ def paper_trajectory(*, duration_s: float = 30.0, amplitude_m: float = 0.4, mean
     laps = max(1, math.ceil((float(duration_s) + ramp) / f.period_s))
     return Figure8(period_s=f.period_s, amplitude_x_m=f.amplitude_x_m, amplitude_y_m=f.amplitude_y_m,
                    altitude_m=altitude_m, laps=laps, ramp_s=ramp_s)
-
-
-def nominal_lqr(model: PolytopicModel, weights: Weights) -> np.ndarray:
-    """The LQR gain of the nominal model ``(F0, G0)``, ``u = K x``, shape ``(m, n)``.
-
-    ``K = -(R + G0' P G0)^-1 G0' P F0`` with ``P`` from :func:`scipy.linalg.solve_discrete_are` on
-    ``(F0, G0, Q, R)``.
-    """
-    weights.check_sizes(model.n, model.m)
-    F0, G0, R = model.F0, model.G0, np.asarray(weights.R)
-    P = sla.solve_discrete_are(F0, G0, np.asarray(weights.Q), R)
-    return -np.linalg.solve(R + G0.T @ P @ G0, G0.T @ P @ F0)
 
 
 def paper_gains(*, include_printed: bool = False) -> dict[str, np.ndarray]:

@@ -55,6 +55,7 @@ __all__ = [
     "closed_step",
     "design",
     "finite_horizon",
+    "nominal_lqr",
     "riccati_map",
 ]
 
@@ -570,3 +571,28 @@ def finite_horizon(model: PolytopicModel | TimeVaryingModel, weights: Weights, *
             maps[id(mk)] = _setup(mk, weights, form, mu, beta_f)[1]
         Ls[k], Ks[k], Ps[k] = maps[id(mk)](Ps[k + 1])
     return HorizonResult(Ks, Ls, Ps, form, mu, beta_f)
+
+
+def nominal_lqr(model: PolytopicModel, weights: Weights) -> np.ndarray:
+    """LQR gain of the nominal model ``(F0, G0)`` (vertices ignored), ``u = K x``, shape ``(m, n)``.
+
+    ``K = -(R + G0^T P G0)^-1 G0^T P F0`` with ``P`` the stabilizing solution of the DARE on
+    ``(F0, G0, Q, R)`` (:func:`scipy.linalg.solve_discrete_are`); ``weights.P0`` is not used.
+
+    Raises
+    ------
+    ConvergenceError
+        The DARE has no stabilizing solution (e.g. ``(F0, G0)`` not stabilizable).
+    """
+    weights.check_sizes(model.n, model.m)
+    F0, G0, R = model.F0, model.G0, np.asarray(weights.R)
+    try:
+        P = sla.solve_discrete_are(F0, G0, np.asarray(weights.Q), R)
+        K = -np.linalg.solve(R + G0.T @ P @ G0, G0.T @ P @ F0)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ConvergenceError(f"the nominal DARE has no stabilizing solution: {exc}", iterations=0,
+                               residual=float("inf")) from None
+    if not np.all(np.isfinite(K)):
+        raise ConvergenceError("the nominal DARE returned non-finite values", iterations=0,
+                               residual=float("inf"))
+    return K

@@ -11,7 +11,7 @@ import io
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -19,6 +19,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from . import examples
+from ._baselines import MissingExtraError
 from ._io import load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
@@ -32,10 +33,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-class MissingDependency(RuntimeError):
-    """An optional extra (``lmi``, ``plot``) is not installed."""
 
 
 @dataclass(frozen=True)
@@ -249,19 +246,6 @@ def _cmd_margin(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------------------
 # parser
 # ---------------------------------------------------------------------------------------------------------
-def _optional_commands() -> list[Callable[[Any], None]]:
-    registrars = []
-    for module in ("_cli_compare", "_cli_montecarlo"):
-        try:
-            mod = __import__(f"{__package__}.{module}", fromlist=["register"])
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{module}":
-                raise
-            continue
-        registrars.append(mod.register)
-    return registrars
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``rrlqr`` argument parser."""
     parser = _Parser(prog="rrlqr", description="Robust recursive regulator for polytopic systems "
@@ -302,8 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--format", choices=("json", "text"), default="text")
     mg.set_defaults(func=_cmd_margin)
 
-    for register in _optional_commands():
-        register(sub)
+    from . import _cli_compare, _cli_montecarlo  # each adds its sub-command
+
+    _cli_compare.register(sub)
+    _cli_montecarlo.register(sub)
     return parser
 
 
@@ -317,8 +303,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"rrlqr: did not converge: {exc} (residual {exc.residual:.3e} after {exc.iterations} "
               "iterations)", file=sys.stderr)
         return 3
-    except MissingDependency as exc:
+    except MissingExtraError as exc:
         print(f"rrlqr: error: {exc}", file=sys.stderr)
+        return 4
+    except ModuleNotFoundError as exc:
+        if exc.name != "matplotlib":
+            raise
+        print("rrlqr: error: plotting needs matplotlib: install the 'plot' extra (pip install 'rrlqr[plot]')",
+              file=sys.stderr)
         return 4
     except ValueError as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

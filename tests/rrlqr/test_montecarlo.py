@@ -19,12 +19,12 @@ from rrlqr._montecarlo import (
     PAPER_TABLE2,
     PAPER_X0,
     monte_carlo,
-    nominal_lqr,
     paper_gains,
     paper_trajectory,
     paper_x0,
     reference_states,
 )
+from rrlqr._riccati import nominal_lqr
 from rrlqr.vehicles import trajectory_states
 from trajectories import Figure8, Hover
 
