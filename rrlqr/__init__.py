@@ -6,6 +6,7 @@ The core is pure numpy/scipy.
 """
 
 from . import examples
+from ._io import GainFile, ModelFile, load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, TimeVaryingModel, Weights
 from ._riccati import (
     ConvergenceError,
@@ -15,12 +16,17 @@ from ._riccati import (
     closed_step,
     design,
     finite_horizon,
+    nominal_lqr,
     riccati_map,
 )
+from ._stability import MarginResult, polytope_eigenvalues, robustness_margin, spectral_radius
 
 __all__ = [
     "ConvergenceError",
+    "GainFile",
     "HorizonResult",
+    "MarginResult",
+    "ModelFile",
     "PolytopicModel",
     "RegulatorResult",
     "TimeVaryingModel",
@@ -30,5 +36,12 @@ __all__ = [
     "design",
     "examples",
     "finite_horizon",
+    "load_gain",
+    "load_model_file",
+    "model_digest",
+    "nominal_lqr",
+    "polytope_eigenvalues",
     "riccati_map",
+    "robustness_margin",
+    "spectral_radius",
 ]

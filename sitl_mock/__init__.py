@@ -1,0 +1,56 @@
+"""sitl_mock: a MAVLink vehicle that flies the uncertain polytopic model with PX4's offboard semantics.
+
+A ground station, MAVSDK or a pymavlink script cannot tell it from a small PX4 quadrotor in offboard mode;
+its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rrlqr.PolytopicModel.step`.
+
+* :class:`MockVehicle` (async context manager) and :func:`run_in_thread` (for synchronous code) run it;
+  :meth:`MockVehicle.truth`, :attr:`MockVehicle.counters` and :attr:`MockVehicle.history` read it.
+* ``speed="realtime"``: physics at the model's dt on the wall clock. ``speed="fast"`` (lockstep): one model
+  step per setpoint received, telemetry due at the new simulated time sent at once, and a step of its own
+  after one model period of wall time without a setpoint. Every timestamp and timeout (time_boot_ms,
+  heartbeat, COM_OF_LOSS_T, the setpoint stream required before OFFBOARD) is in simulated time.
+* Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
+
+>>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
+>>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:
+...     vehicle.address, vehicle.truth().mode
+"""
+
+from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
+from ._clock import Lockstep, RealTime
+from ._config import Endpoint, Limits, MockConfig, parse_url
+from ._mock import MockVehicle, run_in_thread
+from ._modes import FlightMode, LandedState, mode_from_px4
+from ._vehicle import (
+    HistoryEntry,
+    OffboardSetpoint,
+    SetpointVerdict,
+    Truth,
+    parse_position_target,
+    resolve_vehicle,
+)
+
+__all__ = [
+    "AlphaSource",
+    "Endpoint",
+    "FixedAlpha",
+    "FlightMode",
+    "HistoryEntry",
+    "LandedState",
+    "Limits",
+    "Lockstep",
+    "MockConfig",
+    "MockVehicle",
+    "OffboardSetpoint",
+    "RandomAlpha",
+    "RealTime",
+    "ScriptedAlpha",
+    "SetpointVerdict",
+    "Truth",
+    "mode_from_px4",
+    "parse_alpha",
+    "parse_position_target",
+    "parse_url",
+    "resolve_vehicle",
+    "run_in_thread",
+]

@@ -1,0 +1,144 @@
+"""When the physics steps: on the wall clock (:class:`RealTime`) or in lockstep with the controller.
+
+Both clocks call a ``tick()`` function once per model step and report "now" in simulated seconds since boot,
+the time base of every timestamp and timeout of the vehicle (``time_boot_ms``, the heartbeat schedule, the
+offboard loss timeout, the setpoint-before-offboard rule).
+
+:class:`RealTime`
+    Step ``k`` runs at wall time ``t0 + k dt`` (``loop.time()``, monotonic), computed from ``k`` so that the
+    schedule never drifts. A late wake-up runs the missed steps at once (catch-up); after a stall longer than
+    ``max_lag_s`` the schedule is shifted instead (simulated time pauses, as in a debugger), and the shift
+    is logged. ``now_s()`` is the wall time since start minus those shifts.
+
+:class:`Lockstep` ("fast" mode)
+    The vehicle steps once for every setpoint it receives (it calls :meth:`Lockstep.external_step`), so
+    simulated time runs as fast as the controller answers. When no setpoint has arrived for ``idle_s`` of
+    wall time (one model period by default) the clock steps on its own, every ``idle_s`` of wall time, so
+    that a vehicle without a controller (arming, takeoff, a client that stopped) never runs slower than
+    real time. ``now_s()`` is ``k dt``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+
+__all__ = ["Clock", "Lockstep", "RealTime"]
+
+logger = logging.getLogger(__name__)
+
+Tick = Callable[[], None]
+
+
+class RealTime:
+    """Wall-clock stepping at the model's sample time.
+
+    Parameters
+    ----------
+    dt : float
+        Model sample time, s.
+    max_lag_s : float
+        Largest lag, s, that is caught up by running steps back to back; beyond it the schedule shifts.
+    """
+
+    kind = "realtime"
+    steps_on_setpoint = False
+
+    def __init__(self, dt: float, *, max_lag_s: float = 0.5) -> None:
+        self.dt = float(dt)
+        self.max_lag_s = float(max_lag_s)
+        self._t0: float | None = None
+        self._k = 0
+
+    def start(self) -> None:
+        """Fix the time origin (call from the event loop, before :meth:`run`)."""
+        self._t0 = asyncio.get_running_loop().time()
+
+    def now_s(self) -> float:
+        """Simulated seconds since start (wall time minus the stalls skipped)."""
+        if self._t0 is None:
+            return 0.0
+        return asyncio.get_running_loop().time() - self._t0
+
+    def wall_of(self, t_s: float) -> float:
+        """Loop time at which simulated time ``t_s`` occurs."""
+        assert self._t0 is not None
+        return self._t0 + t_s
+
+    async def run(self, tick: Tick) -> None:
+        """Call ``tick`` for steps 1, 2, ... at ``t0 + k dt`` until cancelled."""
+        if self._t0 is None:
+            self.start()
+        assert self._t0 is not None
+        loop = asyncio.get_running_loop()
+        while True:
+            due = self._t0 + (self._k + 1) * self.dt
+            delay = due - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+                continue
+            lag = -delay
+            if lag > self.max_lag_s:
+                logger.warning("physics fell %.3f s behind the wall clock; skipping ahead", lag)
+                self._t0 += lag
+            self._k += 1
+            tick()
+            if lag > self.dt:
+                await asyncio.sleep(0)  # catching up: still let the receiver run
+
+
+class Lockstep:
+    """Lockstep stepping: one step per setpoint, and on its own when idle.
+
+    Parameters
+    ----------
+    dt : float
+        Model sample time, s (simulated time per step).
+    idle_s : float or None
+        Wall time without a setpoint after which the clock steps by itself, s. Default: ``dt``.
+    """
+
+    kind = "fast"
+    steps_on_setpoint = True
+
+    def __init__(self, dt: float, *, idle_s: float | None = None) -> None:
+        self.dt = float(dt)
+        self.idle_s = float(dt if idle_s is None else idle_s)
+        if not self.idle_s > 0:
+            raise ValueError(f"idle_s must be > 0, got {idle_s}")
+        self._k = 0
+        self._last_wall: float | None = None
+
+    def start(self) -> None:
+        """Start the idle timer (call from the event loop)."""
+        self._last_wall = asyncio.get_running_loop().time()
+
+    def now_s(self) -> float:
+        """Simulated seconds since start, ``k dt``."""
+        return self._k * self.dt
+
+    def external_step(self, tick: Tick) -> None:
+        """Run one step now (a setpoint arrived) and restart the idle timer."""
+        self._k += 1
+        tick()
+        self._last_wall = asyncio.get_running_loop().time()
+
+    async def run(self, tick: Tick) -> None:
+        """Step every ``idle_s`` of wall time in which no setpoint stepped the clock, until cancelled."""
+        loop = asyncio.get_running_loop()
+        if self._last_wall is None:
+            self._last_wall = loop.time()
+        while True:
+            due = self._last_wall + self.idle_s
+            delay = due - loop.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+                continue
+            self._k += 1
+            tick()
+            # Drift-free while idle, but never more than one period of backlog (no bursts after a stall).
+            self._last_wall = max(due, loop.time() - self.idle_s)
+
+
+Clock = RealTime | Lockstep

@@ -1,0 +1,237 @@
+"""Configuration of the mock vehicle, validated once, here."""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from rrlqr.vehicles import VehicleModel
+
+from ._alpha import AlphaSource
+
+__all__ = ["Endpoint", "Limits", "MockConfig", "parse_url"]
+
+Speed = Literal["realtime", "fast"]
+Failsafe = Literal["hold", "land"]
+
+#: Highest telemetry rate, Hz.
+MAX_RATE_HZ = 250.0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the vehicle accepts from a setpoint; larger values are clamped to these and counted.
+
+    Attributes
+    ----------
+    horizontal_m_s : float
+        Largest horizontal speed (norm of north and east velocity), m/s.
+    vertical_m_s : float
+        Largest vertical speed, up or down, m/s.
+    yaw_rate_rad_s : float
+        Largest yaw rate, rad/s.
+    position_m : float
+        Largest distance of a position setpoint from the origin along each axis, m.
+    """
+
+    horizontal_m_s: float = 12.0
+    vertical_m_s: float = 5.0
+    yaw_rate_rad_s: float = 3.0
+    position_m: float = 10_000.0
+
+    def __post_init__(self) -> None:
+        for name in ("horizontal_m_s", "vertical_m_s", "yaw_rate_rad_s", "position_m"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"limits.{name} must be a finite number > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """Where the vehicle talks, from a MAVSDK-style URL.
+
+    Attributes
+    ----------
+    mode : {"udpout", "udpin"}
+        ``udpout``: bind an ephemeral port and send to ``(host, port)``; ``udpin``: bind ``(host, port)``
+        and send to whoever spoke last.
+    host : str
+    port : int
+    """
+
+    mode: Literal["udpout", "udpin"]
+    host: str
+    port: int
+
+    @property
+    def url(self) -> str:
+        """The URL in MAVSDK's form."""
+        return f"{self.mode}://{self.host}:{self.port}"
+
+
+_URL = re.compile(r"^(udpout|udpin)://([^:/\s]+):(\d{1,5})$")
+
+
+def parse_url(url: str, *, allow_remote: bool = False) -> Endpoint:
+    """Parse ``udpout://HOST:PORT`` or ``udpin://HOST:PORT`` (IPv4 or ``localhost``).
+
+    Raises
+    ------
+    ValueError
+        Another scheme or form, a port outside 0..65535 (0 only for ``udpin``), or a host that is not a
+        loopback address without ``allow_remote``.
+    """
+    m = _URL.match(url.strip()) if isinstance(url, str) else None
+    if m is None:
+        raise ValueError(f"URL must be 'udpout://HOST:PORT' or 'udpin://HOST:PORT', got {url!r}")
+    mode, host, port_s = m.group(1), m.group(2), m.group(3)
+    port = int(port_s)
+    if port > 65535 or (port == 0 and mode == "udpout"):
+        raise ValueError(f"port must be in 1..65535 (0 allowed for udpin only), got {port}")
+    if host == "localhost":
+        host = "127.0.0.1"
+    try:
+        addr = ipaddress.IPv4Address(host)
+    except ValueError:
+        raise ValueError(f"host must be an IPv4 address or 'localhost', got {host!r}") from None
+    if mode == "udpout" and addr.is_unspecified:
+        raise ValueError("udpout needs a destination host, not 0.0.0.0")
+    if not addr.is_loopback and not allow_remote:
+        raise ValueError(f"host {host} is not a loopback address; pass allow_remote to talk beyond "
+                         "this machine")
+    return Endpoint(mode, host, port)  # type: ignore[arg-type]
+
+
+def _noise(name: str, value: float | tuple[float, ...] | np.ndarray) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(8, float(a))
+    if a.shape != (8,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"{name} must be a number >= 0 or 8 numbers >= 0 (one per state), got {value!r}")
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class MockConfig:
+    """Everything the mock vehicle needs to know.
+
+    Attributes
+    ----------
+    url : str
+        ``udpout://HOST:PORT`` (default ``udpout://127.0.0.1:14540``, PX4 SITL's layout) or
+        ``udpin://HOST:PORT`` (port 0 picks a free port).
+    model : str or VehicleModel
+        ``"px4"`` (default), ``"quadrotor"``, a model file (JSON/TOML, n = 8, m = 4, vehicle state layout,
+        setpoints in m/s) or a :class:`rrlqr.vehicles.VehicleModel`.
+    rate_hz : float
+        Rate of LOCAL_POSITION_NED and ATTITUDE, Hz, in (0, 250]. In fast mode telemetry goes out at most
+        once per model step.
+    seed : int
+        Seeds the random alpha and the noise generators.
+    alpha : str or AlphaSource
+        ``"random"`` (default), ``"fixed[:a1,...,aV]"``, ``"script:FILE"`` or an :class:`AlphaSource`.
+    offboard_loss_timeout_s : float
+        PX4's COM_OF_LOSS_T: setpoint silence after which OFFBOARD is left, s.
+    failsafe : {"hold", "land"}
+        Action on offboard loss (PX4's COM_OBL_RC_ACT 5 Hold or 4 Land).
+    speed : {"realtime", "fast"}
+        Wall-clock physics or lockstep (see :mod:`sitl_mock._clock`).
+    fast_idle_s : float or None
+        Fast mode: wall time without setpoints after which the vehicle steps by itself, s (default one
+        model period).
+    process_noise_std : float or 8 floats
+        Standard deviation of the noise added to the state after each step, per state (units of the state,
+        per step). A single number applies to the four velocity states only.
+    measurement_noise_std : float or 8 floats
+        Standard deviation of the noise on reported values, per state; a single number applies to all.
+    log_path : str or Path or None
+        CSV log of every step (sim time, state, setpoint, mode).
+    limits : Limits
+        Setpoint limits.
+    allow_remote : bool
+        Allow a non-loopback host in ``url``.
+    preflight_failure : str or None
+        If set, every arming request is DENIED with ``"Arming denied: <text>"`` in STATUSTEXT, as PX4 does
+        when a preflight check fails (for testing a client's handling of a refused arm).
+    history_len : int
+        Number of steps kept in :attr:`MockVehicle.history` (0 disables it).
+    home : (lat_deg, lon_deg, alt_m)
+        Geodetic position of the local origin (default PX4 SITL's home), for GLOBAL_POSITION_INT and
+        HOME_POSITION; altitude AMSL.
+    system_id : int
+        MAVLink system id (component id is always 1, the autopilot).
+    """
+
+    url: str = "udpout://127.0.0.1:14540"
+    model: str | VehicleModel = "px4"
+    rate_hz: float = 50.0
+    seed: int = 0
+    alpha: str | AlphaSource = "random"
+    offboard_loss_timeout_s: float = 1.0
+    failsafe: Failsafe = "hold"
+    speed: Speed = "realtime"
+    fast_idle_s: float | None = None
+    process_noise_std: float | tuple[float, ...] = 0.0
+    measurement_noise_std: float | tuple[float, ...] = 0.0
+    log_path: str | Path | None = None
+    limits: Limits = field(default_factory=Limits)
+    allow_remote: bool = False
+    preflight_failure: str | None = None
+    history_len: int = 10_000
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    system_id: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_endpoint", parse_url(self.url, allow_remote=self.allow_remote))
+        if not isinstance(self.rate_hz, int | float) or not (0 < self.rate_hz <= MAX_RATE_HZ):
+            raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {self.rate_hz!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        t = self.offboard_loss_timeout_s
+        if not isinstance(t, int | float) or not math.isfinite(t) or t <= 0:
+            raise ValueError(f"offboard_loss_timeout_s must be a finite number > 0, got {t!r}")
+        if self.failsafe not in ("hold", "land"):
+            raise ValueError(f"failsafe must be 'hold' or 'land', got {self.failsafe!r}")
+        if self.speed not in ("realtime", "fast"):
+            raise ValueError(f"speed must be 'realtime' or 'fast', got {self.speed!r}")
+        if self.fast_idle_s is not None and not (math.isfinite(self.fast_idle_s) and self.fast_idle_s > 0):
+            raise ValueError(f"fast_idle_s must be > 0, got {self.fast_idle_s!r}")
+        if not isinstance(self.limits, Limits):
+            raise ValueError("limits must be a sitl_mock.Limits")
+        if not isinstance(self.history_len, int) or self.history_len < 0:
+            raise ValueError(f"history_len must be an integer >= 0, got {self.history_len!r}")
+        if not isinstance(self.system_id, int) or not 1 <= self.system_id <= 255:
+            raise ValueError(f"system_id must be in 1..255, got {self.system_id!r}")
+        home = tuple(float(v) for v in self.home)
+        if (len(home) != 3 or not all(math.isfinite(v) for v in home) or abs(home[0]) > 89
+                or abs(home[1]) > 180):
+            raise ValueError(f"home must be (lat_deg, lon_deg, alt_m) with |lat| <= 89, got {self.home!r}")
+        object.__setattr__(self, "home", home)
+        pn = np.asarray(self.process_noise_std, dtype=float)
+        if pn.ndim == 0:
+            pn = np.r_[np.full(4, float(pn)), np.zeros(4)]
+        object.__setattr__(self, "_process_noise", _noise("process_noise_std", pn))
+        object.__setattr__(self, "_measurement_noise",
+                           _noise("measurement_noise_std", self.measurement_noise_std))
+
+    @property
+    def endpoint(self) -> Endpoint:
+        """The parsed :attr:`url`."""
+        return self._endpoint  # type: ignore[attr-defined]
+
+    @property
+    def process_noise(self) -> np.ndarray:
+        """Per-state process noise standard deviation, shape (8,)."""
+        return self._process_noise  # type: ignore[attr-defined]
+
+    @property
+    def measurement_noise(self) -> np.ndarray:
+        """Per-state measurement noise standard deviation, shape (8,)."""
+        return self._measurement_noise  # type: ignore[attr-defined]

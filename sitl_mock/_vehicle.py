@@ -1,0 +1,654 @@
+"""The simulated vehicle: PX4-like state machine around the uncertain model, no I/O.
+
+Physics, one step of the model's sample time ``dt``::
+
+    sp    = setpoint of the current mode, (4,) = (vn, ve, vd m/s, yaw rate rad/s), clamped to the limits
+    u     = vehicle.input_from_setpoint(sp)                  # the model's input (identity for "px4")
+    alpha = alpha_source(k, k dt)                            # a point of the simplex
+    s     = model.step(s, u, alpha) (+ process noise)        # eq. (1), the core's function
+    ground contact: down >= 0 clamps down to 0 and downward velocity to <= 0
+
+``s`` is the absolute state in the vehicle layout ``rrlqr.vehicles.STATE_LABELS``. Where the setpoint comes
+from depends on the mode:
+
+* OFFBOARD: the last SET_POSITION_TARGET_LOCAL_NED (zero-order hold). Velocity (and yaw rate) go to the model
+  as they are; axes given by position only, and an absolute yaw, are tracked by the internal loop below.
+* AUTO.LOITER (Hold), and MANUAL/ALTCTL/POSCTL (no sticks here: centred sticks, i.e. hold): hold the position
+  and yaw captured when the mode was entered.
+* AUTO.TAKEOFF: hold the horizontal position, climb at most MPC_TKO_SPEED to MIS_TAKEOFF_ALT (or the
+  commanded altitude), then switch to AUTO.LOITER there.
+* AUTO.LAND: hold the horizontal position, descend at MPC_LAND_SPEED until ground contact.
+* Disarmed: no thrust; on the ground all velocities are zero, in the air it falls at the vertical limit.
+
+The internal loop (Hold, Takeoff, Land, position setpoints) is a P controller on position, ``v_cmd = Kp (p_t -
+p)`` (1/s), fed to the model through a velocity loop ``sp = ff v_cmd - Kv v`` whose gains are computed from
+the nominal model so that every axis responds at least as fast as a 0.3 s first-order lag with unit gain;
+for the "px4" model that loop is the identity (``ff = 1``, ``Kv = 0``), the model being a velocity loop
+already.
+
+Landing detection: armed and on the ground (down within 2 cm of the ground, not climbing) for COM_DISARM_LAND
+seconds after a flight, or COM_DISARM_PRFLT seconds after arming without a takeoff, disarms the vehicle (as
+PX4 does); after an auto-disarm in AUTO.LAND or AUTO.TAKEOFF the mode becomes AUTO.LOITER, so that it can be
+armed again.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from rrlqr.vehicles import VehicleModel, get_vehicle
+
+from ._alpha import AlphaSource
+from ._config import Limits
+from ._modes import FlightMode, LandedState
+
+__all__ = ["HistoryEntry", "OffboardSetpoint", "SetpointVerdict", "SimVehicle", "Truth",
+           "parse_position_target", "resolve_vehicle"]
+
+# MAV_RESULT and MAV_SEVERITY values (common.xml).
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
+# MAV_FRAME values accepted by PX4 for SET_POSITION_TARGET_LOCAL_NED.
+FRAME_LOCAL_NED, FRAME_BODY_NED = 1, 8
+# POSITION_TARGET_TYPEMASK bits.
+_IGNORE_POS = (1, 2, 4)
+_IGNORE_VEL = (8, 16, 32)
+_IGNORE_ACC = (64, 128, 256)
+_FORCE, _IGNORE_YAW, _IGNORE_YAW_RATE = 512, 1024, 2048
+_KNOWN_BITS = 4095
+
+_KP_POS = np.array([1.0, 1.0, 1.0])  # 1/s
+_KP_YAW = 1.0  # 1/s
+_TAU_LOOP_S = 0.3
+_GROUND_TOL_M = 0.02
+_CLIMB_TOL_M_S = 0.05
+_TAKEOFF_ACCEPT_M = 0.1
+_STREAM_GAP_S = 0.5  # setpoints must arrive faster than 2 Hz
+_STREAM_WARMUP_S = 1.0  # ... for about a second before OFFBOARD is allowed
+_STATE_BOUND = 1e9
+
+
+def resolve_vehicle(model: str | VehicleModel) -> VehicleModel:
+    """A :class:`~rrlqr.vehicles.VehicleModel` from a built-in name, a model file path, or itself.
+
+    A model file gives a generic model; here it must be n = 8, m = 4 in the vehicle state layout, and its
+    input is taken to be the velocity setpoint in m/s (``input_gain`` 1).
+
+    Raises
+    ------
+    ValueError
+        Unknown name, unreadable file, or a model that is not n = 8, m = 4.
+    """
+    if isinstance(model, VehicleModel):
+        return model
+    if not isinstance(model, str | Path):
+        raise ValueError(f"model must be a name, a model file or a VehicleModel, got {type(model).__name__}")
+    name = str(model)
+    if Path(name).suffix.lower() in (".json", ".toml") or Path(name).is_file():
+        # The core's model-file reader; it is not re-exported by rrlqr's top-level package.
+        from rrlqr import load_model_file
+
+        mf = load_model_file(name)
+        if (mf.model.n, mf.model.m) != (8, 4):
+            raise ValueError(f"model file {name} must describe a vehicle (n = 8, m = 4), got "
+                             f"n = {mf.model.n}, m = {mf.model.m}")
+        return VehicleModel(mf.model.name, mf.model, mf.weights, mf.form or "closed", mf.mu or 1.0, mf.beta,
+                            "m/s", np.ones(4), f"model file {Path(name).name}, setpoints in m/s")
+    return get_vehicle(name)
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """A snapshot of the simulated vehicle (copies; safe to keep).
+
+    Attributes
+    ----------
+    time_s : float
+        Simulated time of ``state``, s (``step * dt``).
+    step : int
+        Number of physics steps taken.
+    state : (8,) ndarray
+        True absolute state, layout ``rrlqr.vehicles.STATE_LABELS`` (m/s, rad/s, m, rad).
+    armed : bool
+    mode : FlightMode
+        PX4 mode name, e.g. ``"OFFBOARD"`` (a ``str``).
+    landed_state : LandedState
+        ``"ON_GROUND"``, ``"IN_AIR"``, ``"TAKEOFF"`` or ``"LANDING"`` (a ``str``).
+    alpha : (V,) ndarray
+        Simplex point used by the last step.
+    setpoint : (4,) ndarray
+        Setpoint applied by the last step (vn, ve, vd m/s, yaw rate rad/s).
+    u : (4,) ndarray
+        Model input applied by the last step.
+    """
+
+    time_s: float
+    step: int
+    state: np.ndarray
+    armed: bool
+    mode: FlightMode
+    landed_state: LandedState
+    alpha: np.ndarray
+    setpoint: np.ndarray
+    u: np.ndarray
+
+
+class HistoryEntry(NamedTuple):
+    """One physics step: the state reached at ``time_s`` and what produced it."""
+
+    time_s: float
+    state: np.ndarray
+    u: np.ndarray
+    alpha: np.ndarray
+    setpoint: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class OffboardSetpoint:
+    """A validated SET_POSITION_TARGET_LOCAL_NED, in the local NED frame.
+
+    Attributes
+    ----------
+    use_velocity, use_position : (3,) bool ndarray
+        Which axes (north, east, down) carry a velocity / a position.
+    velocity_ned_m_s : (3,) ndarray
+    position_ned_m : (3,) ndarray
+    yaw_rad : float or None
+        Absolute yaw to track (when no yaw rate is given).
+    yaw_rate_rad_s : float or None
+    """
+
+    use_velocity: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    use_position: np.ndarray
+    position_ned_m: np.ndarray
+    yaw_rad: float | None
+    yaw_rate_rad_s: float | None
+
+
+class SetpointVerdict(NamedTuple):
+    """Result of :func:`parse_position_target`: the setpoint (``None`` if rejected), whether it was clamped,
+    and why it was rejected or clamped."""
+
+    setpoint: OffboardSetpoint | None
+    clamped: bool
+    reason: str
+
+
+def _wrap(angle: float) -> float:
+    return math.remainder(angle, 2.0 * math.pi)
+
+
+def parse_position_target(frame: int, type_mask: int, position: tuple[float, float, float],
+                          velocity: tuple[float, float, float], acceleration: tuple[float, float, float],
+                          yaw: float, yaw_rate: float, *, current_yaw_rad: float,
+                          limits: Limits) -> SetpointVerdict:
+    """Validate and clamp a SET_POSITION_TARGET_LOCAL_NED the way the mock applies it.
+
+    Parameters
+    ----------
+    frame : int
+        MAV_FRAME: LOCAL_NED (1) or BODY_NED (8); others are rejected. BODY_NED velocities are rotated by
+        ``current_yaw_rad``; positions and absolute yaw in BODY_NED are rejected.
+    type_mask : int
+        POSITION_TARGET_TYPEMASK: a set bit means "ignore". Force (512) and unknown bits (>= 4096) are
+        rejected; an acceleration is used only as a feed-forward PX4 would accept and is ignored here when a
+        velocity or position is given on the same axis, rejected otherwise.
+    position, velocity, acceleration : 3 floats
+        m, m/s, m/s^2.
+    yaw, yaw_rate : float
+        rad, rad/s. The yaw rate wins when both are given.
+    current_yaw_rad : float
+        Yaw used for BODY_NED, rad.
+    limits : Limits
+        Velocity, yaw rate and position limits; values beyond them are clamped.
+
+    Returns
+    -------
+    SetpointVerdict
+        Rejected (NaN/inf in a used field, bad frame or mask, nothing to fly) or accepted, perhaps clamped.
+    """
+    mask = int(type_mask)
+    if mask < 0 or mask & ~_KNOWN_BITS:
+        return SetpointVerdict(None, False, f"unknown type_mask bits 0x{mask:04x}")
+    if mask & _FORCE:
+        return SetpointVerdict(None, False, "force setpoints unsupported")
+    if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+        return SetpointVerdict(None, False, f"frame {frame} unsupported (LOCAL_NED or BODY_NED)")
+    use_pos = np.array([not mask & b for b in _IGNORE_POS])
+    use_vel = np.array([not mask & b for b in _IGNORE_VEL])
+    use_acc = np.array([not mask & b for b in _IGNORE_ACC])
+    use_yaw_rate = not mask & _IGNORE_YAW_RATE
+    use_yaw = not mask & _IGNORE_YAW and not use_yaw_rate
+    if np.any(use_acc & ~use_pos & ~use_vel):
+        return SetpointVerdict(None, False, "acceleration-only setpoints unsupported")
+    if not (use_pos.any() or use_vel.any() or use_yaw or use_yaw_rate):
+        return SetpointVerdict(None, False, "type_mask ignores every field")
+    pos = np.asarray(position, dtype=float)
+    vel = np.asarray(velocity, dtype=float)
+    used = [*pos[use_pos], *vel[use_vel]] + ([yaw] if use_yaw else []) + ([yaw_rate] if use_yaw_rate else [])
+    if not all(math.isfinite(v) for v in used):
+        return SetpointVerdict(None, False, "non-finite value in a used field")
+    if frame == FRAME_BODY_NED:
+        if use_pos.any() or use_yaw:
+            return SetpointVerdict(None, False, "BODY_NED accepts velocity and yaw rate only")
+        c, s = math.cos(current_yaw_rad), math.sin(current_yaw_rad)
+        vel = np.array([c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]])
+    vel = np.where(use_vel, vel, 0.0)
+    pos = np.where(use_pos, pos, 0.0)
+    reasons = []
+    h = math.hypot(vel[0], vel[1])
+    if h > limits.horizontal_m_s:
+        vel[:2] *= limits.horizontal_m_s / h
+        reasons.append("horizontal speed")
+    if abs(vel[2]) > limits.vertical_m_s:
+        vel[2] = math.copysign(limits.vertical_m_s, vel[2])
+        reasons.append("vertical speed")
+    if np.any(np.abs(pos) > limits.position_m):
+        pos = np.clip(pos, -limits.position_m, limits.position_m)
+        reasons.append("position")
+    rate = None
+    if use_yaw_rate:
+        rate = float(yaw_rate)
+        if abs(rate) > limits.yaw_rate_rad_s:
+            rate = math.copysign(limits.yaw_rate_rad_s, rate)
+            reasons.append("yaw rate")
+    sp = OffboardSetpoint(use_vel, vel, use_pos, pos, _wrap(float(yaw)) if use_yaw else None, rate)
+    for a in (sp.use_velocity, sp.velocity_ned_m_s, sp.use_position, sp.position_ned_m):
+        a.flags.writeable = False
+    return SetpointVerdict(sp, bool(reasons), ", ".join(reasons))
+
+
+@dataclass
+class _Param:
+    name: str
+    is_int: bool
+    value: float
+    valid: Callable[[float], bool]
+
+
+class Params:
+    """The PX4 parameters the mock uses, by PX4 name (values as float; integers exactly)."""
+
+    def __init__(self, *, offboard_loss_timeout_s: float, failsafe: str, limits: Limits) -> None:
+        vmax = limits.vertical_m_s
+        self._p: dict[str, _Param] = {}
+        for p in (
+            _Param("COM_DISARM_LAND", False, 2.0, lambda v: -1.0 <= v <= 600.0),
+            _Param("COM_DISARM_PRFLT", False, 10.0, lambda v: -1.0 <= v <= 600.0),
+            _Param("COM_OBL_RC_ACT", True, 5.0 if failsafe == "hold" else 4.0, lambda v: v in (4.0, 5.0)),
+            _Param("COM_OF_LOSS_T", False, float(offboard_loss_timeout_s), lambda v: 0.0 < v <= 60.0),
+            _Param("MIS_TAKEOFF_ALT", False, 2.5, lambda v: 0.0 < v <= 1000.0),
+            _Param("MPC_LAND_SPEED", False, 0.7, lambda v: 0.0 < v <= vmax),
+            _Param("MPC_TKO_SPEED", False, 1.5, lambda v: 0.0 < v <= vmax),
+        ):
+            self._p[p.name] = p
+
+    def __getitem__(self, name: str) -> float:
+        return self._p[name].value
+
+    def names(self) -> list[str]:
+        """Parameter names, in index order."""
+        return list(self._p)
+
+    def is_int(self, name: str) -> bool:
+        """True for INT32 parameters."""
+        return self._p[name].is_int
+
+    def set(self, name: str, value: float) -> bool:
+        """Set ``name`` to ``value`` if it is known and valid; return whether it was set."""
+        p = self._p.get(name)
+        if p is None or not math.isfinite(value):
+            return False
+        if p.is_int:
+            value = float(round(value))
+        if not p.valid(value):
+            return False
+        p.value = float(value)
+        return True
+
+
+class SimVehicle:
+    """State machine and physics of the mock (no I/O; called from one thread, :meth:`truth` from any).
+
+    Parameters
+    ----------
+    vehicle : VehicleModel
+        The model and the meaning of its input.
+    alpha : AlphaSource
+        Simplex points, one per step.
+    limits : Limits
+    params : Params
+    now : callable returning float
+        Simulated seconds since boot (the clock); used for setpoint ages and timers.
+    process_noise : (8,) ndarray
+        Per-state standard deviation of the noise added after each step.
+    rng : numpy.random.Generator
+        Generator of the process noise.
+    history_len : int
+        Number of steps kept in :attr:`history`.
+    preflight_failure : str or None
+        A failed preflight check: arming is denied with this reason.
+    """
+
+    def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits, params: Params,
+                 now: Callable[[], float], process_noise: np.ndarray, rng: np.random.Generator,
+                 history_len: int = 10_000, preflight_failure: str | None = None) -> None:
+        self.preflight_failure = preflight_failure
+        self.vehicle = vehicle
+        self.model = vehicle.model
+        self.dt = float(vehicle.dt)
+        self.alpha_source = alpha
+        self.limits = limits
+        self.params = params
+        self._now = now
+        self._noise = np.asarray(process_noise, dtype=float)
+        self._rng = rng
+        self._lock = threading.Lock()
+        self.k = 0
+        self.state = np.zeros(8)
+        self.accel_ned = np.zeros(3)
+        self.armed = False
+        self.mode = FlightMode.AUTO_LOITER
+        self.landed_state = LandedState.ON_GROUND
+        self.alpha = np.full(self.model.V, 1.0 / self.model.V)
+        self.setpoint = np.zeros(4)
+        self.u = np.zeros(4)
+        self.history: deque[HistoryEntry] = deque(maxlen=max(int(history_len), 1))
+        self._keep_history = history_len > 0
+        self.events: list[tuple[int, str]] = []
+        self.status_changed = False
+        self.failsafe_count = 0
+        self.nonfinite_steps = 0
+        self._offboard: OffboardSetpoint | None = None
+        self._last_sp_s: float | None = None
+        self._stream_start_s = 0.0
+        self._target_pos = np.zeros(3)
+        self._target_yaw = 0.0
+        self._ground_since_s: float | None = None
+        self._has_flown = False
+        self._ff, self._kv = self._velocity_loop_gains()
+
+    # --- the internal velocity loop -------------------------------------------------------------------
+    def _velocity_loop_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        ff, kv = np.ones(4), np.zeros(4)
+        c_min = min(1.0, self.dt / _TAU_LOOP_S)
+        for i in range(4):
+            a = float(self.model.F0[i, i])
+            b = float(self.model.G0[i, i]) * float(self.vehicle.input_gain[i])
+            if b <= 1e-12 or not math.isfinite(a):
+                continue
+            c = max(c_min, 1.0 - a)
+            ff[i], kv[i] = c / b, max(0.0, (a - 1.0 + c) / b)
+        return ff, kv
+
+    # --- snapshots --------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the current state, s."""
+        return self.k * self.dt
+
+    def truth(self) -> Truth:
+        """A consistent snapshot (copies)."""
+        with self._lock:
+            arrays = [a.copy() for a in (self.state, self.alpha, self.setpoint, self.u)]
+            for a in arrays:
+                a.flags.writeable = False
+            return Truth(self.time_s, self.k, arrays[0], self.armed, self.mode, self.landed_state, arrays[1],
+                         arrays[2], arrays[3])
+
+    def _say(self, severity: int, text: str) -> None:
+        self.events.append((severity, text))
+
+    def _set_mode(self, mode: FlightMode) -> None:
+        if mode in (FlightMode.AUTO_LOITER, FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL) \
+                and mode != self.mode:
+            self._capture_hold()
+        if mode != self.mode:
+            self.mode = mode
+            self.status_changed = True
+
+    def _capture_hold(self) -> None:
+        self._target_pos = self.state[4:7].copy()
+        self._target_yaw = float(self.state[7])
+
+    # --- offboard setpoints ---------------------------------------------------------------------------
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """Take a validated offboard setpoint (zero-order hold until the next one)."""
+        now = self._now()
+        with self._lock:
+            if self._last_sp_s is None or now - self._last_sp_s > _STREAM_GAP_S:
+                self._stream_start_s = now
+            self._last_sp_s = now
+            self._offboard = sp
+
+    def offboard_stream_ok(self) -> bool:
+        """Whether setpoints have been arriving faster than 2 Hz for at least a second."""
+        now = self._now()
+        return (self._last_sp_s is not None and now - self._last_sp_s <= _STREAM_GAP_S
+                and now - self._stream_start_s >= _STREAM_WARMUP_S - 1e-9)
+
+    # --- commands (each returns a MAV_RESULT) ------------------------------------------------------------
+    def arm(self, *, force: bool = False) -> int:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM param1 = 1)."""
+        with self._lock:
+            if self.armed:
+                return ACCEPTED
+            if not force:
+                if self.preflight_failure:
+                    self._say(SEV_CRITICAL, f"Arming denied: {self.preflight_failure}"[:50])
+                    return DENIED
+                if self.landed_state != LandedState.ON_GROUND:
+                    self._say(SEV_CRITICAL, "Arming denied: not landed")
+                    return DENIED
+                if self.mode == FlightMode.AUTO_LAND:
+                    self._say(SEV_CRITICAL, "Arming denied: not in an armable mode")
+                    return DENIED
+                if self.mode == FlightMode.OFFBOARD and not self.offboard_stream_ok():
+                    self._say(SEV_CRITICAL, "Arming denied: no offboard setpoint stream")
+                    return TEMPORARILY_REJECTED
+            self.armed = True
+            self._has_flown = False
+            self._ground_since_s = None
+            self._capture_hold()
+            self.status_changed = True
+            self._say(SEV_INFO, "Armed by external command")
+            return ACCEPTED
+
+    def disarm(self, *, force: bool = False) -> int:
+        """Disarm (param1 = 0); in the air only with ``force`` (param2 = 21196)."""
+        with self._lock:
+            if not self.armed:
+                return ACCEPTED
+            if not force and self.landed_state != LandedState.ON_GROUND:
+                self._say(SEV_CRITICAL, "Disarming denied: not landed")
+                return DENIED
+            self._disarm("Disarmed by external command")
+            return ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self._ground_since_s = None
+        if self.mode in (FlightMode.AUTO_LAND, FlightMode.AUTO_TAKEOFF):
+            self._set_mode(FlightMode.AUTO_LOITER)
+        self.status_changed = True
+        self._say(SEV_INFO, text)
+
+    def takeoff(self, altitude_rel_m: float | None = None) -> int:
+        """Take off to ``altitude_rel_m`` above home (m; None: MIS_TAKEOFF_ALT), then hold."""
+        with self._lock:
+            alt = self.params["MIS_TAKEOFF_ALT"] if altitude_rel_m is None else float(altitude_rel_m)
+            if not self.armed:
+                self._say(SEV_CRITICAL, "Takeoff denied: disarmed")
+                return DENIED
+            if not math.isfinite(alt) or not 0.0 < alt <= 1000.0:
+                self._say(SEV_CRITICAL, "Takeoff denied: altitude out of range")
+                return DENIED
+            self._target_pos = np.array([self.state[4], self.state[5], -alt])
+            self._target_yaw = float(self.state[7])
+            if self.mode != FlightMode.AUTO_TAKEOFF:
+                self.mode = FlightMode.AUTO_TAKEOFF
+                self.status_changed = True
+            self._say(SEV_INFO, f"Takeoff to {alt:.1f} m above home")
+            return ACCEPTED
+
+    def land(self) -> int:
+        """Land at the current horizontal position."""
+        with self._lock:
+            if not self.armed:
+                self._say(SEV_CRITICAL, "Land denied: disarmed")
+                return DENIED
+            if self.mode != FlightMode.AUTO_LAND:
+                self._target_pos = self.state[4:7].copy()
+                self._target_yaw = float(self.state[7])
+                self.mode = FlightMode.AUTO_LAND
+                self.status_changed = True
+            return ACCEPTED
+
+    def set_mode(self, mode: FlightMode) -> int:
+        """Switch to ``mode`` as PX4 would (OFFBOARD only with a setpoint stream)."""
+        if mode == FlightMode.AUTO_TAKEOFF:
+            return self.takeoff(None)
+        if mode == FlightMode.AUTO_LAND:
+            return self.land()
+        with self._lock:
+            entering = mode == FlightMode.OFFBOARD and self.mode != FlightMode.OFFBOARD
+            if entering and not self.offboard_stream_ok():
+                self._say(SEV_CRITICAL, "Offboard denied: no setpoint stream")
+                return TEMPORARILY_REJECTED
+            self._set_mode(mode)
+            return ACCEPTED
+
+    # --- one physics step -------------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance one model step (supervision, setpoint, model, ground, landing detection)."""
+        now = self._now()
+        with self._lock:
+            self._supervise(now)
+            sp = self._clamp(self._mode_setpoint())
+            u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
+            alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
+            if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
+                raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
+            old = self.state
+            s = self.model.step(old, u, alpha)
+            if np.any(self._noise > 0):
+                s = s + self._rng.normal(0.0, 1.0, 8) * self._noise
+            contact = s[6] >= 0.0
+            if contact:
+                s[6] = 0.0
+                s[2] = min(s[2], 0.0)
+                if not self.armed:
+                    s[0:4] = 0.0
+            if not np.all(np.isfinite(s)) or np.max(np.abs(s)) > _STATE_BOUND:
+                self.nonfinite_steps += 1
+                s = old.copy()
+                s[0:4] = 0.0
+                self._say(SEV_CRITICAL, "Physics diverged: velocities reset")
+            self.state = s
+            self.accel_ned = (s[0:3] - old[0:3]) / self.dt
+            self.alpha, self.setpoint, self.u = alpha, sp, u
+            self.k += 1
+            self._update_landed(now)
+            if self.mode == FlightMode.AUTO_TAKEOFF and -s[6] >= -self._target_pos[2] - _TAKEOFF_ACCEPT_M:
+                self.mode = FlightMode.AUTO_LOITER  # keep the takeoff target as the hold target
+                self.status_changed = True
+                self._say(SEV_INFO, "Takeoff complete, holding")
+            if self._keep_history:
+                self.history.append(HistoryEntry(self.time_s, s.copy(), u.copy(), alpha.copy(), sp.copy()))
+
+    def _supervise(self, now: float) -> None:
+        if self.mode == FlightMode.OFFBOARD:
+            age = math.inf if self._last_sp_s is None else now - self._last_sp_s
+            if age > self.params["COM_OF_LOSS_T"]:
+                land = self.params["COM_OBL_RC_ACT"] == 4.0 and self.armed
+                self._set_mode(FlightMode.AUTO_LAND if land else FlightMode.AUTO_LOITER)
+                if land:
+                    self._target_pos = self.state[4:7].copy()
+                    self._target_yaw = float(self.state[7])
+                self.failsafe_count += 1
+                self._say(SEV_WARNING, f"Failsafe: offboard lost, switching to {'Land' if land else 'Hold'}")
+        if self.armed and self.landed_state == LandedState.ON_GROUND:
+            if self._ground_since_s is None:
+                self._ground_since_s = now
+            limit = self.params["COM_DISARM_LAND" if self._has_flown else "COM_DISARM_PRFLT"]
+            if limit > 0 and now - self._ground_since_s >= limit:
+                self._disarm("Disarmed: landed" if self._has_flown
+                             else f"Disarmed: no takeoff within {limit:g} s")
+        else:
+            self._ground_since_s = None
+
+    def _update_landed(self, now: float) -> None:
+        s = self.state
+        on_ground = s[6] >= -_GROUND_TOL_M and s[2] >= -_CLIMB_TOL_M_S
+        if on_ground and not (self.armed and self.mode == FlightMode.AUTO_TAKEOFF):
+            new = LandedState.ON_GROUND
+        elif self.mode == FlightMode.AUTO_TAKEOFF:
+            new = LandedState.TAKEOFF
+        elif self.mode == FlightMode.AUTO_LAND:
+            new = LandedState.LANDING
+        else:
+            new = LandedState.IN_AIR
+        if new != LandedState.ON_GROUND and self.armed:
+            self._has_flown = True
+        if new != self.landed_state:
+            self.landed_state = new
+            self.status_changed = True
+
+    def _track(self, target_pos: np.ndarray, target_yaw: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity command toward a position (and yaw), and which axes go through the velocity loop."""
+        v = _KP_POS * (target_pos - self.state[4:7])
+        yaw_rate = 0.0 if target_yaw is None else _KP_YAW * _wrap(target_yaw - float(self.state[7]))
+        return np.r_[v, yaw_rate], np.ones(4, dtype=bool)
+
+    def _mode_setpoint(self) -> np.ndarray:
+        if not self.armed:
+            on_ground = self.state[6] >= -_GROUND_TOL_M
+            return np.zeros(4) if on_ground else np.array([0.0, 0.0, self.limits.vertical_m_s, 0.0])
+        if self.mode == FlightMode.OFFBOARD and self._offboard is not None:
+            sp = self._offboard
+            v_cmd = np.r_[sp.velocity_ned_m_s, 0.0]
+            via_loop = np.zeros(4, dtype=bool)
+            p_err = _KP_POS * (sp.position_ned_m - self.state[4:7])
+            v_cmd[:3] += np.where(sp.use_position, p_err, 0.0)
+            via_loop[:3] = sp.use_position & ~sp.use_velocity
+            if sp.yaw_rate_rad_s is not None:
+                v_cmd[3] = sp.yaw_rate_rad_s
+            elif sp.yaw_rad is not None:
+                v_cmd[3] = _KP_YAW * _wrap(sp.yaw_rad - float(self.state[7]))
+                via_loop[3] = True
+        elif self.mode == FlightMode.AUTO_TAKEOFF:
+            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
+            v_cmd[2] = max(v_cmd[2], -self.params["MPC_TKO_SPEED"])
+        elif self.mode == FlightMode.AUTO_LAND:
+            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
+            v_cmd[2] = self.params["MPC_LAND_SPEED"]
+        else:  # Hold and the manual modes with centred sticks
+            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
+        v_cmd = self._clamp(v_cmd)
+        return np.where(via_loop, self._ff * v_cmd - self._kv * self.state[0:4], v_cmd)
+
+    def _clamp(self, sp: np.ndarray) -> np.ndarray:
+        sp = np.array(sp, dtype=float)
+        lim = self.limits
+        h = math.hypot(sp[0], sp[1])
+        if h > lim.horizontal_m_s:
+            sp[:2] *= lim.horizontal_m_s / h
+        sp[2] = min(max(sp[2], -lim.vertical_m_s), lim.vertical_m_s)
+        sp[3] = min(max(sp[3], -lim.yaw_rate_rad_s), lim.yaw_rate_rad_s)
+        return sp
+
+    def drain_events(self) -> tuple[bool, list[tuple[int, str]]]:
+        """Return and clear (status changed since last call, status texts queued)."""
+        with self._lock:
+            changed, events = self.status_changed, self.events
+            self.status_changed, self.events = False, []
+            return changed, events

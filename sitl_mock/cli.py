@@ -1,0 +1,103 @@
+"""``sitl-mock``: run the mock vehicle until SIGINT or SIGTERM.
+
+Usage::
+
+    sitl-mock [--url URL] [--model NAME|FILE] [--rate HZ] [--seed S] [--alpha fixed:...|random|script:FILE]
+              [--offboard-loss-timeout S] [--failsafe hold|land] [--speed realtime|fast] [--log FILE]
+              [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
+
+Prints one line saying where it talks, then runs. Bad input: one line on stderr, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from ._config import MockConfig
+from ._mock import MockVehicle
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="sitl-mock", description="A MAVLink mock vehicle flying the uncertain model "
+                                              "with PX4's offboard semantics.")
+    p.add_argument("--url", default="udpout://127.0.0.1:14540",
+                   help="udpout://HOST:PORT (send to a listening ground station; default "
+                        "udpout://127.0.0.1:14540) or udpin://HOST:PORT (listen)")
+    p.add_argument("--model", default="px4", help="px4 (default), quadrotor, or a model file (JSON/TOML)")
+    p.add_argument("--rate", type=float, default=50.0, help="LOCAL_POSITION_NED/ATTITUDE rate, Hz (<= 250)")
+    p.add_argument("--seed", type=int, default=0, help="seed of random alpha and noise")
+    p.add_argument("--alpha", default="random", help="fixed[:a1,...,aV] | random | script:FILE")
+    p.add_argument("--offboard-loss-timeout", type=float, default=1.0, metavar="S",
+                   help="COM_OF_LOSS_T, s (default 1.0)")
+    p.add_argument("--failsafe", default="hold", help="action on offboard loss: hold | land")
+    p.add_argument("--speed", default="realtime", help="realtime | fast (lockstep)")
+    p.add_argument("--preflight-failure", default=None, metavar="TEXT",
+                   help="simulate a failed preflight check: every arming request is denied with TEXT")
+    p.add_argument("--log", default=None, metavar="FILE", help="CSV log of every step")
+    p.add_argument("--process-noise", type=float, default=0.0, metavar="STD",
+                   help="velocity process noise per step, m/s")
+    p.add_argument("--measurement-noise", type=float, default=0.0, metavar="STD",
+                   help="noise on reported values")
+    p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback host")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
+    return p
+
+
+async def _serve(vehicle: MockVehicle) -> None:
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    async with asyncio.TaskGroup() as tg:
+        serving = tg.create_task(vehicle.serve())
+        stopping = tg.create_task(stop.wait())
+        await asyncio.wait({serving, stopping}, return_when=asyncio.FIRST_COMPLETED)
+        serving.cancel()
+        stopping.cancel()
+
+
+async def _run(cfg: MockConfig) -> None:
+    async with MockVehicle(cfg) as vehicle:
+        host, port = vehicle.address
+        ep = cfg.endpoint
+        where = (f"sending to {ep.host}:{ep.port} from {host}:{port}" if ep.mode == "udpout"
+                 else f"listening on {host}:{port}")
+        print(f"sitl-mock: {vehicle.vehicle_model.name} model, {where} ({ep.url}); ground station: "
+              f"{vehicle.client_url}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
+        await _serve(vehicle)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sitl-mock`` (``python -m sitl_mock``); returns the exit code."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=(logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)],
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = MockConfig(url=args.url, model=args.model, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
+                         offboard_loss_timeout_s=args.offboard_loss_timeout, failsafe=args.failsafe,
+                         speed=args.speed, process_noise_std=args.process_noise,
+                         measurement_noise_std=args.measurement_noise, log_path=args.log,
+                         allow_remote=args.allow_remote, preflight_failure=args.preflight_failure)
+        asyncio.run(_run(cfg))
+    except (ValueError, OSError) as exc:
+        parser.error(str(exc))
+    except KeyboardInterrupt:
+        pass
+    return 0

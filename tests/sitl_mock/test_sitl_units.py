@@ -1,0 +1,280 @@
+"""Pieces of the mock without a network: alpha sources, configuration, setpoint parsing, the codec wrapper."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from rrlqr.vehicles import get_vehicle
+from sitl_mock import (
+    FixedAlpha,
+    FlightMode,
+    LandedState,
+    Limits,
+    MockConfig,
+    RandomAlpha,
+    ScriptedAlpha,
+    parse_alpha,
+    parse_position_target,
+    parse_url,
+    resolve_vehicle,
+)
+from sitl_mock._modes import mode_from_px4
+from sitl_mock._protocol import MavlinkEndpoint
+
+LIMITS = Limits()
+
+
+# --- alpha ---------------------------------------------------------------------------------------------
+def test_fixed_alpha_parses_and_checks_the_simplex() -> None:
+    src = parse_alpha("fixed:0.25,0.75", 2)
+    assert isinstance(src, FixedAlpha)
+    np.testing.assert_array_equal(src(0, 0.0), [0.25, 0.75])
+    np.testing.assert_array_equal(parse_alpha("fixed", 4)(3, 0.03), [0.25] * 4)
+    with pytest.raises(ValueError, match="2 entries"):
+        parse_alpha("fixed:0.2,0.3,0.5", 2)
+    with pytest.raises(ValueError, match="simplex"):
+        parse_alpha("fixed:0.5,0.6", 2)
+    with pytest.raises(ValueError, match="simplex"):
+        parse_alpha("fixed:-0.5,1.5", 2)
+    with pytest.raises(ValueError, match="finite"):
+        parse_alpha("fixed:nan,1", 2)
+    with pytest.raises(ValueError, match="'fixed"):
+        parse_alpha("fixed:a,b", 2)
+    with pytest.raises(ValueError, match="alpha must be"):
+        parse_alpha("uniform", 2)
+
+
+def test_random_alpha_is_on_the_simplex_and_reproducible() -> None:
+    a = RandomAlpha(4, seed=7)
+    b = parse_alpha("random", 4, seed=7)
+    draws = np.array([a(k, k * 0.01) for k in range(500)])
+    np.testing.assert_array_equal(draws, [b(k, k * 0.01) for k in range(500)])
+    assert np.all(draws >= 0)
+    np.testing.assert_allclose(draws.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+    assert draws.std(axis=0).min() > 0.1  # it does move
+
+
+def test_scripted_alpha_is_piecewise_constant(tmp_path) -> None:
+    path = tmp_path / "alpha.txt"
+    path.write_text("# t a1 a2\n0.0, 1.0, 0.0\n1.0 0.5 0.5\n\n2.5, 0, 1  # last\n")
+    src = parse_alpha(f"script:{path}", 2)
+    assert isinstance(src, ScriptedAlpha)
+    for t, want in ((0.0, [1, 0]), (0.99, [1, 0]), (1.0, [0.5, 0.5]), (2.49, [0.5, 0.5]), (10.0, [0, 1])):
+        np.testing.assert_array_equal(src(0, t), want)
+    with pytest.raises(ValueError, match="V=4"):
+        parse_alpha(f"script:{path}", 4)
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 0.5 0.6\n")
+    with pytest.raises(ValueError, match="simplex"):
+        parse_alpha(f"script:{bad}", 2)
+    bad.write_text("1 1 0\n0 0 1\n")
+    with pytest.raises(ValueError, match="increasing"):
+        parse_alpha(f"script:{bad}", 2)
+    with pytest.raises(ValueError, match="cannot read"):
+        parse_alpha(f"script:{tmp_path / 'missing.txt'}", 2)
+
+
+# --- configuration -------------------------------------------------------------------------------------
+def test_urls_and_loopback_rule() -> None:
+    assert parse_url("udpout://127.0.0.1:14540").mode == "udpout"
+    ep = parse_url("udpin://localhost:0")
+    assert (ep.mode, ep.host, ep.port) == ("udpin", "127.0.0.1", 0)
+    for bad in ("udp://:14540", "udpin:127.0.0.1:1", "tcp://127.0.0.1:5760", "udpin://127.0.0.1:70000",
+                "udpout://127.0.0.1:0", "udpin://[::1]:1"):
+        with pytest.raises(ValueError):
+            parse_url(bad)
+    with pytest.raises(ValueError, match="loopback"):
+        parse_url("udpin://0.0.0.0:14540")
+    with pytest.raises(ValueError, match="loopback"):
+        parse_url("udpout://192.168.1.10:14540")
+    assert parse_url("udpin://0.0.0.0:14540", allow_remote=True).host == "0.0.0.0"
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"rate_hz": 0}, "rate_hz"), ({"rate_hz": 251}, "rate_hz"), ({"failsafe": "rtl"}, "failsafe"),
+    ({"speed": "slow"}, "speed"), ({"offboard_loss_timeout_s": -1}, "offboard_loss"),
+    ({"process_noise_std": -0.1}, "process_noise"), ({"measurement_noise_std": [0.1] * 3}, "measurement"),
+    ({"url": "udpin://10.0.0.1:5"}, "loopback"), ({"seed": -1}, "seed"), ({"history_len": -1}, "history"),
+])
+def test_config_rejects_bad_values(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        MockConfig(**kwargs)
+
+
+def test_limits_reject_bad_values() -> None:
+    with pytest.raises(ValueError, match="horizontal"):
+        Limits(horizontal_m_s=math.inf)
+
+
+def test_models_resolve(tmp_path) -> None:
+    assert resolve_vehicle("px4").name == "px4"
+    assert resolve_vehicle("quadrotor").input_kind == "normalized"
+    with pytest.raises(ValueError, match="unknown vehicle"):
+        resolve_vehicle("hexacopter")
+    m = get_vehicle("px4").model
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"F0": m.F0.tolist(), "G0": m.G0.tolist(), "F": [f.tolist() for f in m.F],
+                                "G": [g.tolist() for g in m.G], "Q": np.eye(8).tolist(),
+                                "R": np.eye(4).tolist(), "dt": m.dt}))
+    from_file = resolve_vehicle(str(path))
+    assert from_file.input_kind == "m/s" and from_file.model.V == 4
+    np.testing.assert_array_equal(from_file.model.F0, m.F0)
+    small = tmp_path / "small.json"
+    small.write_text(json.dumps({"F0": [[1.0]], "G0": [[1.0]], "F": [[[0.0]]], "G": [[[0.0]]], "Q": [[1.0]],
+                                 "R": [[1.0]]}))
+    with pytest.raises(ValueError, match="n = 8, m = 4"):
+        resolve_vehicle(str(small))
+
+
+def test_px4_modes_round_trip() -> None:
+    for mode in FlightMode:
+        main, sub = mode.px4_main_sub
+        assert mode_from_px4(main, sub) is mode
+        assert mode.custom_mode == (main << 16) | (sub << 24)
+    assert FlightMode.OFFBOARD.custom_mode == 6 << 16
+    assert mode_from_px4(4, 4) is None  # AUTO.MISSION is not flown
+    assert FlightMode.AUTO_LOITER == "AUTO.LOITER" and LandedState.IN_AIR == "IN_AIR"
+    assert LandedState.ON_GROUND.mavlink == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+# --- setpoints -----------------------------------------------------------------------------------------
+NAN3 = (math.nan,) * 3
+
+
+def test_velocity_setpoint_is_taken_as_is() -> None:
+    v = parse_position_target(1, 0x05C7, NAN3, (1.0, -2.0, 0.5), NAN3, math.nan, 0.3, current_yaw_rad=0.0,
+                              limits=LIMITS)
+    assert v.setpoint is not None and not v.clamped
+    np.testing.assert_array_equal(v.setpoint.velocity_ned_m_s, [1.0, -2.0, 0.5])
+    assert v.setpoint.yaw_rate_rad_s == 0.3 and v.setpoint.yaw_rad is None
+    assert not v.setpoint.use_position.any()
+
+
+def test_body_frame_velocity_is_rotated_by_yaw() -> None:
+    v = parse_position_target(8, 0x05C7, NAN3, (1.0, 0.0, 0.0), NAN3, math.nan, 0.0,
+                              current_yaw_rad=math.pi / 2, limits=LIMITS)
+    assert v.setpoint is not None
+    np.testing.assert_allclose(v.setpoint.velocity_ned_m_s, [0.0, 1.0, 0.0], atol=1e-15)
+    assert parse_position_target(8, 0x0DF8, (1.0, 2.0, 3.0), NAN3, NAN3, math.nan, math.nan,
+                                 current_yaw_rad=0.0, limits=LIMITS).setpoint is None
+
+
+@pytest.mark.parametrize("frame, mask, pos, vel, acc, yaw, rate, reason", [
+    (1, 0x05C7, NAN3, (math.nan, 0, 0), NAN3, 0, 0, "non-finite"),
+    (1, 0x05C7, NAN3, (0, math.inf, 0), NAN3, 0, 0, "non-finite"),
+    (1, 0x09C7, NAN3, (0, 0, 0), NAN3, math.inf, 0, "non-finite"),
+    (1, 0x05C7, NAN3, (0, 0, 0), NAN3, 0, math.nan, "non-finite"),
+    (1, 0x0DFF, NAN3, (0, 0, 0), NAN3, 0, 0, "ignores every field"),
+    (1, 0x0C3F, NAN3, NAN3, (1, 1, 1), 0, 0, "acceleration"),
+    (1, 0x05C7 | 512, NAN3, (0, 0, 0), NAN3, 0, 0, "force"),
+    (1, 0x05C7 | 8192, NAN3, (0, 0, 0), NAN3, 0, 0, "unknown"),
+    (7, 0x05C7, NAN3, (0, 0, 0), NAN3, 0, 0, "frame"),
+    (6, 0x05C7, NAN3, (0, 0, 0), NAN3, 0, 0, "frame"),
+])
+def test_bad_setpoints_are_rejected(frame, mask, pos, vel, acc, yaw, rate, reason) -> None:
+    v = parse_position_target(frame, mask, pos, vel, acc, yaw, rate, current_yaw_rad=0.0, limits=LIMITS)
+    assert v.setpoint is None and reason in v.reason
+
+
+def test_absurd_setpoints_are_clamped() -> None:
+    v = parse_position_target(1, 0x05C7, NAN3, (3e38, 4e38, -1e30), NAN3, math.nan, 1e9, current_yaw_rad=0.0,
+                              limits=LIMITS)
+    assert v.setpoint is not None and v.clamped
+    assert math.hypot(*v.setpoint.velocity_ned_m_s[:2]) == pytest.approx(12.0)
+    np.testing.assert_allclose(v.setpoint.velocity_ned_m_s / 12.0, [0.6, 0.8, -5 / 12])
+    assert v.setpoint.yaw_rate_rad_s == 3.0
+    p = parse_position_target(1, 0x0DF8, (1e7, -3.0, -1e12), NAN3, NAN3, math.nan, math.nan,
+                              current_yaw_rad=0.0, limits=LIMITS)
+    assert p.setpoint is not None and p.clamped
+    np.testing.assert_array_equal(p.setpoint.position_ned_m, [1e4, -3.0, -1e4])
+
+
+floats = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=300, deadline=None)
+@given(frame=st.integers(0, 30), mask=st.integers(0, 65535), vals=st.lists(floats, min_size=11, max_size=11),
+       yaw=st.floats(-1e6, 1e6))
+def test_any_setpoint_is_rejected_or_finite_and_within_limits(frame, mask, vals, yaw) -> None:
+    v = parse_position_target(frame, mask, vals[0:3], vals[3:6], vals[6:9], vals[9], vals[10],
+                              current_yaw_rad=yaw, limits=LIMITS)
+    if v.setpoint is None:
+        assert v.reason
+        return
+    sp = v.setpoint
+    assert np.all(np.isfinite(sp.velocity_ned_m_s)) and np.all(np.isfinite(sp.position_ned_m))
+    assert math.hypot(*sp.velocity_ned_m_s[:2]) <= LIMITS.horizontal_m_s * (1 + 1e-12)
+    assert abs(sp.velocity_ned_m_s[2]) <= LIMITS.vertical_m_s
+    assert np.all(np.abs(sp.position_ned_m) <= LIMITS.position_m)
+    assert sp.yaw_rate_rad_s is None or abs(sp.yaw_rate_rad_s) <= LIMITS.yaw_rate_rad_s
+    assert sp.yaw_rad is None or abs(sp.yaw_rad) <= math.pi
+
+
+# --- the codec wrapper ---------------------------------------------------------------------------------
+class _FakeTransport:
+    def __init__(self) -> None:
+        self.sent: list[tuple[bytes, tuple[str, int]]] = []
+
+    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.sent.append((data, addr))
+
+    def get_write_buffer_size(self) -> int:
+        return 0
+
+    def is_closing(self) -> bool:
+        return False
+
+
+def _endpoint() -> tuple[MavlinkEndpoint, list, dict[str, int]]:
+    got: list = []
+    counters = dict.fromkeys(("rx_datagrams", "rx_ok", "rx_malformed", "rx_unknown_msg", "rx_handler_errors",
+                              "tx_messages", "tx_dropped", "tx_errors"), 0)
+    ep = MavlinkEndpoint(lambda m, a: got.append(m), counters, system_id=1, telemetry_to=None)
+    ep.connection_made(_FakeTransport())  # type: ignore[arg-type]
+    return ep, got, counters
+
+
+def _packet(seq: int = 0) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    mav.seq = seq
+    return mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+
+
+@settings(max_examples=300, deadline=None)
+@given(junk=st.binary(max_size=400))
+def test_no_datagram_breaks_the_codec(junk: bytes) -> None:
+    ep, got, counters = _endpoint()
+    ep.datagram_received(junk, ("127.0.0.1", 5))
+    ep.datagram_received(_packet(), ("127.0.0.1", 5))  # the next good datagram still decodes
+    assert got and got[-1].get_type() == "COMMAND_LONG"
+    assert counters["rx_datagrams"] == 2
+
+
+def test_truncated_and_corrupt_packets_are_counted() -> None:
+    ep, got, counters = _endpoint()
+    good = _packet()
+    ep.datagram_received(good[:-5], ("127.0.0.1", 5))  # truncated
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0xFF
+    ep.datagram_received(bytes(corrupt), ("127.0.0.1", 5))  # CRC error
+    ep.datagram_received(good + good, ("127.0.0.1", 5))  # two in one datagram
+    assert counters["rx_malformed"] == 2 and counters["rx_ok"] == 2 and len(got) == 2
+
+
+def test_handler_errors_are_contained() -> None:
+    counters = dict.fromkeys(("rx_datagrams", "rx_ok", "rx_malformed", "rx_unknown_msg",
+                              "rx_handler_errors"), 0)
+
+    def boom(msg, addr):
+        raise RuntimeError("handler bug")
+
+    ep = MavlinkEndpoint(boom, counters, system_id=1, telemetry_to=None)
+    ep.datagram_received(_packet(), ("127.0.0.1", 5))
+    assert counters["rx_handler_errors"] == 1
