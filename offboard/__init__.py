@@ -1,0 +1,41 @@
+"""offboard: fly a trajectory with robust gains on a PX4-style autopilot over MAVLink.
+
+The controller (:class:`TrackingController`) is pure: measured state in, velocity setpoint out. The flight
+(:class:`Flight`) moves data between a :class:`Transport` (pymavlink's codec by default, or MAVSDK 4.x), the
+controller and the CSV log, under one asyncio TaskGroup with a supervisor and bounded shutdown.
+"""
+
+from ._controller import ControlOutput, SetpointLimits, TrackingController, VelocitySetpointNed, wrap_angle
+from ._flight import LOG_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
+from ._mavlink import PymavlinkTransport
+from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+
+__all__ = [
+    "LOG_COLUMNS",
+    "CommandError",
+    "ControlOutput",
+    "Flight",
+    "FlightAborted",
+    "FlightConfig",
+    "FlightSummary",
+    "LinkError",
+    "MavsdkTransport",
+    "Phase",
+    "PymavlinkTransport",
+    "SetpointLimits",
+    "Telemetry",
+    "TrackingController",
+    "Transport",
+    "VehicleStatus",
+    "VelocitySetpointNed",
+    "parse_url",
+    "wrap_angle",
+]
+
+
+def __getattr__(name: str):  # MAVSDK loads a native library: only when asked for
+    if name == "MavsdkTransport":
+        from ._mavsdk import MavsdkTransport
+
+        return MavsdkTransport
+    raise AttributeError(f"module 'offboard' has no attribute {name!r}")

@@ -1,0 +1,176 @@
+"""The tracking controller: a pure object, measured state in, velocity setpoint out.
+
+Convention (the paper's Example 2): the state is ``s = [v_ned (3), yaw_rate, p_ned (3), yaw]`` in the layout
+of :data:`rrlqr.vehicles.STATE_LABELS`; the tracking error is ``x = s - s_ref`` (measured minus reference),
+with the yaw error wrapped to [-pi, pi). The model input is
+
+    u = u_ff + K x,     u_ff = G0^+ (s_ref(t + dt) - F0 s_ref(t))
+
+(the feedforward inverts the nominal model, :meth:`rrlqr.vehicles.VehicleModel.feedforward`), and the
+setpoint that carries ``u`` is ``VehicleModel.setpoint_from_input(u)`` (m/s and rad/s). Limits are applied
+last: the horizontal speed is scaled down to its limit (direction kept), the vertical speed and the yaw rate
+are clipped. Nothing non-finite ever leaves :meth:`TrackingController.update`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rrlqr.vehicles import VehicleModel, trajectory_states
+from trajectories import Trajectory
+
+__all__ = ["ControlOutput", "SetpointLimits", "TrackingController", "VelocitySetpointNed", "wrap_angle"]
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (rad) to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class VelocitySetpointNed:
+    """A velocity setpoint in the local NED frame, as SET_POSITION_TARGET_LOCAL_NED carries it."""
+
+    north_m_s: float
+    east_m_s: float
+    down_m_s: float
+    yaw_rate_rad_s: float
+
+    @classmethod
+    def zero(cls) -> VelocitySetpointNed:
+        """Zero velocity and yaw rate (what a hover command sends)."""
+        return cls(0.0, 0.0, 0.0, 0.0)
+
+    def as_array(self) -> np.ndarray:
+        """``(4,)`` array (north, east, down m/s, yaw rate rad/s)."""
+        return np.array([self.north_m_s, self.east_m_s, self.down_m_s, self.yaw_rate_rad_s])
+
+    def is_finite(self) -> bool:
+        """True when every field is finite."""
+        return all(math.isfinite(v) for v in (self.north_m_s, self.east_m_s, self.down_m_s,
+                                               self.yaw_rate_rad_s))
+
+
+@dataclass(frozen=True)
+class SetpointLimits:
+    """Limits on every setpoint sent: horizontal speed (m/s), vertical speed (m/s), yaw rate (rad/s)."""
+
+    horizontal_speed_m_s: float = 5.0
+    vertical_speed_m_s: float = 2.0
+    yaw_rate_rad_s: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name in ("horizontal_speed_m_s", "vertical_speed_m_s", "yaw_rate_rad_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+
+    def apply(self, sp: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Limit a ``(4,)`` setpoint; returns the limited copy and whether anything was limited."""
+        out = np.array(sp, dtype=float)
+        saturated = False
+        h = math.hypot(out[0], out[1])
+        if h > self.horizontal_speed_m_s:
+            out[:2] *= self.horizontal_speed_m_s / h
+            saturated = True
+        for i, lim in ((2, self.vertical_speed_m_s), (3, self.yaw_rate_rad_s)):
+            if abs(out[i]) > lim:
+                out[i] = math.copysign(lim, out[i])
+                saturated = True
+        return out, saturated
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One controller update.
+
+    Attributes
+    ----------
+    setpoint : VelocitySetpointNed
+        What to send (limited, finite).
+    reference : (8,) ndarray
+        ``s_ref(t)``.
+    error : (8,) ndarray
+        ``x = s - s_ref`` (yaw wrapped).
+    u : (4,) ndarray
+        Model input before limiting.
+    saturated : bool
+        True when a limit changed the setpoint.
+    """
+
+    setpoint: VelocitySetpointNed
+    reference: np.ndarray
+    error: np.ndarray
+    u: np.ndarray
+    saturated: bool
+
+    @property
+    def position_error_m(self) -> float:
+        """Norm of the position error (north, east, down), m."""
+        return float(np.linalg.norm(self.error[4:7]))
+
+
+class TrackingController:
+    """``u = u_ff + K (s - s_ref)`` for one vehicle model, gain and trajectory.
+
+    Parameters
+    ----------
+    vehicle : VehicleModel
+        The model the gain was designed for (its ``dt`` is the control period).
+    K : (4, 8) array_like
+        Gain, ``u = K x``.
+    trajectory : Trajectory
+        Reference in NED; the controller evaluates it at ``t - start_time_s``.
+    limits : SetpointLimits, optional
+    origin_ned_m : (3,) array_like, optional
+        Added to the trajectory's positions (fly the 8 around where the vehicle is).
+    """
+
+    def __init__(self, vehicle: VehicleModel, K: np.ndarray, trajectory: Trajectory, *,
+                 limits: SetpointLimits | None = None, origin_ned_m: np.ndarray | None = None) -> None:
+        K = np.asarray(K, dtype=float)
+        if K.shape != (4, 8):
+            raise ValueError(f"K must have shape (4, 8) for vehicle model {vehicle.name!r}, got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ValueError("K must be finite")
+        if getattr(trajectory, "frame", None) != "ned":
+            raise ValueError("the trajectory must be in the NED frame")
+        self.vehicle = vehicle
+        self.K = K
+        self.trajectory = trajectory
+        self.limits = limits or SetpointLimits()
+        self.origin_ned_m = np.zeros(3) if origin_ned_m is None else np.asarray(origin_ned_m, dtype=float)
+        if self.origin_ned_m.shape != (3,) or not np.all(np.isfinite(self.origin_ned_m)):
+            raise ValueError("origin_ned_m must be 3 finite numbers")
+        self.start_time_s = 0.0
+
+    def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
+        """``s_ref`` at time(s) ``t_s`` (controller clock), shape ``(..., 8)``."""
+        s = trajectory_states(self.trajectory, np.asarray(t_s, dtype=float) - self.start_time_s)
+        s[..., 4:7] += self.origin_ned_m
+        return s
+
+    def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
+        """Setpoint for the measured state ``s (8,)`` at controller time ``t_s`` (s).
+
+        Raises
+        ------
+        ValueError
+            If ``measured`` is not 8 finite numbers (the caller then holds instead of tracking).
+        """
+        s = np.asarray(measured, dtype=float)
+        if s.shape != (8,) or not np.all(np.isfinite(s)):
+            raise ValueError("measured state must be 8 finite numbers")
+        refs = self.reference_state(np.array([t_s, t_s + self.vehicle.dt]))
+        ref, ref_next = refs[0], refs[1]
+        x = s - ref
+        x[7] = float(wrap_angle(x[7]))
+        u = self.vehicle.feedforward(ref, ref_next) + self.K @ x
+        sp = self.vehicle.setpoint_from_input(u)
+        if not np.all(np.isfinite(sp)):  # pragma: no cover - finite inputs give finite outputs
+            sp = np.zeros(4)
+        limited, saturated = self.limits.apply(sp)
+        return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated)

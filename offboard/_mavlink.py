@@ -1,0 +1,304 @@
+"""The default transport: pymavlink's MAVLink 2 codec on our own asyncio datagram endpoint.
+
+Only the generated codec (``pymavlink.dialects.v20.common``) is used; ``mavutil`` is not (it has module
+globals, selects its dialect through environment variables and swallows send errors). A malformed datagram
+is counted and logged, never raised.
+
+Layouts (MAVSDK's URL forms): ``udpin://HOST:PORT`` binds HOST:PORT and answers whoever speaks (PX4 SITL's
+layout, the vehicle sends first); ``udpout://HOST:PORT`` binds an ephemeral port and speaks first (our
+heartbeat), so that a vehicle listening on HOST:PORT learns where to send.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sitl_mock import FlightMode, mode_from_px4
+
+from ._controller import VelocitySetpointNed
+from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
+
+__all__ = ["PymavlinkTransport"]
+
+log = logging.getLogger(__name__)
+
+_LANDED = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+_RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+            5: "IN_PROGRESS", 6: "CANCELLED"}
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: use velocity and yaw rate, ignore position, acceleration, yaw.
+VELOCITY_YAW_RATE_MASK = 0x05C7
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    def __init__(self, owner: PymavlinkTransport) -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.owner._on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable and the like
+        log.debug("datagram error: %s", exc)
+
+
+class PymavlinkTransport:
+    """A :class:`~offboard.Transport` over UDP with pymavlink's codec.
+
+    Parameters
+    ----------
+    url : str
+        ``udpin://HOST:PORT`` (listen) or ``udpout://HOST:PORT`` (talk first).
+    system_id, component_id : int
+        Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
+    command_timeout_s : float
+        Total time to wait for a COMMAND_ACK; the command is re-sent 3 times within it.
+    """
+
+    name = "pymavlink"
+
+    def __init__(self, url: str, *, system_id: int = 255, component_id: int = 190,
+                 command_timeout_s: float = 2.0) -> None:
+        self.url = url
+        self._scheme, self._host, self._port = parse_url(url)
+        self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav.robust_parsing = True
+        self._command_timeout_s = float(command_timeout_s)
+        self._transport: asyncio.DatagramTransport | None = None
+        self._remote: tuple[str, int] | None = None
+        self._target = (1, 1)
+        self._status = VehicleStatus()
+        self._latest: Telemetry | None = None
+        self._returned: Telemetry | None = None
+        self._yaw = (0.0, 0.0)
+        self._new_sample = asyncio.Event()
+        self._heartbeat_seen = asyncio.Event()
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._param_waits: dict[str, asyncio.Future[float]] = {}
+        self._tasks: list[asyncio.Task[Any]] = []
+        self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0}
+        self.statustexts: list[str] = []
+
+    # ------------------------------------------------------------------------------------------------
+    @property
+    def status(self) -> VehicleStatus:
+        return self._status
+
+    @property
+    def latest(self) -> Telemetry | None:
+        return self._latest
+
+    async def open(self, *, timeout_s: float = 10.0) -> None:
+        loop = asyncio.get_running_loop()
+        if self._scheme == "udpin":
+            local = (self._host, self._port)
+        else:
+            loopback = self._host.startswith("127.") or self._host == "localhost"
+            local = ("127.0.0.1" if loopback else "0.0.0.0", 0)
+            self._remote = (self._host, self._port)
+        try:
+            self._transport, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self),
+                                                                     local_addr=local)
+        except OSError as exc:
+            raise LinkError(f"cannot open {self.url}: {exc.strerror or exc}") from None
+        self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name="gcs-heartbeat"))
+        try:
+            async with asyncio.timeout(timeout_s):
+                await self._heartbeat_seen.wait()
+        except TimeoutError:
+            await self.close()
+            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s") from None
+
+    async def close(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks.clear()
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    async def __aenter__(self) -> PymavlinkTransport:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The address our socket is bound to."""
+        return None if self._transport is None else self._transport.get_extra_info("sockname")[:2]
+
+    # ------------------------------------------------------------------------------------------------
+    def _send(self, msg: Any) -> None:
+        if self._transport is None or self._remote is None:
+            return
+        buf = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        self._transport.sendto(buf, self._remote)
+        self.counters["tx_messages"] += 1
+
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  mavlink2.MAV_STATE_ACTIVE))
+            await asyncio.sleep(1.0)
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception as exc:  # the codec raises on some corrupt input even when robust
+            self.counters["rx_malformed"] += 1
+            log.debug("malformed datagram from %s: %s", addr, exc)
+            return
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                self.counters["rx_malformed"] += 1
+                continue
+            self.counters["rx_messages"] += 1
+            handler = getattr(self, f"_on_{kind.lower()}", None)
+            if handler is not None:
+                handler(m, addr)
+
+    def _on_heartbeat(self, m: Any, addr: tuple[str, int]) -> None:
+        if m.type == mavlink2.MAV_TYPE_GCS or m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+            return
+        self._remote = addr
+        self._target = (m.get_srcSystem(), m.get_srcComponent())
+        st = self._status
+        st.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+        st.mode = str(mode) if mode is not None else f"PX4({m.custom_mode:#x})"
+        st.heartbeat_s = asyncio.get_running_loop().time()
+        self._heartbeat_seen.set()
+
+    def _on_attitude(self, m: Any, addr: tuple[str, int]) -> None:
+        self._yaw = (float(m.yaw), float(m.yawspeed))
+
+    def _on_local_position_ned(self, m: Any, addr: tuple[str, int]) -> None:
+        now = asyncio.get_running_loop().time()
+        self._latest = Telemetry(now, (float(m.x), float(m.y), float(m.z)),
+                                 (float(m.vx), float(m.vy), float(m.vz)), self._yaw[0], self._yaw[1],
+                                 m.time_boot_ms / 1000.0)
+        self._new_sample.set()
+
+    def _on_extended_sys_state(self, m: Any, addr: tuple[str, int]) -> None:
+        self._status.landed_state = _LANDED.get(m.landed_state, "UNDEFINED")
+
+    def _on_command_ack(self, m: Any, addr: tuple[str, int]) -> None:
+        fut = self._acks.get(m.command)
+        if fut is not None and not fut.done() and m.result != mavlink2.MAV_RESULT_IN_PROGRESS:
+            fut.set_result(int(m.result))
+
+    def _on_param_value(self, m: Any, addr: tuple[str, int]) -> None:
+        pid = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id
+        fut = self._param_waits.get(pid)
+        if fut is not None and not fut.done():
+            fut.set_result(float(m.param_value))
+
+    def _on_statustext(self, m: Any, addr: tuple[str, int]) -> None:
+        text = m.text.rstrip("\x00") if isinstance(m.text, str) else str(m.text)
+        self.counters["statustext"] += 1
+        self.statustexts.append(text)
+        del self.statustexts[:-50]
+        log.info("vehicle: %s", text)
+
+    # ------------------------------------------------------------------------------------------------
+    async def next_telemetry(self, *, timeout_s: float) -> Telemetry:
+        async with asyncio.timeout(timeout_s):
+            while self._latest is None or self._latest is self._returned:
+                self._new_sample.clear()
+                await self._new_sample.wait()
+        self._returned = self._latest
+        return self._latest
+
+    async def _command(self, name: str, command: int, *params: float) -> None:
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[int] = loop.create_future()
+        self._acks[command] = fut
+        attempts = 3
+        try:
+            for confirmation in range(attempts):
+                self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
+                try:
+                    result = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / attempts)
+                    break
+                except TimeoutError:
+                    continue
+            else:
+                raise CommandError(name, "TIMEOUT")
+        finally:
+            self._acks.pop(command, None)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise CommandError(name, _RESULTS.get(result, str(result)))
+
+    async def set_mode(self, mode: FlightMode) -> None:
+        """Request a PX4 mode with DO_SET_MODE (custom main and sub mode)."""
+        main, sub = mode.px4_main_sub
+        await self._command(f"set mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
+                            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    async def set_telemetry_rate(self, rate_hz: float) -> None:
+        interval_us = 1e6 / float(rate_hz)
+        for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
+            await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
+                                interval_us)
+
+    async def set_param(self, name: str, value: float) -> None:
+        """Set a float parameter and wait for the vehicle's PARAM_VALUE echo."""
+        fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
+        self._param_waits[name] = fut
+        try:
+            for _ in range(3):
+                self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
+                                                      mavlink2.MAV_PARAM_TYPE_REAL32))
+                try:
+                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 3)
+                    break
+                except TimeoutError:
+                    continue
+            else:
+                raise CommandError(f"set parameter {name}", "TIMEOUT")
+        finally:
+            self._param_waits.pop(name, None)
+        if not math.isclose(echoed, float(value), rel_tol=1e-6, abs_tol=1e-6):
+            raise CommandError(f"set parameter {name}", f"vehicle kept {echoed:g}")
+
+    async def arm(self) -> None:
+        await self._command("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    async def disarm(self) -> None:
+        await self._command("disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        """Climb to ``altitude_m`` above home (PX4: MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN altitude)."""
+        await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        nan = float("nan")
+        await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
+
+    async def land(self) -> None:
+        nan = float("nan")
+        await self._command("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
+
+    async def hold(self) -> None:
+        await self.set_mode(FlightMode.AUTO_LOITER)
+
+    async def start_offboard(self) -> None:
+        await self.set_mode(FlightMode.OFFBOARD)
+
+    async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
+        if not setpoint.is_finite():
+            raise ValueError("refusing to send a non-finite setpoint")
+        boot_ms = int(asyncio.get_running_loop().time() * 1000) & 0xFFFFFFFF
+        self._send(self._mav.set_position_target_local_ned_encode(
+            boot_ms, *self._target, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_YAW_RATE_MASK,
+            0.0, 0.0, 0.0, setpoint.north_m_s, setpoint.east_m_s, setpoint.down_m_s, 0.0, 0.0, 0.0,
+            0.0, setpoint.yaw_rate_rad_s))

@@ -1,0 +1,135 @@
+"""What the flight loop needs from a link to a PX4-style autopilot, whatever carries it.
+
+Two implementations: :class:`offboard.PymavlinkTransport` (pymavlink's codec on an asyncio datagram
+endpoint, the default) and :class:`offboard.MavsdkTransport` (MAVSDK 4.x). Both keep only the latest
+telemetry sample (never a queue that can grow stale), bound every wait by a timeout, and raise
+:class:`CommandError` when the vehicle rejects or does not answer a command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from sitl_mock import parse_url as parse_endpoint
+
+from ._controller import VelocitySetpointNed
+
+__all__ = ["CommandError", "LinkError", "Telemetry", "Transport", "VehicleStatus", "parse_url"]
+
+
+class LinkError(RuntimeError):
+    """The link could not be opened, or the autopilot was not found in time."""
+
+
+class CommandError(RuntimeError):
+    """A command was rejected (``result`` names the MAV_RESULT) or was not acknowledged in time."""
+
+    def __init__(self, command: str, result: str) -> None:
+        super().__init__(f"{command} {'timed out' if result == 'TIMEOUT' else 'rejected: ' + result}")
+        self.command = command
+        self.result = result
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One position/velocity/heading sample.
+
+    Attributes
+    ----------
+    received_s : float
+        Monotonic receive time (the event loop's clock), s.
+    position_ned_m, velocity_ned_m_s : tuple of 3 floats
+        Local NED position (m) and velocity (m/s).
+    yaw_rad, yaw_rate_rad_s : float
+        Heading (rad, clockwise from north) and its rate (rad/s).
+    vehicle_time_s : float
+        The vehicle's own timestamp (time since boot), s.
+    """
+
+    received_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float]
+    yaw_rad: float
+    yaw_rate_rad_s: float
+    vehicle_time_s: float
+
+    def state(self) -> np.ndarray:
+        """The 8-vector of :data:`rrlqr.vehicles.STATE_LABELS`."""
+        return np.array([*self.velocity_ned_m_s, self.yaw_rate_rad_s, *self.position_ned_m, self.yaw_rad])
+
+    def is_finite(self) -> bool:
+        """True when every field is finite."""
+        return all(math.isfinite(v) for v in (*self.position_ned_m, *self.velocity_ned_m_s, self.yaw_rad,
+                                               self.yaw_rate_rad_s))
+
+
+@dataclass
+class VehicleStatus:
+    """What the heartbeat and the extended state say: armed, PX4 mode name, landed state."""
+
+    armed: bool = False
+    mode: str = "UNKNOWN"
+    landed_state: str = "UNDEFINED"
+    heartbeat_s: float = float("-inf")
+
+
+@runtime_checkable
+class Transport(Protocol):
+    """A link to one autopilot. Every coroutine is bounded in time by the implementation."""
+
+    name: str
+
+    async def open(self, *, timeout_s: float) -> None:
+        """Open the link and wait until the autopilot's heartbeat is seen."""
+        ...
+
+    async def close(self) -> None:
+        """Close the link (idempotent)."""
+        ...
+
+    @property
+    def status(self) -> VehicleStatus:
+        """Latest armed state, mode and landed state."""
+        ...
+
+    @property
+    def latest(self) -> Telemetry | None:
+        """Latest telemetry sample, or ``None`` before the first."""
+        ...
+
+    async def next_telemetry(self, *, timeout_s: float) -> Telemetry:
+        """Wait for a sample newer than the one last returned (``TimeoutError`` after ``timeout_s``)."""
+        ...
+
+    async def set_telemetry_rate(self, rate_hz: float) -> None:
+        """Ask for position and attitude telemetry at ``rate_hz``."""
+        ...
+
+    async def arm(self) -> None: ...
+
+    async def disarm(self) -> None: ...
+
+    async def takeoff(self, altitude_m: float) -> None: ...
+
+    async def land(self) -> None: ...
+
+    async def hold(self) -> None: ...
+
+    async def start_offboard(self) -> None: ...
+
+    async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
+        """Send one velocity setpoint (local NED, m/s, and yaw rate, rad/s). Never sends NaN."""
+        ...
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """Split a MAVSDK-style URL ``udpin://HOST:PORT`` or ``udpout://HOST:PORT`` into (scheme, host, port).
+
+    The grammar is the mock vehicle's (:func:`sitl_mock.parse_url`); a real vehicle may be remote.
+    """
+    ep = parse_endpoint(url, allow_remote=True)
+    return ep.mode, ep.host, ep.port

@@ -1,0 +1,286 @@
+"""``offboard fly``: take off, fly the figure-8 with the robust regulator's gains, land.
+
+Without ``--url`` the mock vehicle (:mod:`sitl_mock`) is started in this process and flown over loopback UDP.
+
+Exit codes: 0 flight completed and landed; 1 flight aborted (stale telemetry, failsafe, timeout; the vehicle
+was commanded to hold and land); 2 bad input; 3 a command was rejected or not acknowledged (arming or
+offboard denied); 4 no link to the vehicle; 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from rrlqr import design, load_gain, load_model_file, model_digest
+from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from trajectories import Figure8, Hover
+
+from ._controller import SetpointLimits, TrackingController
+from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
+from ._transport import CommandError, LinkError, Transport
+
+__all__ = ["build_parser", "load_vehicle", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
+    """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
+
+    A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
+    m/s, and ``dt = 1 / rate_hz``.
+    """
+    if spec == "px4":
+        return px4(dt=1.0 / rate_hz)
+    if spec in VEHICLES:
+        vehicle = get_vehicle(spec)
+    else:
+        mf = load_model_file(spec)
+        form = mf.form or "closed"
+        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
+                               (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(4),
+                               f"model file {spec}")
+    if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
+        raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
+                         f"fly it at --rate {1 / vehicle.dt:g}")
+    return vehicle
+
+
+def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str]:
+    if args.gain is None:
+        r = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, beta=vehicle.beta,
+                   method="doubling")
+        return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
+    g = load_gain(args.gain)
+    if g.K.shape != (4, 8):
+        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected (4, 8)")
+    if g.model_sha256 is not None and g.model_sha256 != model_digest(vehicle.model):
+        raise ValueError(f"gain in {args.gain} was designed for another model ({g.model!r}), "
+                         f"not for {vehicle.name!r} at {1 / vehicle.dt:g} Hz")
+    if not math.isclose(g.dt, vehicle.dt, rel_tol=1e-9):
+        raise ValueError(f"gain in {args.gain} has dt = {g.dt:g} s, the model {vehicle.dt:g} s")
+    return g.K, f"from {args.gain}"
+
+
+def _trajectory(args: argparse.Namespace) -> Any:
+    if args.trajectory == "hover":
+        return Hover(position_m=(0.0, 0.0, -args.altitude), duration_s=args.period * args.laps)
+    return Figure8(period_s=args.period, amplitude_x_m=args.size_x, amplitude_y_m=args.size_y,
+                   altitude_m=args.altitude, laps=args.laps)
+
+
+def _transport(kind: str, url: str) -> Transport:
+    if kind == "mavsdk":
+        from ._mavsdk import MavsdkTransport
+
+        return MavsdkTransport(url)
+    from ._mavlink import PymavlinkTransport
+
+    return PymavlinkTransport(url)
+
+
+class _Progress:
+    """Live line on stderr: lap, time on the trajectory, position error."""
+
+    def __init__(self, laps: int, period_s: float, enabled: bool) -> None:
+        self.laps, self.period_s, self.enabled = laps, period_s, enabled
+        self.tty = sys.stderr.isatty()
+        self._last_line = -math.inf
+
+    def __call__(self, t: float, duration: float, err: float) -> None:
+        if not self.enabled:
+            return
+        lap = min(self.laps, int(max(t, 0.0) // self.period_s) + 1)
+        line = f"lap {lap}/{self.laps}  t {t:6.2f}/{duration:.2f} s  |e_p| {err:.3f} m"
+        if self.tty:
+            sys.stderr.write("\r" + line)
+            sys.stderr.flush()
+        elif t - self._last_line >= 5.0:
+            self._last_line = t
+            sys.stderr.write(line + "\n")
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
+
+
+def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any]) -> None:
+    if as_json:
+        sys.stdout.write(json.dumps({**extra, **s.as_dict()}) + "\n")
+        return
+    lat = s.latency_ms
+    lines = [
+        f"flight {'completed' if s.completed else 'NOT completed'}: {s.reason}",
+        f"  position error: RMS {s.rms_position_error_m:.4f} m, max {s.max_position_error_m:.4f} m "
+        f"over {s.tracking_s:.2f} s of tracking",
+        f"  setpoints: {s.setpoint_rate_hz:.1f} Hz while tracking, {s.missed_periods} missed periods, "
+        f"{s.saturated} limited",
+    ]
+    if lat:
+        lines.append(f"  receive-to-send latency: p50 {lat['p50']:.3f} ms, p90 {lat['p90']:.3f} ms, "
+                     f"p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
+    lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
+                 f"{'armed' if s.armed_at_end else 'disarmed'}")
+    for k, v in extra.items():
+        lines.append(f"  {k}: {v}")
+    sys.stdout.write("\n".join(lines) + "\n")
+
+
+async def _fly(args: argparse.Namespace) -> int:
+    vehicle = load_vehicle(args.model, args.rate)
+    K, gain_note = _gain(args, vehicle)
+    traj = _trajectory(args)
+    limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
+    if traj.peak_speed_m_s > limits.horizontal_speed_m_s:
+        raise ValueError(f"the trajectory's peak speed {traj.peak_speed_m_s:.2f} m/s exceeds --max-speed "
+                         f"{limits.horizontal_speed_m_s:g} m/s (slow it with a longer --period)")
+    controller = TrackingController(vehicle, K, traj, limits=limits)
+    config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
+                          connect_timeout_s=args.connect_timeout)
+    log_path = args.log
+    tmp = None
+    if args.plot is not None and log_path is None:
+        tmp = tempfile.NamedTemporaryFile(suffix=".csv", delete=False)  # noqa: SIM115 - removed below
+        tmp.close()
+        log_path = Path(tmp.name)
+    progress = _Progress(args.laps, args.period, not args.quiet)
+    extra: dict[str, Any] = {"model": vehicle.name, "gain": gain_note, "transport": args.transport,
+                             "trajectory": f"{args.trajectory}, {traj.duration_s:.2f} s, peak speed "
+                             f"{traj.peak_speed_m_s:.2f} m/s"}
+    async with contextlib.AsyncExitStack() as stack:
+        url = args.url
+        if url is None:
+            from sitl_mock import MockConfig, MockVehicle
+
+            mock = await stack.enter_async_context(MockVehicle(MockConfig(
+                url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
+                speed="fast" if args.fast else "realtime")))
+            url = f"udpout://127.0.0.1:{mock.address[1]}"
+            clock = "fast lockstep" if args.fast else "real time"
+            extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
+        flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
+                        progress=progress)
+        try:
+            await flight.run()
+        finally:
+            progress.close()
+            _print_summary(flight.summary, as_json=args.json, extra=extra)
+            if args.plot is not None and log_path is not None and Path(log_path).exists():
+                from ._report import plot_flight
+
+                with contextlib.suppress(Exception):
+                    plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
+            if tmp is not None:
+                Path(tmp.name).unlink(missing_ok=True)
+    return 0 if flight.summary.completed else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``offboard`` argument parser."""
+    parser = _Parser(prog="offboard", description="Fly a trajectory offboard on a PX4-style autopilot with "
+                     "the robust recursive regulator's gains.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    f = sub.add_parser("fly", help="take off, fly the trajectory, land",
+                       description="Take off, fly the trajectory with velocity setpoints u = u_ff + K x, "
+                       "hold, land, disarm. Without --url an embedded mock vehicle is flown over loopback "
+                       "UDP.")
+    f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL) or udpout://HOST:PORT; "
+                   "default: the embedded mock vehicle")
+    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    f.add_argument("--model", default="px4", metavar="NAME|FILE",
+                   help=f"vehicle model: {', '.join(VEHICLES)} or a model file (default px4)")
+    f.add_argument("--gain", type=Path, metavar="FILE", help="gain file from 'rrlqr design --format json' "
+                   "(default: design at start-up)")
+    f.add_argument("--trajectory", choices=("figure8", "hover"), default="figure8")
+    f.add_argument("--laps", type=int, default=1)
+    f.add_argument("--period", type=float, default=12.0, help="seconds per lap (default 12)")
+    f.add_argument("--size-x", type=float, default=2.0, help="figure-8 half-width along north, m (default 2)")
+    f.add_argument("--size-y", type=float, default=1.0, help="figure-8 half-width along east, m (default 1)")
+    f.add_argument("--altitude", type=float, default=2.0, help="flight altitude above home, m (default 2)")
+    f.add_argument("--rate", type=float, default=100.0, help="control and telemetry rate, Hz (default 100)")
+    f.add_argument("--fast", action="store_true", help="embedded mock in lockstep: as fast as the loop runs")
+    f.add_argument("--alpha", default="random",
+                   help="embedded mock: random | fixed:a1,...,aV (default random)")
+    f.add_argument("--seed", type=int, default=0, help="embedded mock's random seed")
+    f.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops tracking, s")
+    f.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s (default 15)")
+    f.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
+    f.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
+    f.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
+    f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per setpoint")
+    f.add_argument("--plot", type=Path, metavar="FILE.png", help="the flown 8 over the reference, and errors")
+    f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    f.add_argument("--quiet", action="store_true", help="no live progress line")
+    return parser
+
+
+def _check(args: argparse.Namespace) -> None:
+    for name in ("laps",):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be >= 1")
+    for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v}")
+    if args.rate > 250:
+        raise ValueError("--rate must be at most 250 Hz")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``offboard`` console script; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        _check(args)
+        return asyncio.run(_main(args))
+    except ValueError as exc:
+        print(f"offboard: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    except CommandError as exc:
+        print(f"offboard: command failed: {exc}", file=sys.stderr)
+        return 3
+    except LinkError as exc:
+        print(f"offboard: no link: {exc}", file=sys.stderr)
+        return 4
+    except FlightAborted as exc:
+        print(f"offboard: flight aborted: {exc}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        print("offboard: interrupted: vehicle commanded to hold, land and disarm", file=sys.stderr)
+        return 130
+
+
+async def _main(args: argparse.Namespace) -> int:
+    loop = asyncio.get_running_loop()
+    task = asyncio.current_task()
+    assert task is not None
+
+    def stop(sig: signal.Signals) -> None:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(s)  # a second signal kills the process the usual way
+        task.cancel()
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(s, stop, s)
+    try:
+        return await _fly(args)
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

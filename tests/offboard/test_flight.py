@@ -1,0 +1,235 @@
+"""Whole flights against the mock vehicle over loopback UDP (fast lockstep mode unless stated)."""
+
+import asyncio
+import csv
+import json
+import signal
+import sys
+
+import numpy as np
+import pytest
+
+from offboard import (
+    CommandError,
+    Flight,
+    FlightAborted,
+    FlightConfig,
+    PymavlinkTransport,
+    TrackingController,
+    VelocitySetpointNed,
+)
+from rrlqr import design
+from rrlqr.vehicles import px4
+from sitl_mock import MockConfig, MockVehicle
+from trajectories import Figure8
+
+VEHICLE = px4()
+K = design(VEHICLE.model, VEHICLE.weights, form="closed", mu=VEHICLE.mu, method="doubling").K
+F8 = Figure8(period_s=12.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
+
+# RMS position error bound for a full 8 with random time-varying alpha. Measured over seeds 0..9 in fast
+# mode with pymavlink: 0.009 to 0.012 m (the largest single error, about 0.1 m, is the altitude offset left
+# by the takeoff). The same 8 flown with the feedforward only (K = 0) gives 0.067 m and with K only (no
+# feedforward) 0.23 m: 0.03 m is 2.5 times the worst measured value and well below what a broken gain or
+# feedforward gives.
+RMS_BOUND_M = 0.03
+
+
+def mock_config(**kw):
+    base = dict(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, alpha="random", seed=1, speed="fast")
+    base.update(kw)
+    return MockConfig(**base)
+
+
+def link(mock, kind="pymavlink"):
+    url = f"udpout://127.0.0.1:{mock.address[1]}"
+    if kind == "mavsdk":
+        from offboard._mavsdk import MavsdkTransport
+
+        return MavsdkTransport(url)
+    return PymavlinkTransport(url)
+
+
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "speed"), [("pymavlink", "fast"), ("mavsdk", "realtime")])
+async def test_full_figure8_with_random_alpha(kind, speed, tmp_path):
+    log_path = tmp_path / "flight.csv"
+    async with MockVehicle(mock_config(speed=speed, seed=7)) as mock:
+        flight = Flight(link(mock, kind), TrackingController(VEHICLE, K, F8), FlightConfig(),
+                        log_path=log_path)
+        summary = await asyncio.wait_for(flight.run(), 120)
+        truth = mock.truth()
+        counters = mock.counters
+    assert summary.completed, summary.reason
+    assert summary.rms_position_error_m < RMS_BOUND_M
+    assert summary.max_position_error_m < 0.25
+    assert counters["failsafes"] == 0  # the offboard-loss failsafe never fired
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+    assert summary.setpoint_rate_hz == pytest.approx(100.0, rel=0.05)
+    rows = read_rows(log_path)
+    track = [r for r in rows if r["phase"] == "track"]
+    assert len(track) >= 0.95 * 100 * F8.duration_s
+    assert all(r["mode"] == "OFFBOARD" for r in track[5:])
+    # the logged reference closes the 8: it starts and ends at the centre
+    assert float(track[0]["ref_north"]) == pytest.approx(float(track[-1]["ref_north"]), abs=1e-6)
+
+
+class DroppingTelemetry(PymavlinkTransport):
+    """Loses LOCAL_POSITION_NED once told to (a link that goes silent one way)."""
+
+    drop = False
+
+    def _on_local_position_ned(self, m, addr):
+        if not self.drop:
+            super()._on_local_position_ned(m, addr)
+
+
+async def test_stale_telemetry_stops_tracking_and_lands(tmp_path):
+    async with MockVehicle(mock_config()) as mock:
+        tr = DroppingTelemetry(f"udpout://127.0.0.1:{mock.address[1]}")
+
+        def progress(t, duration, err):
+            if t > 2.0:
+                tr.drop = True
+
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(), log_path=tmp_path / "l.csv",
+                        progress=progress)
+        with pytest.raises(FlightAborted, match="telemetry older than"):
+            await asyncio.wait_for(flight.run(), 60)
+        truth = mock.truth()
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+    assert not flight.summary.completed
+    assert read_rows(tmp_path / "l.csv")  # the log was flushed
+
+
+async def test_cancel_mid_flight_holds_lands_and_disarms(tmp_path):
+    async with MockVehicle(mock_config()) as mock:
+        tracking = asyncio.Event()
+
+        def progress(t, duration, err):
+            if t > 1.5:
+                tracking.set()
+
+        flight = Flight(link(mock), TrackingController(VEHICLE, K, F8), FlightConfig(),
+                        log_path=tmp_path / "l.csv", progress=progress)
+        task = asyncio.create_task(flight.run())
+        await asyncio.wait_for(tracking.wait(), 30)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await asyncio.wait_for(task, 60)
+        truth = mock.truth()
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+    assert flight.summary.reason == "interrupted" and not flight.summary.completed
+    assert read_rows(tmp_path / "l.csv")
+
+
+class MuteSetpoints(PymavlinkTransport):
+    """Never sends a setpoint: OFFBOARD must then be denied by the vehicle."""
+
+    async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
+        return None
+
+
+async def test_offboard_denied_is_a_clean_error_and_the_vehicle_lands():
+    async with MockVehicle(mock_config()) as mock:
+        tr = MuteSetpoints(f"udpout://127.0.0.1:{mock.address[1]}")
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig())
+        with pytest.raises(CommandError, match="OFFBOARD") as info:
+            await asyncio.wait_for(flight.run(), 60)
+        truth = mock.truth()
+    assert info.value.result in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+    assert truth.mode != "OFFBOARD"
+
+
+async def test_arming_denied_is_a_clean_error():
+    async with MockVehicle(mock_config(preflight_failure="gyro not calibrated")) as mock:
+        flight = Flight(link(mock), TrackingController(VEHICLE, K, F8), FlightConfig())
+        with pytest.raises(CommandError, match="arm") as info:
+            await asyncio.wait_for(flight.run(), 30)
+        truth = mock.truth()
+    assert info.value.result == "DENIED"
+    assert not truth.armed and truth.landed_state == "ON_GROUND"
+
+
+async def run_cli(*argv, interrupt_after_s=None):
+    pipe = asyncio.subprocess.PIPE
+    proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "offboard", *argv, stdout=pipe,
+                                                stderr=pipe)
+    if interrupt_after_s is not None:
+        await asyncio.sleep(interrupt_after_s)
+        proc.send_signal(signal.SIGINT)
+    out, err = await asyncio.wait_for(proc.communicate(), 120)
+    return proc.returncode, out.decode(), err.decode()
+
+
+@pytest.mark.slow
+async def test_cli_fly_against_the_embedded_mock(tmp_path):
+    log, png = tmp_path / "f.csv", tmp_path / "f.png"
+    code, out, err = await run_cli("fly", "--fast", "--period", "8", "--json", "--quiet", "--log", str(log),
+                                   "--plot", str(png))
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["completed"] and summary["rms_position_error_m"] < RMS_BOUND_M
+    assert log.stat().st_size > 0 and png.stat().st_size > 10_000
+
+
+async def test_cli_sigint_lands_and_reports(tmp_path):
+    code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=6.0)
+    assert code == 130, err
+    assert "interrupted" in err and len(err.strip().splitlines()) == 1
+    summary = json.loads(out)
+    assert summary["final_landed_state"] == "ON_GROUND" and not summary["armed_at_end"]
+
+
+async def test_cli_arming_denied_one_line_exit_3():
+    async with MockVehicle(mock_config(speed="realtime", preflight_failure="gyro not calibrated")) as mock:
+        code, _, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--quiet")
+    assert code == 3 and "arm rejected: DENIED" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["fly", "--laps", "0"], "--laps"),
+    (["fly", "--url", "tcp://1.2.3.4:5"], "URL"),
+    (["fly", "--model", "quadrotor", "--rate", "50"], "--rate 100"),
+    (["fly", "--period", "1"], "peak speed"),
+])
+async def test_cli_bad_input(argv, needle):
+    code, _, err = await run_cli(*argv)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+async def test_no_vehicle_is_a_link_error():
+    async with MockVehicle(mock_config()) as mock:
+        port = mock.address[1]
+    code, _, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{port}", "--quiet",
+                                   "--connect-timeout", "2")
+    assert code == 4 and "no link" in err
+
+
+def test_gain_file_round_trip(tmp_path):
+    """A gain exported by rrlqr design is accepted for the model it was designed for, refused otherwise."""
+    import subprocess
+
+    from offboard.cli import load_vehicle
+    from rrlqr._io import load_gain
+
+    gain = tmp_path / "g.json"
+    mfile = tmp_path / "px4.json"
+    v = load_vehicle("px4", 100.0)
+    m, w = v.model, v.weights
+    data = {"F0": m.F0, "G0": m.G0, "F": m.F, "G": m.G, "Q": w.Q, "R": w.R}
+    mfile.write_text(json.dumps({**{k: a.tolist() for k, a in data.items()}, "mu": v.mu, "dt": v.dt,
+                                 "name": "px4"}))
+    p = subprocess.run([sys.executable, "-m", "rrlqr.cli", "design", "--model", str(mfile), "--format",
+                        "json", "--output", str(gain)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    np.testing.assert_allclose(load_gain(gain).K, K, rtol=1e-8, atol=1e-10)
+    p = subprocess.run([sys.executable, "-m", "offboard", "fly", "--model", "quadrotor", "--gain", str(gain)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "another model" in p.stderr
