@@ -44,6 +44,10 @@ def main() -> None:
           f"setpoint rate {s['setpoint_rate_hz']:.2f} Hz, "
           f"latency median {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms, "
           f"missed periods {s['missed_periods']}, RMS error {s['rms_position_error_m']:.4f} m")
+    if args.transport == "mavsdk":
+        print("fast (lockstep): not with MAVSDK, whose own 20 Hz setpoint re-send would step the "
+              "lockstep vehicle")
+        return
     s, wall, sim = asyncio.run(fly("fast", args.seconds, args.transport))
     print(f"fast (lockstep), {args.transport}: {sim:.1f} simulated s in {wall:.2f} wall s = {sim / wall:.1f} "
           f"simulated s per wall s, RMS error {s['rms_position_error_m']:.4f} m")

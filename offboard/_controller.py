@@ -146,10 +146,23 @@ class TrackingController:
         if self.origin_ned_m.shape != (3,) or not np.all(np.isfinite(self.origin_ned_m)):
             raise ValueError("origin_ned_m must be 3 finite numbers")
         self.start_time_s = 0.0
+        # The reference on the control grid t = k dt, evaluated once: in lockstep (and whenever the clock
+        # falls on the grid) the 100 Hz path looks it up instead of evaluating the trajectory.
+        self._dt = float(vehicle.dt)
+        duration = float(getattr(trajectory, "duration_s", math.inf))
+        steps = math.ceil(duration / self._dt) + 2 if math.isfinite(duration) else 0
+        self._table = (trajectory_states(trajectory, np.arange(steps) * self._dt) if 0 < steps <= 10_000_000
+                       else np.zeros((0, 8)))
 
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
         """``s_ref`` at time(s) ``t_s`` (controller clock), shape ``(..., 8)``."""
-        s = trajectory_states(self.trajectory, np.asarray(t_s, dtype=float) - self.start_time_s)
+        t = np.asarray(t_s, dtype=float) - self.start_time_s
+        k = np.rint(t / self._dt)
+        if (t.ndim <= 1 and np.all(np.abs(t - k * self._dt) <= 1e-9)
+                and np.all((k >= 0) & (k < len(self._table)))):
+            s = self._table[k.astype(int)].copy()
+        else:
+            s = trajectory_states(self.trajectory, t)
         s[..., 4:7] += self.origin_ned_m
         return s
 

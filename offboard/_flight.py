@@ -187,8 +187,10 @@ class Flight:
         """Trajectory duration, s."""
         return float(self.controller.trajectory.duration_s)
 
-    def _vehicle_now(self, tel: Telemetry, now: float) -> float:
-        return tel.vehicle_time_s + max(0.0, now - tel.received_s)
+    def _vehicle_now(self, tel: Telemetry, now: float, fresh: bool) -> float:
+        # a fresh sample is answered at its own time (and exactly so in lockstep); an old one is re-sent
+        # at its time plus the local time elapsed since it arrived
+        return tel.vehicle_time_s if fresh else tel.vehicle_time_s + max(0.0, now - tel.received_s)
 
     def _t_ref(self, vehicle_s: float) -> float:
         return 0.0 if self._t0_vehicle is None else vehicle_s - self._t0_vehicle
@@ -227,7 +229,7 @@ class Flight:
                 await tr.send_velocity(VelocitySetpointNed.zero())
                 await asyncio.sleep(period)
                 continue
-            vehicle_s = self._vehicle_now(tel, now)
+            vehicle_s = self._vehicle_now(tel, now, fresh)
             self._last_vehicle_s = vehicle_s
             if self._stream_started_vehicle is None:
                 self._stream_started_vehicle = vehicle_s

@@ -239,6 +239,11 @@ def _check(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v}")
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
+    if args.fast and args.transport == "mavsdk":
+        raise ValueError("--fast needs --transport pymavlink: MAVSDK re-sends setpoints on its own clock, "
+                         "which would step the lockstep vehicle behind the controller's back")
+    if args.fast and args.url is not None:
+        raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

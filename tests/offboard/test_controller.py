@@ -7,7 +7,7 @@ import pytest
 
 from offboard import SetpointLimits, TrackingController, VelocitySetpointNed, wrap_angle
 from rrlqr import design
-from rrlqr.vehicles import px4, quadrotor
+from rrlqr.vehicles import px4, quadrotor, trajectory_states
 from trajectories import Figure8, Hover
 
 VEHICLE = px4()
@@ -89,3 +89,12 @@ def test_normalized_input_model_carries_u_in_the_setpoint():
     xi = np.diag(v.model.F0[:4, :4])
     np.testing.assert_allclose(v.model.G0[:4, :4].diagonal() * u / (1 - xi), sp, rtol=1e-12)
     assert VelocitySetpointNed.zero().is_finite()
+
+
+def test_reference_lookup_on_the_grid_equals_the_analytic_reference():
+    c = TrackingController(VEHICLE, K, F8)
+    c.origin_ned_m = np.array([1.0, -2.0, 0.0])
+    # on the grid, off it, and past the end
+    for t in (0.0, 0.37, 5.0, F8.duration_s, F8.duration_s + 1.0, 3.14159):
+        expected = trajectory_states(F8, np.array([t, t + VEHICLE.dt])) + np.r_[0, 0, 0, 0, 1.0, -2.0, 0, 0]
+        np.testing.assert_allclose(c.reference_state(np.array([t, t + VEHICLE.dt])), expected, atol=1e-12)
