@@ -14,8 +14,6 @@ Usage: ``python benchmarks/lmi_time.py [--repeat N] [--max-vertices V] [--seed S
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -24,18 +22,7 @@ import numpy as np
 
 from rrlqr import PolytopicModel, Weights, design, examples
 from rrlqr import _baselines as bl
-from rrlqr._cli_compare import hinf_channel
-
-
-def median_ms(fn: Callable[[], Any], repeat: int) -> float:
-    """Median wall-clock time of ``fn()`` in milliseconds over ``repeat`` calls (after one warm-up)."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+from rrlqr._cli_compare import hinf_channel, median_ms
 
 
 def methods(model: PolytopicModel, weights: Weights, form: str, mu: float, beta: float | None

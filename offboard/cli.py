@@ -19,11 +19,12 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
 from rrlqr import design, load_gain, load_model_file, model_digest
+from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
 
@@ -32,11 +33,6 @@ from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
 from ._transport import CommandError, LinkError, Transport
 
 __all__ = ["build_parser", "load_vehicle", "main"]
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
@@ -192,9 +188,9 @@ async def _fly(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``offboard`` argument parser."""
-    parser = _Parser(prog="offboard", description="Fly a trajectory offboard on a PX4-style autopilot with "
-                     "the robust recursive regulator's gains.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    parser = OneLineParser(prog="offboard", description="Fly a trajectory offboard on a PX4-style autopilot "
+                           "with the robust recursive regulator's gains.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
     f = sub.add_parser("fly", help="take off, fly the trajectory, land",
                        description="Take off, fly the trajectory with velocity setpoints u = u_ff + K x, "
                        "hold, land, disarm. Without --url an embedded mock vehicle is flown over loopback "

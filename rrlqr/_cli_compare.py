@@ -198,7 +198,8 @@ def default_methods(model: PolytopicModel, weights: Weights, *,
     return rows
 
 
-def _median_ms(fn: Callable[[], Any], repeat: int) -> float:
+def median_ms(fn: Callable[[], Any], repeat: int) -> float:
+    """Median wall-clock time of ``fn()`` over ``repeat`` calls, ms."""
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -269,9 +270,9 @@ def compare(model: PolytopicModel, methods: list[Method], *, at: tuple[float, ..
         row["status_at_rho_1"] = status
         if getattr(result, "gamma", None) is not None:
             row["gamma_at_rho_1"] = float(result.gamma)
-        row["design_time_ms"] = _median_ms(lambda m=meth: _safe(m.cold, model), repeat)
+        row["design_time_ms"] = median_ms(lambda m=meth: _safe(m.cold, model), repeat)
         if meth.lmi:
-            row["design_time_warm_ms"] = _median_ms(lambda m=meth: m.warm(1.0), repeat)
+            row["design_time_warm_ms"] = median_ms(lambda m=meth: m.warm(1.0), repeat)
         if progress:
             progress(f"{meth.name}: timing")
         K = ti.K

@@ -25,11 +25,11 @@ from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 
-__all__ = ["Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
+__all__ = ["OneLineParser", "Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
 
 
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr with exit code 2."""
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr with exit code 2 (no usage dump)."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -248,9 +248,9 @@ def _cmd_margin(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The ``rrlqr`` argument parser."""
-    parser = _Parser(prog="rrlqr", description="Robust recursive regulator for polytopic systems "
+    parser = OneLineParser(prog="rrlqr", description="Robust recursive regulator for polytopic systems "
                      "(Bueno, Rocha, Terra, IEEE Access 2021).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
 
     d = sub.add_parser("design", help="design a gain (infinite or finite horizon)",
                        description="Design the robust regulator gain. Defaults per example are the paper's "

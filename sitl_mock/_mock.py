@@ -257,12 +257,20 @@ class MockVehicle:
         """``"realtime"`` or ``"fast"``."""
         return self._clock.kind
 
-    async def serve(self) -> None:
-        """Wait until the vehicle stops; re-raise the error if one of its tasks failed."""
+    async def serve(self, stop: asyncio.Event | None = None) -> None:
+        """Wait until the vehicle stops or ``stop`` is set; re-raise the error if one of its tasks failed."""
         if self._runner is None:
             raise RuntimeError("the vehicle is not running")
-        await asyncio.wait({self._runner})
-        if not self._runner.cancelled() and self._runner.exception() is not None:
+        waits: set[asyncio.Future[Any]] = {self._runner}
+        stopping = None if stop is None else asyncio.ensure_future(stop.wait())
+        if stopping is not None:
+            waits.add(stopping)
+        try:
+            await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            if stopping is not None:
+                stopping.cancel()
+        if self._runner.done() and not self._runner.cancelled() and self._runner.exception() is not None:
             raise self._runner.exception()  # type: ignore[misc]
 
     # --- lifecycle ------------------------------------------------------------------------------------
@@ -718,12 +726,7 @@ def run_in_thread(config: MockConfig | None = None, *, start_timeout_s: float = 
         async with MockVehicle(config) as vehicle:
             box["vehicle"] = vehicle
             ready.set()
-            async with asyncio.TaskGroup() as tg:
-                serving = tg.create_task(vehicle.serve())
-                stopping = tg.create_task(stop.wait())
-                await asyncio.wait({serving, stopping}, return_when=asyncio.FIRST_COMPLETED)
-                serving.cancel()
-                stopping.cancel()
+            await vehicle.serve(stop)
 
     def main() -> None:
         try:

@@ -64,12 +64,7 @@ async def _serve(vehicle: MockVehicle) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
-    async with asyncio.TaskGroup() as tg:
-        serving = tg.create_task(vehicle.serve())
-        stopping = tg.create_task(stop.wait())
-        await asyncio.wait({serving, stopping}, return_when=asyncio.FIRST_COMPLETED)
-        serving.cancel()
-        stopping.cancel()
+    await vehicle.serve(stop)
 
 
 async def _run(cfg: MockConfig) -> None:
