@@ -139,9 +139,11 @@ def test_literal_formula_collapses_where_ours_does_not():
     K12 = design(ex.model, ex.weights, form="closed", mu=1e12).K
     K15 = design(ex.model, ex.weights, form="closed", mu=1.2e15).K
     np.testing.assert_allclose(K15, K12, rtol=1e-6)
-    for mu in (1e12, 1.2e15):
-        r = design(ex.model, ex.weights, form="closed", mu=mu, method="dare")
-        np.testing.assert_allclose(r.K, K12, rtol=1e-6)
+    for mu in (1e12, 1.2e15, 1e16):
+        for method in ("dare", "doubling", "iterate"):
+            r = design(ex.model, ex.weights, form="closed", mu=mu, method=method)
+            np.testing.assert_allclose(r.K, K12, rtol=1e-6)
+            assert r.residual < 1e-10
 
 
 def test_riccati_residual_of_the_fixed_point_is_small():
