@@ -166,6 +166,36 @@ class TrackingController:
         s[..., 4:7] += self.origin_ned_m
         return s
 
+    def feedforward_peaks(self) -> tuple[float, float, float]:
+        """Largest feedforward setpoint over the trajectory: horizontal speed, |vertical|, |yaw rate|.
+
+        What the vehicle must accept just to follow the reference, before any feedback: on a slow velocity
+        loop (or a model with normalized commands) it can be much more than the trajectory's own speed.
+        """
+        if len(self._table) < 2:
+            return 0.0, 0.0, 0.0
+        u = self.vehicle.feedforward(self._table[:-1], self._table[1:])
+        sp = self.vehicle.setpoint_from_input(u)
+        return (float(np.hypot(sp[:, 0], sp[:, 1]).max()), float(np.abs(sp[:, 2]).max()),
+                float(np.abs(sp[:, 3]).max()))
+
+    def check_limits(self, *, headroom: float = 0.8) -> None:
+        """Raise ``ValueError`` if the feedforward alone needs more than ``headroom`` of a setpoint limit.
+
+        A reference that saturates the setpoints cannot be tracked (and high-gain feedback into saturation
+        can diverge), so such a flight is refused before take-off.
+        """
+        lim = self.limits
+        names = (("horizontal speed", "m/s", lim.horizontal_speed_m_s, "--max-speed"),
+                 ("vertical speed", "m/s", lim.vertical_speed_m_s, "--max-vertical-speed"),
+                 ("yaw rate", "rad/s", lim.yaw_rate_rad_s, "--max-yaw-rate"))
+        for peak, (what, unit, limit, option) in zip(self.feedforward_peaks(), names, strict=True):
+            if peak > headroom * limit:
+                raise ValueError(f"following this trajectory on model {self.vehicle.name!r} needs {what} "
+                                 f"setpoints up to {peak:.2f} {unit}, more than {headroom:.0%} of the limit "
+                                 f"{limit:g} ({option}): fly it slower (--period) or smaller, or raise "
+                                 "the limit")
+
     def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
         """Setpoint for the measured state ``s (8,)`` at controller time ``t_s`` (s).
 

@@ -13,6 +13,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import logging
 import math
 import signal
 import sys
@@ -142,10 +143,8 @@ async def _fly(args: argparse.Namespace) -> int:
     K, gain_note = _gain(args, vehicle)
     traj = _trajectory(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
-    if traj.peak_speed_m_s > limits.horizontal_speed_m_s:
-        raise ValueError(f"the trajectory's peak speed {traj.peak_speed_m_s:.2f} m/s exceeds --max-speed "
-                         f"{limits.horizontal_speed_m_s:g} m/s (slow it with a longer --period)")
     controller = TrackingController(vehicle, K, traj, limits=limits)
+    controller.check_limits()
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout)
     log_path = args.log
@@ -161,11 +160,15 @@ async def _fly(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import MockConfig, MockVehicle
+            from sitl_mock import Limits, MockConfig, MockVehicle
 
+            d = Limits()  # the vehicle accepts at least what the controller may send
+            accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
+                            max(d.vertical_m_s, limits.vertical_speed_m_s),
+                            max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
             mock = await stack.enter_async_context(MockVehicle(MockConfig(
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime")))
+                speed="fast" if args.fast else "realtime", limits=accept)))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             clock = "fast lockstep" if args.fast else "real time"
             extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
@@ -222,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--plot", type=Path, metavar="FILE.png", help="the flown 8 over the reference, and errors")
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
+    f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
     return parser
 
 
@@ -245,6 +249,8 @@ def _check(args: argparse.Namespace) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``offboard`` console script; returns the exit code."""
     args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
     try:
         _check(args)
         return asyncio.run(_main(args))

@@ -197,7 +197,8 @@ async def test_cli_arming_denied_one_line_exit_3():
     (["fly", "--laps", "0"], "--laps"),
     (["fly", "--url", "tcp://1.2.3.4:5"], "URL"),
     (["fly", "--model", "quadrotor", "--rate", "50"], "--rate 100"),
-    (["fly", "--period", "1"], "peak speed"),
+    (["fly", "--period", "1"], "more than 80% of the limit"),
+    (["fly", "--model", "quadrotor"], "--max-speed"),
     (["fly", "--fast", "--transport", "mavsdk"], "--fast needs"),
 ])
 async def test_cli_bad_input(argv, needle):
