@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 
 from ._controller import TrackingController, VelocitySetpointNed
-from ._transport import CommandError, Telemetry, Transport
+from ._transport import Telemetry, Transport
 
-__all__ = ["Flight", "FlightAborted", "FlightConfig", "FlightSummary", "Phase"]
+__all__ = ["LOG_COLUMNS", "Flight", "FlightAborted", "FlightConfig", "FlightSummary", "Phase"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,14 @@ LOG_COLUMNS = (["wall_s", "vehicle_s", "t_ref_s", "phase", "mode"]
                + [f"ref_{n}" for n in ("vn", "ve", "vd", "yaw_rate", "north", "east", "down", "yaw")]
                + [f"meas_{n}" for n in ("vn", "ve", "vd", "yaw_rate", "north", "east", "down", "yaw")]
                + ["sp_vn", "sp_ve", "sp_vd", "sp_yaw_rate", "saturated", "latency_ms"])
+
+
+def _first_leaf(group: BaseExceptionGroup) -> BaseException:
+    """The first exception of a (nested) exception group: what a flight's task group failed with."""
+    exc: BaseException = group
+    while isinstance(exc, BaseExceptionGroup):
+        exc = exc.exceptions[0]
+    return exc
 
 
 class Phase(Enum):
@@ -76,6 +84,8 @@ class FlightConfig:
         Time held at the end point before landing, s.
     takeoff_tolerance_m : float
         Altitude error accepted as "took off", m.
+    heartbeat_timeout_s : float
+        No vehicle heartbeat for this long while flying ends the flight (the mode seen would be stale), s.
     """
 
     rate_hz: float = 100.0
@@ -87,6 +97,7 @@ class FlightConfig:
     offboard_warmup_s: float = 1.2
     hold_after_s: float = 1.0
     takeoff_tolerance_m: float = 0.15
+    heartbeat_timeout_s: float = 3.0
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -177,6 +188,7 @@ class Flight:
         self._latencies: list[float] = []
         self._track_count = 0
         self._stale = asyncio.Event()
+        self._stale_reason = ""
         self._writer: Any = None
         self._file: Any = None
         self._last_progress = -math.inf
@@ -221,9 +233,12 @@ class Flight:
                 if self._phase is Phase.TRACK:
                     self.summary.missed_periods += 1
             now = loop.time()
-            if tel is None or now - tel.received_s > cfg.stale_after_s or not tel.is_finite():
+            old = tel is None or now - tel.received_s > cfg.stale_after_s
+            if old or not tel.is_finite():
                 if self._phase is not Phase.HOLD:
-                    log.warning("telemetry stale or invalid: stop tracking, hold")
+                    self._stale_reason = (f"telemetry older than {cfg.stale_after_s:g} s" if old
+                                          else "telemetry with non-finite values")
+                    log.warning("%s: stop tracking, hold", self._stale_reason)
                     self._phase = Phase.HOLD
                     self._stale.set()
                 await tr.send_velocity(VelocitySetpointNed.zero())
@@ -264,11 +279,14 @@ class Flight:
                 await asyncio.sleep(period / 2)
 
     async def _supervisor(self) -> None:
+        loop = asyncio.get_running_loop()
         while True:
             await asyncio.sleep(0.02)
             if self._stale.is_set():
-                raise FlightAborted(f"telemetry older than {self.config.stale_after_s:g} s: stopped tracking "
-                                    "and commanded hold")
+                raise FlightAborted(f"{self._stale_reason}: stopped tracking and commanded hold")
+            silent = loop.time() - self.transport.status.heartbeat_s
+            if silent > self.config.heartbeat_timeout_s:
+                raise FlightAborted(f"no heartbeat from the vehicle for {silent:.1f} s")
             if self._phase is Phase.TRACK and self.transport.status.mode != "OFFBOARD":
                 mode = self.transport.status.mode
                 raise FlightAborted(f"vehicle left OFFBOARD during tracking (now {mode})")
@@ -276,21 +294,24 @@ class Flight:
     async def _sequence(self) -> None:
         cfg, tr = self.config, self.transport
         traj = self.controller.trajectory
-        alt = -float(traj.sample(0.0).position_m[2])
+        alt = -float(traj.sample(0.0).position_m[2])  # the trajectory's height above its origin, m
         start = tr.latest
         assert start is not None
+        ground_down = 0.0  # already flying: heights are taken from the local origin (home, for PX4)
         if tr.status.landed_state != "IN_AIR" or not tr.status.armed:
+            ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off
             await tr.arm()
             await tr.takeoff(alt)
+
             def took_off() -> bool:
                 tel = tr.latest
                 return (tel is not None and tr.status.mode == "AUTO.LOITER"
-                        and abs(-tel.position_ned_m[2] - alt) < cfg.takeoff_tolerance_m)
+                        and abs(ground_down - tel.position_ned_m[2] - alt) < cfg.takeoff_tolerance_m)
 
             await self._wait_for(took_off, timeout_s=cfg.takeoff_timeout_s, what=f"takeoff to {alt:g} m")
         here = tr.latest
         assert here is not None
-        self.controller.origin_ned_m = np.array([here.position_ned_m[0], here.position_ned_m[1], 0.0])
+        self.controller.origin_ned_m = np.array([here.position_ned_m[0], here.position_ned_m[1], ground_down])
         # setpoints have been streaming since the link opened; make sure PX4's "> 2 Hz for ~1 s" holds
         if self._stream_started_vehicle is None or \
                 self._last_vehicle_s - self._stream_started_vehicle < cfg.offboard_warmup_s:
@@ -307,41 +328,82 @@ class Flight:
         self.summary.reason = "trajectory flown"
 
     # -- the flight -------------------------------------------------------------------------------------
+    async def _first_valid_sample(self) -> None:
+        """Wait for a finite sample (position and attitude) before anything is commanded."""
+        try:
+            async with asyncio.timeout(self.config.connect_timeout_s):
+                while not (await self.transport.next_telemetry(timeout_s=self.config.connect_timeout_s)
+                           ).is_finite():
+                    pass
+        except TimeoutError:
+            raise FlightAborted("no valid position and attitude telemetry from the vehicle") from None
+
     async def run(self) -> FlightSummary:
-        """Fly. Returns the summary; raises :class:`FlightAborted`, :class:`CommandError` or
-        :class:`~offboard.LinkError` after the vehicle has been brought to a safe state."""
+        """Fly the trajectory and land.
+
+        Returns
+        -------
+        FlightSummary
+            With ``completed`` True: the trajectory was flown and the vehicle landed and disarmed.
+
+        Raises
+        ------
+        FlightAborted
+            Stale or invalid telemetry, a lost heartbeat, a failsafe that left OFFBOARD, a wait that timed
+            out, or a vehicle that did not land and disarm.
+        CommandError
+            A command was rejected or not acknowledged (arming or OFFBOARD denied, ...).
+        LinkError
+            No link to the vehicle.
+        ValueError
+            The flight log cannot be written.
+
+        Whatever is raised (also ``CancelledError`` on Ctrl-C) is raised after zero velocity, hold, land
+        and disarm were attempted, each bounded in time, and after the log was flushed.
+        """
         cfg, tr = self.config, self.transport
         if self.log_path is not None:
-            self._file = self.log_path.open("w", newline="")
+            try:
+                self._file = self.log_path.open("w", newline="")
+            except OSError as exc:
+                reason = exc.strerror or exc
+                raise ValueError(f"cannot write the flight log {self.log_path}: {reason}") from None
             self._writer = csv.writer(self._file)
             self._writer.writerow(LOG_COLUMNS)
+        landing: asyncio.Future[None] | None = None
         try:
             await tr.open(timeout_s=cfg.connect_timeout_s)
             await tr.set_telemetry_rate(cfg.rate_hz)
-            try:
-                await tr.next_telemetry(timeout_s=cfg.connect_timeout_s)
-            except TimeoutError:
-                raise FlightAborted("no position telemetry from the vehicle") from None
+            await self._first_valid_sample()
             try:
                 async with asyncio.TaskGroup() as tg:
                     streamer = tg.create_task(self._streamer(), name="streamer")
                     supervisor = tg.create_task(self._supervisor(), name="supervisor")
                     await self._sequence()
                     await self._land_safely(keep_streaming=True)
-                    self.summary.completed = tr.status.landed_state == "ON_GROUND"
                     streamer.cancel()
                     supervisor.cancel()
-            except* (FlightAborted, CommandError) as group:
-                raise group.exceptions[0] from None
+            except* Exception as group:
+                raise _first_leaf(group) from None
+            st = tr.status
+            if st.armed or st.landed_state != "ON_GROUND":
+                raise FlightAborted(f"the vehicle did not land and disarm ({st.mode}, {st.landed_state}, "
+                                    f"{'armed' if st.armed else 'disarmed'})")
+            self.summary.completed = True
         except BaseException as exc:
             if not self.summary.reason or self.summary.reason == "trajectory flown":
                 interrupted = isinstance(exc, asyncio.CancelledError | KeyboardInterrupt)
                 self.summary.reason = "interrupted" if interrupted else str(exc)
             self.summary.completed = False
-            with contextlib.suppress(Exception):
-                await asyncio.shield(self._land_safely(keep_streaming=False))
+            landing = asyncio.ensure_future(self._land_safely(keep_streaming=False))
+            with contextlib.suppress(BaseException):  # a second cancel must not cut the landing short
+                await asyncio.shield(landing)
             raise
         finally:
+            if landing is not None and not landing.done():
+                bound = cfg.land_timeout_s + 4 * cfg.command_timeout_s + 1.0
+                with contextlib.suppress(BaseException):
+                    await asyncio.wait_for(asyncio.shield(landing), bound)
             self._finish()
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(tr.close(), 5.0)
@@ -370,6 +432,8 @@ class Flight:
                 await asyncio.wait_for(tr.disarm(), cfg.command_timeout_s)
             except (Exception, TimeoutError) as exc:
                 log.warning("disarm failed: %s", exc)
+        with contextlib.suppress(FlightAborted):  # the heartbeat that shows it follows the ACK
+            await self._wait_for(lambda: not tr.status.armed, timeout_s=cfg.command_timeout_s, what="disarm")
         await asyncio.sleep(0)
 
     def _finish(self) -> None:

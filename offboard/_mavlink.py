@@ -28,9 +28,8 @@ __all__ = ["PymavlinkTransport"]
 
 log = logging.getLogger(__name__)
 
-_LANDED = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
-_RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-            5: "IN_PROGRESS", 6: "CANCELLED"}
+_LANDED = {k: e.name.removeprefix("MAV_LANDED_STATE_") for k, e in mavlink2.enums["MAV_LANDED_STATE"].items()}
+_RESULTS = {k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink2.enums["MAV_RESULT"].items()}
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use velocity and yaw rate, ignore position, acceleration, yaw.
 VELOCITY_YAW_RATE_MASK = 0x05C7
 
@@ -74,7 +73,7 @@ class PymavlinkTransport:
         self._status = VehicleStatus()
         self._latest: Telemetry | None = None
         self._returned: Telemetry | None = None
-        self._yaw = (0.0, 0.0)
+        self._yaw = (math.nan, math.nan)  # no sample is valid before the first ATTITUDE
         self._new_sample = asyncio.Event()
         self._heartbeat_seen = asyncio.Event()
         self._acks: dict[int, asyncio.Future[int]] = {}
@@ -129,11 +128,6 @@ class PymavlinkTransport:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
-
-    @property
-    def local_address(self) -> tuple[str, int] | None:
-        """The address our socket is bound to."""
-        return None if self._transport is None else self._transport.get_extra_info("sockname")[:2]
 
     # ------------------------------------------------------------------------------------------------
     def _send(self, msg: Any) -> None:

@@ -39,7 +39,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-from ._controller import VelocitySetpointNed
+from ._controller import VelocitySetpointNed, wrap_angle
 from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
 
 __all__ = ["MavsdkTransport", "body_from_ned", "forward_native_log", "px4_mode_name"]
@@ -143,11 +143,6 @@ def body_from_ned(north_m_s: float, east_m_s: float, yaw_rad: float) -> tuple[fl
     """
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return c * north_m_s + s * east_m_s, -s * north_m_s + c * east_m_s
-
-
-def _wrap(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class MavsdkTransport:
@@ -578,7 +573,7 @@ class MavsdkTransport:
     def _on_euler(self, euler: Any) -> None:
         self._roll_rad = math.radians(euler.roll_deg)
         self._pitch_rad = math.radians(euler.pitch_deg)
-        self._yaw_rad = _wrap(math.radians(euler.yaw_deg))
+        self._yaw_rad = float(wrap_angle(math.radians(euler.yaw_deg)))
 
     def _on_rates(self, rates: Any) -> None:
         q, r = float(rates.pitch_rad_s), float(rates.yaw_rad_s)

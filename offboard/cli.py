@@ -266,6 +266,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlightAborted as exc:
         print(f"offboard: flight aborted: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        print(f"offboard: cannot open the link: {exc.strerror or exc}", file=sys.stderr)
+        return 4
     except (KeyboardInterrupt, asyncio.CancelledError):
         print("offboard: interrupted: vehicle commanded to hold, land and disarm", file=sys.stderr)
         return 130

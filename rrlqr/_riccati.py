@@ -357,8 +357,22 @@ def riccati_map(model: PolytopicModel, weights: Weights, *, form: Form = "closed
                 beta: float | None = None):
     """The one-step map ``P_{k+1} -> (L_k, K_k, P_k)`` of a form, for a time-invariant model.
 
-    Returns a function of one ``(n, n)`` array. The set-up (QR or block assembly) is done once here, so the
-    returned function is what the infinite-horizon iteration calls.
+    Parameters
+    ----------
+    model : PolytopicModel
+    weights : Weights
+        ``Q (n, n)`` and ``R (m, m)`` are used (``P0`` is not).
+    form : {"closed", "block"}
+    mu : float
+        Lemma 3's ``mu`` or Theorem 1's ``mu_bar``, ``> 0``.
+    beta : float, optional
+        Block form only, ``> 1``.
+
+    Returns
+    -------
+    callable
+        ``step(P_next) -> (L (n, n), K (m, n), P (n, n))``, eqs. (15) or (17)-(19). The set-up (QR or block
+        assembly) is done once here, so ``step`` is what the infinite-horizon iteration calls.
     """
     form = _check_form(form)
     mu, beta_f = _check_penalties(form, mu, beta)
@@ -501,6 +515,9 @@ def design(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu
         raise ValueError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
     mu, beta_f = _check_penalties(form, mu, beta)
     weights.check_sizes(model.n, model.m)
+    tol = as_positive_scalar("tol", tol)
+    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
     max_iter = int(max_iter)
     d, step = _setup(model, weights, form, mu, beta_f)
     iterations = 0

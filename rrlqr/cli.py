@@ -219,6 +219,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------------------
 def _cmd_margin(args: argparse.Namespace) -> int:
     st = resolve_settings(args)
+    for name in ("rho_max", "rho_step", "tol"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
+    if args.points < 2:
+        raise ValueError(f"--points must be >= 2, got {args.points}")
     bar = progress_bar(0, "margin")
 
     def progress(done: int, total: int) -> None:

@@ -43,13 +43,13 @@ class RealTime:
     """
 
     kind = "realtime"
-    steps_on_setpoint = False
 
     def __init__(self, dt: float, *, max_lag_s: float = 0.5) -> None:
         self.dt = float(dt)
         self.max_lag_s = float(max_lag_s)
         self._t0: float | None = None
         self._k = 0
+        self._last_now = 0.0
 
     def start(self) -> None:
         """Fix the time origin (call from the event loop, before :meth:`run`)."""
@@ -59,7 +59,9 @@ class RealTime:
         """Simulated seconds since start (wall time minus the stalls skipped)."""
         if self._t0 is None:
             return 0.0
-        return asyncio.get_running_loop().time() - self._t0
+        # never backwards, even right after a stall was skipped by moving the origin
+        self._last_now = max(self._last_now, asyncio.get_running_loop().time() - self._t0)
+        return self._last_now
 
     def wall_of(self, t_s: float) -> float:
         """Loop time at which simulated time ``t_s`` occurs."""
@@ -100,7 +102,6 @@ class Lockstep:
     """
 
     kind = "fast"
-    steps_on_setpoint = True
 
     def __init__(self, dt: float, *, idle_s: float | None = None) -> None:
         self.dt = float(dt)

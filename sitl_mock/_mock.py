@@ -199,7 +199,8 @@ class MockVehicle:
         per = 1.0 / cfg.rate_hz
         self._streams = _Streams({
             _ID["HEARTBEAT"]: 1.0, _ID["SYS_STATUS"]: 1.0, _ID["EXTENDED_SYS_STATE"]: 1.0,
-            _ID["LOCAL_POSITION_NED"]: per, _ID["ATTITUDE"]: per, _ID["ATTITUDE_QUATERNION"]: 0.0,
+            # ATTITUDE first: a client that forms a sample on LOCAL_POSITION_NED then has the same step's yaw
+            _ID["ATTITUDE"]: per, _ID["LOCAL_POSITION_NED"]: per, _ID["ATTITUDE_QUATERNION"]: 0.0,
             _ID["GLOBAL_POSITION_INT"]: 0.2, _ID["HOME_POSITION"]: 2.0,
         })
         self._event_limit = RateLimiter(10.0, 20)

@@ -235,3 +235,86 @@ def test_gain_file_round_trip(tmp_path):
     p = subprocess.run([sys.executable, "-m", "offboard", "fly", "--model", "quadrotor", "--gain", str(gain)],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "another model" in p.stderr
+
+
+class DeafToHeartbeats(PymavlinkTransport):
+    """Stops hearing HEARTBEAT once told to (positions keep coming)."""
+
+    deaf = False
+
+    def _on_heartbeat(self, m, addr):
+        if not self.deaf:
+            super()._on_heartbeat(m, addr)
+
+
+async def test_lost_heartbeat_aborts_and_lands():
+    async with MockVehicle(mock_config()) as mock:
+        tr = DeafToHeartbeats(f"udpout://127.0.0.1:{mock.address[1]}")
+
+        def progress(t, duration, err):
+            if t > 1.0:
+                tr.deaf = True
+
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(heartbeat_timeout_s=0.5),
+                        progress=progress)
+        with pytest.raises(FlightAborted, match="no heartbeat"):
+            await asyncio.wait_for(flight.run(), 60)
+        await asyncio.sleep(0.5)
+        truth = mock.truth()
+    assert truth.landed_state == "ON_GROUND"
+
+
+class LandRefused(PymavlinkTransport):
+    """A vehicle link on which hold and land are refused."""
+
+    async def land(self) -> None:
+        raise CommandError("land", "DENIED")
+
+    async def hold(self) -> None:
+        raise CommandError("set mode AUTO.LOITER", "DENIED")
+
+
+async def test_a_vehicle_that_does_not_land_is_not_a_completed_flight():
+    short = Figure8(period_s=4.0, amplitude_x_m=0.5, amplitude_y_m=0.25, altitude_m=2.0, laps=1)
+    async with MockVehicle(mock_config()) as mock:
+        flight = Flight(LandRefused(f"udpout://127.0.0.1:{mock.address[1]}"),
+                        TrackingController(VEHICLE, K, short), FlightConfig(land_timeout_s=1.0))
+        with pytest.raises(FlightAborted, match="did not land"):
+            await asyncio.wait_for(flight.run(), 60)
+    assert not flight.summary.completed and flight.summary.armed_at_end
+
+
+async def test_an_unexpected_error_in_a_flight_task_is_raised_plainly_and_the_vehicle_lands():
+    async with MockVehicle(mock_config()) as mock:
+        def progress(t, duration, err):
+            if t > 1.0:
+                raise RuntimeError("display broke")
+
+        flight = Flight(link(mock), TrackingController(VEHICLE, K, F8), FlightConfig(), progress=progress)
+        with pytest.raises(RuntimeError, match="display broke"):  # not an ExceptionGroup
+            await asyncio.wait_for(flight.run(), 60)
+        truth = mock.truth()
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+
+
+async def test_no_sample_is_used_before_the_first_attitude():
+    async with MockVehicle(mock_config()) as mock:
+        tr = PymavlinkTransport(f"udpout://127.0.0.1:{mock.address[1]}")
+        await tr.open(timeout_s=10)
+        try:
+            await tr.set_telemetry_rate(100.0)
+            tr._yaw = (float("nan"), float("nan"))  # as right after opening, before any ATTITUDE
+            tr._on_local_position_ned(type("M", (), dict(x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0,
+                                                          time_boot_ms=0))(), ("127.0.0.1", 0))
+            assert not tr.latest.is_finite()
+            tel = await tr.next_telemetry(timeout_s=2)
+            while not tel.is_finite():
+                tel = await tr.next_telemetry(timeout_s=2)
+            assert tel.yaw_rad == pytest.approx(mock.truth().state[7], abs=1e-3)
+        finally:
+            await tr.close()
+
+
+async def test_cli_bad_log_path_is_one_line():
+    code, _, err = await run_cli("fly", "--fast", "--quiet", "--log", "/nonexistent-dir/x.csv")
+    assert code == 2 and "cannot write the flight log" in err and len(err.strip().splitlines()) == 1

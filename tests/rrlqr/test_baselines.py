@@ -208,9 +208,10 @@ def test_margin_search_with_a_design_callable_matches_the_default() -> None:
 
 @pytest.mark.slow
 def test_example1_lmi_margins() -> None:
-    # Measured before (REPRODUCTION notes, three digits): quadratic stabilization about 0.784, extended LMI
-    # about 2.31. Bisection tolerance 1e-4; eps from 1e-6 to 1e-9 moves the quadratic limit by < 1e-3 here,
-    # so 2e-3 (quadratic) and 1e-2 (extended, quoted to two decimals) cover rounding and the eps effect.
+    # Measured independently before this code existed (plain cvxpy scripts, three digits): quadratic
+    # stabilization about 0.784, extended LMI about 2.31. Bisection tolerance 1e-4; eps from 1e-6 to 1e-9
+    # moves the quadratic limit by < 1e-3 here, so 2e-3 (quadratic) and 1e-2 (extended, quoted to two
+    # decimals) cover rounding and the eps effect.
     model = examples.paper1().model
     res = {}
     for meth in ("quadratic", "extended"):

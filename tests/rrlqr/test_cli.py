@@ -128,3 +128,13 @@ def test_bad_arguments_fail_in_one_line(argv, needle):
 def test_non_convergence_exit_code_3():
     p = run("design", "--example", "quadrotor", "--max-iter", "3")
     assert p.returncode == 3 and "residual" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["design", "--example", "paper1", "--tol", "nan"], "tol must be"),
+    (["design", "--example", "paper1", "--max-iter", "0"], "max_iter must be"),
+    (["margin", "--example", "paper1", "--rho-max", "-1"], "--rho-max must be"),
+])
+def test_bad_numeric_options_fail_before_any_work(argv, needle):
+    p = run(*argv)
+    assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1

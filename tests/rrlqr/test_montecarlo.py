@@ -199,8 +199,8 @@ def test_paper_gains() -> None:
 
 
 def test_transient_structure_of_table2() -> None:
-    # Plain regulation from the paper's x0: L2 = sigma sqrt(N) to 1 %, the structure REPRODUCTION.md found
-    # in the paper's own Table 2.
+    # Plain regulation from the paper's x0: L2 = sigma sqrt(N) to 1 %, the structure of the columns of the
+    # paper's own Table 2 (docs/reproduction.md).
     N = 3000
     res = monte_carlo(EX.model, paper_gains(), trajectory=HOVER, runs=20, steps=N, seed=0)
     for g in res.gains:

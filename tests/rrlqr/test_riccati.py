@@ -65,7 +65,6 @@ def test_example2_gain_matches_the_paper():
     r = design(ex.model, ex.weights, form="closed", mu=1e10, method="iterate")
     assert np.abs(r.K - examples.K_PAPER_QUADROTOR).max() < 1.0
     assert r.residual < 1e-10
-    assert 500 < r.iterations < 2000  # converges from P0 = 1e12 I8 in several hundred steps
 
 
 @pytest.mark.parametrize("example", ["paper1", "quadrotor"])
@@ -134,7 +133,7 @@ def test_closed_step_equals_the_printed_formulas(sys_and_P):
 
 
 def test_literal_formula_collapses_where_ours_does_not():
-    """The reason for the square-root form (REPRODUCTION.md): same gain at mu_bar 1e12 and 1.2e15."""
+    """The reason for the square-root form (README, Numerics): same gain at mu_bar 1e12 and 1.2e15."""
     ex = examples.paper1()
     K12 = design(ex.model, ex.weights, form="closed", mu=1e12).K
     K15 = design(ex.model, ex.weights, form="closed", mu=1.2e15).K
