@@ -235,10 +235,21 @@ class PymavlinkTransport:
             raise CommandError(name, _RESULTS.get(result, str(result)))
 
     async def set_mode(self, mode: FlightMode) -> None:
-        """Request a PX4 mode with DO_SET_MODE (custom main and sub mode)."""
+        """Request a PX4 mode (DO_SET_MODE, custom main and sub mode); wait until the heartbeat shows it.
+
+        Waiting for the heartbeat, not only the ACK, keeps a late ACK of an earlier (cancelled) mode request
+        from passing for this one.
+        """
         main, sub = mode.px4_main_sub
-        await self._command(f"set mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
-                            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        name = f"set mode {mode}"
+        await self._command(name, mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            main, sub)
+        try:
+            async with asyncio.timeout(self._command_timeout_s):
+                while self._status.mode != mode:
+                    await asyncio.sleep(0.005)
+        except TimeoutError:
+            raise CommandError(name, f"NOT_APPLIED (heartbeat still shows {self._status.mode})") from None
 
     async def set_telemetry_rate(self, rate_hz: float) -> None:
         interval_us = 1e6 / float(rate_hz)
