@@ -255,7 +255,8 @@ class Flight:
                     await asyncio.sleep(period)
                 continue
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
-            out = self.controller.update(self.controller.start_time_s + t_ref, tel.state())
+            measured = tel.state()
+            out = self.controller.update(self.controller.start_time_s + t_ref, measured)
             await tr.send_velocity(out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
             self.summary.setpoints_sent += 1
@@ -272,7 +273,7 @@ class Flight:
                 sp = out.setpoint
                 self._writer.writerow([f"{now:.6f}", f"{vehicle_s:.4f}", f"{t_ref:.4f}", phase.value,
                                        tr.status.mode, *(f"{v:.6g}" for v in out.reference),
-                                       *(f"{v:.6g}" for v in tel.state()),
+                                       *(f"{v:.6g}" for v in measured),
                                        f"{sp.north_m_s:.6g}", f"{sp.east_m_s:.6g}", f"{sp.down_m_s:.6g}",
                                        f"{sp.yaw_rate_rad_s:.6g}", int(out.saturated), f"{latency:.4f}"])
             if not fresh:
