@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel, trajectory_states
 from trajectories import Trajectory
 
@@ -64,9 +65,7 @@ class SetpointLimits:
 
     def __post_init__(self) -> None:
         for name in ("horizontal_speed_m_s", "vertical_speed_m_s", "yaw_rate_rad_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            as_positive_scalar(name, getattr(self, name))
 
     def apply(self, sp: np.ndarray) -> tuple[np.ndarray, bool]:
         """Limit a ``(4,)`` setpoint; returns the limited copy and whether anything was limited."""

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from rrlqr import as_positive_scalar
+
 from ._controller import TrackingController, VelocitySetpointNed
 from ._transport import Telemetry, Transport
 
@@ -101,8 +103,7 @@ class FlightConfig:
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+            as_positive_scalar(name, value)
 
 
 @dataclass

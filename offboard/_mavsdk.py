@@ -39,6 +39,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
+from rrlqr import as_positive_scalar
+
 from ._controller import VelocitySetpointNed, wrap_angle
 from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
 
@@ -195,11 +197,8 @@ class MavsdkTransport:
         scheme, host, _port = parse_url(url)
         if scheme == "udpout" and host in ("0.0.0.0", "::"):
             raise ValueError(f"udpout needs the vehicle's address, not {host!r}: {url!r}")
-        if (isinstance(command_timeout_s, bool) or not isinstance(command_timeout_s, int | float)
-                or not math.isfinite(command_timeout_s) or command_timeout_s <= 0):
-            raise ValueError(f"command_timeout_s must be a finite number > 0, got {command_timeout_s!r}")
         self.url = url
-        self.command_timeout_s = float(command_timeout_s)
+        self.command_timeout_s = as_positive_scalar("command_timeout_s", command_timeout_s)
         self._mavsdk: Mavsdk | None = None
         self._telemetry: TelemetryAsync | None = None
         self._action: ActionAsync | None = None
@@ -240,8 +239,7 @@ class MavsdkTransport:
         ValueError
             If ``timeout_s`` is not a finite number > 0.
         """
-        if not (isinstance(timeout_s, int | float) and math.isfinite(timeout_s) and timeout_s > 0):
-            raise ValueError(f"timeout_s must be a finite number > 0, got {timeout_s!r}")
+        as_positive_scalar("timeout_s", timeout_s)
         if self._opened or self._closed:
             raise RuntimeError("a MavsdkTransport can be opened once")
         self._opened = True
@@ -402,8 +400,7 @@ class MavsdkTransport:
         CommandError
             If the vehicle refuses or does not answer within ``command_timeout_s``.
         """
-        if not (isinstance(rate_hz, int | float) and math.isfinite(rate_hz) and rate_hz > 0):
-            raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
+        as_positive_scalar("rate_hz", rate_hz)
         tel = self._plugin(self._telemetry)
         await self._command("set_telemetry_rate",
                             lambda: tel.set_rate_position_velocity_ned(float(rate_hz)),
@@ -432,8 +429,7 @@ class MavsdkTransport:
         CommandError
             If either step is refused or unanswered.
         """
-        if not (isinstance(altitude_m, int | float) and math.isfinite(altitude_m) and altitude_m > 0):
-            raise ValueError(f"altitude_m must be a finite number > 0, got {altitude_m!r}")
+        as_positive_scalar("altitude_m", altitude_m)
         action = self._plugin(self._action)
         await self._command("takeoff", lambda: action.set_takeoff_altitude(float(altitude_m)), action.takeoff)
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import design, load_gain, load_model_file, model_digest
+from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
@@ -234,9 +234,7 @@ def _check(args: argparse.Namespace) -> None:
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
     for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v}")
+        as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
     if args.fast and args.transport == "mavsdk":
@@ -244,6 +242,16 @@ def _check(args: argparse.Namespace) -> None:
                          "which would step the lockstep vehicle behind the controller's back")
     if args.fast and args.url is not None:
         raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
+
+
+#: How a failure ends the command: exception type, the word on stderr, the exit code (first match wins).
+_FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
+    (ValueError, "error", 2),
+    (CommandError, "command failed", 3),
+    (LinkError, "no link", 4),
+    (FlightAborted, "flight aborted", 1),
+    (OSError, "cannot open the link", 4),
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -254,21 +262,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _check(args)
         return asyncio.run(_main(args))
-    except ValueError as exc:
-        print(f"offboard: error: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    except CommandError as exc:
-        print(f"offboard: command failed: {exc}", file=sys.stderr)
-        return 3
-    except LinkError as exc:
-        print(f"offboard: no link: {exc}", file=sys.stderr)
-        return 4
-    except FlightAborted as exc:
-        print(f"offboard: flight aborted: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f"offboard: cannot open the link: {exc.strerror or exc}", file=sys.stderr)
-        return 4
+    except tuple(kind for kind, _, _ in _FAILURES) as exc:
+        label, code = next((label, code) for kind, label, code in _FAILURES if isinstance(exc, kind))
+        text = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        print(f"offboard: {label}: {text.splitlines()[0] if text else type(exc).__name__}", file=sys.stderr)
+        return code
     except (KeyboardInterrupt, asyncio.CancelledError):
         print("offboard: interrupted: vehicle commanded to hold, land and disarm", file=sys.stderr)
         return 130

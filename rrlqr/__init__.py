@@ -20,6 +20,7 @@ from ._riccati import (
     riccati_map,
 )
 from ._stability import MarginResult, polytope_eigenvalues, robustness_margin, spectral_radius
+from ._validation import as_positive_scalar
 
 __all__ = [
     "ConvergenceError",
@@ -31,6 +32,7 @@ __all__ = [
     "RegulatorResult",
     "TimeVaryingModel",
     "Weights",
+    "as_positive_scalar",
     "block_step",
     "closed_step",
     "design",

@@ -98,11 +98,17 @@ def as_vertex_stack(name: str, value: Any, *, shape: tuple[int, int]) -> np.ndar
 
 
 def as_positive_scalar(name: str, value: Any, *, greater_than: float = 0.0) -> float:
-    """Convert to a finite float strictly greater than ``greater_than``."""
+    """A finite number strictly greater than ``greater_than``, as float; ``ValueError`` naming ``name``.
+
+    Booleans and strings are refused (``True`` is not a time constant, ``"1"`` is not a number).
+    """
+    message = f"{name} must be a finite number > {greater_than:g}, got {value!r}"
+    if isinstance(value, bool | str | bytes):
+        raise ValueError(message)
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise ValueError(message) from None
     if not np.isfinite(x) or x <= greater_than:
-        raise ValueError(f"{name} must be a finite number > {greater_than:g}, got {value!r}")
+        raise ValueError(message)
     return x

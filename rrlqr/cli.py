@@ -24,6 +24,7 @@ from ._io import load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
+from ._validation import as_positive_scalar
 
 __all__ = ["OneLineParser", "Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
 
@@ -86,12 +87,9 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         beta = args.beta
     if mu is None:
         raise ValueError("no penalty given: pass --mu (the model file has no 'mu')")
-    if not (math.isfinite(mu) and mu > 0):
-        raise ValueError(f"mu must be a finite number > 0, got {mu}")
+    mu = as_positive_scalar("mu", mu)
     if form == "block":
-        beta = 1.2 if beta is None else beta
-        if not (math.isfinite(beta) and beta > 1):
-            raise ValueError(f"beta must be a finite number > 1, got {beta}")
+        beta = as_positive_scalar("beta", 1.2 if beta is None else beta, greater_than=1.0)
     else:
         beta = None
     rho = getattr(args, "rho", 1.0)
@@ -220,9 +218,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 def _cmd_margin(args: argparse.Namespace) -> int:
     st = resolve_settings(args)
     for name in ("rho_max", "rho_step", "tol"):
-        value = getattr(args, name)
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
+        as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
     if args.points < 2:
         raise ValueError(f"--points must be >= 2, got {args.points}")
     bar = progress_bar(0, "margin")

@@ -11,6 +11,7 @@ from typing import Literal
 
 import numpy as np
 
+from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
@@ -47,9 +48,7 @@ class Limits:
 
     def __post_init__(self) -> None:
         for name in ("horizontal_m_s", "vertical_m_s", "yaw_rate_rad_s", "position_m"):
-            v = getattr(self, name)
-            if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"limits.{name} must be a finite number > 0, got {v!r}")
+            as_positive_scalar(f"limits.{name}", getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -194,9 +193,7 @@ class MockConfig:
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {self.rate_hz!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        t = self.offboard_loss_timeout_s
-        if not isinstance(t, int | float) or not math.isfinite(t) or t <= 0:
-            raise ValueError(f"offboard_loss_timeout_s must be a finite number > 0, got {t!r}")
+        as_positive_scalar("offboard_loss_timeout_s", self.offboard_loss_timeout_s)
         if self.failsafe not in ("hold", "land"):
             raise ValueError(f"failsafe must be 'hold' or 'land', got {self.failsafe!r}")
         if self.speed not in ("realtime", "fast"):
