@@ -6,12 +6,13 @@ controller and the CSV log, under one asyncio TaskGroup with a supervisor and bo
 """
 
 from ._controller import ControlOutput, SetpointLimits, TrackingController, VelocitySetpointNed, wrap_angle
-from ._flight import LOG_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
+from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
 from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = [
     "LOG_COLUMNS",
+    "LOG_TEXT_COLUMNS",
     "CommandError",
     "ControlOutput",
     "Flight",

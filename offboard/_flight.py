@@ -25,6 +25,7 @@ import contextlib
 import csv
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from rrlqr import as_positive_scalar
+from rrlqr.vehicles import STATE_LABELS
 
 from ._controller import TrackingController, VelocitySetpointNed
 from ._transport import Telemetry, Transport
@@ -42,10 +44,19 @@ __all__ = ["LOG_COLUMNS", "Flight", "FlightAborted", "FlightConfig", "FlightSumm
 
 log = logging.getLogger(__name__)
 
-LOG_COLUMNS = (["wall_s", "vehicle_s", "t_ref_s", "phase", "mode"]
-               + [f"ref_{n}" for n in ("vn", "ve", "vd", "yaw_rate", "north", "east", "down", "yaw")]
-               + [f"meas_{n}" for n in ("vn", "ve", "vd", "yaw_rate", "north", "east", "down", "yaw")]
-               + ["sp_vn", "sp_ve", "sp_vd", "sp_yaw_rate", "saturated", "latency_ms"])
+#: Columns of the flight log CSV, in order: the one place that names them. Every phase of the flight has rows
+#: (one per control period once telemetry flows, one per event before and after). Times: ``time_s`` from the
+#: start of the flight (local monotonic clock), ``utc_time_s`` the absolute time (Unix epoch, UTC),
+#: ``vehicle_time_s`` the vehicle's own clock (time since boot), ``t_ref_s`` the time on the trajectory.
+#: ``event`` says what happened on that row (a command confirmed or failed, a cause of abort), else empty;
+#: ``armed`` and ``saturated`` are 0 or 1; values not known on a row (no telemetry yet) are ``nan``.
+LOG_COLUMNS: tuple[str, ...] = (
+    "time_s", "utc_time_s", "vehicle_time_s", "t_ref_s", "phase", "event", "mode", "armed", "landed_state",
+    *(f"ref_{n}" for n in STATE_LABELS),
+    *(f"meas_{n}" for n in STATE_LABELS),
+    "sp_vn_m_s", "sp_ve_m_s", "sp_vd_m_s", "sp_yaw_rate_rad_s", "saturated", "position_error_m", "latency_ms")
+#: The columns of :data:`LOG_COLUMNS` that hold text; all others are numbers.
+LOG_TEXT_COLUMNS: tuple[str, ...] = ("phase", "event", "mode", "landed_state")
 
 
 def _first_leaf(group: BaseExceptionGroup) -> BaseException:
@@ -57,11 +68,30 @@ def _first_leaf(group: BaseExceptionGroup) -> BaseException:
 
 
 class Phase(Enum):
-    """What the streamer sends."""
+    """The phase of a flight (the log's ``phase`` column), and what the streamer sends in it.
 
-    PRE = "pre"  # track the trajectory's start point (streamed before OFFBOARD is requested)
+    Before tracking (connect, arm, takeoff, offboard entry) the setpoint holds the trajectory's start point;
+    while tracking it follows the trajectory; from hold on it is zero velocity.
+    """
+
+    CONNECT = "connect"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    OFFBOARD = "offboard"  # setpoints stream, OFFBOARD is requested
     TRACK = "track"  # follow the trajectory
-    HOLD = "hold"  # zero velocity
+    HOLD = "hold"
+    LAND = "land"
+    DISARM = "disarm"
+
+    @property
+    def before_tracking(self) -> bool:
+        """True for the phases that stream the start point."""
+        return self in (Phase.CONNECT, Phase.ARM, Phase.TAKEOFF, Phase.OFFBOARD)
+
+    @property
+    def after_tracking(self) -> bool:
+        """True for the phases that stream zero velocity."""
+        return self in (Phase.HOLD, Phase.LAND, Phase.DISARM)
 
 
 class FlightAborted(RuntimeError):
@@ -181,7 +211,8 @@ class Flight:
         self.log_path = None if log_path is None else Path(log_path)
         self.progress = progress
         self.summary = FlightSummary()
-        self._phase = Phase.PRE
+        self._phase = Phase.CONNECT
+        self._start_s = 0.0
         self._t0_vehicle: float | None = None
         self._stream_started_vehicle: float | None = None
         self._last_vehicle_s = 0.0
@@ -221,6 +252,33 @@ class Flight:
         await self._wait_for(lambda: self._last_vehicle_s - start >= seconds,
                              timeout_s=seconds * 5 + self.config.connect_timeout_s, what=what)
 
+    def _row(self, *, event: str = "", vehicle_s: float = math.nan, t_ref: float = math.nan,
+             ref: np.ndarray | None = None, meas: np.ndarray | None = None,
+             setpoint: VelocitySetpointNed | None = None, saturated: bool = False, error_m: float = math.nan,
+             latency_ms: float = math.nan) -> None:
+        """Write one log row (:data:`LOG_COLUMNS`); missing values are ``nan``."""
+        if self._writer is None:
+            return
+        loop_now = asyncio.get_running_loop().time()
+        st = self.transport.status
+        nan8 = (math.nan,) * 8
+        sp = (math.nan,) * 4 if setpoint is None else tuple(setpoint.as_array())
+        self._writer.writerow([
+            f"{loop_now - self._start_s:.6f}", f"{time.time():.6f}", f"{vehicle_s:.4f}", f"{t_ref:.4f}",
+            self._phase.value, event, st.mode, int(st.armed), st.landed_state,
+            *(f"{v:.6g}" for v in (nan8 if ref is None else ref)),
+            *(f"{v:.6g}" for v in (nan8 if meas is None else meas)),
+            *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}"])
+
+    def _event(self, text: str, *, phase: Phase | None = None) -> None:
+        """Enter ``phase`` (if given) and log ``text`` on a row of its own, with the latest measured state."""
+        if phase is not None:
+            self._phase = phase
+        tel = self.transport.latest if self._writer is not None else None
+        meas = tel.state() if tel is not None else None
+        self._row(event=text, vehicle_s=math.nan if tel is None else tel.vehicle_time_s, meas=meas)
+        log.info("%s: %s", self._phase.value, text)
+
     # -- tasks ------------------------------------------------------------------------------------------
     async def _streamer(self) -> None:
         cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
@@ -236,7 +294,7 @@ class Flight:
             now = loop.time()
             old = tel is None or now - tel.received_s > cfg.stale_after_s
             if old or not tel.is_finite():
-                if self._phase is not Phase.HOLD:
+                if not self._phase.after_tracking:
                     self._stale_reason = (f"telemetry older than {cfg.stale_after_s:g} s" if old
                                           else "telemetry with non-finite values")
                     log.warning("%s: stop tracking, hold", self._stale_reason)
@@ -250,8 +308,9 @@ class Flight:
             if self._stream_started_vehicle is None:
                 self._stream_started_vehicle = vehicle_s
             phase = self._phase
-            if phase is Phase.HOLD:
+            if phase.after_tracking:
                 await tr.send_velocity(VelocitySetpointNed.zero())
+                self._row(vehicle_s=vehicle_s, meas=tel.state(), setpoint=VelocitySetpointNed.zero())
                 if not fresh:
                     await asyncio.sleep(period)
                 continue
@@ -270,13 +329,9 @@ class Flight:
                 if self.progress is not None and now - self._last_progress > 0.2:
                     self._last_progress = now
                     self.progress(t_ref, self.duration_s, out.position_error_m)
-            if self._writer is not None:
-                sp = out.setpoint
-                self._writer.writerow([f"{now:.6f}", f"{vehicle_s:.4f}", f"{t_ref:.4f}", phase.value,
-                                       tr.status.mode, *(f"{v:.6g}" for v in out.reference),
-                                       *(f"{v:.6g}" for v in measured),
-                                       f"{sp.north_m_s:.6g}", f"{sp.east_m_s:.6g}", f"{sp.down_m_s:.6g}",
-                                       f"{sp.yaw_rate_rad_s:.6g}", int(out.saturated), f"{latency:.4f}"])
+            self._row(vehicle_s=vehicle_s, t_ref=t_ref, ref=out.reference, meas=measured,
+                      setpoint=out.setpoint, saturated=out.saturated, error_m=out.position_error_m,
+                      latency_ms=latency)
             if not fresh:
                 await asyncio.sleep(period / 2)
 
@@ -302,7 +357,9 @@ class Flight:
         ground_down = 0.0  # already flying: heights are taken from the local origin (home, for PX4)
         if tr.status.landed_state != "IN_AIR" or not tr.status.armed:
             ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off
+            self._event("arming", phase=Phase.ARM)
             await tr.arm()
+            self._event("taking off", phase=Phase.TAKEOFF)
             await tr.takeoff(alt)
 
             def took_off() -> bool:
@@ -318,14 +375,15 @@ class Flight:
         if self._stream_started_vehicle is None or \
                 self._last_vehicle_s - self._stream_started_vehicle < cfg.offboard_warmup_s:
             await self._wait_vehicle_time(cfg.offboard_warmup_s, what="setpoint stream warm-up")
+        self._event("requesting OFFBOARD", phase=Phase.OFFBOARD)
         await tr.start_offboard()
         await self._wait_for(lambda: tr.status.mode == "OFFBOARD", timeout_s=cfg.command_timeout_s,
                              what="the vehicle to report OFFBOARD")
         self._t0_vehicle = self._last_vehicle_s
-        self._phase = Phase.TRACK
+        self._event("OFFBOARD confirmed", phase=Phase.TRACK)
         await self._wait_for(lambda: self._t_ref(self._last_vehicle_s) >= self.duration_s + cfg.hold_after_s,
                              timeout_s=(self.duration_s + cfg.hold_after_s) * 20 + 30, what="the trajectory")
-        self._phase = Phase.HOLD
+        self._event("trajectory flown", phase=Phase.HOLD)
         self.summary.tracking_s = self._t_ref(self._last_vehicle_s)
         self.summary.reason = "trajectory flown"
 
@@ -372,9 +430,12 @@ class Flight:
                 raise ValueError(f"cannot write the flight log {self.log_path}: {reason}") from None
             self._writer = csv.writer(self._file)
             self._writer.writerow(LOG_COLUMNS)
+        self._start_s = asyncio.get_running_loop().time()
+        self._event("connecting", phase=Phase.CONNECT)
         landing: asyncio.Future[None] | None = None
         try:
             await tr.open(timeout_s=cfg.connect_timeout_s)
+            self._event("heartbeat received")
             await tr.set_telemetry_rate(cfg.rate_hz)
             await self._first_valid_sample()
             try:
@@ -414,7 +475,7 @@ class Flight:
     async def _land_safely(self, *, keep_streaming: bool) -> None:
         """Zero velocity, hold, land, disarm: each step bounded; failures are logged, not raised."""
         cfg, tr = self.config, self.transport
-        self._phase = Phase.HOLD
+        self._event("stopping", phase=Phase.HOLD)
         steps: list[tuple[str, Callable[[], Any], float]] = []
         if not keep_streaming:
             steps.append(("zero velocity", lambda: tr.send_velocity(VelocitySetpointNed.zero()), 1.0))
@@ -426,9 +487,11 @@ class Flight:
                 await asyncio.wait_for(fn(), timeout)
             except (Exception, TimeoutError) as exc:
                 log.warning("%s failed during shutdown: %s", name, exc)
+        self._event("landing", phase=Phase.LAND)
         with contextlib.suppress(FlightAborted):
             await self._wait_for(lambda: tr.status.landed_state == "ON_GROUND" or not tr.status.armed,
                                  timeout_s=cfg.land_timeout_s, what="landing")
+        self._event("disarming", phase=Phase.DISARM)
         if tr.status.armed and tr.status.landed_state == "ON_GROUND":
             try:
                 await asyncio.wait_for(tr.disarm(), cfg.command_timeout_s)
@@ -436,6 +499,8 @@ class Flight:
                 log.warning("disarm failed: %s", exc)
         with contextlib.suppress(FlightAborted):  # the heartbeat that shows it follows the ACK
             await self._wait_for(lambda: not tr.status.armed, timeout_s=cfg.command_timeout_s, what="disarm")
+        st = tr.status
+        self._event(f"vehicle reports {st.mode}, {st.landed_state}, {'armed' if st.armed else 'disarmed'}")
         await asyncio.sleep(0)
 
     def _finish(self) -> None:
@@ -455,6 +520,7 @@ class Flight:
         st = self.transport.status
         s.final_mode, s.final_landed_state, s.armed_at_end = st.mode, st.landed_state, st.armed
         if self._file is not None:
+            self._event(f"end: {s.reason or 'completed'}")
             self._file.flush()
             self._file.close()
             self._file = None

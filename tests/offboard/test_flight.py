@@ -72,11 +72,11 @@ async def test_full_figure8_with_random_alpha(kind, speed, tmp_path):
     assert truth.landed_state == "ON_GROUND" and not truth.armed
     assert summary.setpoint_rate_hz == pytest.approx(100.0, rel=0.05)
     rows = read_rows(log_path)
-    track = [r for r in rows if r["phase"] == "track"]
+    track = [r for r in rows if r["phase"] == "track" and not r["event"]]
     assert len(track) >= 0.95 * 100 * F8.duration_s
     assert all(r["mode"] == "OFFBOARD" for r in track[5:])
     # the logged reference closes the 8: it starts and ends at the centre
-    assert float(track[0]["ref_north"]) == pytest.approx(float(track[-1]["ref_north"]), abs=1e-6)
+    assert float(track[0]["ref_north_m"]) == pytest.approx(float(track[-1]["ref_north_m"]), abs=1e-6)
 
 
 class DroppingTelemetry(PymavlinkTransport):
