@@ -8,11 +8,13 @@ controller and the CSV log, under one asyncio TaskGroup with a supervisor and bo
 from ._controller import ControlOutput, SetpointLimits, TrackingController, VelocitySetpointNed, wrap_angle
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
+from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = [
     "LOG_COLUMNS",
     "LOG_TEXT_COLUMNS",
+    "AbortLimits",
     "CommandError",
     "ControlOutput",
     "Flight",
@@ -26,6 +28,7 @@ __all__ = [
     "SetpointLimits",
     "Telemetry",
     "TrackingController",
+    "TrackingMonitor",
     "Transport",
     "VehicleStatus",
     "VelocitySetpointNed",

@@ -4,18 +4,26 @@ One :class:`asyncio.TaskGroup` owns the tasks of a flight:
 
 * the **streamer** runs the controller once per telemetry sample (the vehicle streams position at the
   control rate, set with SET_MESSAGE_INTERVAL), so the receive-to-send path is one controller update; when a
-  period passes with no new sample it re-sends from the latest one and counts a missed period, and when the
-  latest sample is older than ``stale_after_s`` it stops tracking and commands hold;
-* the **supervisor** watches the vehicle's mode while tracking (a failsafe that takes the vehicle out of
-  OFFBOARD ends the flight);
+  period passes with no new sample it re-sends from the latest one and counts a missed period. While
+  tracking it also watches every sample (:class:`~offboard._supervisor.TrackingMonitor`: altitude floor,
+  error bound, divergence, saturation; and the vehicle's armed state, landed state and mode): any of them,
+  or telemetry older than ``stale_after_s``, ends the tracking;
+* the **supervisor** watches the heartbeat (its silence makes the mode seen stale);
 * the **sequence** is the script itself.
 
-Clocks: staleness and latency use the local monotonic clock (``loop.time()``); the reference trajectory runs
-on the vehicle's clock (``time_boot_ms`` of the samples, extrapolated by the local clock between samples), so
-the same code flies in real time and against a lockstep simulator.
+Commands are confirmed by the vehicle's state, not by their ACK alone (:meth:`Flight._confirmed`): a command
+whose ACK was lost counts as done when the state shows it, it is retried with backoff within
+``command_budget_s``, and it is reported failed only when the vehicle refused it and its state agrees.
 
-Whatever ends the flight (the end of the trajectory, stale telemetry, a rejected command, Ctrl-C), the
-``finally`` path sends zero velocity, requests hold, lands and disarms, each step bounded by its own timeout.
+Clocks: staleness and latency use the local monotonic clock (``loop.time()``); the reference trajectory runs
+on the vehicle's clock (``time_boot_ms`` of the samples, extrapolated by the local clock between samples, and
+never backwards), so the same code flies in real time and against a lockstep simulator.
+
+After tracking, whatever ended it, setpoints stop (after a short brake at zero velocity; MAVSDK's own re-send
+is stopped too), so that a vehicle still in OFFBOARD falls to its own offboard-loss failsafe, and
+:meth:`Flight._bring_down` takes over: hold, then land, then disarm, each confirmed by the vehicle, retried
+with backoff until ``recovery_timeout_s``, acting on the vehicle's actual state whenever telemetry returns.
+The flight log is flushed on every exit path.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ import csv
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -37,10 +45,12 @@ import numpy as np
 from rrlqr import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
-from ._controller import TrackingController, VelocitySetpointNed
-from ._transport import Telemetry, Transport
+from ._controller import ControlOutput, TrackingController, VelocitySetpointNed
+from ._supervisor import AbortLimits, TrackingMonitor
+from ._transport import CommandError, LinkError, Telemetry, Transport
 
-__all__ = ["LOG_COLUMNS", "Flight", "FlightAborted", "FlightConfig", "FlightSummary", "Phase"]
+__all__ = ["LOG_COLUMNS", "LOG_TEXT_COLUMNS", "PILOT_MODES", "Flight", "FlightAborted", "FlightConfig",
+           "FlightSummary", "Phase"]
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +104,12 @@ class Phase(Enum):
         return self in (Phase.HOLD, Phase.LAND, Phase.DISARM)
 
 
+#: PX4 modes in which a pilot flies: the flight never commands against them.
+PILOT_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO", "RATTITUDE"})
+
+
 class FlightAborted(RuntimeError):
-    """The flight ended early for a reason the user must see (stale telemetry, failsafe, ...)."""
+    """The flight ended early for a reason the user must see (a failed check, stale telemetry, ...)."""
 
 
 @dataclass(frozen=True)
@@ -107,9 +121,15 @@ class FlightConfig:
     rate_hz : float
         Control and telemetry rate, Hz (the gain's model has ``dt = 1 / rate_hz``).
     stale_after_s : float
-        Telemetry older than this stops tracking and commands hold, s.
-    connect_timeout_s, command_timeout_s, takeoff_timeout_s, land_timeout_s : float
-        Bounds on the waits, s (wall clock).
+        Telemetry older than this ends the tracking, s.
+    connect_timeout_s, takeoff_timeout_s : float
+        Bounds on the waits for the vehicle and for the climb, s (wall clock).
+    command_timeout_s : float
+        Bound of one attempt of a command (the transport's own retries included), s.
+    command_budget_s : float
+        Time within which a command is retried (with backoff) until the vehicle's state confirms it, s.
+    confirm_wait_s : float
+        After each attempt, how long the state is watched for the command's effect, s.
     offboard_warmup_s : float
         Vehicle time of setpoint streaming before OFFBOARD is requested (PX4 wants > 2 Hz for ~1 s), s.
     hold_after_s : float
@@ -117,23 +137,42 @@ class FlightConfig:
     takeoff_tolerance_m : float
         Altitude error accepted as "took off", m.
     heartbeat_timeout_s : float
-        No vehicle heartbeat for this long while flying ends the flight (the mode seen would be stale), s.
+        No heartbeat for this long before the end of tracking ends the flight (the mode seen is stale), s.
+    link_timeout_s : float
+        No message of any kind for this long: the link counts as down, s.
+    recovery_timeout_s : float
+        How long hold, land and disarm are retried until the vehicle confirms it landed and disarmed, s.
+    hold_before_land_s : float
+        Time in a confirmed Hold before landing is requested, s.
+    brake_s : float
+        Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s.
+    abort : AbortLimits
+        The tracking checks (altitude floor, error bound, divergence, saturation).
     """
 
     rate_hz: float = 100.0
     stale_after_s: float = 0.2
     connect_timeout_s: float = 15.0
     command_timeout_s: float = 3.0
+    command_budget_s: float = 20.0
+    confirm_wait_s: float = 1.2
     takeoff_timeout_s: float = 30.0
-    land_timeout_s: float = 30.0
     offboard_warmup_s: float = 1.2
     hold_after_s: float = 1.0
     takeoff_tolerance_m: float = 0.15
-    heartbeat_timeout_s: float = 3.0
+    heartbeat_timeout_s: float = 10.0
+    link_timeout_s: float = 1.0
+    recovery_timeout_s: float = 60.0
+    hold_before_land_s: float = 1.0
+    brake_s: float = 0.3
+    abort: AbortLimits = field(default_factory=AbortLimits)
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            as_positive_scalar(name, value)
+            if name != "abort":
+                as_positive_scalar(name, value)
+        if not isinstance(self.abort, AbortLimits):
+            raise ValueError("abort must be an offboard.AbortLimits")
 
 
 @dataclass
@@ -143,9 +182,14 @@ class FlightSummary:
     Attributes
     ----------
     completed : bool
-        True when the whole trajectory was flown and the vehicle landed.
+        True when the whole trajectory was flown within the error bound and the vehicle confirmed that it
+        landed and disarmed.
     reason : str
-        Why the flight ended.
+        Why the flight ended (the cause of an abort, with what the vehicle confirmed afterwards).
+    trajectory_flown : bool
+        The whole trajectory was tracked.
+    landed_confirmed : bool
+        The vehicle's state showed it landed and disarmed at the end.
     tracking_s : float
         Vehicle time spent tracking, s.
     rms_position_error_m, max_position_error_m : float
@@ -158,12 +202,18 @@ class FlightSummary:
         Control periods that passed without a new telemetry sample.
     saturated : int
         Setpoints changed by the limits.
+    setpoints_sent : int
+    telemetry_duplicates, telemetry_reordered : int
+        Samples dropped because their vehicle timestamp was equal to / older than the newest.
     final_mode, final_landed_state : str
     armed_at_end : bool
+        As last reported by the vehicle.
     """
 
     completed: bool = False
     reason: str = ""
+    trajectory_flown: bool = False
+    landed_confirmed: bool = False
     tracking_s: float = 0.0
     rms_position_error_m: float = float("nan")
     max_position_error_m: float = float("nan")
@@ -172,6 +222,8 @@ class FlightSummary:
     missed_periods: int = 0
     saturated: int = 0
     setpoints_sent: int = 0
+    telemetry_duplicates: int = 0
+    telemetry_reordered: int = 0
     final_mode: str = ""
     final_landed_state: str = ""
     armed_at_end: bool = True
@@ -187,6 +239,12 @@ class FlightSummary:
         return {k: clean(v) for k, v in self.__dict__.items()}
 
 
+def _state_text(tr: Transport, height_m: float = math.nan) -> str:
+    st = tr.status
+    text = f"{st.mode}, {st.landed_state}, {'armed' if st.armed else 'disarmed'}"
+    return text if not math.isfinite(height_m) else f"{text}, {height_m:.1f} m above the take-off point"
+
+
 class Flight:
     """Fly one trajectory with one controller over one transport.
 
@@ -197,7 +255,7 @@ class Flight:
     controller : TrackingController
     config : FlightConfig
     log_path : path, optional
-        CSV flight log, one row per setpoint (columns :data:`LOG_COLUMNS`).
+        CSV flight log (columns :data:`LOG_COLUMNS`): one row per control period and one per event.
     progress : callable, optional
         ``progress(t_ref_s, duration_s, position_error_m)`` called about 5 times per second while tracking.
     """
@@ -211,19 +269,26 @@ class Flight:
         self.log_path = None if log_path is None else Path(log_path)
         self.progress = progress
         self.summary = FlightSummary()
+        self.monitor = TrackingMonitor(self.config.abort)
         self._phase = Phase.CONNECT
         self._start_s = 0.0
         self._t0_vehicle: float | None = None
         self._stream_started_vehicle: float | None = None
-        self._last_vehicle_s = 0.0
+        self._last_vehicle_s = -math.inf
+        self._ground_down: float | None = None  # down coordinate of the take-off point, m
         self._errors: list[float] = []
         self._latencies: list[float] = []
         self._track_count = 0
-        self._stale = asyncio.Event()
-        self._stale_reason = ""
+        self._tracking_ended_s: float | None = None  # local time when tracking stopped
+        self._setpoints_stopped = False
+        self._commanded = False  # something that moves the vehicle was sent
+        self._bring_down_failed = False
+        self._stats0 = {"duplicates": 0, "reordered": 0}
         self._writer: Any = None
         self._file: Any = None
         self._last_progress = -math.inf
+        self._last_state_row = -math.inf
+        self._streaming = False
 
     # -- helpers ----------------------------------------------------------------------------------------
     @property
@@ -231,13 +296,29 @@ class Flight:
         """Trajectory duration, s."""
         return float(self.controller.trajectory.duration_s)
 
+    @property
+    def phase(self) -> Phase:
+        """The current phase."""
+        return self._phase
+
     def _vehicle_now(self, tel: Telemetry, now: float, fresh: bool) -> float:
         # a fresh sample is answered at its own time (and exactly so in lockstep); an old one is re-sent
-        # at its time plus the local time elapsed since it arrived
-        return tel.vehicle_time_s if fresh else tel.vehicle_time_s + max(0.0, now - tel.received_s)
+        # at its time plus the local time elapsed since it arrived; the clock never runs backwards
+        t = tel.vehicle_time_s if fresh else tel.vehicle_time_s + max(0.0, now - tel.received_s)
+        return max(t, self._last_vehicle_s)
 
     def _t_ref(self, vehicle_s: float) -> float:
         return 0.0 if self._t0_vehicle is None else vehicle_s - self._t0_vehicle
+
+    def _height_m(self, tel: Telemetry | None) -> float:
+        if tel is None or self._ground_down is None:
+            return math.nan
+        return self._ground_down - tel.position_ned_m[2]
+
+    def _live(self) -> bool:
+        """A message of any kind came from the vehicle within ``link_timeout_s``."""
+        loop = asyncio.get_running_loop()
+        return loop.time() - self.transport.status.last_message_s <= self.config.link_timeout_s
 
     async def _wait_for(self, predicate: Callable[[], bool], *, timeout_s: float, what: str) -> None:
         try:
@@ -246,6 +327,12 @@ class Flight:
                     await asyncio.sleep(0.01)
         except TimeoutError:
             raise FlightAborted(f"timed out after {timeout_s:g} s waiting for {what}") from None
+
+    async def _until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for ``predicate``; return whether it became true."""
+        with contextlib.suppress(FlightAborted):
+            await self._wait_for(predicate, timeout_s=timeout_s, what="")
+        return predicate()
 
     async def _wait_vehicle_time(self, seconds: float, *, what: str) -> None:
         start = self._last_vehicle_s
@@ -270,53 +357,169 @@ class Flight:
             *(f"{v:.6g}" for v in (nan8 if meas is None else meas)),
             *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}"])
 
+    def _state_row(self, event: str = "") -> None:
+        """A row with the latest measured state (no setpoint): events, and periods without setpoints."""
+        tel = self.transport.latest
+        self._row(event=event, vehicle_s=math.nan if tel is None else tel.vehicle_time_s,
+                  meas=None if tel is None else tel.state())
+
     def _event(self, text: str, *, phase: Phase | None = None) -> None:
         """Enter ``phase`` (if given) and log ``text`` on a row of its own, with the latest measured state."""
         if phase is not None:
             self._phase = phase
-        tel = self.transport.latest if self._writer is not None else None
-        meas = tel.state() if tel is not None else None
-        self._row(event=text, vehicle_s=math.nan if tel is None else tel.vehicle_time_s, meas=meas)
+        self._state_row(text)
         log.info("%s: %s", self._phase.value, text)
 
+    async def _confirmed(self, name: str, send: Callable[[], Awaitable[None]], done: Callable[[], bool],
+                         *, budget_s: float | None = None) -> None:
+        """Send a command until the vehicle's state shows it (``done()``), with backoff within a budget.
+
+        A lost ACK does not fail the command when the state shows it done; a refusal fails it only when the
+        state, watched a little longer, agrees it was not done.
+
+        Raises
+        ------
+        CommandError
+            Refused (and not done), or not confirmed within ``budget_s`` (result ``TIMEOUT``).
+        """
+        cfg, loop = self.config, asyncio.get_running_loop()
+        deadline = loop.time() + (cfg.command_budget_s if budget_s is None else budget_s)
+        pause, attempts = 0.1, 0
+        last: CommandError | None = None
+        while True:
+            if done():
+                self._event(f"{name} confirmed by the vehicle" + (f" (attempt {attempts})" if attempts > 1
+                                                                     else ""))
+                return
+            attempts += 1
+            refused: CommandError | None = None
+            try:
+                async with asyncio.timeout(max(0.1, min(cfg.command_timeout_s, deadline - loop.time()))):
+                    await send()
+            except CommandError as exc:
+                last = exc
+                if exc.result != "TIMEOUT" and not exc.result.startswith("NOT_APPLIED"):
+                    refused = exc
+            except TimeoutError:
+                last = CommandError(name, "TIMEOUT")
+            wait_s = cfg.confirm_wait_s if refused is None else min(cfg.confirm_wait_s, 0.5)
+            if await self._until(done, wait_s):
+                continue
+            if refused is not None:
+                self._event(f"{name} refused ({refused.result}); the vehicle's state agrees: "
+                            f"{_state_text(self.transport)}")
+                raise refused
+            if loop.time() >= deadline:
+                detail = (f"not confirmed by the vehicle after {attempts} attempts; it reports "
+                          f"{_state_text(self.transport)}")
+                self._event(f"{name} {detail}")
+                raise CommandError(name, "TIMEOUT", detail) from last
+            log.info("%s not confirmed yet (attempt %d: %s); retrying", name, attempts, last)
+            await asyncio.sleep(pause)
+            pause = min(pause * 2, 1.0)
+
+    async def _set_rate(self) -> None:
+        """Ask for telemetry at ``rate_hz``; an unanswered request passes if the samples already come."""
+        cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
+        deadline = loop.time() + cfg.command_budget_s
+        pause = 0.1
+        while True:
+            try:
+                async with asyncio.timeout(cfg.command_timeout_s):
+                    await tr.set_telemetry_rate(cfg.rate_hz)
+                self._event(f"telemetry rate {cfg.rate_hz:g} Hz accepted")
+                return
+            except (CommandError, TimeoutError) as exc:
+                result = exc.result if isinstance(exc, CommandError) else "TIMEOUT"
+                if result != "TIMEOUT" or loop.time() >= deadline:
+                    rate = await self._measured_rate(1.0)
+                    if rate >= 0.5 * cfg.rate_hz:
+                        self._event(f"telemetry rate request not acknowledged ({result}); samples arrive at "
+                                    f"{rate:.0f} Hz")
+                        return
+                    raise
+            await asyncio.sleep(pause)
+            pause = min(pause * 2, 1.0)
+
+    async def _measured_rate(self, seconds: float) -> float:
+        """New telemetry samples per second over ``seconds`` of local time."""
+        loop = asyncio.get_running_loop()
+        end, n = loop.time() + seconds, 0
+        while (left := end - loop.time()) > 0:
+            try:
+                await self.transport.next_telemetry(timeout_s=left)
+                n += 1
+            except TimeoutError:
+                break
+        return n / seconds
+
     # -- tasks ------------------------------------------------------------------------------------------
+    def _end_tracking(self, cause: str) -> None:
+        """Stop tracking now (log the cause); the streamer brakes, then setpoints stop."""
+        if self._tracking_ended_s is None:
+            self._tracking_ended_s = asyncio.get_running_loop().time()
+        if not self._phase.after_tracking:
+            self._event(cause, phase=Phase.HOLD)
+
+    def _check_tracking(self, tel: Telemetry, out: ControlOutput, vehicle_s: float) -> str | None:
+        """The cause of an abort seen in this sample, or ``None``."""
+        st = self.transport.status
+        if not st.armed:
+            return "vehicle disarmed during tracking (armed state lost)"
+        if st.landed_state == "ON_GROUND":
+            return "vehicle reports landed state ON_GROUND during tracking"
+        if st.mode != "OFFBOARD":
+            return f"vehicle left OFFBOARD during tracking (now {st.mode})"
+        return self.monitor.update(vehicle_s, out.position_error_m, out.saturated, self._height_m(tel))
+
     async def _streamer(self) -> None:
+        self._streaming = True
+        try:
+            await self._stream()
+        finally:
+            self._streaming = False
+
+    async def _stream(self) -> None:
         cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
         period = 1.0 / cfg.rate_hz
         while True:
             try:
-                tel = await tr.next_telemetry(timeout_s=1.5 * period)
+                tel: Telemetry | None = await tr.next_telemetry(timeout_s=1.5 * period)
                 fresh = True
             except TimeoutError:
                 tel, fresh = tr.latest, False
                 if self._phase is Phase.TRACK:
                     self.summary.missed_periods += 1
             now = loop.time()
+            if self._phase.after_tracking:
+                await self._after_tracking(tel, fresh, now)
+                if not fresh:
+                    await asyncio.sleep(period / 2)
+                continue
             old = tel is None or now - tel.received_s > cfg.stale_after_s
             if old or not tel.is_finite():
-                if not self._phase.after_tracking:
-                    self._stale_reason = (f"telemetry older than {cfg.stale_after_s:g} s" if old
-                                          else "telemetry with non-finite values")
-                    log.warning("%s: stop tracking, hold", self._stale_reason)
-                    self._phase = Phase.HOLD
-                    self._stale.set()
-                await tr.send_velocity(VelocitySetpointNed.zero())
-                await asyncio.sleep(period)
-                continue
+                age = math.inf if tel is None else now - tel.received_s
+                cause = (f"telemetry lost: latest sample {age:.2f} s old "
+                         f"(--stale-after {cfg.stale_after_s:g} s)"
+                         if old else "telemetry with non-finite values")
+                self._end_tracking(cause)
+                raise FlightAborted(cause)
+            assert tel is not None
             vehicle_s = self._vehicle_now(tel, now, fresh)
             self._last_vehicle_s = vehicle_s
             if self._stream_started_vehicle is None:
                 self._stream_started_vehicle = vehicle_s
             phase = self._phase
-            if phase.after_tracking:
-                await tr.send_velocity(VelocitySetpointNed.zero())
-                self._row(vehicle_s=vehicle_s, meas=tel.state(), setpoint=VelocitySetpointNed.zero())
-                if not fresh:
-                    await asyncio.sleep(period)
-                continue
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
             measured = tel.state()
             out = self.controller.update(self.controller.start_time_s + t_ref, measured)
+            if phase is Phase.TRACK:
+                cause = self._check_tracking(tel, out, vehicle_s)
+                if cause is not None:
+                    self._errors.append(out.position_error_m)
+                    self._end_tracking(cause)
+                    await tr.send_velocity(VelocitySetpointNed.zero())
+                    raise FlightAborted(cause)
             await tr.send_velocity(out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
             self.summary.setpoints_sent += 1
@@ -335,18 +538,43 @@ class Flight:
             if not fresh:
                 await asyncio.sleep(period / 2)
 
+    async def _after_tracking(self, tel: Telemetry | None, fresh: bool, now: float) -> None:
+        """One period after tracking: brake at zero velocity, then stop setpoints; log the state."""
+        tr = self.transport
+        if self._tracking_ended_s is None:
+            self._tracking_ended_s = now
+        if not self._setpoints_stopped:
+            braking = now - self._tracking_ended_s < self.config.brake_s and tr.status.mode == "OFFBOARD"
+            if braking:
+                await tr.send_velocity(VelocitySetpointNed.zero())
+                self._row(vehicle_s=math.nan if tel is None else tel.vehicle_time_s,
+                          meas=None if tel is None else tel.state(), setpoint=VelocitySetpointNed.zero())
+                return
+            await self._stop_setpoints()
+        self._state_row()
+
+    async def _stop_setpoints(self) -> None:
+        if self._setpoints_stopped:
+            return
+        self._setpoints_stopped = True
+        try:
+            async with asyncio.timeout(self.config.command_timeout_s):
+                await self.transport.stop_setpoints()
+        except (Exception, TimeoutError) as exc:  # the flight goes on to hold and land regardless
+            log.warning("stopping the setpoints failed: %s", exc)
+        self._event("setpoints stopped")
+
     async def _supervisor(self) -> None:
         loop = asyncio.get_running_loop()
         while True:
             await asyncio.sleep(0.02)
-            if self._stale.is_set():
-                raise FlightAborted(f"{self._stale_reason}: stopped tracking and commanded hold")
+            if self._phase.after_tracking:
+                continue
             silent = loop.time() - self.transport.status.heartbeat_s
             if silent > self.config.heartbeat_timeout_s:
-                raise FlightAborted(f"no heartbeat from the vehicle for {silent:.1f} s")
-            if self._phase is Phase.TRACK and self.transport.status.mode != "OFFBOARD":
-                mode = self.transport.status.mode
-                raise FlightAborted(f"vehicle left OFFBOARD during tracking (now {mode})")
+                cause = f"no heartbeat from the vehicle for {silent:.1f} s"
+                self._end_tracking(cause)
+                raise FlightAborted(cause)
 
     async def _sequence(self) -> None:
         cfg, tr = self.config, self.transport
@@ -354,38 +582,47 @@ class Flight:
         alt = -float(traj.sample(0.0).position_m[2])  # the trajectory's height above its origin, m
         start = tr.latest
         assert start is not None
-        ground_down = 0.0  # already flying: heights are taken from the local origin (home, for PX4)
+        self._ground_down = 0.0  # already flying: heights are taken from the local origin (home, for PX4)
         if tr.status.landed_state != "IN_AIR" or not tr.status.armed:
-            ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off
+            self._ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off
+            self._commanded = True
             self._event("arming", phase=Phase.ARM)
-            await tr.arm()
-            self._event("taking off", phase=Phase.TAKEOFF)
-            await tr.takeoff(alt)
+            await self._confirmed("arm", tr.arm, lambda: tr.status.armed)
+            self._event(f"taking off to {alt:g} m", phase=Phase.TAKEOFF)
+
+            def climbing() -> bool:
+                st = tr.status
+                return (st.mode == "AUTO.TAKEOFF" or st.landed_state in ("TAKEOFF", "IN_AIR")
+                        or self._height_m(tr.latest) > cfg.takeoff_tolerance_m)
+
+            await self._confirmed("takeoff", lambda: tr.takeoff(alt), climbing)
 
             def took_off() -> bool:
-                tel = tr.latest
-                return (tel is not None and tr.status.mode == "AUTO.LOITER"
-                        and abs(ground_down - tel.position_ned_m[2] - alt) < cfg.takeoff_tolerance_m)
+                return (tr.status.mode == "AUTO.LOITER"
+                        and abs(self._height_m(tr.latest) - alt) < cfg.takeoff_tolerance_m)
 
             await self._wait_for(took_off, timeout_s=cfg.takeoff_timeout_s, what=f"takeoff to {alt:g} m")
+            self._event(f"takeoff to {self._height_m(tr.latest):.2f} m confirmed")
         here = tr.latest
         assert here is not None
-        self.controller.origin_ned_m = np.array([here.position_ned_m[0], here.position_ned_m[1], ground_down])
+        self.controller.origin_ned_m = np.array([here.position_ned_m[0], here.position_ned_m[1],
+                                                 self._ground_down])
         # setpoints have been streaming since the link opened; make sure PX4's "> 2 Hz for ~1 s" holds
+        self._phase = Phase.OFFBOARD
         if self._stream_started_vehicle is None or \
                 self._last_vehicle_s - self._stream_started_vehicle < cfg.offboard_warmup_s:
             await self._wait_vehicle_time(cfg.offboard_warmup_s, what="setpoint stream warm-up")
-        self._event("requesting OFFBOARD", phase=Phase.OFFBOARD)
-        await tr.start_offboard()
-        await self._wait_for(lambda: tr.status.mode == "OFFBOARD", timeout_s=cfg.command_timeout_s,
-                             what="the vehicle to report OFFBOARD")
+        self._commanded = True
+        self._event("requesting OFFBOARD")
+        await self._confirmed("OFFBOARD", tr.start_offboard, lambda: tr.status.mode == "OFFBOARD")
         self._t0_vehicle = self._last_vehicle_s
-        self._event("OFFBOARD confirmed", phase=Phase.TRACK)
+        self._event("tracking", phase=Phase.TRACK)
         await self._wait_for(lambda: self._t_ref(self._last_vehicle_s) >= self.duration_s + cfg.hold_after_s,
                              timeout_s=(self.duration_s + cfg.hold_after_s) * 20 + 30, what="the trajectory")
-        self._event("trajectory flown", phase=Phase.HOLD)
         self.summary.tracking_s = self._t_ref(self._last_vehicle_s)
-        self.summary.reason = "trajectory flown"
+        self.summary.trajectory_flown = True
+        self._end_tracking("trajectory flown")
+        await self._bring_down(cause=None)
 
     # -- the flight -------------------------------------------------------------------------------------
     async def _first_valid_sample(self) -> None:
@@ -404,22 +641,25 @@ class Flight:
         Returns
         -------
         FlightSummary
-            With ``completed`` True: the trajectory was flown and the vehicle landed and disarmed.
+            With ``completed`` True: the whole trajectory was flown and the vehicle confirmed that it landed
+            and disarmed.
 
         Raises
         ------
         FlightAborted
-            Stale or invalid telemetry, a lost heartbeat, a failsafe that left OFFBOARD, a wait that timed
-            out, or a vehicle that did not land and disarm.
+            A tracking check failed (its cause first in the message, then what the vehicle confirmed), stale
+            or invalid telemetry, a lost heartbeat, a wait that timed out, or a vehicle that did not confirm
+            it landed and disarmed.
         CommandError
-            A command was rejected or not acknowledged (arming or OFFBOARD denied, ...).
+            A command was refused, or not confirmed by the vehicle's state within the command budget.
         LinkError
-            No link to the vehicle.
+            No link to the vehicle; or the link went silent and never came back within
+            ``recovery_timeout_s`` (the message gives the last known state).
         ValueError
             The flight log cannot be written.
 
-        Whatever is raised (also ``CancelledError`` on Ctrl-C) is raised after zero velocity, hold, land
-        and disarm were attempted, each bounded in time, and after the log was flushed.
+        Whatever is raised (also ``CancelledError`` on Ctrl-C) is raised after hold, land and disarm were
+        tried until confirmed or ``recovery_timeout_s``, and after the log was flushed.
         """
         cfg, tr = self.config, self.transport
         if self.log_path is not None:
@@ -431,77 +671,173 @@ class Flight:
             self._writer = csv.writer(self._file)
             self._writer.writerow(LOG_COLUMNS)
         self._start_s = asyncio.get_running_loop().time()
-        self._event("connecting", phase=Phase.CONNECT)
-        landing: asyncio.Future[None] | None = None
         try:
+            self._event("connecting", phase=Phase.CONNECT)
             await tr.open(timeout_s=cfg.connect_timeout_s)
             self._event("heartbeat received")
-            await tr.set_telemetry_rate(cfg.rate_hz)
+            await self._set_rate()
             await self._first_valid_sample()
+            self._stats0 = dict(tr.link_stats)
             try:
                 async with asyncio.TaskGroup() as tg:
                     streamer = tg.create_task(self._streamer(), name="streamer")
                     supervisor = tg.create_task(self._supervisor(), name="supervisor")
                     await self._sequence()
-                    await self._land_safely(keep_streaming=True)
                     streamer.cancel()
                     supervisor.cancel()
             except* Exception as group:
                 raise _first_leaf(group) from None
-            st = tr.status
-            if st.armed or st.landed_state != "ON_GROUND":
-                raise FlightAborted(f"the vehicle did not land and disarm ({st.mode}, {st.landed_state}, "
-                                    f"{'armed' if st.armed else 'disarmed'})")
-            self.summary.completed = True
+            self.summary.completed = self.summary.trajectory_flown and self.summary.landed_confirmed
         except BaseException as exc:
-            if not self.summary.reason or self.summary.reason == "trajectory flown":
-                interrupted = isinstance(exc, asyncio.CancelledError | KeyboardInterrupt)
-                self.summary.reason = "interrupted" if interrupted else str(exc)
             self.summary.completed = False
-            landing = asyncio.ensure_future(self._land_safely(keep_streaming=False))
-            with contextlib.suppress(BaseException):  # a second cancel must not cut the landing short
-                await asyncio.shield(landing)
+            interrupted = isinstance(exc, asyncio.CancelledError | KeyboardInterrupt)
+            cause = "interrupted" if interrupted else str(exc)
+            if not self.summary.reason:
+                self.summary.reason = cause
+            final: BaseException | None = None
+            if self._commanded and not self._bring_down_failed:
+                recovery = asyncio.ensure_future(self._recover(cause))
+                try:  # a second cancel must not cut the recovery short
+                    await asyncio.shield(recovery)
+                except BaseException:
+                    with contextlib.suppress(BaseException):
+                        await asyncio.wait_for(asyncio.shield(recovery), cfg.recovery_timeout_s + 10)
+                if recovery.done() and not recovery.cancelled():
+                    final = recovery.exception()
+            if isinstance(final, LinkError):  # the link never came back: that is the outcome (exit 4)
+                raise final from exc
+            if isinstance(exc, FlightAborted):
+                raise FlightAborted(self.summary.reason) from None
             raise
         finally:
-            if landing is not None and not landing.done():
-                bound = cfg.land_timeout_s + 4 * cfg.command_timeout_s + 1.0
-                with contextlib.suppress(BaseException):
-                    await asyncio.wait_for(asyncio.shield(landing), bound)
             self._finish()
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(tr.close(), 5.0)
+                await asyncio.wait_for(tr.close(), 10.0)
         return self.summary
 
-    async def _land_safely(self, *, keep_streaming: bool) -> None:
-        """Zero velocity, hold, land, disarm: each step bounded; failures are logged, not raised."""
-        cfg, tr = self.config, self.transport
-        self._event("stopping", phase=Phase.HOLD)
-        steps: list[tuple[str, Callable[[], Any], float]] = []
-        if not keep_streaming:
-            steps.append(("zero velocity", lambda: tr.send_velocity(VelocitySetpointNed.zero()), 1.0))
-        if tr.status.armed and tr.status.landed_state != "ON_GROUND":
-            steps.append(("hold", tr.hold, cfg.command_timeout_s))
-            steps.append(("land", tr.land, cfg.command_timeout_s))
-        for name, fn, timeout in steps:
-            try:
-                await asyncio.wait_for(fn(), timeout)
-            except (Exception, TimeoutError) as exc:
-                log.warning("%s failed during shutdown: %s", name, exc)
-        self._event("landing", phase=Phase.LAND)
-        with contextlib.suppress(FlightAborted):
-            await self._wait_for(lambda: tr.status.landed_state == "ON_GROUND" or not tr.status.armed,
-                                 timeout_s=cfg.land_timeout_s, what="landing")
-        self._event("disarming", phase=Phase.DISARM)
-        if tr.status.armed and tr.status.landed_state == "ON_GROUND":
-            try:
-                await asyncio.wait_for(tr.disarm(), cfg.command_timeout_s)
-            except (Exception, TimeoutError) as exc:
-                log.warning("disarm failed: %s", exc)
-        with contextlib.suppress(FlightAborted):  # the heartbeat that shows it follows the ACK
-            await self._wait_for(lambda: not tr.status.armed, timeout_s=cfg.command_timeout_s, what="disarm")
-        st = tr.status
-        self._event(f"vehicle reports {st.mode}, {st.landed_state}, {'armed' if st.armed else 'disarmed'}")
-        await asyncio.sleep(0)
+    async def _recover(self, cause: str) -> None:
+        """After a failure: brake, stop setpoints, bring the vehicle down; the reason gets the outcome."""
+        tr = self.transport
+        self._end_tracking(cause)
+        if not self._setpoints_stopped:
+            with contextlib.suppress(Exception):
+                if tr.status.mode == "OFFBOARD":
+                    async with asyncio.timeout(1.0):
+                        await tr.send_velocity(VelocitySetpointNed.zero())
+            await self._stop_setpoints()
+        try:
+            await self._bring_down(cause=cause)
+        except (FlightAborted, LinkError) as exc:
+            self.summary.reason = str(exc)
+            raise
+
+    async def _bring_down(self, *, cause: str | None) -> None:
+        """Hold, then land, then disarm, each confirmed by the vehicle, tried until ``recovery_timeout_s``.
+
+        Acts on the vehicle's actual state at every turn: a vehicle already landing is left to land, one
+        on the ground is disarmed, one flown by a pilot (a manual mode) is not commanded. While the link is
+        silent the next command is still sent, with backoff.
+
+        Raises
+        ------
+        LinkError
+            The link went silent and never came back (the message gives the last known state).
+        FlightAborted
+            The vehicle did not confirm landed and disarmed in time (the message gives its state).
+        """
+        cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
+        deadline = loop.time() + cfg.recovery_timeout_s
+        pause = 0.25
+        hold_since: float | None = None
+        hold_tries = 0
+        silent_logged = pilot_logged = False
+        back_after_silence = True
+        prefix = "trajectory flown" if cause is None else cause
+        while True:
+            now = loop.time()
+            st = tr.status
+            live = self._live()
+            if not self._streaming and now - self._last_state_row >= 1.0 / cfg.rate_hz:
+                self._last_state_row = now  # the streamer is gone (a failure ended it): log the state here
+                self._state_row()
+            if live:
+                if silent_logged:
+                    self._event(f"telemetry back: vehicle reports {_state_text(tr)}")
+                    silent_logged, back_after_silence, pause = False, True, 0.25
+                if not st.armed and st.landed_state == "ON_GROUND":
+                    self.summary.landed_confirmed = True
+                    self._event("vehicle confirmed landed and disarmed", phase=Phase.DISARM)
+                    if cause is not None:
+                        self.summary.reason = f"{cause}; vehicle confirmed landed and disarmed"
+                    else:
+                        self.summary.reason = "trajectory flown; vehicle confirmed landed and disarmed"
+                    return
+                if st.mode in PILOT_MODES:
+                    if not pilot_logged:
+                        self._event(f"a pilot flies the vehicle ({st.mode}): no command sent")
+                        pilot_logged = True
+                elif st.armed and st.landed_state == "ON_GROUND":
+                    self._phase = Phase.DISARM
+                    await self._attempt("disarm", tr.disarm, lambda: not tr.status.armed)
+                elif st.mode == "AUTO.LAND" or not st.armed:
+                    self._phase = Phase.LAND if st.armed else Phase.DISARM  # wait for the ground
+                elif st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
+                    self._phase = Phase.HOLD
+                    hold_tries += 1
+                    if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER"):
+                        hold_since = loop.time()
+                else:  # in Hold (or Hold could not be confirmed twice): land
+                    if hold_since is None:
+                        hold_since = now
+                        self._event("vehicle in Hold" if st.mode == "AUTO.LOITER"
+                                    else f"Hold not confirmed (vehicle reports {st.mode}): landing")
+                    if now - hold_since >= cfg.hold_before_land_s or st.mode != "AUTO.LOITER":
+                        self._phase = Phase.LAND
+                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
+                                            or tr.status.landed_state in ("LANDING", "ON_GROUND"))
+                await asyncio.sleep(0.05)
+            else:
+                silent = now - st.last_message_s
+                if not silent_logged:
+                    self._event(f"no message from the vehicle for {silent:.1f} s; "
+                                "still trying hold, then land")
+                    silent_logged, back_after_silence = True, False
+                # keep trying what the last known state calls for, with backoff
+                if st.armed and st.mode not in ("AUTO.LAND", *PILOT_MODES):
+                    if st.mode != "AUTO.LOITER" and hold_since is None:
+                        await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER")
+                    else:
+                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND")
+                await asyncio.sleep(pause)
+                pause = min(pause * 2, 4.0)
+            if loop.time() >= deadline:
+                self._bring_down_failed = True
+                st = tr.status
+                height = self._height_m(tr.latest)
+                if not self._live() and not back_after_silence:
+                    silent = loop.time() - st.last_message_s
+                    raise LinkError(f"{prefix}; no message from the vehicle for {silent:.0f} s, the link "
+                                    "never came back within --recovery-timeout "
+                                    f"{cfg.recovery_timeout_s:g} s; last known state: "
+                                    f"{_state_text(tr, height)}; hold and land sent, not confirmed")
+                raise FlightAborted(f"{prefix}; vehicle not confirmed landed and disarmed within "
+                                    f"--recovery-timeout {cfg.recovery_timeout_s:g} s: it reports "
+                                    f"{_state_text(tr, height)}")
+
+    async def _attempt(self, name: str, send: Callable[[], Awaitable[None]],
+                       done: Callable[[], bool]) -> bool:
+        """One bounded try of a command; True when the vehicle's state then confirms it."""
+        cfg = self.config
+        self._commanded = True
+        try:
+            async with asyncio.timeout(cfg.command_timeout_s):
+                await send()
+        except (CommandError, LinkError, TimeoutError) as exc:
+            log.info("%s: %s", name, exc or "timed out")
+        ok = await self._until(done, cfg.confirm_wait_s)
+        self._event(f"{name} confirmed by the vehicle" if ok
+                    else f"{name} not confirmed (vehicle reports {_state_text(self.transport)})")
+        return ok
 
     def _finish(self) -> None:
         s = self.summary
@@ -510,13 +846,17 @@ class Flight:
             s.rms_position_error_m = float(np.sqrt(np.mean(e * e)))
             s.max_position_error_m = float(e.max())
         if s.tracking_s == 0.0 and self._t0_vehicle is not None:
-            s.tracking_s = self._t_ref(self._last_vehicle_s)
+            s.tracking_s = max(0.0, self._t_ref(self._last_vehicle_s))
         if s.tracking_s > 0:
             s.setpoint_rate_hz = self._track_count / s.tracking_s
         if self._latencies:
             lat = np.asarray(self._latencies)
             s.latency_ms = {f"p{q}": float(np.percentile(lat, q)) for q in (50, 90, 99)}
             s.latency_ms["max"] = float(lat.max())
+        with contextlib.suppress(Exception):
+            stats = self.transport.link_stats
+            s.telemetry_duplicates = int(stats["duplicates"] - self._stats0["duplicates"])
+            s.telemetry_reordered = int(stats["reordered"] - self._stats0["reordered"])
         st = self.transport.status
         s.final_mode, s.final_landed_state, s.armed_at_end = st.mode, st.landed_state, st.armed
         if self._file is not None:

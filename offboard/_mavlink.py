@@ -79,17 +79,27 @@ class PymavlinkTransport:
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._param_waits: dict[str, asyncio.Future[float]] = {}
         self._tasks: list[asyncio.Task[Any]] = []
-        self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0}
+        self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0,
+                         "telemetry_duplicates": 0, "telemetry_reordered": 0}
+        self._attitude_ms = -1  # time_boot_ms of the attitude in use
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
     @property
     def status(self) -> VehicleStatus:
+        """Latest armed state, mode, landed state, and the times of the last heartbeat and message."""
         return self._status
 
     @property
     def latest(self) -> Telemetry | None:
+        """Latest telemetry sample (newest by the vehicle's ``time_boot_ms``), ``None`` before the first."""
         return self._latest
+
+    @property
+    def link_stats(self) -> dict[str, int]:
+        """Samples dropped as ``duplicates`` (same ``time_boot_ms``) or ``reordered`` (older than newest)."""
+        return {"duplicates": self.counters["telemetry_duplicates"],
+                "reordered": self.counters["telemetry_reordered"]}
 
     async def open(self, *, timeout_s: float = 10.0) -> None:
         loop = asyncio.get_running_loop()
@@ -157,6 +167,8 @@ class PymavlinkTransport:
                 self.counters["rx_malformed"] += 1
                 continue
             self.counters["rx_messages"] += 1
+            if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
+                self._status.last_message_s = asyncio.get_running_loop().time()
             handler = getattr(self, f"_on_{kind.lower()}", None)
             if handler is not None:
                 handler(m, addr)
@@ -170,17 +182,27 @@ class PymavlinkTransport:
         st.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
         st.mode = str(mode) if mode is not None else f"PX4({m.custom_mode:#x})"
-        st.heartbeat_s = asyncio.get_running_loop().time()
+        st.heartbeat_s = st.last_message_s = asyncio.get_running_loop().time()
         self._heartbeat_seen.set()
 
     def _on_attitude(self, m: Any, addr: tuple[str, int]) -> None:
+        if m.time_boot_ms < self._attitude_ms:  # an older attitude than the one in use: a reordered datagram
+            return
+        self._attitude_ms = m.time_boot_ms
         self._yaw = (float(m.yaw), float(m.yawspeed))
 
     def _on_local_position_ned(self, m: Any, addr: tuple[str, int]) -> None:
+        # The vehicle's own clock orders the samples: one no newer than the latest is a duplicate (same
+        # time_boot_ms) or a reordered datagram (older), counted and dropped.
+        t_s = m.time_boot_ms / 1000.0
+        if self._latest is not None and t_s <= self._latest.vehicle_time_s:
+            key = "telemetry_duplicates" if t_s == self._latest.vehicle_time_s else "telemetry_reordered"
+            self.counters[key] += 1
+            return
         now = asyncio.get_running_loop().time()
         self._latest = Telemetry(now, (float(m.x), float(m.y), float(m.z)),
                                  (float(m.vx), float(m.vy), float(m.vz)), self._yaw[0], self._yaw[1],
-                                 m.time_boot_ms / 1000.0)
+                                 t_s)
         self._new_sample.set()
 
     def _on_extended_sys_state(self, m: Any, addr: tuple[str, int]) -> None:
@@ -299,7 +321,11 @@ class PymavlinkTransport:
     async def start_offboard(self) -> None:
         await self.set_mode(FlightMode.OFFBOARD)
 
+    async def stop_setpoints(self) -> None:
+        """Nothing to stop: this transport sends a setpoint only when asked to."""
+
     async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
+        """Send one SET_POSITION_TARGET_LOCAL_NED (velocity and yaw rate, MAV_FRAME_LOCAL_NED)."""
         if not setpoint.is_finite():
             raise ValueError("refusing to send a non-finite setpoint")
         boot_ms = int(asyncio.get_running_loop().time() * 1000) & 0xFFFFFFFF

@@ -216,6 +216,8 @@ class MavsdkTransport:
         self._roll_rad = self._pitch_rad = self._yaw_rad = math.nan
         self._yaw_rate_rad_s = math.nan
         self._last_sent: VelocitySetpointNed | None = None
+        self._offboard_stopped = False  # stop_setpoints() was called: no setpoint goes out any more
+        self._offboard_destroyed = False
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open" if self._opened else "new"
@@ -265,7 +267,7 @@ class MavsdkTransport:
             self._telemetry = TelemetryAsync(system)
             self._action = ActionAsync(system)
             self._offboard = OffboardAsync(system)
-            self._status.heartbeat_s = loop.time()
+            self._status.heartbeat_s = self._status.last_message_s = loop.time()
             tel = self._telemetry
             await self._seed_status(tel, deadline)
             self._spawn("position", tel.subscribe_position_velocity_ned(), self._on_position_velocity)
@@ -313,7 +315,8 @@ class MavsdkTransport:
             await self._cancel_tasks()
             await self._drain_calls()
         finally:
-            for plugin in (self._offboard, self._action, self._telemetry):
+            offboard = None if self._offboard_destroyed else self._offboard
+            for plugin in (offboard, self._action, self._telemetry):
                 if plugin is not None:
                     try:
                         plugin.destroy()
@@ -327,7 +330,8 @@ class MavsdkTransport:
 
     async def _zero_before_close(self) -> None:
         last = self._last_sent
-        if self._offboard is None or last is None or last == VelocitySetpointNed.zero():
+        if (self._offboard is None or self._offboard_stopped or last is None
+                or last == VelocitySetpointNed.zero()):
             return
         try:
             zero = VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0)
@@ -366,6 +370,14 @@ class MavsdkTransport:
     def latest(self) -> Telemetry | None:
         """Latest telemetry sample, or ``None`` before the first."""
         return self._latest
+
+    @property
+    def link_stats(self) -> dict[str, int]:
+        """Always zero: MAVSDK gives position samples no vehicle timestamp, so order cannot be checked here.
+
+        ``vehicle_time_s`` is the receive time, which never runs backwards.
+        """
+        return {"duplicates": 0, "reordered": 0}
 
     async def next_telemetry(self, *, timeout_s: float) -> Telemetry:
         """Wait for a sample newer than the one this method returned last.
@@ -479,6 +491,8 @@ class MavsdkTransport:
         if not setpoint.is_finite():
             raise ValueError(f"setpoint must be finite, got {setpoint}")
         offboard = self._plugin(self._offboard)
+        if self._offboard_stopped:
+            raise LinkError("setpoints were stopped (stop_setpoints): none is sent any more")
         if setpoint.north_m_s == 0.0 and setpoint.east_m_s == 0.0:
             forward, right = 0.0, 0.0
         elif math.isfinite(self._yaw_rad):
@@ -488,6 +502,23 @@ class MavsdkTransport:
         body = VelocityBodyYawspeed(forward, right, setpoint.down_m_s, math.degrees(setpoint.yaw_rate_rad_s))
         await self._command("send_velocity", lambda: offboard.set_velocity_body(body))
         self._last_sent = setpoint
+
+    async def stop_setpoints(self) -> None:
+        """End MAVSDK's 20 Hz re-send of the last setpoint, without a mode change.
+
+        MAVSDK's ``offboard.stop()`` would also request Hold (and could cut a landing short), so the
+        offboard plugin is destroyed instead, which ends the re-send at once; :meth:`send_velocity` then
+        raises :class:`LinkError`. Idempotent.
+        """
+        offboard, self._offboard_stopped = self._offboard, True
+        if offboard is None or self._offboard_destroyed:
+            return
+        self._offboard_destroyed = True
+        try:
+            offboard.destroy()
+        except Exception:  # pragma: no cover - defensive
+            logger.exception("destroying the MAVSDK offboard plugin failed")
+        logger.info("MAVSDK setpoint re-send stopped")
 
     # --- internals ----------------------------------------------------------------------------------
     def _require_open(self) -> None:
@@ -553,6 +584,7 @@ class MavsdkTransport:
     def _on_position_velocity(self, pv: Any) -> None:
         assert self._new_sample is not None
         now = asyncio.get_running_loop().time()
+        self._status.last_message_s = now
         pos, vel = pv.position, pv.velocity
         self._latest = Telemetry(
             received_s=now,
@@ -567,6 +599,7 @@ class MavsdkTransport:
         event.set()
 
     def _on_euler(self, euler: Any) -> None:
+        self._status.last_message_s = asyncio.get_running_loop().time()
         self._roll_rad = math.radians(euler.roll_deg)
         self._pitch_rad = math.radians(euler.pitch_deg)
         self._yaw_rad = float(wrap_angle(math.radians(euler.yaw_deg)))
@@ -581,11 +614,13 @@ class MavsdkTransport:
 
     def _on_armed(self, armed: bool) -> None:
         self._status.armed = bool(armed)
+        self._status.last_message_s = asyncio.get_running_loop().time()
 
     def _on_flight_mode(self, mode: FlightMode) -> None:
         # MAVSDK reports the flight mode once per HEARTBEAT: this is the heartbeat clock.
         self._status.mode = px4_mode_name(mode)
-        self._status.heartbeat_s = asyncio.get_running_loop().time()
+        self._status.heartbeat_s = self._status.last_message_s = asyncio.get_running_loop().time()
 
     def _on_landed_state(self, state: LandedState) -> None:
         self._status.landed_state = _LANDED_STATE_NAMES.get(state, "UNDEFINED")
+        self._status.last_message_s = asyncio.get_running_loop().time()

@@ -28,8 +28,9 @@ class LinkError(RuntimeError):
 class CommandError(RuntimeError):
     """A command was rejected (``result`` names the MAV_RESULT) or was not acknowledged in time."""
 
-    def __init__(self, command: str, result: str) -> None:
-        super().__init__(f"{command} {'timed out' if result == 'TIMEOUT' else 'rejected: ' + result}")
+    def __init__(self, command: str, result: str, detail: str = "") -> None:
+        text = f"{command} {'timed out' if result == 'TIMEOUT' else 'rejected: ' + result}"
+        super().__init__(f"{text} ({detail})" if detail else text)
         self.command = command
         self.result = result
 
@@ -69,12 +70,27 @@ class Telemetry:
 
 @dataclass
 class VehicleStatus:
-    """What the heartbeat and the extended state say: armed, PX4 mode name, landed state."""
+    """What the vehicle last said about itself.
+
+    Attributes
+    ----------
+    armed : bool
+        From the heartbeat's SAFETY_ARMED flag.
+    mode : str
+        PX4 mode name (``"OFFBOARD"``, ``"AUTO.LOITER"``, ...), from the heartbeat.
+    landed_state : str
+        MAV_LANDED_STATE name without prefix (``"ON_GROUND"``, ``"IN_AIR"``, ...), from EXTENDED_SYS_STATE.
+    heartbeat_s : float
+        Local monotonic time of the last heartbeat, s.
+    last_message_s : float
+        Local monotonic time of the last message of any kind from the vehicle (the link's liveness), s.
+    """
 
     armed: bool = False
     mode: str = "UNKNOWN"
     landed_state: str = "UNDEFINED"
     heartbeat_s: float = float("-inf")
+    last_message_s: float = float("-inf")
 
 
 @runtime_checkable
@@ -135,6 +151,19 @@ class Transport(Protocol):
 
     async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
         """Send one velocity setpoint (local NED, m/s, and yaw rate, rad/s). Never sends NaN."""
+        ...
+
+    async def stop_setpoints(self) -> None:
+        """Stop every setpoint the link sends on its own (MAVSDK's 20 Hz re-send); no mode change.
+
+        After this call the flight sends no more setpoints, so that a vehicle still in OFFBOARD falls to its
+        own offboard-loss failsafe (COM_OF_LOSS_T) instead of being held there by a stale setpoint.
+        """
+        ...
+
+    @property
+    def link_stats(self) -> dict[str, int]:
+        """Ordering counts: ``duplicates`` and ``reordered`` samples dropped (by ``time_boot_ms``)."""
         ...
 
 

@@ -2,9 +2,11 @@
 
 Without ``--url`` the mock vehicle (:mod:`sitl_mock`) is started in this process and flown over loopback UDP.
 
-Exit codes: 0 flight completed and landed; 1 flight aborted (stale telemetry, failsafe, timeout; the vehicle
-was commanded to hold and land); 2 bad input; 3 a command was rejected or not acknowledged (arming or
-offboard denied); 4 no link to the vehicle; 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm).
+Exit codes: 0 the whole trajectory was flown and the vehicle confirmed it landed and disarmed; 1 flight
+aborted (a tracking check, stale telemetry, a failsafe, a vehicle that did not confirm landing; the line says
+the cause and what the vehicle confirmed afterwards); 2 bad input; 3 a command was refused or not confirmed
+(arming or offboard denied); 4 no link to the vehicle, or the link went silent and never came back (the line
+gives the last known state); 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm were tried).
 """
 
 from __future__ import annotations
@@ -24,13 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
+from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest, spectral_radius
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
 from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
+from ._supervisor import AbortLimits
 from ._transport import CommandError, LinkError, Transport
 
 __all__ = ["build_parser", "load_vehicle", "main"]
@@ -128,6 +131,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any]) ->
         f"  setpoints: {s.setpoint_rate_hz:.1f} Hz while tracking, {s.missed_periods} missed periods, "
         f"{s.saturated} limited",
     ]
+    lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
+                 "samples dropped (by the vehicle's time_boot_ms)")
     if lat:
         lines.append(f"  receive-to-send latency: p50 {lat['p50']:.3f} ms, p90 {lat['p90']:.3f} ms, "
                      f"p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
@@ -145,8 +150,11 @@ async def _fly(args: argparse.Namespace) -> int:
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)
     controller.check_limits()
+    abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=args.abort_error,
+                        saturation_timeout_s=args.saturation_timeout)
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
-                          connect_timeout_s=args.connect_timeout)
+                          connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
+                          abort=abort)
     log_path = args.log
     tmp = None
     if args.plot is not None and log_path is None:
@@ -166,14 +174,19 @@ async def _fly(args: argparse.Namespace) -> int:
             accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
                             max(d.vertical_m_s, limits.vertical_speed_m_s),
                             max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
+            # lockstep: once setpoints stop (after tracking) the vehicle steps on its own, every 0.4 periods
             mock = await stack.enter_async_context(MockVehicle(MockConfig(
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime", limits=accept)))
+                speed="fast" if args.fast else "realtime", limits=accept,
+                fast_idle_s=0.4 / args.rate if args.fast else None)))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             clock = "fast lockstep" if args.fast else "real time"
             extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
+        else:
+            _preflight(args, vehicle, K, gain_note, traj, limits, abort)
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
+        args.summary = flight.summary
         try:
             await flight.run()
         finally:
@@ -187,6 +200,44 @@ async def _fly(args: argparse.Namespace) -> int:
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
     return 0 if flight.summary.completed else 1
+
+
+def _preflight(args: argparse.Namespace, vehicle: VehicleModel, K: np.ndarray, gain_note: str, traj: Any,
+               limits: SetpointLimits, abort: AbortLimits) -> None:
+    """Print what is about to fly (stderr), before anything is sent to a vehicle that is not the mock.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The ``fly`` options.
+    vehicle : VehicleModel
+    K : (4, 8) ndarray
+        The gain.
+    gain_note : str
+        Where the gain comes from.
+    traj : Trajectory
+    limits : SetpointLimits
+    abort : AbortLimits
+    """
+    t = np.linspace(0.0, float(traj.duration_s), 2001)
+    p = traj.sample(t).position_m
+    radius = spectral_radius(vehicle.model, K)
+    lines = [
+        "pre-flight summary (nothing sent yet):",
+        f"  vehicle: {args.url} over {args.transport}; model {vehicle.name!r} at {args.rate:g} Hz",
+        f"  gain: {gain_note}; closed-loop spectral radius over the polytope {radius:.4f} "
+        f"({'stable' if radius < 1 else 'NOT stable'} on every vertex and sample)",
+        f"  setpoint limits: horizontal {limits.horizontal_speed_m_s:g} m/s, vertical "
+        f"{limits.vertical_speed_m_s:g} m/s, yaw rate {limits.yaw_rate_rad_s:g} rad/s",
+        f"  aborts: error > {abort.abort_error_m:g} m, height < {abort.min_altitude_m:g} m, saturated > "
+        f"{abort.saturation_timeout_s:g} s, diverging; recovery up to {args.recovery_timeout:g} s",
+        f"  trajectory: {args.trajectory}, {float(traj.duration_s):.2f} s, peak speed "
+        f"{traj.peak_speed_m_s:.2f} m/s; north {p[:, 0].min():+.2f} to {p[:, 0].max():+.2f} m, east "
+        f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
+        f"{-p[:, 2].min():.2f} m, relative to the position after take-off",
+    ]
+    sys.stderr.write("\n".join(lines) + "\n")
+    sys.stderr.flush()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -218,6 +269,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0, help="embedded mock's random seed")
     f.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops tracking, s")
     f.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s (default 15)")
+    f.add_argument("--min-altitude", type=float, default=0.5, metavar="M",
+                   help="abort below this height above the take-off point while tracking, m (default 0.5)")
+    f.add_argument("--abort-error", type=float, default=1.0, metavar="M",
+                   help="abort when the position error exceeds this, m (default 1)")
+    f.add_argument("--saturation-timeout", type=float, default=1.0, metavar="S",
+                   help="abort when setpoints stay saturated this long, s (default 1)")
+    f.add_argument("--recovery-timeout", type=float, default=60.0, metavar="S",
+                   help="after an abort or an outage, keep trying hold, land, disarm this long, s "
+                   "(default 60)")
     f.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
     f.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
     f.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
@@ -233,7 +293,8 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("laps",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
-    for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout"):
+    for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout",
+                 "min_altitude", "abort_error", "saturation_timeout", "recovery_timeout"):
         as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
@@ -242,6 +303,9 @@ def _check(args: argparse.Namespace) -> None:
                          "which would step the lockstep vehicle behind the controller's back")
     if args.fast and args.url is not None:
         raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
+    if args.min_altitude >= args.altitude:
+        raise ValueError(f"--min-altitude ({args.min_altitude:g} m) must be below --altitude "
+                         f"({args.altitude:g} m)")
 
 
 #: How a failure ends the command: exception type, the word on stderr, the exit code (first match wins).
@@ -268,7 +332,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"offboard: {label}: {text.splitlines()[0] if text else type(exc).__name__}", file=sys.stderr)
         return code
     except (KeyboardInterrupt, asyncio.CancelledError):
-        print("offboard: interrupted: vehicle commanded to hold, land and disarm", file=sys.stderr)
+        summary: FlightSummary | None = getattr(args, "summary", None)
+        if summary is None:
+            outcome = "nothing was sent to the vehicle"
+        elif summary.landed_confirmed:
+            outcome = "vehicle confirmed landed and disarmed"
+        else:
+            outcome = (f"vehicle NOT confirmed landed: it reports {summary.final_mode}, "
+                       f"{summary.final_landed_state}, {'armed' if summary.armed_at_end else 'disarmed'}")
+        print(f"offboard: interrupted: {outcome}", file=sys.stderr)
         return 130
 
 

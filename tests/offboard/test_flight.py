@@ -36,7 +36,10 @@ RMS_BOUND_M = 0.03
 
 
 def mock_config(**kw):
-    base = dict(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, alpha="random", seed=1, speed="fast")
+    # fast_idle_s: after tracking no setpoints go out and the lockstep vehicle steps on its own; 4 ms of wall
+    # time per 10 ms step keeps the landings short
+    base = dict(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, alpha="random", seed=1, speed="fast",
+                fast_idle_s=0.004)
     base.update(kw)
     return MockConfig(**base)
 
@@ -99,7 +102,7 @@ async def test_stale_telemetry_stops_tracking_and_lands(tmp_path):
 
         flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(), log_path=tmp_path / "l.csv",
                         progress=progress)
-        with pytest.raises(FlightAborted, match="telemetry older than"):
+        with pytest.raises(FlightAborted, match=r"telemetry lost.*vehicle confirmed landed and disarmed"):
             await asyncio.wait_for(flight.run(), 60)
         truth = mock.truth()
     assert truth.landed_state == "ON_GROUND" and not truth.armed
@@ -124,7 +127,8 @@ async def test_cancel_mid_flight_holds_lands_and_disarms(tmp_path):
             await asyncio.wait_for(task, 60)
         truth = mock.truth()
     assert truth.landed_state == "ON_GROUND" and not truth.armed
-    assert flight.summary.reason == "interrupted" and not flight.summary.completed
+    assert flight.summary.reason == "interrupted; vehicle confirmed landed and disarmed"
+    assert not flight.summary.completed and flight.summary.landed_confirmed
     assert read_rows(tmp_path / "l.csv")
 
 
@@ -255,9 +259,11 @@ async def test_lost_heartbeat_aborts_and_lands():
             if t > 1.0:
                 tr.deaf = True
 
-        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(heartbeat_timeout_s=0.5),
-                        progress=progress)
-        with pytest.raises(FlightAborted, match="no heartbeat"):
+        # Deaf to heartbeats, the flight cannot see the mode or the armed state: it lands on the ACKs and the
+        # landed state, and cannot confirm the disarm (so the recovery ends at its timeout).
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8),
+                        FlightConfig(heartbeat_timeout_s=0.5, recovery_timeout_s=10.0), progress=progress)
+        with pytest.raises(FlightAborted, match=r"no heartbeat.*not confirmed landed and disarmed"):
             await asyncio.wait_for(flight.run(), 60)
         await asyncio.sleep(0.5)
         truth = mock.truth()
@@ -278,8 +284,8 @@ async def test_a_vehicle_that_does_not_land_is_not_a_completed_flight():
     short = Figure8(period_s=4.0, amplitude_x_m=0.5, amplitude_y_m=0.25, altitude_m=2.0, laps=1)
     async with MockVehicle(mock_config()) as mock:
         flight = Flight(LandRefused(f"udpout://127.0.0.1:{mock.address[1]}"),
-                        TrackingController(VEHICLE, K, short), FlightConfig(land_timeout_s=1.0))
-        with pytest.raises(FlightAborted, match="did not land"):
+                        TrackingController(VEHICLE, K, short), FlightConfig(recovery_timeout_s=3.0))
+        with pytest.raises(FlightAborted, match=r"^trajectory flown; vehicle not confirmed landed"):
             await asyncio.wait_for(flight.run(), 60)
     assert not flight.summary.completed and flight.summary.armed_at_end
 
@@ -304,6 +310,7 @@ async def test_no_sample_is_used_before_the_first_attitude():
         try:
             await tr.set_telemetry_rate(100.0)
             tr._yaw = (float("nan"), float("nan"))  # as right after opening, before any ATTITUDE
+            tr._latest = None  # ... and before any position
             tr._on_local_position_ned(type("M", (), dict(x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0,
                                                           time_boot_ms=0))(), ("127.0.0.1", 0))
             assert not tr.latest.is_finite()
