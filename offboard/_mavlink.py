@@ -82,6 +82,7 @@ class PymavlinkTransport:
         self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0,
                          "telemetry_duplicates": 0, "telemetry_reordered": 0}
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
+        self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -307,7 +308,9 @@ class PymavlinkTransport:
 
     async def takeoff(self, altitude_m: float) -> None:
         """Climb to ``altitude_m`` above home (PX4: MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN altitude)."""
-        await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        if self._takeoff_alt_m != altitude_m:  # a retry under loss re-sends only what is not yet confirmed
+            await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+            self._takeoff_alt_m = altitude_m
         nan = float("nan")
         await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
 

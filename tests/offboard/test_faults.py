@@ -1,0 +1,289 @@
+"""Faults during a flight: an unstable gain, a forced disarm, a false landed state, a mode change by another
+client, a link black-out, a vehicle that vanishes. Each ends with the cause named and the vehicle down.
+
+pymavlink flies against the lockstep mock; MAVSDK (real time only) flies the same cases where marked.
+"""
+
+import asyncio
+import contextlib
+import csv
+import socket
+
+import numpy as np
+import pytest
+from lossy_proxy import LossyProxy
+from pymavlink.dialects.v20 import common as mavlink2
+
+from offboard import (
+    Flight,
+    FlightAborted,
+    FlightConfig,
+    LinkError,
+    PymavlinkTransport,
+    TrackingController,
+)
+from rrlqr import design
+from rrlqr.vehicles import px4
+from sitl_mock import FlightMode, MockConfig, MockVehicle
+from trajectories import Figure8
+
+VEHICLE = px4()
+K = design(VEHICLE.model, VEHICLE.weights, form="closed", mu=VEHICLE.mu, method="doubling").K
+F8 = Figure8(period_s=12.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
+TRANSPORTS = ["pymavlink", pytest.param("mavsdk", marks=pytest.mark.slow)]
+
+
+def mock_config(kind="pymavlink", **kw):
+    base = dict(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, alpha="random", seed=4,
+                speed="fast" if kind == "pymavlink" else "realtime", fast_idle_s=0.004)
+    base.update(kw)
+    return MockConfig(**base)
+
+
+def transport(kind, port):
+    url = f"udpout://127.0.0.1:{port}"
+    if kind == "mavsdk":
+        from offboard._mavsdk import MavsdkTransport
+
+        return MavsdkTransport(url)
+    return PymavlinkTransport(url)
+
+
+def rows_of(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def farthest_from_path(flight, rows):
+    """Largest distance of the measured position from the reference path, m, from tracking on.
+
+    3-D while tracking and holding, horizontal while landing (a landing leaves the 8 straight down).
+    """
+    ctl = flight.controller
+    t = np.linspace(0.0, ctl.trajectory.duration_s, 4001)
+    path = ctl.reference_state(ctl.start_time_s + t)[:, 4:7]
+    worst, started = 0.0, False
+    for r in rows:
+        started = started or r["phase"] == "track"
+        p = np.array([float(r["meas_north_m"]), float(r["meas_east_m"]), float(r["meas_down_m"])])
+        if not started or not np.all(np.isfinite(p)):
+            continue
+        d = path - p
+        if r["phase"] in ("land", "disarm"):
+            d = d[:, :2]
+        worst = max(worst, float(np.sqrt((d * d).sum(axis=1)).min()))
+    return worst
+
+
+class SecondClient:
+    """Another MAVLink client (a ground station) sending one command to the vehicle."""
+
+    def __init__(self, mock):
+        self.addr = ("127.0.0.1", mock.address[1])
+        self.mav = mavlink2.MAVLink(None, srcSystem=254, srcComponent=191)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def command(self, command, *params):
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        for _ in range(3):  # as a ground station does (no loss here; the vehicle acts once)
+            self.sock.sendto(self.mav.command_long_encode(1, 1, command, 0, *p).pack(self.mav), self.addr)
+
+    def close(self):
+        self.sock.close()
+
+
+async def fly_with_trigger(kind, mock, controller, at_t_s, action, tmp_path, *, port=None, **config):
+    """Fly until ``at_t_s`` on the trajectory, call ``action()``, and return (flight, exception).
+
+    ``port``: where the client talks (a proxy), by default the mock itself.
+    """
+    fired = asyncio.Event()
+
+    def progress(t, duration, err):
+        if t >= at_t_s and not fired.is_set():
+            fired.set()
+            action()
+
+    flight = Flight(transport(kind, port or mock.address[1]), controller, FlightConfig(**config),
+                    log_path=tmp_path / "f.csv", progress=progress)
+    try:
+        await asyncio.wait_for(flight.run(), 90)
+    except (FlightAborted, LinkError) as exc:
+        return flight, exc
+    return flight, None
+
+
+async def wait_landed(mock, timeout_s=10.0):
+    """The mock disarms by itself shortly after touching down; give it that moment."""
+    with contextlib.suppress(TimeoutError):
+        async with asyncio.timeout(timeout_s):
+            while mock.truth().armed or mock.truth().landed_state.value != "ON_GROUND":
+                await asyncio.sleep(0.05)
+    return mock.truth()
+
+
+# Largest position error of the stable gain on this 8 (measured over seeds 0..9: 0.08 to 0.10 m, the altitude
+# left by the take-off). The unstable loop is said to diverge once the error exceeds its value at the start
+# of tracking by 0.05 m, half of that: a growth the stable loop never shows.
+ONSET_GROWTH_M = 0.05
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+async def test_unstable_gain_is_caught_within_a_second_and_the_vehicle_lands(kind, tmp_path):
+    async with MockVehicle(mock_config(kind)) as mock:
+        flight = Flight(transport(kind, mock.address[1]), TrackingController(VEHICLE, -K, F8), FlightConfig(),
+                        log_path=tmp_path / "f.csv")
+        with pytest.raises(FlightAborted, match=r"position error (diverging|.* beyond the bound)") as info:
+            await asyncio.wait_for(flight.run(), 90)
+        truth = await wait_landed(mock)
+    rows = rows_of(tmp_path / "f.csv")
+    track = [r for r in rows if r["phase"] == "track" and not r["event"]]
+    e0 = float(track[0]["position_error_m"])
+    onset = next(float(r["vehicle_time_s"]) for r in track if float(r["position_error_m"]) > e0 + ONSET_GROWTH_M)
+    abort = next(float(r["vehicle_time_s"]) for r in reversed(track))
+    caught_after_s = abort - onset
+    assert 0 <= caught_after_s <= 1.0, caught_after_s
+    phases = {r["phase"] for r in rows}
+    assert {"hold", "land"} <= phases
+    events = [r["event"] for r in rows if r["event"]]
+    assert "hold confirmed by the vehicle" in events and "land confirmed by the vehicle" in events
+    assert farthest_from_path(flight, rows) < 2.0
+    assert "vehicle confirmed landed and disarmed" in str(info.value)
+    assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+# The mock of this branch answers a command (and sends the heartbeat that follows a change) to the client
+# that spoke last: a second client's command would hide the change from the flying client until the next
+# 1 Hz heartbeat. The faults are therefore made through the mock's own state machine (its public commands,
+# under its lock), which announces them on the flying client's link at once.
+@pytest.mark.parametrize("kind", TRANSPORTS)
+async def test_forced_disarm_in_flight_is_an_abort_never_a_success(kind, tmp_path):
+    async with MockVehicle(mock_config(kind)) as mock:
+        flight, exc = await fly_with_trigger(kind, mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                             lambda: mock._sim.disarm(force=True), tmp_path)
+        truth = await wait_landed(mock)
+    assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("vehicle disarmed during tracking")
+    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    assert not flight.summary.completed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+async def test_a_landed_state_during_tracking_is_an_abort(tmp_path):
+    class FalseLanded(PymavlinkTransport):
+        """Reports ON_GROUND once (a land detector's report), then the truth again."""
+
+        lie = False
+
+        def _on_extended_sys_state(self, m, addr):
+            super()._on_extended_sys_state(m, addr)
+            if self.lie:
+                self._status.landed_state, self.lie = "ON_GROUND", False
+
+    async with MockVehicle(mock_config()) as mock:
+        tr = FalseLanded(f"udpout://127.0.0.1:{mock.address[1]}")
+
+        def progress(t, duration, err):
+            if t >= 1.0 and not hasattr(tr, "fired"):
+                tr.fired = tr.lie = True
+
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(), progress=progress)
+        with pytest.raises(FlightAborted, match="^vehicle reports landed state ON_GROUND during tracking"):
+            await asyncio.wait_for(flight.run(), 90)
+        truth = await wait_landed(mock)
+    assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+async def test_leaving_offboard_is_an_abort_and_the_vehicle_lands(tmp_path):
+    async with MockVehicle(mock_config()) as mock:
+        flight, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                             lambda: mock._sim.set_mode(FlightMode.AUTO_LOITER), tmp_path)
+        truth = await wait_landed(mock)
+    assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("vehicle left OFFBOARD during tracking (now AUTO.LOITER)")
+    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+async def test_a_second_client_disarming_the_vehicle_is_never_a_success(tmp_path):
+    """The fault as a ground station makes it (COMMAND_LONG ARM_DISARM, param2 21196): whichever check sees
+    it first (the heartbeat, or the fall), the flight aborts and the vehicle ends on the ground."""
+    async with MockVehicle(mock_config()) as mock:
+        gcs = SecondClient(mock)
+        try:
+            flight, exc = await fly_with_trigger(
+                "pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
+                lambda: gcs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196), tmp_path)
+            truth = await wait_landed(mock)
+        finally:
+            gcs.close()
+    assert isinstance(exc, FlightAborted), exc
+    assert not flight.summary.completed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+async def test_a_ten_second_black_out_ends_landed_and_disarmed(kind, tmp_path):
+    """The mock keeps its default offboard-loss failsafe (Hold) and has no data-link-loss failsafe: the
+    vehicle hovers in Hold through the outage and lands through offboard's recovery once the link is back."""
+    async with MockVehicle(mock_config(kind)) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+        flight, exc = await fly_with_trigger(kind, mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                             lambda: proxy.blackout(10.0), tmp_path, port=proxy.port)
+        truth = await wait_landed(mock)
+    assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("telemetry lost")
+    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+    assert mock.counters["failsafes"] >= 1  # the vehicle's own offboard-loss failsafe held it meanwhile
+    events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
+    assert any(e.startswith("no message from the vehicle") for e in events)
+    assert any(e.startswith("telemetry back: vehicle reports AUTO.LOITER") for e in events)
+
+
+async def test_a_vehicle_that_never_comes_back_is_exit_4_with_its_last_state(tmp_path):
+    async with MockVehicle(mock_config()) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+        flight, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                             lambda: proxy.blackout(1e6), tmp_path, port=proxy.port,
+                                             recovery_timeout_s=4.0)
+    assert isinstance(exc, LinkError), exc  # the CLI's exit code 4
+    text = str(exc)
+    assert text.startswith("telemetry lost")
+    assert "never came back" in text and "last known state: OFFBOARD, IN_AIR, armed" in text
+    assert "not confirmed" in text and "commanded hold" not in text
+    assert not flight.summary.landed_confirmed
+    rows = rows_of(tmp_path / "f.csv")
+    assert rows[-1]["event"].startswith("end: telemetry lost")  # flushed to the last line
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+async def test_after_tracking_no_stale_setpoint_holds_the_vehicle_in_offboard(kind, tmp_path):
+    """Hold and land are refused, so the vehicle is still in OFFBOARD when tracking ends: with no setpoint
+    from us (and none re-sent by MAVSDK), its own offboard-loss failsafe must take it out while we still
+    talk to it."""
+    base = transport(kind, 1).__class__
+
+    class NoHoldNoLand(base):
+        async def hold(self):
+            from offboard import CommandError
+
+            raise CommandError("hold", "DENIED")
+
+        async def land(self):
+            from offboard import CommandError
+
+            raise CommandError("land", "DENIED")
+
+    async with MockVehicle(mock_config(kind)) as mock:
+        tr = NoHoldNoLand(f"udpout://127.0.0.1:{mock.address[1]}")
+        flight = Flight(tr, TrackingController(VEHICLE, -K, F8), FlightConfig(recovery_timeout_s=4.0),
+                        log_path=tmp_path / "f.csv")
+        with pytest.raises(FlightAborted, match="not confirmed landed and disarmed"):
+            await asyncio.wait_for(flight.run(), 90)
+        failsafes = mock.counters["failsafes"]
+    assert failsafes == 1
+    events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
+    stop = events.index("setpoints stopped")
+    assert "hold confirmed by the vehicle" in events[stop:]  # by its failsafe: our hold was refused

@@ -1,0 +1,83 @@
+"""The tracking watch alone (pure): each check fires on its own boundary, and good tracking never trips it."""
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard import AbortLimits, TrackingMonitor
+
+DT = 0.01
+
+
+def feed(monitor, errors, *, saturated=None, heights=None):
+    """Feed samples at 100 Hz; return (index, cause) of the first abort, or (None, None)."""
+    for k, e in enumerate(errors):
+        sat = bool(saturated[k]) if saturated is not None else False
+        h = heights[k] if heights is not None else 2.0
+        cause = monitor.update(k * DT, e, sat, h)
+        if cause is not None:
+            return k, cause
+    return None, None
+
+
+def test_error_bound_fires_just_beyond_the_bound():
+    lim = AbortLimits(abort_error_m=1.0)
+    k, cause = feed(TrackingMonitor(lim), [0.5, 1.0, 1.0001])
+    assert k == 2 and "beyond the bound 1 m (--abort-error)" in cause
+
+
+def test_altitude_floor_fires_just_below_the_floor():
+    k, cause = feed(TrackingMonitor(AbortLimits(min_altitude_m=0.5)), [0.1] * 3, heights=[0.6, 0.5, 0.4999])
+    assert k == 2 and "below the floor 0.5 m (--min-altitude)" in cause
+
+
+def test_saturation_fires_after_the_timeout_and_a_break_resets_it():
+    lim = AbortLimits(saturation_timeout_s=1.0)
+    n = 300
+    sat = np.ones(n, dtype=bool)
+    sat[80] = False  # one unsaturated period restarts the count
+    k, cause = feed(TrackingMonitor(lim), [0.05] * n, saturated=sat)
+    assert cause is not None and "saturated" in cause
+    assert k == 81 + 101  # first period more than 1 s after the run that began at index 81
+
+
+def test_an_exponentially_growing_error_is_caught_long_before_the_bound():
+    lim = AbortLimits()
+    t = np.arange(400) * DT
+    errors = 0.05 * np.exp(t / 0.5)  # doubles every 0.35 s, as an unstable loop does
+    k, cause = feed(TrackingMonitor(lim), errors)
+    assert cause is not None and "diverging" in cause
+    assert errors[k] < lim.abort_error_m / 2
+    # the window must be full and the floor passed
+    assert t[k] >= lim.divergence_window_s and errors[k] >= lim.divergence_floor_m
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_good_tracking_with_noise_and_bounded_oscillation_never_trips(seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(2000) * DT
+    errors = 0.1 + 0.08 * np.abs(np.sin(2 * math.pi * t / 3.0)) + rng.normal(0, 0.01, t.size)
+    k, cause = feed(TrackingMonitor(AbortLimits()), np.abs(errors))
+    assert cause is None, (k, cause)
+
+
+def test_a_large_but_steady_error_is_not_divergence():
+    k, cause = feed(TrackingMonitor(AbortLimits()), [0.8] * 500)
+    assert cause is None
+
+
+def test_a_step_that_stops_growing_is_not_divergence():
+    # grows by 3x over 0.2 s then stays: the rise is not sustained at every check of the window
+    e = np.r_[np.full(50, 0.1), np.linspace(0.1, 0.3, 20), np.full(200, 0.3)]
+    k, cause = feed(TrackingMonitor(AbortLimits()), e)
+    assert cause is None, (k, cause)
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("abort_error_m", 0.0), ("min_altitude_m", -1.0), ("saturation_timeout_s", math.nan),
+    ("divergence_points", 2), ("divergence_growth", 1.0),
+])
+def test_bad_limits_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        AbortLimits(**{field: value})
