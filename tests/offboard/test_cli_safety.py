@@ -48,7 +48,8 @@ async def test_a_flight_over_a_url_prints_the_preflight_summary_first():
 
 
 async def test_bad_safety_options_are_one_line_exit_2():
-    for argv, needle in ((["--abort-error", "0"], "--abort-error"), (["--min-altitude", "3"], "--min-altitude"),
+    for argv, needle in ((["--abort-error", "0"], "--abort-error"),
+                         (["--min-altitude", "3"], "--min-altitude"),
                          (["--recovery-timeout", "-1"], "--recovery-timeout"),
                          (["--saturation-timeout", "nan"], "--saturation-timeout")):
         code, _, err = await run_cli("fly", *argv)

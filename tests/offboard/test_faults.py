@@ -139,7 +139,8 @@ async def test_unstable_gain_is_caught_within_a_second_and_the_vehicle_lands(kin
     rows = rows_of(tmp_path / "f.csv")
     track = [r for r in rows if r["phase"] == "track" and not r["event"]]
     e0 = float(track[0]["position_error_m"])
-    onset = next(float(r["vehicle_time_s"]) for r in track if float(r["position_error_m"]) > e0 + ONSET_GROWTH_M)
+    onset = next(float(r["vehicle_time_s"]) for r in track
+                 if float(r["position_error_m"]) > e0 + ONSET_GROWTH_M)
     abort = next(float(r["vehicle_time_s"]) for r in reversed(track))
     caught_after_s = abort - onset
     assert 0 <= caught_after_s <= 1.0, caught_after_s
@@ -189,7 +190,7 @@ async def test_a_landed_state_during_tracking_is_an_abort(tmp_path):
                 tr.fired = tr.lie = True
 
         flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(), progress=progress)
-        with pytest.raises(FlightAborted, match="^vehicle reports landed state ON_GROUND during tracking"):
+        with pytest.raises(FlightAborted, match=r"^vehicle reports landed state ON_GROUND during tracking"):
             await asyncio.wait_for(flight.run(), 90)
         truth = await wait_landed(mock)
     assert not flight.summary.completed and flight.summary.landed_confirmed
@@ -198,8 +199,8 @@ async def test_a_landed_state_during_tracking_is_an_abort(tmp_path):
 
 async def test_leaving_offboard_is_an_abort_and_the_vehicle_lands(tmp_path):
     async with MockVehicle(mock_config()) as mock:
-        flight, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
-                                             lambda: mock._sim.set_mode(FlightMode.AUTO_LOITER), tmp_path)
+        _, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                        lambda: mock._sim.set_mode(FlightMode.AUTO_LOITER), tmp_path)
         truth = await wait_landed(mock)
     assert isinstance(exc, FlightAborted), exc
     assert str(exc).startswith("vehicle left OFFBOARD during tracking (now AUTO.LOITER)")

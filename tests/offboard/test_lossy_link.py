@@ -67,7 +67,7 @@ async def test_reordered_and_duplicated_telemetry_never_runs_the_reference_clock
     down = Impairment(delay_s=0.02, jitter_s=0.015, duplicate=0.2)
     hover_8 = Figure8(period_s=4.0, amplitude_x_m=0.5, amplitude_y_m=0.25, altitude_m=2.0, laps=1)
     path = tmp_path / "f.csv"
-    summary, exc, truth, counts = await lossy_flight(up, down, seed=5, speed="realtime", trajectory=hover_8,
+    summary, exc, _, counts = await lossy_flight(up, down, seed=5, speed="realtime", trajectory=hover_8,
                                                      log_path=path)
     assert exc is None and summary.completed, summary.reason
     assert counts["down"]["duplicated"] > 0

@@ -63,7 +63,7 @@ def test_good_tracking_with_noise_and_bounded_oscillation_never_trips(seed):
 
 
 def test_a_large_but_steady_error_is_not_divergence():
-    k, cause = feed(TrackingMonitor(AbortLimits()), [0.8] * 500)
+    _, cause = feed(TrackingMonitor(AbortLimits()), [0.8] * 500)
     assert cause is None
 
 
