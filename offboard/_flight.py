@@ -586,16 +586,26 @@ class Flight:
         if tr.status.landed_state != "IN_AIR" or not tr.status.armed:
             self._ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off
             self._commanded = True
-            self._event("arming", phase=Phase.ARM)
-            await self._confirmed("arm", tr.arm, lambda: tr.status.armed)
-            self._event(f"taking off to {alt:g} m", phase=Phase.TAKEOFF)
 
             def climbing() -> bool:
                 st = tr.status
                 return (st.mode == "AUTO.TAKEOFF" or st.landed_state in ("TAKEOFF", "IN_AIR")
                         or self._height_m(tr.latest) > cfg.takeoff_tolerance_m)
 
-            await self._confirmed("takeoff", lambda: tr.takeoff(alt), climbing)
+            for attempt in (1, 2):
+                self._event("arming", phase=Phase.ARM)
+                await self._confirmed("arm", tr.arm, lambda: tr.status.armed)
+                self._event(f"taking off to {alt:g} m", phase=Phase.TAKEOFF)
+                try:
+                    await self._confirmed("takeoff", lambda: tr.takeoff(alt), climbing)
+                    break
+                except CommandError:
+                    st = tr.status
+                    # a vehicle that disarmed itself before the take-off got through (PX4's
+                    # COM_DISARM_PRFLT, on a lossy link) is armed again, once
+                    if attempt == 2 or st.armed or st.landed_state != "ON_GROUND" or not self._live():
+                        raise
+                    self._event("the vehicle disarmed itself before the take-off got through: arming again")
 
             def took_off() -> bool:
                 return (tr.status.mode == "AUTO.LOITER"

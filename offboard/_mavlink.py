@@ -55,7 +55,7 @@ class PymavlinkTransport:
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
     command_timeout_s : float
-        Total time to wait for a COMMAND_ACK; the command is re-sent 3 times within it.
+        Total time to wait for a COMMAND_ACK; the command is sent up to 5 times within it.
     """
 
     name = "pymavlink"
@@ -241,7 +241,7 @@ class PymavlinkTransport:
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
-        attempts = 3
+        attempts = 5  # within command_timeout_s: a lossy link gets several chances
         try:
             for confirmation in range(attempts):
                 self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
@@ -285,11 +285,11 @@ class PymavlinkTransport:
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            for _ in range(3):
+            for _ in range(5):
                 self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
                                                       mavlink2.MAV_PARAM_TYPE_REAL32))
                 try:
-                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 3)
+                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 5)
                     break
                 except TimeoutError:
                     continue

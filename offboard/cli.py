@@ -34,7 +34,7 @@ from trajectories import Figure8, Hover
 from ._controller import SetpointLimits, TrackingController
 from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
 from ._supervisor import AbortLimits
-from ._transport import CommandError, LinkError, Transport
+from ._transport import CommandError, LinkError, Transport, parse_url
 
 __all__ = ["build_parser", "load_vehicle", "main"]
 
@@ -174,11 +174,10 @@ async def _fly(args: argparse.Namespace) -> int:
             accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
                             max(d.vertical_m_s, limits.vertical_speed_m_s),
                             max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
-            # lockstep: once setpoints stop (after tracking) the vehicle steps on its own, every 0.4 periods
+            # lockstep: once setpoints stop (after tracking) the vehicle steps on its own, in real time
             mock = await stack.enter_async_context(MockVehicle(MockConfig(
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime", limits=accept,
-                fast_idle_s=0.4 / args.rate if args.fast else None)))
+                speed="fast" if args.fast else "realtime", limits=accept)))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             clock = "fast lockstep" if args.fast else "real time"
             extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
@@ -191,6 +190,8 @@ async def _fly(args: argparse.Namespace) -> int:
             await flight.run()
         finally:
             progress.close()
+            if getattr(args, "preflight", None):
+                extra["preflight"] = args.preflight
             _print_summary(flight.summary, as_json=args.json, extra=extra)
             if args.plot is not None and log_path is not None and Path(log_path).exists():
                 from ._report import plot_flight
@@ -204,7 +205,10 @@ async def _fly(args: argparse.Namespace) -> int:
 
 def _preflight(args: argparse.Namespace, vehicle: VehicleModel, K: np.ndarray, gain_note: str, traj: Any,
                limits: SetpointLimits, abort: AbortLimits) -> None:
-    """Print what is about to fly (stderr), before anything is sent to a vehicle that is not the mock.
+    """Print what is about to fly, before anything is sent to a vehicle that is not the embedded mock.
+
+    On stdout, before the flight (with ``--json`` it goes into the summary object as ``preflight``, a list of
+    lines); stderr stays for the one line of an error.
 
     Parameters
     ----------
@@ -236,8 +240,11 @@ def _preflight(args: argparse.Namespace, vehicle: VehicleModel, K: np.ndarray, g
         f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
         f"{-p[:, 2].min():.2f} m, relative to the position after take-off",
     ]
-    sys.stderr.write("\n".join(lines) + "\n")
-    sys.stderr.flush()
+    if args.json:
+        args.preflight = lines
+        return
+    sys.stdout.write("\n".join(lines) + "\n")
+    sys.stdout.flush()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -303,6 +310,8 @@ def _check(args: argparse.Namespace) -> None:
                          "which would step the lockstep vehicle behind the controller's back")
     if args.fast and args.url is not None:
         raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
+    if args.url is not None:
+        parse_url(args.url)  # a bad URL is bad input, before anything is printed or opened
     if args.min_altitude >= args.altitude:
         raise ValueError(f"--min-altitude ({args.min_altitude:g} m) must be below --altitude "
                          f"({args.altitude:g} m)")

@@ -40,11 +40,11 @@ async def test_a_flight_over_a_url_prints_the_preflight_summary_first():
         code, out, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--quiet",
                                        "--trajectory", "hover", "--period", "1")
     assert code == 0, err
-    assert err.startswith("pre-flight summary (nothing sent yet):")
+    assert out.startswith("pre-flight summary (nothing sent yet):")
     radius = spectral_radius(VEHICLE.model, K)
-    assert f"spectral radius over the polytope {radius:.4f}" in err
-    assert "setpoint limits: horizontal 5 m/s" in err and "trajectory: hover, 1.00 s" in err
-    assert "flight completed" in out
+    assert f"spectral radius over the polytope {radius:.4f}" in out
+    assert "setpoint limits: horizontal 5 m/s" in out and "trajectory: hover, 1.00 s" in out
+    assert out.index("pre-flight summary") < out.index("flight completed")
 
 
 async def test_bad_safety_options_are_one_line_exit_2():

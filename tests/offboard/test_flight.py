@@ -62,7 +62,8 @@ def read_rows(path):
 @pytest.mark.parametrize(("kind", "speed"), [("pymavlink", "fast"), ("mavsdk", "realtime")])
 async def test_full_figure8_with_random_alpha(kind, speed, tmp_path):
     log_path = tmp_path / "flight.csv"
-    async with MockVehicle(mock_config(speed=speed, seed=7)) as mock:
+    # the mock's own idle step (one model period): lockstep stays exact while tracking
+    async with MockVehicle(mock_config(speed=speed, seed=7, fast_idle_s=None)) as mock:
         flight = Flight(link(mock, kind), TrackingController(VEHICLE, K, F8), FlightConfig(),
                         log_path=log_path)
         summary = await asyncio.wait_for(flight.run(), 120)
