@@ -497,6 +497,8 @@ class Flight:
                     await asyncio.sleep(period / 2)
                 continue
             old = tel is None or now - tel.received_s > cfg.stale_after_s
+            if old and await self._fresh_after_io():
+                continue  # the samples were waiting in the socket: the loop itself was late, not the link
             if old or not tel.is_finite():
                 age = math.inf if tel is None else now - tel.received_s
                 cause = (f"telemetry lost: latest sample {age:.2f} s old "
@@ -537,6 +539,18 @@ class Flight:
                       latency_ms=latency)
             if not fresh:
                 await asyncio.sleep(period / 2)
+
+    async def _fresh_after_io(self) -> bool:
+        """Whether a fresh sample arrives once the datagrams already received are read.
+
+        After the process itself stalled (a loaded machine), a timer can fire before the datagrams that
+        arrived meanwhile are handled; staleness is judged after reading them, within the same instant.
+        """
+        for _ in range(3):
+            await asyncio.sleep(0)
+        tel = self.transport.latest
+        now = asyncio.get_running_loop().time()
+        return tel is not None and now - tel.received_s <= self.config.stale_after_s
 
     async def _after_tracking(self, tel: Telemetry | None, fresh: bool, now: float) -> None:
         """One period after tracking: brake at zero velocity, then stop setpoints; log the state."""
