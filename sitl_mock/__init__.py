@@ -9,6 +9,10 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   step per setpoint received, telemetry due at the new simulated time sent at once, and a step of its own
   after one model period of wall time without a setpoint. Every timestamp and timeout (time_boot_ms,
   heartbeat, COM_OF_LOSS_T, the setpoint stream required before OFFBOARD) is in simulated time.
+* Links (:mod:`sitl_mock._links`, the link layer the pilot's pymavlink transport uses too): MAVSDK's URL
+  forms ``udpin``, ``udpout``, ``tcpin``, ``tcpout``, ``serial`` (:func:`parse_url`, :func:`create_link`),
+  and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without a socket. A vehicle
+  may have several links at once (``MockConfig(links=...)``), each with its own telemetry stream.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
@@ -18,7 +22,8 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
 
 from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
 from ._clock import Lockstep, RealTime
-from ._config import Endpoint, Limits, MockConfig, parse_url
+from ._config import Limits, MockConfig
+from ._links import Channel, Endpoint, InProcessLink, Link, StreamFramer, create_link, link_pair, parse_url
 from ._mock import MockVehicle, run_in_thread
 from ._modes import FlightMode, LandedState, mode_from_px4
 from ._vehicle import (
@@ -32,12 +37,15 @@ from ._vehicle import (
 
 __all__ = [
     "AlphaSource",
+    "Channel",
     "Endpoint",
     "FixedAlpha",
     "FlightMode",
     "HistoryEntry",
+    "InProcessLink",
     "LandedState",
     "Limits",
+    "Link",
     "Lockstep",
     "MockConfig",
     "MockVehicle",
@@ -46,7 +54,10 @@ __all__ = [
     "RealTime",
     "ScriptedAlpha",
     "SetpointVerdict",
+    "StreamFramer",
     "Truth",
+    "create_link",
+    "link_pair",
     "mode_from_px4",
     "parse_alpha",
     "parse_position_target",

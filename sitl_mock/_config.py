@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import ipaddress
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -15,11 +13,16 @@ from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
+from ._links import Endpoint, Link, parse_url
 
 __all__ = ["Endpoint", "Limits", "MockConfig", "parse_url"]
 
 Speed = Literal["realtime", "fast"]
 Failsafe = Literal["hold", "land"]
+DatalinkLossAction = Literal["land", "hold", "none"]
+
+#: The link of a config that names none: PX4 SITL's layout (the vehicle sends to a listening client).
+DEFAULT_URL = "udpout://127.0.0.1:14540"
 
 #: Highest telemetry rate, Hz.
 MAX_RATE_HZ = 250.0
@@ -51,62 +54,6 @@ class Limits:
             as_positive_scalar(f"limits.{name}", getattr(self, name))
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    """Where the vehicle talks, from a MAVSDK-style URL.
-
-    Attributes
-    ----------
-    mode : {"udpout", "udpin"}
-        ``udpout``: bind an ephemeral port and send to ``(host, port)``; ``udpin``: bind ``(host, port)``
-        and send to whoever spoke last.
-    host : str
-    port : int
-    """
-
-    mode: Literal["udpout", "udpin"]
-    host: str
-    port: int
-
-    @property
-    def url(self) -> str:
-        """The URL in MAVSDK's form."""
-        return f"{self.mode}://{self.host}:{self.port}"
-
-
-_URL = re.compile(r"^(udpout|udpin)://([^:/\s]+):(\d{1,5})$")
-
-
-def parse_url(url: str, *, allow_remote: bool = False) -> Endpoint:
-    """Parse ``udpout://HOST:PORT`` or ``udpin://HOST:PORT`` (IPv4 or ``localhost``).
-
-    Raises
-    ------
-    ValueError
-        Another scheme or form, a port outside 0..65535 (0 only for ``udpin``), or a host that is not a
-        loopback address without ``allow_remote``.
-    """
-    m = _URL.match(url.strip()) if isinstance(url, str) else None
-    if m is None:
-        raise ValueError(f"URL must be 'udpout://HOST:PORT' or 'udpin://HOST:PORT', got {url!r}")
-    mode, host, port_s = m.group(1), m.group(2), m.group(3)
-    port = int(port_s)
-    if port > 65535 or (port == 0 and mode == "udpout"):
-        raise ValueError(f"port must be in 1..65535 (0 allowed for udpin only), got {port}")
-    if host == "localhost":
-        host = "127.0.0.1"
-    try:
-        addr = ipaddress.IPv4Address(host)
-    except ValueError:
-        raise ValueError(f"host must be an IPv4 address or 'localhost', got {host!r}") from None
-    if mode == "udpout" and addr.is_unspecified:
-        raise ValueError("udpout needs a destination host, not 0.0.0.0")
-    if not addr.is_loopback and not allow_remote:
-        raise ValueError(f"host {host} is not a loopback address; pass allow_remote to talk beyond "
-                         "this machine")
-    return Endpoint(mode, host, port)  # type: ignore[arg-type]
-
-
 def _noise(name: str, value: float | tuple[float, ...] | np.ndarray) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
@@ -123,9 +70,13 @@ class MockConfig:
 
     Attributes
     ----------
-    url : str
-        ``udpout://HOST:PORT`` (default ``udpout://127.0.0.1:14540``, PX4 SITL's layout) or
-        ``udpin://HOST:PORT`` (port 0 picks a free port).
+    url : str or None
+        One link, as a URL of :func:`sitl_mock.parse_url` (``udpin``, ``udpout``, ``tcpin``, ``tcpout``,
+        ``serial``); default ``udpout://127.0.0.1:14540``, PX4 SITL's layout. Give ``url`` or ``links``.
+    links : sequence of str or Link
+        Several links at once, as PX4's MAVLink instances (e.g. a ground-station link and an offboard
+        link): URLs, or link objects such as one end of :func:`sitl_mock.link_pair`. Each link has its own
+        telemetry stream and stream intervals; commands are answered on the link they came from.
     model : str or VehicleModel
         ``"px4"`` (default), ``"quadrotor"``, a model file (JSON/TOML, n = 8, m = 4, vehicle state layout,
         setpoints in m/s) or a :class:`rrlqr.vehicles.VehicleModel`.
@@ -140,6 +91,11 @@ class MockConfig:
         PX4's COM_OF_LOSS_T: setpoint silence after which OFFBOARD is left, s.
     failsafe : {"hold", "land"}
         Action on offboard loss (PX4's COM_OBL_RC_ACT 5 Hold or 4 Land).
+    datalink_loss_timeout_s : float
+        PX4's COM_DL_LOSS_T (default 10 s): silence of every link (no setpoint, no heartbeat) after which
+        the data-link-loss failsafe acts, s.
+    datalink_loss_action : {"land", "hold", "none"}
+        PX4's NAV_DLL_ACT (3 Land, the default here; 1 Hold; 0 disabled): what that failsafe does.
     speed : {"realtime", "fast"}
         Wall-clock physics or lockstep (see :mod:`sitl_mock._clock`).
     fast_idle_s : float or None
@@ -155,7 +111,7 @@ class MockConfig:
     limits : Limits
         Setpoint limits.
     allow_remote : bool
-        Allow a non-loopback host in ``url``.
+        Allow a non-loopback host in ``url`` and ``links``.
     preflight_failure : str or None
         If set, every arming request is DENIED with ``"Arming denied: <text>"`` in STATUSTEXT, as PX4 does
         when a preflight check fails (for testing a client's handling of a refused arm).
@@ -168,13 +124,16 @@ class MockConfig:
         MAVLink system id (component id is always 1, the autopilot).
     """
 
-    url: str = "udpout://127.0.0.1:14540"
+    url: str | None = None
+    links: tuple[str | Link, ...] = ()
     model: str | VehicleModel = "px4"
     rate_hz: float = 50.0
     seed: int = 0
     alpha: str | AlphaSource = "random"
     offboard_loss_timeout_s: float = 1.0
     failsafe: Failsafe = "hold"
+    datalink_loss_timeout_s: float = 10.0
+    datalink_loss_action: DatalinkLossAction = "land"
     speed: Speed = "realtime"
     fast_idle_s: float | None = None
     process_noise_std: float | tuple[float, ...] = 0.0
@@ -188,7 +147,25 @@ class MockConfig:
     system_id: int = 1
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_endpoint", parse_url(self.url, allow_remote=self.allow_remote))
+        if isinstance(self.links, str | Link):
+            raise ValueError("links must be a sequence of URLs or links, not a single one")
+        links = tuple(self.links)
+        if self.url is not None and links:
+            raise ValueError("give url or links, not both")
+        if not links:
+            links = (DEFAULT_URL if self.url is None else self.url,)
+        endpoints = []
+        for spec in links:
+            if isinstance(spec, Link):
+                endpoints.append(spec.endpoint)
+            elif isinstance(spec, str):
+                endpoints.append(parse_url(spec, allow_remote=self.allow_remote))
+            else:
+                raise ValueError(f"a link must be a URL or a sitl_mock link, got {type(spec).__name__}")
+        if len({id(s) for s in links if isinstance(s, Link)}) != sum(isinstance(s, Link) for s in links):
+            raise ValueError("the same link object is given twice")
+        object.__setattr__(self, "links", links)
+        object.__setattr__(self, "_endpoints", tuple(endpoints))
         if not isinstance(self.rate_hz, int | float) or not (0 < self.rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {self.rate_hz!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -196,6 +173,10 @@ class MockConfig:
         as_positive_scalar("offboard_loss_timeout_s", self.offboard_loss_timeout_s)
         if self.failsafe not in ("hold", "land"):
             raise ValueError(f"failsafe must be 'hold' or 'land', got {self.failsafe!r}")
+        as_positive_scalar("datalink_loss_timeout_s", self.datalink_loss_timeout_s)
+        if self.datalink_loss_action not in ("land", "hold", "none"):
+            raise ValueError("datalink_loss_action must be 'land', 'hold' or 'none', got "
+                             f"{self.datalink_loss_action!r}")
         if self.speed not in ("realtime", "fast"):
             raise ValueError(f"speed must be 'realtime' or 'fast', got {self.speed!r}")
         if self.fast_idle_s is not None and not (math.isfinite(self.fast_idle_s) and self.fast_idle_s > 0):
@@ -220,8 +201,13 @@ class MockConfig:
 
     @property
     def endpoint(self) -> Endpoint:
-        """The parsed :attr:`url`."""
-        return self._endpoint  # type: ignore[attr-defined]
+        """The first link's parsed URL."""
+        return self._endpoints[0]  # type: ignore[attr-defined]
+
+    @property
+    def endpoints(self) -> tuple[Endpoint, ...]:
+        """Every link's parsed URL, in the order of :attr:`links`."""
+        return self._endpoints  # type: ignore[attr-defined]
 
     @property
     def process_noise(self) -> np.ndarray:

@@ -52,6 +52,7 @@ from rrlqr.vehicles import STATE_LABELS, VehicleModel
 from ._alpha import parse_alpha
 from ._clock import Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
+from ._links import Channel, Link, create_link
 from ._modes import FlightMode, mode_from_px4
 from ._protocol import Address, MavlinkEndpoint, RateLimiter
 from ._vehicle import (
@@ -126,12 +127,13 @@ def _i(x: float, lo: int, hi: int) -> int:
 
 
 class _Streams:
-    """Per-message intervals and next due times, in simulated seconds."""
+    """One telemetry channel's per-message intervals and next due times (simulated s), and its sequence."""
 
     def __init__(self, defaults: dict[int, float]) -> None:
         self.default = dict(defaults)
         self.interval = dict(defaults)
         self.next_due = dict.fromkeys(defaults, 0.0)
+        self.seq = 0
 
     def set(self, msg_id: int, interval_s: float, now_s: float) -> None:
         """New interval (0: off); the caller sends one message now, the next is due one interval later."""
@@ -186,27 +188,29 @@ class MockVehicle:
         self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s) if cfg.speed == "fast"
                                             else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
-                             limits=cfg.limits)
+                             limits=cfg.limits, datalink_loss_timeout_s=cfg.datalink_loss_timeout_s,
+                             datalink_loss_action=cfg.datalink_loss_action)
         self._sim = SimVehicle(self.vehicle_model, self.alpha_source, limits=cfg.limits, params=self.params,
                                now=self._clock.now_s, process_noise=cfg.process_noise,
                                rng=np.random.default_rng(seeds[1]), history_len=cfg.history_len,
                                preflight_failure=cfg.preflight_failure)
         self._counters: dict[str, int] = dict.fromkeys(_COUNTER_KEYS, 0)
-        ep = cfg.endpoint
         self._endpoint = MavlinkEndpoint(self._on_message, self._counters, system_id=cfg.system_id,
-                                         telemetry_to=(ep.host, ep.port) if ep.mode == "udpout" else None,
                                          on_malformed=self._notice_malformed)
         per = 1.0 / cfg.rate_hz
-        self._streams = _Streams({
+        self._default_intervals = {
             _ID["HEARTBEAT"]: 1.0, _ID["SYS_STATUS"]: 1.0, _ID["EXTENDED_SYS_STATE"]: 1.0,
             # ATTITUDE first: a client that forms a sample on LOCAL_POSITION_NED then has the same step's yaw
             _ID["ATTITUDE"]: per, _ID["LOCAL_POSITION_NED"]: per, _ID["ATTITUDE_QUATERNION"]: 0.0,
             _ID["GLOBAL_POSITION_INT"]: 0.2, _ID["HOME_POSITION"]: 2.0,
-        })
+        }
+        self._links: list[Link] = [create_link(spec, allow_remote=cfg.allow_remote) for spec in cfg.links]
+        self._streams: dict[Channel, _Streams] = {}  # one schedule per telemetry channel
+        self._current: Channel | None = None  # the channel of the message being handled
+        self._opened = False
         self._event_limit = RateLimiter(10.0, 20)
         self._notice_limit = RateLimiter(2.0, 5)
         self._schedule_changed: asyncio.Event | None = None
-        self._transport: asyncio.DatagramTransport | None = None
         self._runner: asyncio.Task[None] | None = None
         self._log_file: IO[str] | None = None
         self._log: Any = None
@@ -217,20 +221,37 @@ class MockVehicle:
     # --- public surface -------------------------------------------------------------------------------
     @property
     def address(self) -> Address:
-        """``(host, port)`` the socket is bound to (the real port when 0 was asked for)."""
-        if self._transport is None:
-            raise RuntimeError("the vehicle is not running (use 'async with MockVehicle(...)')")
-        host, port = self._transport.get_extra_info("sockname")[:2]
-        return host, port
+        """``(host, port)`` the first link is bound to (the real port when 0 was asked for)."""
+        return self.addresses[0]
 
     @property
-    def client_url(self) -> str:
-        """The MAVSDK URL a ground station on this machine uses to reach the vehicle."""
-        ep = self.config.endpoint
-        if ep.mode == "udpout":
-            return f"udpin://{ep.host}:{ep.port}"
-        host, port = self.address
-        return f"udpout://{'127.0.0.1' if host == '0.0.0.0' else host}:{port}"
+    def addresses(self) -> list[Address]:
+        """Every link's local address, in the order of ``config.links`` (``(device, baud)`` for serial)."""
+        if not self._opened:
+            raise RuntimeError("the vehicle is not running (use 'async with MockVehicle(...)')")
+        return [link.local_address for link in self._links]
+
+    @property
+    def links(self) -> list[Link]:
+        """The vehicle's links (see :mod:`sitl_mock._links`), in the order of ``config.links``."""
+        return list(self._links)
+
+    @property
+    def client_url(self) -> str | None:
+        """The MAVSDK URL a ground station on this machine uses to reach the vehicle on its first link."""
+        return self.client_urls[0]
+
+    @property
+    def client_urls(self) -> list[str | None]:
+        """The client's URL for every link (None for serial and in-process links: no URL reaches them)."""
+        out: list[str | None] = []
+        for link, (host, port) in zip(self._links, self.addresses, strict=True):
+            ep = link.endpoint
+            here = "127.0.0.1" if host == "0.0.0.0" else host
+            out.append({"udpout": f"udpin://{ep.host}:{ep.port}", "udpin": f"udpout://{here}:{port}",
+                        "tcpout": f"tcpin://{ep.host}:{ep.port}", "tcpin": f"tcpout://{here}:{port}"}
+                       .get(ep.mode))
+        return out
 
     def truth(self) -> Truth:
         """Snapshot of the true simulated state (thread-safe)."""
@@ -278,25 +299,26 @@ class MockVehicle:
     async def __aenter__(self) -> MockVehicle:
         if self._runner is not None or self._closed:
             raise RuntimeError("a MockVehicle can be started once")
-        loop = asyncio.get_running_loop()
-        ep = self.config.endpoint
-        if ep.mode == "udpin":
-            local = (ep.host, ep.port)
-        else:
-            local = ("127.0.0.1" if ep.host.startswith("127.") else "0.0.0.0", 0)
         if self.config.log_path is not None:
             self._open_log(Path(self.config.log_path))
-        try:
-            self._transport, _ = await loop.create_datagram_endpoint(lambda: self._endpoint, local_addr=local)
-        except OSError as exc:
-            self._close_log()
-            raise OSError(exc.errno, f"cannot bind UDP {local[0]}:{local[1]}: {exc.strerror}") from None
         self._schedule_changed = asyncio.Event()
         self._clock.start()
+        opened: list[Link] = []
+        try:
+            for link in self._links:
+                await link.open(self._endpoint.packet_received, on_channel=self._channel_changed)
+                opened.append(link)
+        except BaseException:
+            for link in opened:
+                await link.close()
+            self._close_log()
+            self._closed = True
+            raise
+        self._opened = True
         self._runner = asyncio.create_task(self._run(), name="sitl-mock")
-        logger.info("mock vehicle %s on %s:%s (%s)", self.vehicle_model.name, *self.address, ep.url)
-        if ep.mode == "udpout":
-            self._send_due(self._clock.now_s())
+        self._send_due(self._clock.now_s())  # links that talk first (udpout, tcpout, serial) start at once
+        for link, (host, port) in zip(self._links, self.addresses, strict=True):
+            logger.info("mock vehicle %s on %s:%s (%s)", self.vehicle_model.name, host, port, link.url)
         return self
 
     async def __aexit__(self, exc_type: object, exc: object, tb: object) -> None:
@@ -316,8 +338,9 @@ class MockVehicle:
             await asyncio.wait({self._runner}, timeout=2.0)
             if self._runner.done() and not self._runner.cancelled():
                 error = self._runner.exception()
-        if self._transport is not None:
-            self._transport.close()
+        for link in self._links:
+            await link.close()
+        self._streams.clear()
         self._close_log()
         return error
 
@@ -341,7 +364,8 @@ class MockVehicle:
         loop = asyncio.get_running_loop()
         while True:
             self._send_due(self._clock.now_s())
-            delay = self._clock.wall_of(self._streams.next_time()) - loop.time()
+            next_s = min((st.next_time() for st in self._streams.values()), default=math.inf)
+            delay = self._clock.wall_of(next_s) - loop.time() if math.isfinite(next_s) else 1.0
             if delay > 0:
                 self._schedule_changed.clear()
                 with contextlib.suppress(TimeoutError):
@@ -349,14 +373,55 @@ class MockVehicle:
                         await self._schedule_changed.wait()
 
     def _send_due(self, now_s: float) -> None:
-        for msg_id in self._streams.due(now_s):
-            self._send_message(msg_id)
+        for channel, streams in list(self._streams.items()):
+            for msg_id in streams.due(now_s):
+                self._send_message(msg_id, to=channel)
 
-    def _send_message(self, msg_id: int, *, reply: bool = False) -> bool:
+    def _channel_changed(self, channel: Channel, opened: bool) -> None:
+        """A link gained or lost a telemetry channel: start (at once) or drop its telemetry schedule."""
+        if not opened:
+            self._streams.pop(channel, None)
+            return
+        self._streams[channel] = _Streams(self._default_intervals)
+        if self._schedule_changed is not None:
+            self._schedule_changed.set()
+        if self._runner is not None:  # not while the links are being opened: the runner sends then
+            self._send_due_on(channel, self._clock.now_s())
+
+    def _send_due_on(self, channel: Channel, now_s: float) -> None:
+        streams = self._streams.get(channel)
+        if streams is not None:
+            for msg_id in streams.due(now_s):
+                self._send_message(msg_id, to=channel)
+
+    def _send(self, msg: Any, to: Channel | None) -> bool:
+        """Send one message on ``to`` (None: on every telemetry channel); True if it went out anywhere."""
+        targets = list(self._streams) if to is None else [to]
+        sent = False
+        for ch in targets:
+            st = self._streams.get(ch)
+            seq = 0 if st is None else st.seq
+            buf = self._endpoint.pack(msg, seq)
+            if buf is None:
+                return False
+            if st is not None:
+                st.seq = (seq + 1) % 256
+            if ch.send(buf):
+                self._counters["tx_messages"] += 1
+                sent = True
+            else:
+                self._counters["tx_dropped"] += 1
+        return sent
+
+    def _reply(self, msg: Any) -> bool:
+        """Send on the channel of the message being handled (every channel when there is none)."""
+        return self._send(msg, self._current)
+
+    def _send_message(self, msg_id: int, *, to: Channel | None = None) -> bool:
         msg = self._encode(msg_id)
         if msg is None:
             return False
-        self._endpoint.send(msg, reply=reply)
+        self._send(msg, to)
         return True
 
     def _measured(self) -> np.ndarray:
@@ -456,7 +521,7 @@ class MockVehicle:
             self._counters["statustext_suppressed"] += 1
             return False
         raw = text.encode("ascii", errors="replace")[:50]
-        if self._endpoint.send(self._endpoint.codec.statustext_encode(severity, raw)):
+        if self._send(self._endpoint.codec.statustext_encode(severity, raw), None):
             self._counters["statustext_sent"] += 1
         return True
 
@@ -500,16 +565,20 @@ class MockVehicle:
             return False
         return True
 
-    def _on_message(self, msg: Any, addr: Address) -> None:
+    def _on_message(self, msg: Any, source: Channel) -> None:
         kind = msg.get_type()
         handler = self._HANDLERS.get(kind)
         if handler is None:
             self._counters["rx_unhandled"] += 1
-            logger.debug("unhandled %s from %s", kind, addr)
+            logger.debug("unhandled %s from %s", kind, source)
             return
         if kind != "TIMESYNC" and not self._for_us(msg):
             return
-        handler(self, msg)
+        self._current = source
+        try:
+            handler(self, msg)
+        finally:
+            self._current = None
         self._flush_events()
 
     def _on_setpoint(self, msg: Any) -> None:
@@ -549,12 +618,12 @@ class MockVehicle:
             self._counters["denied_commands"] += 1
         src = msg.get_srcSystem(), msg.get_srcComponent()
         ack = self._endpoint.codec.command_ack_encode(command, result, 0, 0, src[0], src[1])
-        self._endpoint.send(ack, reply=True)
+        self._reply(ack)
         for msg_id in self._after_ack:
-            self._send_message(msg_id, reply=True)
+            self._send_message(msg_id, to=self._current)
         self._after_ack = []
         if self._after_ack_raw is not None:
-            self._endpoint.send(self._after_ack_raw, reply=True)
+            self._reply(self._after_ack_raw)
             self._after_ack_raw = None
 
     def _execute(self, command: int, p: tuple[float, ...]) -> int:
@@ -586,10 +655,11 @@ class MockVehicle:
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(p[0], p[1])
         if command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            if not math.isfinite(p[0]) or int(p[0]) not in self._streams.interval:
+            if not math.isfinite(p[0]) or int(p[0]) not in self._default_intervals:
                 return UNSUPPORTED
             msg_id = int(p[0])
-            iv = self._streams.interval[msg_id]
+            streams = self._streams.get(self._current) if self._current is not None else None
+            iv = (self._default_intervals if streams is None else streams.interval)[msg_id]
             self._after_ack_raw = self._endpoint.codec.message_interval_encode(
                 msg_id, round(iv * 1e6) if iv > 0 else -1)
             return ACCEPTED
@@ -612,18 +682,22 @@ class MockVehicle:
         if not (math.isfinite(msg_id_f) and math.isfinite(interval_us)):
             return DENIED
         msg_id = int(msg_id_f)
-        if msg_id not in self._streams.interval:
+        if msg_id not in self._default_intervals:
             return UNSUPPORTED
         if msg_id == _ID["HEARTBEAT"]:
             self._notice("HEARTBEAT stays at 1 Hz")
             return DENIED
+        streams = self._streams.get(self._current) if self._current is not None else None
+        if streams is None:  # a udpin peer that does not hold the link: its streams are another's
+            self._notice("Stream rates: this link streams to another client")
+            return DENIED
         if interval_us == 0:
-            interval_s = self._streams.default[msg_id]
+            interval_s = self._default_intervals[msg_id]
         elif interval_us < 0:
             interval_s = 0.0
         else:
             interval_s = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
-        self._streams.set(msg_id, interval_s, self._clock.now_s())
+        streams.set(msg_id, interval_s, self._clock.now_s())
         if interval_s > 0:
             self._after_ack = [msg_id]  # the new stream starts right away
         if self._schedule_changed is not None:
@@ -651,11 +725,11 @@ class MockVehicle:
         else:
             self._counters["param_unknown"] += 1
             return
-        self._endpoint.send(self._param_value(name), reply=True)
+        self._reply(self._param_value(name))
 
     def _on_param_request_list(self, msg: Any) -> None:
         for name in self.params.names():
-            self._endpoint.send(self._param_value(name), reply=True)
+            self._reply(self._param_value(name))
 
     def _on_param_set(self, msg: Any) -> None:
         name = msg.param_id
@@ -668,20 +742,21 @@ class MockVehicle:
         if not self.params.set(name, value):
             self._counters["param_rejected"] += 1
             self._notice(f"Param {name}: value rejected")
-        self._endpoint.send(self._param_value(name), reply=True)
+        self._reply(self._param_value(name))
 
     def _on_timesync(self, msg: Any) -> None:
         if msg.tc1 == 0:
             now_ns = int(self._clock.now_s() * 1e9)
-            self._endpoint.send(self._endpoint.codec.timesync_encode(now_ns, msg.ts1), reply=True)
+            self._reply(self._endpoint.codec.timesync_encode(now_ns, msg.ts1))
 
     def _on_heartbeat(self, msg: Any) -> None:
-        pass
+        if msg.get_srcSystem() != self.config.system_id:  # a ground station or a companion: the link lives
+            self._sim.link_heard()
 
     def _on_ping(self, msg: Any) -> None:
         if msg.target_system == 0 and msg.target_component == 0:  # a request, not an answer
-            self._endpoint.send(self._endpoint.codec.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
-                                                                 msg.get_srcComponent()), reply=True)
+            self._reply(self._endpoint.codec.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                         msg.get_srcComponent()))
 
     _HANDLERS: dict[str, Any] = {  # noqa: RUF012
         "SET_POSITION_TARGET_LOCAL_NED": _on_setpoint,

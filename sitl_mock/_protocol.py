@@ -1,15 +1,14 @@
-"""MAVLink 2 over UDP: pymavlink's generated codec under a small :class:`asyncio.DatagramProtocol`.
+"""MAVLink 2 for the vehicle: pymavlink's generated codec over the links of :mod:`sitl_mock._links`.
 
-Every datagram is parsed on its own (the codec's buffer is reset after each), so a truncated or corrupt
-datagram cannot poison the next one; bad framing, bad CRC and anything the codec raises are counted as
-malformed and never reach the transport. Outgoing messages are packed with component id 1 (the autopilot:
-MAVSDK only accepts an autopilot from component 1) and dropped, counted, when the socket's send buffer backs
-up.
+Every packet (a datagram, or one frame re-framed out of a byte stream) is parsed on its own (the codec's
+buffer is reset after each), so a truncated or corrupt packet cannot poison the next one; bad framing, bad
+CRC and anything the codec raises are counted as malformed and never reach the handlers. Outgoing messages
+are packed with component id 1 (the autopilot: MAVSDK only accepts an autopilot from component 1), with a
+sequence number per channel.
 """
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import time
 from collections.abc import Callable
@@ -22,8 +21,6 @@ __all__ = ["MavlinkEndpoint", "RateLimiter"]
 logger = logging.getLogger(__name__)
 
 Address = tuple[str, int]
-_MAX_WRITE_BUFFER = 256 * 1024
-_MAX_DATAGRAM = 65535
 
 
 class RateLimiter:
@@ -46,76 +43,60 @@ class RateLimiter:
         return False
 
 
-class MavlinkEndpoint(asyncio.DatagramProtocol):
-    """One UDP socket speaking MAVLink 2 for the vehicle.
+class MavlinkEndpoint:
+    """The vehicle's MAVLink 2 codec: decodes every packet of every link on its own, packs what is sent.
 
     Parameters
     ----------
-    on_message : callable(msg, addr)
-        Called for every decoded message (not for bad data); exceptions are counted and logged.
+    on_message : callable(msg, source)
+        Called for every decoded message (not for bad data) with the packet's source (the link
+        :class:`~sitl_mock.Channel` it came on); exceptions are counted and logged.
     counters : dict[str, int]
-        Shared counters; this class updates ``rx_datagrams``, ``rx_ok``, ``rx_malformed``, ``rx_unknown_msg``,
-        ``rx_handler_errors``, ``tx_messages``, ``tx_dropped``, ``tx_errors``.
+        Shared counters; this class updates ``rx_datagrams`` (packets: datagrams, or frames of a byte
+        stream), ``rx_ok``, ``rx_malformed``, ``rx_unknown_msg``, ``rx_handler_errors``, ``tx_errors``.
     system_id : int
         MAVLink source system of what is sent.
-    telemetry_to : (host, port) or None
-        Fixed destination of telemetry (udpout); ``None``: send everything to whoever spoke last (udpin).
     on_malformed : callable(reason) or None
-        Told about every malformed datagram (after counting).
+        Told about every malformed packet (after counting).
     """
 
-    def __init__(self, on_message: Callable[[Any, Address], None], counters: dict[str, int], *,
-                 system_id: int, telemetry_to: Address | None,
-                 on_malformed: Callable[[str], None] | None = None) -> None:
+    def __init__(self, on_message: Callable[[Any, Any], None], counters: dict[str, int], *,
+                 system_id: int, on_malformed: Callable[[str], None] | None = None) -> None:
         self._on_message = on_message
         self.counters = counters
         self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self._decoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self._decoder.robust_parsing = True
-        self.telemetry_to = telemetry_to
-        self.last_peer: Address | None = None
-        self.transport: asyncio.DatagramTransport | None = None
         self._log_limit = RateLimiter(1.0, 5)
         self._on_malformed = on_malformed
 
-    # --- asyncio.DatagramProtocol -----------------------------------------------------------------------
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        self.transport = None
-
-    def error_received(self, exc: Exception) -> None:
-        # e.g. ICMP port unreachable while nobody listens yet: expected, not fatal.
-        logger.debug("socket error (ignored): %s", exc)
-
-    def datagram_received(self, data: bytes, addr: Address) -> None:
+    def packet_received(self, data: bytes, source: Any) -> None:
+        """Decode one packet (a datagram, or one re-framed frame of a stream) and dispatch its messages."""
         self.counters["rx_datagrams"] += 1
         try:
             msgs = self._decoder.parse_buffer(data) or []
             leftover = self._decoder.buf_len()
-        except Exception as exc:  # the codec must never take the transport down
+        except Exception as exc:  # the codec must never take the link down
             msgs, leftover = [], 0
-            self._malformed(addr, f"codec error: {exc!r}")
+            self._malformed(source, f"codec error: {exc!r}")
         finally:
             self._reset_decoder()
         if leftover:
-            self._malformed(addr, f"{leftover} trailing/truncated bytes")
+            self._malformed(source, f"{leftover} trailing/truncated bytes")
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
-                self._malformed(addr, getattr(msg, "reason", "bad data"))
+                self._malformed(source, getattr(msg, "reason", "bad data"))
                 continue
             if msg.get_type() == "UNKNOWN" or msg.get_msgId() < 0:
                 self.counters["rx_unknown_msg"] += 1
                 continue
             self.counters["rx_ok"] += 1
-            self.last_peer = (addr[0], addr[1])
             try:
-                self._on_message(msg, self.last_peer)
+                self._on_message(msg, source)
             except Exception:
                 self.counters["rx_handler_errors"] += 1
                 if self._log_limit.allow():
-                    logger.exception("handling %s from %s failed", msg.get_type(), addr)
+                    logger.exception("handling %s from %s failed", msg.get_type(), source)
 
     def _reset_decoder(self) -> None:
         dec = self._decoder
@@ -124,40 +105,23 @@ class MavlinkEndpoint(asyncio.DatagramProtocol):
         dec.expected_length = mavlink.HEADER_LEN_V1 + 2
         dec.have_prefix_error = False
 
-    def _malformed(self, addr: Address, why: str) -> None:
+    def _malformed(self, source: Any, why: str) -> None:
         self.counters["rx_malformed"] += 1
         if self._log_limit.allow():
-            logger.warning("malformed datagram from %s:%s: %s", addr[0], addr[1], why)
+            logger.warning("malformed packet from %s: %s", source, why)
         if self._on_malformed is not None:
             self._on_malformed(why)
 
-    # --- sending --------------------------------------------------------------------------------------
-    def send(self, msg: Any, *, reply: bool = False) -> bool:
-        """Pack and send ``msg``: telemetry to the telemetry destination, a reply to the last peer.
-
-        Returns whether it went out (False with nobody to send to, a full buffer or a closed socket).
-        """
-        if self.telemetry_to is not None and not reply:
-            dest = self.telemetry_to
-        else:
-            dest = self.last_peer if self.last_peer is not None else self.telemetry_to
-        tr = self.transport
-        if dest is None or tr is None or tr.is_closing():
-            return False
-        if tr.get_write_buffer_size() > _MAX_WRITE_BUFFER:
-            self.counters["tx_dropped"] += 1
-            return False
+    def pack(self, msg: Any, seq: int) -> bytes | None:
+        """The bytes of ``msg`` with sequence number ``seq`` (0..255); None (counted) if it cannot pack."""
+        self._encoder.seq = seq
         try:
-            buf = msg.pack(self._encoder)
+            return msg.pack(self._encoder)
         except Exception:
             self.counters["tx_errors"] += 1
             if self._log_limit.allow():
                 logger.exception("cannot pack %s", msg.get_type())
-            return False
-        self._encoder.seq = (self._encoder.seq + 1) % 256
-        tr.sendto(buf, dest)
-        self.counters["tx_messages"] += 1
-        return True
+            return None
 
     @property
     def codec(self) -> mavlink.MAVLink:

@@ -278,17 +278,21 @@ class _Param:
 class Params:
     """The PX4 parameters the mock uses, by PX4 name (values as float; integers exactly)."""
 
-    def __init__(self, *, offboard_loss_timeout_s: float, failsafe: str, limits: Limits) -> None:
+    def __init__(self, *, offboard_loss_timeout_s: float, failsafe: str, limits: Limits,
+                 datalink_loss_timeout_s: float = 10.0, datalink_loss_action: str = "land") -> None:
         vmax = limits.vertical_m_s
+        dll_act = {"none": 0.0, "hold": 1.0, "land": 3.0}[datalink_loss_action]
         self._p: dict[str, _Param] = {}
         for p in (
             _Param("COM_DISARM_LAND", False, 2.0, lambda v: -1.0 <= v <= 600.0),
             _Param("COM_DISARM_PRFLT", False, 10.0, lambda v: -1.0 <= v <= 600.0),
             _Param("COM_OBL_RC_ACT", True, 5.0 if failsafe == "hold" else 4.0, lambda v: v in (4.0, 5.0)),
             _Param("COM_OF_LOSS_T", False, float(offboard_loss_timeout_s), lambda v: 0.0 < v <= 60.0),
+            _Param("COM_DL_LOSS_T", False, float(datalink_loss_timeout_s), lambda v: 0.0 < v <= 300.0),
             _Param("MIS_TAKEOFF_ALT", False, 2.5, lambda v: 0.0 < v <= 1000.0),
             _Param("MPC_LAND_SPEED", False, 0.7, lambda v: 0.0 < v <= vmax),
             _Param("MPC_TKO_SPEED", False, 1.5, lambda v: 0.0 < v <= vmax),
+            _Param("NAV_DLL_ACT", True, dll_act, lambda v: v in (0.0, 1.0, 3.0)),
         ):
             self._p[p.name] = p
 
@@ -370,6 +374,9 @@ class SimVehicle:
         self.nonfinite_steps = 0
         self._offboard: OffboardSetpoint | None = None
         self._last_sp_s: float | None = None
+        self._last_link_s = 0.0  # the data link's last sign of life (setpoint or heartbeat), sim s
+        self._datalink_lost = False
+        self.datalink_losses: list[tuple[float, float, str]] = []  # (time, silence, action) per failsafe
         self._stream_start_s = 0.0
         self._target_pos = np.zeros(3)
         self._target_yaw = 0.0
@@ -429,6 +436,13 @@ class SimVehicle:
                 self._stream_start_s = now
             self._last_sp_s = now
             self._offboard = sp
+            self._last_link_s, self._datalink_lost = now, False
+
+    def link_heard(self) -> None:
+        """A heartbeat from a ground station or companion arrived: the data link is alive."""
+        now = self._now()
+        with self._lock:
+            self._last_link_s, self._datalink_lost = now, False
 
     def offboard_stream_ok(self) -> bool:
         """Whether setpoints have been arriving faster than 2 Hz for at least a second."""
@@ -576,6 +590,7 @@ class SimVehicle:
                     self._target_yaw = float(self.state[7])
                 self.failsafe_count += 1
                 self._say(SEV_WARNING, f"Failsafe: offboard lost, switching to {'Land' if land else 'Hold'}")
+        self._supervise_datalink(now)
         if self.armed and self.landed_state == LandedState.ON_GROUND:
             if self._ground_since_s is None:
                 self._ground_since_s = now
@@ -585,6 +600,36 @@ class SimVehicle:
                              else f"Disarmed: no takeoff within {limit:g} s")
         else:
             self._ground_since_s = None
+
+    def _supervise_datalink(self, now: float) -> None:
+        """PX4's data-link-loss failsafe: NAV_DLL_ACT after COM_DL_LOSS_T s without a setpoint or heartbeat.
+
+        As PX4 (docs.px4.io, "Safety Configuration (Failsafes)", Data Link Loss Failsafe; parameters
+        COM_DL_LOSS_T, default 10 s, and NAV_DLL_ACT, 0 Disabled, 1 Hold mode, 2 Return mode, 3 Land mode):
+        it acts only in the air (PX4 does not enter it on the ground), once per loss, and is re-armed by
+        the next sign of life from any link. Here 1 and 3 are supported, Land by default, so that a
+        vehicle whose pilot died is brought down rather than left hovering. It comes after the offboard-loss
+        failsafe (COM_OF_LOSS_T, 1 s), which has already left OFFBOARD by then.
+        """
+        action = self.params["NAV_DLL_ACT"]
+        if (action == 0.0 or self._datalink_lost or not self.armed
+                or self.landed_state == LandedState.ON_GROUND):
+            return
+        silence = now - self._last_link_s
+        if silence < self.params["COM_DL_LOSS_T"]:
+            return
+        self._datalink_lost = True
+        land = action == 3.0
+        if land and self.mode != FlightMode.AUTO_LAND:
+            self._target_pos = self.state[4:7].copy()
+            self._target_yaw = float(self.state[7])
+            self.mode = FlightMode.AUTO_LAND
+            self.status_changed = True
+        elif not land:
+            self._set_mode(FlightMode.AUTO_LOITER)
+        self.failsafe_count += 1
+        self.datalink_losses.append((now, silence, "Land" if land else "Hold"))
+        self._say(SEV_WARNING, f"Failsafe: data link lost {silence:.1f} s, {'Land' if land else 'Hold'}")
 
     def _update_landed(self, now: float) -> None:
         s = self.state

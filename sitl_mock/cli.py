@@ -2,11 +2,15 @@
 
 Usage::
 
-    sitl-mock [--url URL] [--model NAME|FILE] [--rate HZ] [--seed S] [--alpha fixed:...|random|script:FILE]
-              [--offboard-loss-timeout S] [--failsafe hold|land] [--speed realtime|fast] [--log FILE]
-              [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
+    sitl-mock [--url URL ...] [--model NAME|FILE] [--rate HZ] [--seed S]
+              [--alpha fixed:...|random|script:FILE] [--offboard-loss-timeout S] [--failsafe hold|land]
+              [--datalink-loss-timeout S] [--datalink-loss-action land|hold|none] [--speed realtime|fast]
+              [--log FILE] [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
 
-Prints one line saying where it talks, then runs. Bad input: one line on stderr, exit code 2.
+``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
+computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
+``serial:///dev/DEVICE:BAUD``. Prints one line saying where it talks, then runs. Bad input: one line on
+stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -35,9 +39,10 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sitl-mock", description="A MAVLink mock vehicle flying the uncertain model "
                                               "with PX4's offboard semantics.")
-    p.add_argument("--url", default="udpout://127.0.0.1:14540",
-                   help="udpout://HOST:PORT (send to a listening ground station; default "
-                        "udpout://127.0.0.1:14540) or udpin://HOST:PORT (listen)")
+    p.add_argument("--url", action="append", default=None, metavar="URL",
+                   help="a link, repeatable: udpout://HOST:PORT (send to a listening ground station; default "
+                        "udpout://127.0.0.1:14540), udpin://HOST:PORT (listen), tcpin://HOST:PORT (TCP "
+                        "server), tcpout://HOST:PORT (TCP client) or serial:///dev/DEVICE:BAUD")
     p.add_argument("--model", default="px4", help="px4 (default), quadrotor, or a model file (JSON/TOML)")
     p.add_argument("--rate", type=float, default=50.0, help="LOCAL_POSITION_NED/ATTITUDE rate, Hz (<= 250)")
     p.add_argument("--seed", type=int, default=0, help="seed of random alpha and noise")
@@ -45,6 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--offboard-loss-timeout", type=float, default=1.0, metavar="S",
                    help="COM_OF_LOSS_T, s (default 1.0)")
     p.add_argument("--failsafe", default="hold", help="action on offboard loss: hold | land")
+    p.add_argument("--datalink-loss-timeout", type=float, default=10.0, metavar="S",
+                   help="COM_DL_LOSS_T: no setpoint or heartbeat on any link for S s in the air (default 10)")
+    p.add_argument("--datalink-loss-action", default="land", metavar="ACTION",
+                   help="NAV_DLL_ACT on data-link loss: land (default) | hold | none")
     p.add_argument("--speed", default="realtime", help="realtime | fast (lockstep)")
     p.add_argument("--preflight-failure", default=None, metavar="TEXT",
                    help="simulate a failed preflight check: every arming request is denied with TEXT")
@@ -67,14 +76,26 @@ async def _serve(vehicle: MockVehicle) -> None:
     await vehicle.serve(stop)
 
 
+def _where(mode: str, url: str, local: tuple[str, int], client: str | None, dest: str) -> str:
+    host, port = local
+    if mode in ("udpout", "tcpout"):
+        text = f"{'sending to' if mode == 'udpout' else 'connecting to'} {dest} from {host}:{port}"
+    elif mode == "serial":
+        text = f"on serial port {host} at {port} baud"
+    else:
+        text = f"listening on {host}:{port}"
+    bound = url if mode not in ("udpin", "tcpin") else f"{mode}://{host}:{port}"
+    return f"{text} ({bound}); ground station: {client or 'at the other end of the line'}"
+
+
 async def _run(cfg: MockConfig) -> None:
     async with MockVehicle(cfg) as vehicle:
-        host, port = vehicle.address
-        ep = cfg.endpoint
-        where = (f"sending to {ep.host}:{ep.port} from {host}:{port}" if ep.mode == "udpout"
-                 else f"listening on {host}:{port}")
-        print(f"sitl-mock: {vehicle.vehicle_model.name} model, {where} ({ep.url}); ground station: "
-              f"{vehicle.client_url}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
+        parts = [_where(link.endpoint.mode, link.url, local, client,
+                        f"{link.endpoint.host}:{link.endpoint.port}")
+                 for link, local, client in zip(vehicle.links, vehicle.addresses, vehicle.client_urls,
+                                                strict=True)]
+        print(f"sitl-mock: {vehicle.vehicle_model.name} model, {'; '.join(parts)}; {cfg.speed}, "
+              f"{cfg.rate_hz:g} Hz", flush=True)
         await _serve(vehicle)
 
 
@@ -85,8 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=(logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)],
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        cfg = MockConfig(url=args.url, model=args.model, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
+        cfg = MockConfig(links=tuple(args.url or ()), model=args.model, rate_hz=args.rate, seed=args.seed,
+                         alpha=args.alpha,
                          offboard_loss_timeout_s=args.offboard_loss_timeout, failsafe=args.failsafe,
+                         datalink_loss_timeout_s=args.datalink_loss_timeout,
+                         datalink_loss_action=args.datalink_loss_action,
                          speed=args.speed, process_noise_std=args.process_noise,
                          measurement_noise_std=args.measurement_noise, log_path=args.log,
                          allow_remote=args.allow_remote, preflight_failure=args.preflight_failure)

@@ -87,7 +87,8 @@ def test_urls_and_loopback_rule() -> None:
     ep = parse_url("udpin://localhost:0")
     assert (ep.mode, ep.host, ep.port) == ("udpin", "127.0.0.1", 0)
     for bad in ("udp://:14540", "udpin:127.0.0.1:1", "tcp://127.0.0.1:5760", "udpin://127.0.0.1:70000",
-                "udpout://127.0.0.1:0", "udpin://[::1]:1"):
+                "udpout://127.0.0.1:0", "udpin://[::1]:1", "tcpout://127.0.0.1:0", "serial://dev/ttyS0:57600",
+                "serial:///dev/ttyS0:fast", "serial:///dev/ttyS0:0", "serial:///:57600", "serial://"):
         with pytest.raises(ValueError):
             parse_url(bad)
     with pytest.raises(ValueError, match="loopback"):
@@ -95,6 +96,20 @@ def test_urls_and_loopback_rule() -> None:
     with pytest.raises(ValueError, match="loopback"):
         parse_url("udpout://192.168.1.10:14540")
     assert parse_url("udpin://0.0.0.0:14540", allow_remote=True).host == "0.0.0.0"
+    # MAVSDK's TCP and serial forms (its CliArg grammar: a path from '/', an optional baud rate)
+    for url, want in (("tcpin://127.0.0.1:0", ("tcpin", "127.0.0.1", 0)),
+                      ("tcpout://localhost:5760", ("tcpout", "127.0.0.1", 5760))):
+        ep = parse_url(url)
+        assert (ep.mode, ep.host, ep.port) == want and ep.is_stream
+    ep = parse_url("serial:///dev/ttyUSB0:921600")
+    assert (ep.mode, ep.device, ep.baud, ep.flow_control) == ("serial", "/dev/ttyUSB0", 921600, False)
+    assert ep.url == "serial:///dev/ttyUSB0:921600"
+    assert parse_url("serial:///dev/ttyACM0").baud == 57600
+    assert parse_url("serial_flowcontrol:///dev/ttyS1:115200").flow_control
+    with pytest.raises(ValueError, match="0.0.0.0"):
+        parse_url("tcpout://0.0.0.0:5760", allow_remote=True)
+    with pytest.raises(ValueError, match="loopback"):
+        parse_url("tcpout://10.0.0.2:5760")
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -218,26 +233,11 @@ def test_any_setpoint_is_rejected_or_finite_and_within_limits(frame, mask, vals,
 
 
 # --- the codec wrapper ---------------------------------------------------------------------------------
-class _FakeTransport:
-    def __init__(self) -> None:
-        self.sent: list[tuple[bytes, tuple[str, int]]] = []
-
-    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.sent.append((data, addr))
-
-    def get_write_buffer_size(self) -> int:
-        return 0
-
-    def is_closing(self) -> bool:
-        return False
-
-
 def _endpoint() -> tuple[MavlinkEndpoint, list, dict[str, int]]:
     got: list = []
     counters = dict.fromkeys(("rx_datagrams", "rx_ok", "rx_malformed", "rx_unknown_msg", "rx_handler_errors",
                               "tx_messages", "tx_dropped", "tx_errors"), 0)
-    ep = MavlinkEndpoint(lambda m, a: got.append(m), counters, system_id=1, telemetry_to=None)
-    ep.connection_made(_FakeTransport())  # type: ignore[arg-type]
+    ep = MavlinkEndpoint(lambda m, a: got.append(m), counters, system_id=1)
     return ep, got, counters
 
 
@@ -251,8 +251,8 @@ def _packet(seq: int = 0) -> bytes:
 @given(junk=st.binary(max_size=400))
 def test_no_datagram_breaks_the_codec(junk: bytes) -> None:
     ep, got, counters = _endpoint()
-    ep.datagram_received(junk, ("127.0.0.1", 5))
-    ep.datagram_received(_packet(), ("127.0.0.1", 5))  # the next good datagram still decodes
+    ep.packet_received(junk, ("127.0.0.1", 5))
+    ep.packet_received(_packet(), ("127.0.0.1", 5))  # the next good datagram still decodes
     assert got and got[-1].get_type() == "COMMAND_LONG"
     assert counters["rx_datagrams"] == 2
 
@@ -260,11 +260,11 @@ def test_no_datagram_breaks_the_codec(junk: bytes) -> None:
 def test_truncated_and_corrupt_packets_are_counted() -> None:
     ep, got, counters = _endpoint()
     good = _packet()
-    ep.datagram_received(good[:-5], ("127.0.0.1", 5))  # truncated
+    ep.packet_received(good[:-5], ("127.0.0.1", 5))  # truncated
     corrupt = bytearray(good)
     corrupt[12] ^= 0xFF
-    ep.datagram_received(bytes(corrupt), ("127.0.0.1", 5))  # CRC error
-    ep.datagram_received(good + good, ("127.0.0.1", 5))  # two in one datagram
+    ep.packet_received(bytes(corrupt), ("127.0.0.1", 5))  # CRC error
+    ep.packet_received(good + good, ("127.0.0.1", 5))  # two in one datagram
     assert counters["rx_malformed"] == 2 and counters["rx_ok"] == 2 and len(got) == 2
 
 
@@ -275,6 +275,6 @@ def test_handler_errors_are_contained() -> None:
     def boom(msg, addr):
         raise RuntimeError("handler bug")
 
-    ep = MavlinkEndpoint(boom, counters, system_id=1, telemetry_to=None)
-    ep.datagram_received(_packet(), ("127.0.0.1", 5))
+    ep = MavlinkEndpoint(boom, counters, system_id=1)
+    ep.packet_received(_packet(), ("127.0.0.1", 5))
     assert counters["rx_handler_errors"] == 1
