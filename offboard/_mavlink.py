@@ -1,12 +1,16 @@
-"""The default transport: pymavlink's MAVLink 2 codec on our own asyncio datagram endpoint.
+"""The default transport: pymavlink's MAVLink 2 codec over the link layer of :mod:`sitl_mock._links`.
 
 Only the generated codec (``pymavlink.dialects.v20.common``) is used; ``mavutil`` is not (it has module
-globals, selects its dialect through environment variables and swallows send errors). A malformed datagram
+globals, selects its dialect through environment variables and swallows send errors). A malformed packet
 is counted and logged, never raised.
 
-Layouts (MAVSDK's URL forms): ``udpin://HOST:PORT`` binds HOST:PORT and answers whoever speaks (PX4 SITL's
-layout, the vehicle sends first); ``udpout://HOST:PORT`` binds an ephemeral port and speaks first (our
-heartbeat), so that a vehicle listening on HOST:PORT learns where to send.
+Links (MAVSDK's URL forms, the same grammar and code as the mock vehicle's): ``udpin://HOST:PORT`` binds
+HOST:PORT and answers whoever speaks (PX4 SITL's layout, the vehicle sends first); ``udpout://HOST:PORT``
+binds an ephemeral port and speaks first (our heartbeat), so that a vehicle listening on HOST:PORT learns
+where to send; ``tcpout://HOST:PORT`` connects to a vehicle's TCP server (and reconnects while the link is
+down), ``tcpin://HOST:PORT`` waits for the vehicle to connect; ``serial:///dev/DEVICE:BAUD`` a telemetry
+radio or a companion computer's UART. A byte stream is re-framed into whole MAVLink frames by the link.
+A :class:`sitl_mock.Link` object (one end of :func:`sitl_mock.link_pair`) may be given instead of a URL.
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock import FlightMode, mode_from_px4
+from sitl_mock import FlightMode, Link, create_link, mode_from_px4
+from sitl_mock import parse_url as parse_link_url
 
 from ._controller import VelocitySetpointNed
 from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
@@ -34,24 +39,16 @@ _RESULTS = {k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink2.enums["MA
 VELOCITY_YAW_RATE_MASK = 0x05C7
 
 
-class _Endpoint(asyncio.DatagramProtocol):
-    def __init__(self, owner: PymavlinkTransport) -> None:
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.owner._on_datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable and the like
-        log.debug("datagram error: %s", exc)
-
-
 class PymavlinkTransport:
-    """A :class:`~offboard.Transport` over UDP with pymavlink's codec.
+    """A :class:`~offboard.Transport` with pymavlink's codec over UDP, TCP, a serial port or in process.
 
     Parameters
     ----------
-    url : str
-        ``udpin://HOST:PORT`` (listen) or ``udpout://HOST:PORT`` (talk first).
+    url : str or sitl_mock.Link
+        ``udpin://HOST:PORT`` (listen), ``udpout://HOST:PORT`` (talk first), ``tcpout://HOST:PORT``
+        (connect), ``tcpin://HOST:PORT`` (wait for the vehicle to connect), ``serial:///dev/DEVICE:BAUD``;
+        or a link object, e.g. one end of :func:`sitl_mock.link_pair` (the other given to the mock
+        vehicle) for a flight without a socket. Remote hosts are allowed (a real vehicle).
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
     command_timeout_s : float
@@ -60,14 +57,21 @@ class PymavlinkTransport:
 
     name = "pymavlink"
 
-    def __init__(self, url: str, *, system_id: int = 255, component_id: int = 190,
+    def __init__(self, url: str | Link, *, system_id: int = 255, component_id: int = 190,
                  command_timeout_s: float = 2.0) -> None:
-        self.url = url
-        self._scheme, self._host, self._port = parse_url(url)
+        if isinstance(url, Link):
+            self._link = url
+            self.url = url.url
+            self._scheme, self._host, self._port = url.endpoint.mode, url.endpoint.host, url.endpoint.port
+        else:
+            self.url = url
+            self._scheme, self._host, self._port = parse_url(url)
+            self._link = create_link(parse_link_url(url, allow_remote=True))
+        self._datagram = self._scheme in ("udpin", "udpout")
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
         self._command_timeout_s = float(command_timeout_s)
-        self._transport: asyncio.DatagramTransport | None = None
+        self._link_open = False
         self._remote: tuple[str, int] | None = None
         self._target = (1, 1)
         self._status = VehicleStatus()
@@ -92,25 +96,25 @@ class PymavlinkTransport:
         return self._latest
 
     async def open(self, *, timeout_s: float = 10.0) -> None:
-        loop = asyncio.get_running_loop()
-        if self._scheme == "udpin":
-            local = (self._host, self._port)
-        else:
-            loopback = self._host.startswith("127.") or self._host == "localhost"
-            local = ("127.0.0.1" if loopback else "0.0.0.0", 0)
-            self._remote = (self._host, self._port)
+        """Open the link and wait for the autopilot's heartbeat (:class:`LinkError` after ``timeout_s``)."""
         try:
-            self._transport, _ = await loop.create_datagram_endpoint(lambda: _Endpoint(self),
-                                                                     local_addr=local)
-        except OSError as exc:
-            raise LinkError(f"cannot open {self.url}: {exc.strerror or exc}") from None
+            await self._link.open(lambda data, channel: self._on_datagram(data, channel.peer))
+        except (OSError, RuntimeError) as exc:
+            raise LinkError(f"cannot open {self.url}: {getattr(exc, 'strerror', None) or exc}") from None
+        self._link_open = True
+        if self._scheme == "udpout":
+            self._remote = (self._host, self._port)
+        elif not self._datagram:  # a stream or an in-process end has one destination: the link itself
+            self._remote = self._link.local_address
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name="gcs-heartbeat"))
         try:
             async with asyncio.timeout(timeout_s):
                 await self._heartbeat_seen.wait()
         except TimeoutError:
+            why = getattr(self._link, "last_error", None)
             await self.close()
-            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s") from None
+            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s"
+                            + (f" (cannot connect: {why})" if why else "")) from None
 
     async def close(self) -> None:
         for t in self._tasks:
@@ -119,9 +123,9 @@ class PymavlinkTransport:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
         self._tasks.clear()
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        if self._link_open:
+            self._link_open = False
+            await self._link.close()
 
     async def __aenter__(self) -> PymavlinkTransport:
         return self
@@ -131,12 +135,12 @@ class PymavlinkTransport:
 
     # ------------------------------------------------------------------------------------------------
     def _send(self, msg: Any) -> None:
-        if self._transport is None or self._remote is None:
+        if not self._link_open or self._remote is None:
             return
         buf = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
-        self._transport.sendto(buf, self._remote)
-        self.counters["tx_messages"] += 1
+        if self._link.send(buf, self._remote if self._datagram else None):
+            self.counters["tx_messages"] += 1
 
     async def _heartbeat_loop(self) -> None:
         while True:

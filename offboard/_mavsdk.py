@@ -155,7 +155,9 @@ class MavsdkTransport:
     url : str
         Where MAVSDK talks, in its own form: ``udpin://0.0.0.0:14540`` or ``udpin://127.0.0.1:PORT`` to
         listen (PX4 SITL's layout: the vehicle sends first), ``udpout://HOST:PORT`` to talk first (the
-        vehicle listens). ``udpout`` to ``0.0.0.0`` is rejected (MAVSDK refuses it too).
+        vehicle listens), ``tcpout://HOST:PORT`` / ``tcpin://HOST:PORT`` (TCP client / server),
+        ``serial:///dev/DEVICE:BAUD`` (a telemetry radio or a UART). ``udpout`` or ``tcpout`` to
+        ``0.0.0.0`` is rejected (MAVSDK refuses it too).
     command_timeout_s : float, optional
         Bound of every command (arm, mode change, rate request, setpoint send), s. MAVSDK gives up by
         itself after about 2 s (4 s for rate requests) and then reports ``TIMEOUT``.
@@ -194,9 +196,7 @@ class MavsdkTransport:
     name = "mavsdk"
 
     def __init__(self, url: str, *, command_timeout_s: float = 3.0) -> None:
-        scheme, host, _port = parse_url(url)
-        if scheme == "udpout" and host in ("0.0.0.0", "::"):
-            raise ValueError(f"udpout needs the vehicle's address, not {host!r}: {url!r}")
+        parse_url(url)  # MAVSDK's grammar; udpout/tcpout to 0.0.0.0 is refused there, as MAVSDK does
         self.url = url
         self.command_timeout_s = as_positive_scalar("command_timeout_s", command_timeout_s)
         self._mavsdk: Mavsdk | None = None

@@ -1,9 +1,10 @@
 """What the flight loop needs from a link to a PX4-style autopilot, whatever carries it.
 
-Two implementations: :class:`offboard.PymavlinkTransport` (pymavlink's codec on an asyncio datagram
-endpoint, the default) and :class:`offboard.MavsdkTransport` (MAVSDK 4.x). Both keep only the latest
-telemetry sample (never a queue that can grow stale), bound every wait by a timeout, and raise
-:class:`CommandError` when the vehicle rejects or does not answer a command.
+Two implementations: :class:`offboard.PymavlinkTransport` (pymavlink's codec on the link layer of
+:mod:`sitl_mock._links`: UDP, TCP, serial or in process; the default) and
+:class:`offboard.MavsdkTransport` (MAVSDK 4.x). Both keep only the latest telemetry sample (never a queue
+that can grow stale), bound every wait by a timeout, and raise :class:`CommandError` when the vehicle
+rejects or does not answer a command.
 """
 
 from __future__ import annotations
@@ -139,9 +140,27 @@ class Transport(Protocol):
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
-    """Split a MAVSDK-style URL ``udpin://HOST:PORT`` or ``udpout://HOST:PORT`` into (scheme, host, port).
+    """Split a link URL in MAVSDK's grammar into ``(scheme, host, port)``.
 
-    The grammar is the mock vehicle's (:func:`sitl_mock.parse_url`); a real vehicle may be remote.
+    Parameters
+    ----------
+    url : str
+        ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcpin://HOST:PORT``, ``tcpout://HOST:PORT``,
+        ``serial:///dev/DEVICE[:BAUD]`` or ``serial_flowcontrol:///dev/DEVICE[:BAUD]``. The grammar is the
+        link layer's (:func:`sitl_mock.parse_url`); a real vehicle may be remote.
+
+    Returns
+    -------
+    (str, str, int)
+        The scheme and, for a serial port, ``("serial", device, baud)`` (flow control is in
+        :func:`sitl_mock.parse_url`'s :class:`~sitl_mock.Endpoint`).
+
+    Raises
+    ------
+    ValueError
+        A URL of another form.
     """
     ep = parse_endpoint(url, allow_remote=True)
+    if ep.mode == "serial":
+        return "serial", ep.device, ep.baud
     return ep.mode, ep.host, ep.port

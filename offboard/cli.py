@@ -198,8 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Take off, fly the trajectory with velocity setpoints u = u_ff + K x, "
                        "hold, land, disarm. Without --url an embedded mock vehicle is flown over loopback "
                        "UDP.")
-    f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL) or udpout://HOST:PORT; "
-                   "default: the embedded mock vehicle")
+    f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, "
+                   "tcpout://HOST:PORT, tcpin://HOST:PORT or serial:///dev/DEVICE:BAUD (a telemetry radio "
+                   "or a companion computer's UART); default: the embedded mock vehicle")
     f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
     f.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help=f"vehicle model: {', '.join(VEHICLES)} or a model file (default px4)")
