@@ -32,6 +32,10 @@ ROOT = Path(__file__).resolve().parents[2]
     (["--failsafe", "rtl"], "failsafe"),
     (["--speed", "warp"], "speed"),
     (["--offboard-loss-timeout", "-1"], "offboard_loss_timeout"),
+    (["--datalink-loss-action", "rtl"], "datalink_loss_action"),
+    (["--datalink-loss-timeout", "0"], "datalink_loss_timeout"),
+    (["--url", "udpin://127.0.0.1:0", "--url", "tcpin://10.0.0.1:5760"], "loopback"),
+    (["--url", "serial://ttyUSB0:57600"], "URL"),
     (["--bogus"], "unrecognized"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(argv, words, capsys) -> None:

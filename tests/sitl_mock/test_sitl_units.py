@@ -106,7 +106,7 @@ def test_urls_and_loopback_rule() -> None:
     assert ep.url == "serial:///dev/ttyUSB0:921600"
     assert parse_url("serial:///dev/ttyACM0").baud == 57600
     assert parse_url("serial_flowcontrol:///dev/ttyS1:115200").flow_control
-    with pytest.raises(ValueError, match="0.0.0.0"):
+    with pytest.raises(ValueError, match="destination host"):
         parse_url("tcpout://0.0.0.0:5760", allow_remote=True)
     with pytest.raises(ValueError, match="loopback"):
         parse_url("tcpout://10.0.0.2:5760")
@@ -117,6 +117,10 @@ def test_urls_and_loopback_rule() -> None:
     ({"speed": "slow"}, "speed"), ({"offboard_loss_timeout_s": -1}, "offboard_loss"),
     ({"process_noise_std": -0.1}, "process_noise"), ({"measurement_noise_std": [0.1] * 3}, "measurement"),
     ({"url": "udpin://10.0.0.1:5"}, "loopback"), ({"seed": -1}, "seed"), ({"history_len": -1}, "history"),
+    ({"url": "udpin://127.0.0.1:0", "links": ("tcpin://127.0.0.1:0",)}, "not both"),
+    ({"links": "udpin://127.0.0.1:0"}, "sequence"), ({"links": ("udpin://127.0.0.1:0", 5)}, "URL"),
+    ({"links": ("udpin://127.0.0.1:0", "tcpout://10.0.0.1:5760")}, "loopback"),
+    ({"datalink_loss_action": "rtl"}, "datalink_loss_action"), ({"datalink_loss_timeout_s": 0}, "datalink"),
 ])
 def test_config_rejects_bad_values(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
