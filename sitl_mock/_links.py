@@ -658,7 +658,9 @@ class SerialLink(Link):
         try:
             ser = serial.Serial(ep.device, ep.baud, rtscts=ep.flow_control, timeout=0, exclusive=True)
         except (serial.SerialException, ValueError) as exc:
-            raise OSError(getattr(exc, "errno", None) or 0, f"cannot open {ep.device}: {exc}") from None
+            errno = getattr(exc, "errno", None)
+            why = os.strerror(errno) if errno else str(exc)
+            raise OSError(errno or 0, f"cannot open serial port {ep.device}: {why}") from None
         self._serial, self._fd = ser, ser.fileno()
         os.set_blocking(self._fd, False)
         self._framer = StreamFramer()

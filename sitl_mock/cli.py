@@ -78,8 +78,10 @@ async def _serve(vehicle: MockVehicle) -> None:
 
 def _where(mode: str, url: str, local: tuple[str, int], client: str | None, dest: str) -> str:
     host, port = local
-    if mode in ("udpout", "tcpout"):
-        text = f"{'sending to' if mode == 'udpout' else 'connecting to'} {dest} from {host}:{port}"
+    if mode == "udpout":
+        text = f"sending to {dest} from {host}:{port}"
+    elif mode == "tcpout":
+        text = f"connecting to {dest}"
     elif mode == "serial":
         text = f"on serial port {host} at {port} baud"
     else:
