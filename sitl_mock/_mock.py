@@ -17,13 +17,20 @@ Protocol (MAVLink 2, system id 1 by default, component id 1, PX4 conventions):
   PX4 main mode in param2, sub mode in param3), SET_MESSAGE_INTERVAL (511), GET_MESSAGE_INTERVAL (510),
   REQUEST_MESSAGE (512), REQUEST_AUTOPILOT_CAPABILITIES (520). Anything else: MAV_RESULT_UNSUPPORTED.
 * PARAM_REQUEST_READ / PARAM_REQUEST_LIST / PARAM_SET for the PX4 parameters the mock uses
-  (MIS_TAKEOFF_ALT, COM_OF_LOSS_T, COM_OBL_RC_ACT, MPC_TKO_SPEED, MPC_LAND_SPEED, COM_DISARM_LAND,
-  COM_DISARM_PRFLT); INT32 values are encoded bytewise, as PX4 does. TIMESYNC requests are answered.
+  (MIS_TAKEOFF_ALT, COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DL_LOSS_T, NAV_DLL_ACT, MPC_TKO_SPEED,
+  MPC_LAND_SPEED, COM_DISARM_LAND, COM_DISARM_PRFLT); INT32 values are encoded bytewise, as PX4 does.
+  TIMESYNC requests are answered.
+* Data link: a HEARTBEAT from another system (a ground station, an offboard computer) or a setpoint, on any
+  link, keeps the data link alive; in the air, COM_DL_LOSS_T of silence triggers NAV_DLL_ACT (see
+  :meth:`sitl_mock._vehicle.SimVehicle._supervise_datalink`).
 * SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED or MAV_FRAME_BODY_NED, see
   :func:`sitl_mock._vehicle.parse_position_target`.
 * Messages for another system or component are counted (``rx_wrong_target``) and ignored. Rejected and
   clamped setpoints, malformed datagrams and refused commands are counted, logged and announced with a
   STATUSTEXT, all rate-limited so that a flood is not echoed back.
+
+Links: see :mod:`sitl_mock._links` and :class:`MockVehicle`; one or several, each with its own
+telemetry schedule, commands answered on the link they came on.
 
 Time: see :mod:`sitl_mock._clock`. In fast mode every accepted setpoint advances the simulation by one
 model step and the telemetry due at the new simulated time is sent at once; with no setpoint for one model
@@ -157,13 +164,18 @@ class _Streams:
 class MockVehicle:
     """A MAVLink vehicle that flies the uncertain model with PX4's offboard semantics.
 
-    Use as an async context manager: entering binds the socket and starts the physics and telemetry tasks,
-    leaving cancels them and closes the socket and the log.
+    Use as an async context manager: entering opens the links and starts the physics and telemetry tasks,
+    leaving cancels them and closes the links and the log.
 
     Parameters
     ----------
     config : MockConfig
-        What to fly and where to talk.
+        What to fly and where to talk (``config.links``: URLs or link objects, see
+        :mod:`sitl_mock._links`). Each telemetry channel of each link (the ``udpout`` destination, the
+        ``udpin`` peer that spoke first, every TCP client, the serial port, an in-process end) has its
+        own stream schedule and sequence numbers; MAV_CMD_SET_MESSAGE_INTERVAL changes the schedule of the
+        channel it came on, and a command, a parameter or a requested message is answered on that
+        channel. Heartbeats and STATUSTEXT go to every channel.
 
     Examples
     --------
@@ -373,9 +385,13 @@ class MockVehicle:
                         await self._schedule_changed.wait()
 
     def _send_due(self, now_s: float) -> None:
+        encoded: dict[int, Any] = {}  # one estimate per message and instant, whichever links it goes to
         for channel, streams in list(self._streams.items()):
             for msg_id in streams.due(now_s):
-                self._send_message(msg_id, to=channel)
+                if msg_id not in encoded:
+                    encoded[msg_id] = self._encode(msg_id)
+                if encoded[msg_id] is not None:
+                    self._send(encoded[msg_id], channel)
 
     def _channel_changed(self, channel: Channel, opened: bool) -> None:
         """A link gained or lost a telemetry channel: start (at once) or drop its telemetry schedule."""
