@@ -803,10 +803,13 @@ class InProcessLink(Link):
         if peer is None or peer._loop is None or peer._closed or peer._loop.is_closed():
             return False
         data = bytes(data)
-        if peer._loop is self._loop:
-            peer._loop.call_soon(peer._receive, data)
-        else:
-            peer._loop.call_soon_threadsafe(peer._receive, data)
+        try:
+            if peer._loop is self._loop:
+                peer._loop.call_soon(peer._receive, data)
+            else:
+                peer._loop.call_soon_threadsafe(peer._receive, data)
+        except RuntimeError:  # the other end's loop closed meanwhile
+            return False
         return True
 
     def _receive(self, data: bytes) -> None:

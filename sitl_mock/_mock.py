@@ -273,10 +273,12 @@ class MockVehicle:
     def counters(self) -> dict[str, int]:
         """What was received, rejected and sent (a copy).
 
-        Also ``steps``, ``failsafes`` and ``physics_nonfinite`` from the simulation.
+        Also ``steps``, ``failsafes`` (offboard and data-link loss), ``datalink_failsafes`` and
+        ``physics_nonfinite`` from the simulation.
         """
         out = dict(self._counters)
         out.update(steps=self._sim.k, failsafes=self._sim.failsafe_count,
+                   datalink_failsafes=len(self._sim.datalink_losses),
                    physics_nonfinite=self._sim.nonfinite_steps)
         return out
 

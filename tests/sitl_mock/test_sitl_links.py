@@ -229,6 +229,7 @@ async def test_datalink_loss_failsafe_lands_after_the_offboard_loss(gcs: Gcs) ->
                 await asyncio.sleep(0.01)
         truth = vehicle.truth()
         t_quiet = vehicle._sim._last_link_s
+        assert vehicle.counters["datalink_failsafes"] == 1 and vehicle.counters["failsafes"] == 2
         (fired_s, silence_s, action), = vehicle._sim.datalink_losses
     texts = [t for _, t in modes]
     print(f"\ndata-link loss: last message at {t_quiet:.2f} s, failsafe at {fired_s:.2f} s "
