@@ -372,7 +372,7 @@ class _Datagrams(asyncio.DatagramProtocol):
         self.link = link
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.link._datagram(data, (addr[0], addr[1]))
+        self.link._datagram(data, addr if len(addr) == 2 else (addr[0], addr[1]))
 
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable while nobody listens yet
         logger.debug("%s: socket error (ignored): %s", self.link.url, exc)
@@ -426,11 +426,14 @@ class UdpLink(Link):
 
     def _datagram(self, data: bytes, addr: Address) -> None:
         self.counters["rx_bytes"] += len(data)
-        assert self._loop is not None
+        assert self._loop is not None and self._on_packet is not None
         owner = self._owner
-        if owner is not None and owner.peer == addr:
-            ch = owner
-        elif self.endpoint.mode == "udpin" and (
+        if owner is not None and owner.peer == addr:  # the hot path: the peer that holds the link
+            owner.last_heard_s = self._loop.time()
+            self.counters["rx_packets"] += 1
+            self._on_packet(data, owner)
+            return
+        if self.endpoint.mode == "udpin" and (
                 owner is None or self._loop.time() - owner.last_heard_s > self.takeover_after_s):
             ch = self._others.pop(addr, None) or self._channel(addr)
             if owner is not None:

@@ -414,7 +414,7 @@ class MockVehicle:
 
     def _send(self, msg: Any, to: Channel | None) -> bool:
         """Send one message on ``to`` (None: on every telemetry channel); True if it went out anywhere."""
-        targets = list(self._streams) if to is None else [to]
+        targets = (to,) if to is not None else tuple(self._streams)
         sent = False
         for ch in targets:
             st = self._streams.get(ch)

@@ -96,6 +96,51 @@ async def test_tcp_links_reframe_and_reconnect() -> None:
         await server.close()
 
 
+async def test_udpin_link_belongs_to_its_first_peer_until_it_falls_silent() -> None:
+    from sitl_mock._links import UdpLink
+
+    link = create_link("udpin://127.0.0.1:0", takeover_after_s=0.2)
+    assert isinstance(link, UdpLink)
+    events: list[tuple[str, bool]] = []
+    seen: list[str] = []
+    await link.open(lambda d, ch: seen.append(ch.label),
+                    on_channel=lambda ch, up: events.append((ch.label, up)))
+    loop = asyncio.get_running_loop()
+    port = link.local_address[1]
+    got: dict[str, list[bytes]] = {"a": [], "b": []}
+
+    class Peer(asyncio.DatagramProtocol):
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def datagram_received(self, data: bytes, addr) -> None:
+            got[self.name].append(data)
+
+    ta, _ = await loop.create_datagram_endpoint(lambda: Peer("a"), remote_addr=("127.0.0.1", port))
+    tb, _ = await loop.create_datagram_endpoint(lambda: Peer("b"), remote_addr=("127.0.0.1", port))
+    try:
+        a_label = f"udp 127.0.0.1:{ta.get_extra_info('sockname')[1]}"
+        b_label = f"udp 127.0.0.1:{tb.get_extra_info('sockname')[1]}"
+        ta.sendto(b"a1")
+        await asyncio.sleep(0.02)
+        tb.sendto(b"b1")  # within the takeover time: b is answered, a keeps the link
+        await asyncio.sleep(0.02)
+        assert [ch.label for ch in link.channels] == [a_label]
+        link.send(b"telemetry")
+        await asyncio.sleep(0.02)
+        assert got == {"a": [b"telemetry"], "b": []}
+        await asyncio.sleep(0.3)  # a falls silent
+        tb.sendto(b"b2")
+        await asyncio.sleep(0.02)
+        assert [ch.label for ch in link.channels] == [b_label]
+        assert events == [(a_label, True), (a_label, False), (b_label, True)]
+        assert seen == [a_label, b_label, b_label]
+    finally:
+        ta.close()
+        tb.close()
+        await link.close()
+
+
 async def _rate(gcs: Gcs, kind: str, seconds: float) -> float:
     n0 = gcs.received.get(kind, 0)
     await asyncio.sleep(seconds)
