@@ -92,8 +92,8 @@ class MockConfig:
     failsafe : {"hold", "land"}
         Action on offboard loss (PX4's COM_OBL_RC_ACT 5 Hold or 4 Land).
     datalink_loss_timeout_s : float
-        PX4's COM_DL_LOSS_T (default 10 s): silence of every link (no setpoint, no heartbeat) after which
-        the data-link-loss failsafe acts, s.
+        PX4's COM_DL_LOSS_T (default 10 s, at most 300): silence of every link (no setpoint, no heartbeat)
+        after which the data-link-loss failsafe acts, s.
     datalink_loss_action : {"land", "hold", "none"}
         PX4's NAV_DLL_ACT (3 Land, the default here; 1 Hold; 0 disabled): what that failsafe does.
     speed : {"realtime", "fast"}
@@ -173,7 +173,9 @@ class MockConfig:
         as_positive_scalar("offboard_loss_timeout_s", self.offboard_loss_timeout_s)
         if self.failsafe not in ("hold", "land"):
             raise ValueError(f"failsafe must be 'hold' or 'land', got {self.failsafe!r}")
-        as_positive_scalar("datalink_loss_timeout_s", self.datalink_loss_timeout_s)
+        if as_positive_scalar("datalink_loss_timeout_s", self.datalink_loss_timeout_s) > 300:
+            raise ValueError("datalink_loss_timeout_s must be at most 300 s (PX4's range), got "
+                             f"{self.datalink_loss_timeout_s}")
         if self.datalink_loss_action not in ("land", "hold", "none"):
             raise ValueError("datalink_loss_action must be 'land', 'hold' or 'none', got "
                              f"{self.datalink_loss_action!r}")

@@ -200,8 +200,7 @@ class MockVehicle:
         self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s) if cfg.speed == "fast"
                                             else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
-                             limits=cfg.limits, datalink_loss_timeout_s=cfg.datalink_loss_timeout_s,
-                             datalink_loss_action=cfg.datalink_loss_action)
+                             limits=cfg.limits)
         self._sim = SimVehicle(self.vehicle_model, self.alpha_source, limits=cfg.limits, params=self.params,
                                now=self._clock.now_s, process_noise=cfg.process_noise,
                                rng=np.random.default_rng(seeds[1]), history_len=cfg.history_len,
@@ -216,6 +215,8 @@ class MockVehicle:
             _ID["ATTITUDE"]: per, _ID["LOCAL_POSITION_NED"]: per, _ID["ATTITUDE_QUATERNION"]: 0.0,
             _ID["GLOBAL_POSITION_INT"]: 0.2, _ID["HOME_POSITION"]: 2.0,
         }
+        self.params.set("COM_DL_LOSS_T", cfg.datalink_loss_timeout_s)
+        self.params.set("NAV_DLL_ACT", {"none": 0.0, "hold": 1.0, "land": 3.0}[cfg.datalink_loss_action])
         self._links: list[Link] = [create_link(spec, allow_remote=cfg.allow_remote) for spec in cfg.links]
         self._streams: dict[Channel, _Streams] = {}  # one schedule per telemetry channel
         self._current: Channel | None = None  # the channel of the message being handled
@@ -273,12 +274,11 @@ class MockVehicle:
     def counters(self) -> dict[str, int]:
         """What was received, rejected and sent (a copy).
 
-        Also ``steps``, ``failsafes`` (offboard and data-link loss), ``datalink_failsafes`` and
-        ``physics_nonfinite`` from the simulation.
+        Also ``steps``, ``failsafes`` and ``physics_nonfinite`` from the simulation.
         """
         out = dict(self._counters)
+        out["datalink_failsafes"] = len(self._sim.datalink_losses)  # of the failsafes, data-link losses
         out.update(steps=self._sim.k, failsafes=self._sim.failsafe_count,
-                   datalink_failsafes=len(self._sim.datalink_losses),
                    physics_nonfinite=self._sim.nonfinite_steps)
         return out
 

@@ -278,21 +278,19 @@ class _Param:
 class Params:
     """The PX4 parameters the mock uses, by PX4 name (values as float; integers exactly)."""
 
-    def __init__(self, *, offboard_loss_timeout_s: float, failsafe: str, limits: Limits,
-                 datalink_loss_timeout_s: float = 10.0, datalink_loss_action: str = "land") -> None:
+    def __init__(self, *, offboard_loss_timeout_s: float, failsafe: str, limits: Limits) -> None:
         vmax = limits.vertical_m_s
-        dll_act = {"none": 0.0, "hold": 1.0, "land": 3.0}[datalink_loss_action]
         self._p: dict[str, _Param] = {}
         for p in (
             _Param("COM_DISARM_LAND", False, 2.0, lambda v: -1.0 <= v <= 600.0),
             _Param("COM_DISARM_PRFLT", False, 10.0, lambda v: -1.0 <= v <= 600.0),
             _Param("COM_OBL_RC_ACT", True, 5.0 if failsafe == "hold" else 4.0, lambda v: v in (4.0, 5.0)),
             _Param("COM_OF_LOSS_T", False, float(offboard_loss_timeout_s), lambda v: 0.0 < v <= 60.0),
-            _Param("COM_DL_LOSS_T", False, float(datalink_loss_timeout_s), lambda v: 0.0 < v <= 300.0),
+            _Param("COM_DL_LOSS_T", False, 10.0, lambda v: 0.0 < v <= 300.0),
             _Param("MIS_TAKEOFF_ALT", False, 2.5, lambda v: 0.0 < v <= 1000.0),
             _Param("MPC_LAND_SPEED", False, 0.7, lambda v: 0.0 < v <= vmax),
             _Param("MPC_TKO_SPEED", False, 1.5, lambda v: 0.0 < v <= vmax),
-            _Param("NAV_DLL_ACT", True, dll_act, lambda v: v in (0.0, 1.0, 3.0)),
+            _Param("NAV_DLL_ACT", True, 3.0, lambda v: v in (0.0, 1.0, 3.0)),
         ):
             self._p[p.name] = p
 
