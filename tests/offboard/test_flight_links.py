@@ -44,6 +44,28 @@ async def _fly(transport, mock: MockVehicle):
     return summary
 
 
+@pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://192.168.1.20:14580", "tcpout://127.0.0.1:5760",
+                                 "tcpin://0.0.0.0:5760", "serial:///dev/ttyUSB0:57600",
+                                 "serial_flowcontrol:///dev/ttyACM0:921600", "serial:///dev/ttyAMA0"])
+def test_both_transports_take_every_url_form(url: str) -> None:
+    from offboard._mavsdk import MavsdkTransport
+    from offboard._transport import parse_url
+
+    assert PymavlinkTransport(url).url == url and MavsdkTransport(url).url == url  # nothing opened yet
+    scheme, where, number = parse_url(url)
+    assert url.startswith(scheme) and where in url and number > 0  # port, or baud rate (57600 by default)
+
+
+@pytest.mark.parametrize("url", ["tcpout://0.0.0.0:5760", "tcp://127.0.0.1:5760", "serial://ttyUSB0:57600",
+                                 "serial:///dev/ttyUSB0:abc"])
+def test_both_transports_refuse_other_forms(url: str) -> None:
+    from offboard._mavsdk import MavsdkTransport
+
+    for kind in (PymavlinkTransport, MavsdkTransport):
+        with pytest.raises(ValueError):
+            kind(url)
+
+
 async def test_in_process_link_pair_flies_the_8() -> None:
     """No socket: the pilot's transport and the vehicle exchange MAVLink bytes through a link pair."""
     vehicle_end, pilot_end = link_pair()
