@@ -684,7 +684,8 @@ class SerialLink(Link):
         except OSError as exc:
             self._drop_device(exc)
             return
-        if not data:
+        if not data:  # readable but empty: the line hung up (as pyserial reads it too)
+            self._drop_device(OSError(0, "device reports readiness to read but returned no data"))
             return
         self.counters["rx_bytes"] += len(data)
         assert self._channel is not None

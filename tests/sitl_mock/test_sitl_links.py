@@ -141,6 +141,42 @@ async def test_udpin_link_belongs_to_its_first_peer_until_it_falls_silent() -> N
         await link.close()
 
 
+async def test_serial_link_reframes_and_survives_a_hang_up() -> None:
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = create_link(f"serial://{os.ttyname(slave)}:115200")
+    got: list[bytes] = []
+    events: list[bool] = []
+    await link.open(lambda d, ch: got.append(d), on_channel=lambda ch, up: events.append(up))
+    try:
+        frames = _frames(10)
+        blob = b"".join(frames)
+        for i in range(0, len(blob), 9):
+            os.write(master, blob[i:i + 9])
+            await asyncio.sleep(0.001)
+        async with asyncio.timeout(5.0):
+            while len(got) < len(frames):
+                await asyncio.sleep(0.01)
+        assert got == frames
+        assert link.send(frames[0])
+        await asyncio.sleep(0.02)
+        assert os.read(master, 4096) == frames[0]
+        os.close(master)  # the other end goes away: the port is dropped, the link waits to reopen it
+        master = -1
+        async with asyncio.timeout(5.0):
+            while len(events) < 2:
+                await asyncio.sleep(0.01)
+        assert events[:2] == [True, False]  # then it retries every 0.5 s (a USB radio plugged back in)
+    finally:
+        await link.close()
+        os.close(slave)
+        if master >= 0:
+            os.close(master)
+
+
 async def _rate(gcs: Gcs, kind: str, seconds: float) -> float:
     n0 = gcs.received.get(kind, 0)
     await asyncio.sleep(seconds)
