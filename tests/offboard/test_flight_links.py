@@ -85,14 +85,16 @@ def _readline(proc: subprocess.Popen, timeout: float) -> str:
 
 
 def test_offboard_over_tcp_flies_the_8_against_sitl_mock() -> None:
-    """Two processes: ``sitl-mock --url tcpin://...`` (lockstep) and ``offboard fly --url tcpout://...``."""
+    """Two processes: ``sitl-mock --url tcpin://... --url udpin://...`` (lockstep) and ``offboard fly --url
+    tcpout://...``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--url", "tcpin://127.0.0.1:0", "--speed",
-                             "fast", "--rate", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--url", "tcpin://127.0.0.1:0", "--url",
+                             "udpin://127.0.0.1:0", "--speed", "fast", "--rate", "100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        line = _readline(mock, 15.0)
-        assert "listening on 127.0.0.1:" in line and "ground station: tcpout://127.0.0.1:" in line, line
+        line = _readline(mock, 15.0)  # one line, both links (a second one for a ground station, unused here)
+        assert line.count("listening on 127.0.0.1:") == 2, line
+        assert "ground station: tcpout://127.0.0.1:" in line and "ground station: udpout://127.0.0.1:" in line
         url = line.split("ground station: ")[1].split(";")[0]
         fly = subprocess.run([sys.executable, "-m", "offboard", "fly", "--url", url, "--quiet", "--json"],
                              capture_output=True, text=True, env=env, timeout=120)
