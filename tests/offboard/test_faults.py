@@ -221,15 +221,17 @@ async def test_a_second_client_disarming_the_vehicle_is_never_a_success(tmp_path
         finally:
             gcs.close()
     assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("vehicle disarmed during tracking"), exc
     assert not flight.summary.completed
     assert truth.landed_state.value == "ON_GROUND" and not truth.armed
 
 
 @pytest.mark.parametrize("kind", TRANSPORTS)
 async def test_a_ten_second_black_out_ends_landed_and_disarmed(kind, tmp_path):
-    """The mock keeps its default offboard-loss failsafe (Hold) and has no data-link-loss failsafe: the
+    """The mock keeps its default offboard-loss failsafe (Hold) and its data-link-loss failsafe is off: the
     vehicle hovers in Hold through the outage and lands through offboard's recovery once the link is back."""
-    async with MockVehicle(mock_config(kind)) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+    cfg = mock_config(kind, datalink_loss_action="none")
+    async with MockVehicle(cfg) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
         flight, exc = await fly_with_trigger(kind, mock, TrackingController(VEHICLE, K, F8), 1.0,
                                              lambda: proxy.blackout(10.0), tmp_path, port=proxy.port)
         truth = await wait_landed(mock)
@@ -242,6 +244,23 @@ async def test_a_ten_second_black_out_ends_landed_and_disarmed(kind, tmp_path):
     events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
     assert any(e.startswith("no message from the vehicle") for e in events)
     assert any(e.startswith("telemetry back: vehicle reports AUTO.LOITER") for e in events)
+
+
+async def test_a_black_out_longer_than_the_data_link_timeout_lands_by_the_vehicles_failsafe(tmp_path):
+    """PX4's data-link-loss failsafe (shortened to 3 s here) lands the vehicle during a 10 s outage; when the
+    link returns, offboard acts on what the vehicle reports and confirms it landed and disarmed."""
+    cfg = mock_config(datalink_loss_timeout_s=3.0, datalink_loss_action="land")
+    async with MockVehicle(cfg) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+        flight, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
+                                             lambda: proxy.blackout(10.0), tmp_path, port=proxy.port)
+        truth = await wait_landed(mock)
+        datalink_failsafes = mock.counters["datalink_failsafes"]
+    assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("telemetry lost")
+    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    assert datalink_failsafes == 1
+    assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
 
 
 async def test_a_vehicle_that_never_comes_back_is_exit_4_with_its_last_state(tmp_path):
