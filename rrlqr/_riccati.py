@@ -25,12 +25,18 @@ and ``K = -(R_tilde + G0^T P_tilde G0)^-1 G0^T P_tilde F_bar - K2``. One QR fact
 ``[G_hat_V, F_hat_V; sqrt(s) R^{1/2}, 0]`` gives ``K2``, ``R_tilde`` and ``Q_tilde`` (a square-root form), so
 no ill-conditioned matrix is ever inverted and ``mu_bar`` from 1e-2 to 1e16 gives consistent gains.
 
-The block form (Lemma 3) is solved literally, one LU factorization of the 7x7 block matrix per step. Its
-fixed point also solves a standard DARE: eliminating ``x_{k+1}`` from (15) shows that the block form is the
-LQR of ``x_{k+1} = F0 x + G0 u + v`` with a fictitious input ``v`` weighted by ``w V I_n``
-(``w = beta mu / (beta - 1)``, the ``W(lambda)`` of Lemma 1) and the vertex penalty weighted by
-``lambda = beta mu``. :func:`design` uses that equivalence for ``method="dare"`` and checks the result with
-one literal step of Lemma 3.
+The block form (Lemma 3) gets the same care. Solved literally, its 7x7 block matrix holds ``Phi`` and
+``Sigma`` of size ``1/mu`` next to entries of size one; LU with partial pivoting then loses about
+``log10(mu)`` digits per step, and from ``mu ~ 1e12`` the recursion can leave the positive-definite cone and
+diverge (Example 1 at ``rho = 1.3``, ``mu = 1.2e15``). Eliminating ``x_{k+1}`` from (15) instead shows that
+each step of the block form is the Riccati step of the LQR of ``x_{k+1} = F0 x + G0 u + v`` with a
+fictitious input ``v`` weighted by ``w V I_n`` (``w = beta mu / (beta - 1)``, the ``W(lambda)`` of
+Lemma 1) and the vertex penalty weighted by ``lambda = beta mu``. Scaled by ``s = 1/mu`` like the closed
+form, that is the recursion of ``(F0 - G0 K2, [G0, I_n], Q_tilde, diag(R_tilde, c I_n))`` with
+``c = beta V / (beta - 1)``, where ``K2``, ``R_tilde`` and ``Q_tilde`` come from the same square-root
+least-squares problem with the weight ``beta``. All of its entries are of size one whatever ``mu``, so
+:func:`block_step`, the iteration and both DARE solvers use it, and they agree for every ``mu`` from 1e-2
+to 1e16. The literal 7x7 solve survives only in the tests, as an independent check at moderate ``mu``.
 """
 
 from __future__ import annotations
@@ -249,62 +255,7 @@ def closed_step(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, P_next: np.
     """
     mu_bar = as_positive_scalar("mu_bar", mu_bar)
     d = _closed_data(model, np.asarray(Q, float), np.asarray(R, float), mu_bar)
-    Kb, Pt = _data_step(d, d.s * np.asarray(P_next, float))
-    K = Kb - d.K2
-    return model.F0 + model.G0 @ K, K, Pt / d.s
-
-
-class _BlockSystem:
-    """The 7x7 block matrix of Lemma 3, eq. (15), assembled once; only ``P_{k+1}^-1`` changes per step."""
-
-    def __init__(self, model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, beta: float) -> None:
-        n, m, V = model.n, model.m, model.V
-        nV = n * V
-        sizes = [n, m, n, nV, nV, n, m]
-        off = np.concatenate([[0], np.cumsum(sizes)])
-        self.off, self.n, self.m = off, n, m
-        N = int(off[-1])
-        Fv, Gv = _hat(model)
-        Ihat = np.tile(np.eye(n), (V, 1))
-        G0hat = np.tile(model.G0, (V, 1))
-        F0hat = np.tile(model.F0, (V, 1))
-        phi = (1.0 - 1.0 / beta) / mu
-        sigma = 1.0 / (beta * mu)
-        M = np.zeros((N, N))
-
-        def put(i: int, j: int, block: np.ndarray) -> None:
-            M[off[i]:off[i + 1], off[j]:off[j + 1]] = block
-            if i != j:
-                M[off[j]:off[j + 1], off[i]:off[i + 1]] = block.T
-
-        # rows/cols: 0 a (n), 1 b (m), 2 c (n), 3 d (nV), 4 e (nV), 5 L (n), 6 K (m)
-        put(0, 5, np.eye(n))
-        put(1, 1, np.linalg.inv(R))
-        put(1, 6, np.eye(m))
-        put(2, 2, np.linalg.inv(Q))
-        put(3, 3, phi * np.eye(nV))
-        put(3, 5, Ihat)
-        put(3, 6, -G0hat)
-        put(4, 4, sigma * np.eye(nV))
-        put(4, 6, -Gv)
-        self.M = M
-        rhs = np.zeros((N, n))
-        rhs[off[2]:off[3]] = -np.eye(n)
-        rhs[off[3]:off[4]] = F0hat
-        rhs[off[4]:off[5]] = Fv
-        self.rhs = rhs
-
-    def step(self, P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        off, n = self.off, self.n
-        M = self.M.copy()
-        c, low = sla.cho_factor(P_next)
-        M[:n, :n] = sla.cho_solve((c, low), np.eye(n))
-        # Partial pivoting stays accurate here even when rcond ~ 1/mu (checked by the DARE cross-test).
-        X = sla.lu_solve(sla.lu_factor(M, check_finite=False), self.rhs, check_finite=False)
-        L = X[off[5]:off[6]]
-        K = X[off[6]:off[7]]
-        P = self.rhs.T @ X
-        return L, K, 0.5 * (P + P.T)
+    return _scaled_step(d, model)(np.asarray(P_next, float))
 
 
 def block_step(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, P_next: np.ndarray, *,
@@ -330,27 +281,32 @@ def block_step(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, P_next: np.n
         ``L_k (n, n)``, ``K_k (m, n)``, ``P_k (n, n)`` of eq. (15).
     """
     mu, beta = _check_penalties("block", mu, beta)
-    return _BlockSystem(model, np.asarray(Q, float), np.asarray(R, float), mu, beta).step(
-        np.asarray(P_next, float))
+    d = _block_data(model, np.asarray(Q, float), np.asarray(R, float), mu, beta)
+    return _scaled_step(d, model)(np.asarray(P_next, float))
 
 
 # ---------------------------------------------------------------------------------------------------------
 # Recursions.
 # ---------------------------------------------------------------------------------------------------------
-def _setup(model: PolytopicModel, weights: Weights, form: str, mu: float, beta: float):
-    """Scaled Riccati data and the form's one-step map, built once per (model, weights, settings)."""
-    Q, R = np.asarray(weights.Q), np.asarray(weights.R)
-    d = _data(model, Q, R, form, mu, beta)
-    if form == "block":
-        return d, _BlockSystem(model, Q, R, mu, beta).step
-    F0, G0 = model.F0, model.G0
+def _scaled_step(d: _Data, model: PolytopicModel):
+    """The one-step map ``P_{k+1} -> (L_k, K_k, P_k)`` of either form, computed on the scaled data ``d``.
+
+    ``L = A + B Kb`` is the predicted closed loop: ``F0 + G0 K`` for the closed form, plus the fictitious
+    input's feedback ``v = Kb[m:] x`` for the block form (eq. (15)'s ``L``, which is not ``F0 + G0 K``).
+    """
+    m = model.m
 
     def step(P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Kb, Pt = _data_step(d, d.s * P_next)
-        K = Kb - d.K2
-        return F0 + G0 @ K, K, Pt / d.s
+        return d.A + d.B @ Kb, Kb[:m] - d.K2, Pt / d.s
 
-    return d, step
+    return step
+
+
+def _setup(model: PolytopicModel, weights: Weights, form: str, mu: float, beta: float):
+    """Scaled Riccati data and the form's one-step map, built once per (model, weights, settings)."""
+    d = _data(model, np.asarray(weights.Q), np.asarray(weights.R), form, mu, beta)
+    return d, _scaled_step(d, model)
 
 
 def riccati_map(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu: float,
@@ -384,8 +340,12 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), np.finfo(float).tiny))
 
 
-def _iterate_closed(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
-    """The recursion (19) in scaled form, lean: ~10 small products per step. Returns (P_tilde, it, change)."""
+def _iterate_scaled(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
+    """The recursion (15) or (19) in scaled form, lean: ~10 small products per step.
+
+    Stops at the first step whose relative change ``||P_k - P_{k+1}||_F / ||P_k||_F`` is ``<= tol``;
+    returns ``(P_tilde, iterations, change)``.
+    """
     A, B, Q, R = d.A, d.B, d.Q, d.R
     At, Bt = A.T, B.T
     tol2 = tol * tol
@@ -408,26 +368,6 @@ def _iterate_closed(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tupl
     raise ConvergenceError(f"Riccati iteration did not converge in {max_iter} iterations "
                            f"(relative change {np.sqrt(change2):.3g} > tol {tol:.3g})", iterations=max_iter,
                            residual=float(np.sqrt(change2)))
-
-
-def _iterate_map(step, P: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
-    """Iterate any one-step map ``P -> (L, K, P)`` until the relative change of P is below ``tol``."""
-    change = float("inf")
-    for it in range(1, max_iter + 1):
-        try:
-            _, _, Pn = step(P)
-            change = _rel(Pn, P)
-        except (np.linalg.LinAlgError, ValueError):
-            change = float("nan")
-        if not np.isfinite(change):
-            raise ConvergenceError(f"Riccati iteration diverged (non-finite P) at iteration {it}",
-                                   iterations=it, residual=float("inf"))
-        P = Pn
-        if change <= tol:
-            return P, it, change
-    raise ConvergenceError(f"Riccati iteration did not converge in {max_iter} iterations "
-                           f"(relative change {change:.3g} > tol {tol:.3g})", iterations=max_iter,
-                           residual=change)
 
 
 def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
@@ -523,11 +463,8 @@ def design(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu
     iterations = 0
     with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected, not warned about
         if method == "iterate":
-            if form == "closed":
-                Pt, iterations, _ = _iterate_closed(d, d.s * np.asarray(weights.P0), tol, max_iter)
-                P = Pt / d.s
-            else:
-                P, iterations, _ = _iterate_map(step, np.asarray(weights.P0, dtype=float), tol, max_iter)
+            Pt, iterations, _ = _iterate_scaled(d, d.s * np.asarray(weights.P0), tol, max_iter)
+            P = Pt / d.s
         elif method == "doubling":
             P = _doubling(d) / d.s
         else:

@@ -216,3 +216,96 @@ def test_weights_must_match_the_model():
     ex = examples.paper1()
     with pytest.raises(ValueError, match=r"Q must have shape \(4, 4\)"):
         design(ex.model, Weights.identity(3, 1), form="closed", mu=1.0)
+
+
+def literal_lemma3(model, Q, R, P, mu, beta):
+    """One step of Lemma 3 exactly as printed: the 7x7 block system (15), one LU solve (moderate mu only)."""
+    n, m, V = model.n, model.m, model.V
+    nV = n * V
+    sizes = [n, m, n, nV, nV, n, m]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    N = int(off[-1])
+    Fv = V * model.F.reshape(nV, n)
+    Gv = V * model.G.reshape(nV, m)
+    M = np.zeros((N, N))
+
+    def put(i, j, block):
+        M[off[i]:off[i + 1], off[j]:off[j + 1]] = block
+        if i != j:
+            M[off[j]:off[j + 1], off[i]:off[i + 1]] = block.T
+
+    put(0, 0, np.linalg.inv(P))
+    put(0, 5, np.eye(n))
+    put(1, 1, np.linalg.inv(R))
+    put(1, 6, np.eye(m))
+    put(2, 2, np.linalg.inv(Q))
+    put(3, 3, (1.0 - 1.0 / beta) / mu * np.eye(nV))
+    put(3, 5, np.tile(np.eye(n), (V, 1)))
+    put(3, 6, -np.tile(model.G0, (V, 1)))
+    put(4, 4, 1.0 / (beta * mu) * np.eye(nV))
+    put(4, 6, -Gv)
+    rhs = np.zeros((N, n))
+    rhs[off[2]:off[3]] = -np.eye(n)
+    rhs[off[3]:off[4]] = np.tile(model.F0, (V, 1))
+    rhs[off[4]:off[5]] = Fv
+    X = np.linalg.solve(M, rhs)
+    Pk = rhs.T @ X
+    return X[off[5]:off[6]], X[off[6]:off[7]], 0.5 * (Pk + Pk.T)
+
+
+@settings(max_examples=30, deadline=None)
+@given(systems(), st.sampled_from([0.5, 1.0, 100.0]), st.sampled_from([1.05, 1.2, 3.0]))
+def test_block_step_equals_the_literal_block_system(sys_and_P, mu, beta):
+    """The scaled form of the block step is eq. (15) itself, where the literal solve is still accurate."""
+    model, P = sys_and_P
+    Q, R = np.eye(model.n), np.eye(model.m)
+    L, K, Pk = block_step(model, Q, R, P, mu=mu, beta=beta)
+    L0, K0, P0 = literal_lemma3(model, Q, R, P, mu, beta)
+    np.testing.assert_allclose(K, K0, atol=1e-7 * max(1.0, np.abs(K0).max()))
+    np.testing.assert_allclose(L, L0, atol=1e-7 * max(1.0, np.abs(L0).max()))
+    np.testing.assert_allclose(Pk, P0, atol=1e-7 * np.abs(P0).max())
+
+
+@settings(max_examples=25, deadline=None)
+@given(rho=st.floats(0.5, 2.0), mu=st.sampled_from([1.0, 1e5, 1e10, 1.2e15]),
+       form=st.sampled_from(["block", "closed"]))
+def test_three_solvers_agree_over_the_margin_search_range(rho, mu, form):
+    """Example 1 at every rho the margin search visits: iterate, dare and doubling give one gain, or all fail.
+
+    The fixed point is checked by its own property (one more step of the form's map leaves P unchanged) and
+    the three methods against each other; Example 1 is stabilizable at every rho, so none may fail.
+    """
+    ex = examples.paper1()
+    model = ex.model.scaled(rho)
+    results = [design(model, ex.weights, form=form, mu=mu, beta=1.2, method=method)
+               for method in ("iterate", "dare", "doubling")]
+    ref = results[1]
+    assert np.all(np.abs(np.linalg.eigvals(ref.L)) < 1.0)  # Theorem 2: the design's own loop is Schur
+    for r in results:
+        assert r.residual < 1e-9
+        np.testing.assert_allclose(r.K, ref.K, rtol=1e-6, atol=1e-8 * np.abs(ref.K).max())
+        np.testing.assert_allclose(r.P, ref.P, rtol=1e-6, atol=1e-8 * np.abs(ref.P).max())
+
+
+@pytest.mark.parametrize("rho", [1.3, 1.5, 1.9])
+def test_block_form_at_the_papers_penalty_does_not_diverge(rho):
+    """The paper's own Example 1 (mu = 1.2e15) at rho the literal block solve diverged on."""
+    ex = examples.paper1()
+    model = ex.model.scaled(rho)
+    it = design(model, ex.weights, form="block", mu=1.2e15, beta=1.2, method="iterate")
+    db = design(model, ex.weights, form="block", mu=1.2e15, beta=1.2, method="doubling")
+    np.testing.assert_allclose(it.K, db.K, rtol=1e-7)
+    # same gain as at mu = 1e10 (the penalty is in the flat region of Table 1 there)
+    K10 = design(model, ex.weights, form="block", mu=1e10, beta=1.2, method="dare").K
+    np.testing.assert_allclose(it.K, K10, rtol=1e-4)
+
+
+@pytest.mark.parametrize("mu", [1e-2, 1.0, 1e5, 1e10, 1.2e15, 1e16])
+def test_block_form_is_consistent_from_small_to_huge_mu(mu):
+    """Across the whole mu range, a converged block design is a fixed point and the three methods agree."""
+    ex = examples.paper1()
+    rs = [design(ex.model, ex.weights, form="block", mu=mu, beta=1.2, method=m)
+          for m in ("iterate", "dare", "doubling")]
+    for r in rs:
+        assert r.residual < 1e-9
+        np.testing.assert_allclose(r.K, rs[1].K, rtol=1e-6, atol=1e-9)

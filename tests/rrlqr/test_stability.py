@@ -8,9 +8,13 @@ from rrlqr._stability import polytope_eigenvalues, robustness_margin, simplex_sa
 
 
 @pytest.mark.parametrize(("mu", "rho_bar"), [(1.0, 1.20730), (10.0, 1.75800), (1e5, 1.91290),
-                                             (1e10, 1.91300), (1e12, 1.91300)])
+                                             (1e10, 1.91300), (1e12, 1.91300), (1.2e15, 1.91300)])
 def test_table1_block_form(mu, rho_bar):
-    """Example 1, block form, beta = 1.2, P0 = Q = I4, R = 1 (Table 1 of the paper)."""
+    """Example 1, block form, beta = 1.2, P0 = Q = I4, R = 1 (Table 1 of the paper).
+
+    The last row is the text's "as mu increases, rho_bar converges to 1.9130" at its mu_bar = 1.2e15, with
+    the recursion iterated as the paper does (that is where a literal block solve diverged).
+    """
     ex = examples.paper1()
     res = robustness_margin(ex.model, ex.weights, form="block", mu=mu, beta=1.2, method="iterate",
                             rho_max=3.0, rho_step=0.01, tol=1e-5)
