@@ -19,6 +19,7 @@ import numpy as np
 
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, Form, Method, design
+from ._validation import as_positive_scalar
 
 __all__ = ["MarginResult", "polytope_eigenvalues", "robustness_margin", "simplex_samples", "spectral_radius"]
 
@@ -99,6 +100,11 @@ class MarginResult:
     evaluations: int
     K: np.ndarray | None = None
 
+    @property
+    def reached_limit(self) -> bool:
+        """True when no unstable rho was found up to ``rho_max``: the margin is then *at least* ``rho_bar``."""
+        return not np.isfinite(self.rho_unstable)
+
 
 def robustness_margin(model: PolytopicModel, weights: Weights | None = None, *, form: Form = "closed",
                       mu: float | None = None, beta: float | None = None, method: Method = "dare",
@@ -121,7 +127,8 @@ def robustness_margin(model: PolytopicModel, weights: Weights | None = None, *, 
     form, mu, beta, method
         Design settings, as in :func:`rrlqr.design` (``mu`` required unless ``design_fn`` is given).
     rho_max : float
-        Largest rho scanned.
+        Largest rho scanned (the last scan point is ``rho_max`` itself). When every scanned rho is stable,
+        ``rho_bar = rho_max`` is a lower bound only (:attr:`MarginResult.reached_limit`).
     rho_step : float
         Scan step. A stability window narrower than the step can be missed; the bisection then refines
         the first unstable interval to ``tol``.
@@ -144,8 +151,9 @@ def robustness_margin(model: PolytopicModel, weights: Weights | None = None, *, 
     MarginResult
         A design that fails counts as unstable.
     """
-    if rho_step <= 0 or rho_max <= 0 or tol <= 0:
-        raise ValueError("rho_max, rho_step and tol must be > 0")
+    rho_max = as_positive_scalar("rho_max", rho_max)
+    rho_step = as_positive_scalar("rho_step", rho_step)
+    tol = as_positive_scalar("tol", tol)
     if design_fn is None:
         if weights is None or mu is None:
             raise ValueError("weights and mu are required unless design_fn is given")
@@ -180,7 +188,7 @@ def robustness_margin(model: PolytopicModel, weights: Weights | None = None, *, 
             progress(count, total)
         return value
 
-    grid = np.linspace(0.0, rho_step * n_scan, n_scan + 1)[1:]
+    grid = np.minimum(rho_step * np.arange(1, n_scan + 1), rho_max)
     radii = []
     lo, lo_radius, hi = 0.0, radius_at(0.0), float("inf")
     if not lo_radius < 1.0:

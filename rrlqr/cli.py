@@ -235,13 +235,18 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         bar.close()
     payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
                "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
-               "evaluations": res.evaluations, "rho_step": args.rho_step, "tol": args.tol,
+               "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step, "tol": args.tol,
                "points": args.points}
     if args.format == "json":
         sys.stdout.write(json.dumps(payload) + "\n")
     else:
-        sys.stdout.write(f"rho_bar = {res.rho_bar:.5f} (closed-loop radius there {res.radius:.6f}; "
-                         f"unstable at {res.rho_unstable:.5f}; {res.evaluations} designs)\n")
+        if res.reached_limit:
+            sys.stdout.write(f"rho_bar at least {res.rho_bar:g} (the search limit --rho-max: stable at every "
+                             f"rho scanned; closed-loop radius there {res.radius:.6f}; "
+                             f"{res.evaluations} designs)\n")
+        else:
+            sys.stdout.write(f"rho_bar = {res.rho_bar:.5f} (closed-loop radius there {res.radius:.6f}; "
+                             f"unstable at {res.rho_unstable:.5f}; {res.evaluations} designs)\n")
     return 0
 
 

@@ -1,8 +1,11 @@
 """The rrlqr command line: outputs and one-line errors with exit codes."""
 
 import json
+import shutil
 import subprocess
 import sys
+import sysconfig
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +14,19 @@ from rrlqr import design, examples
 from rrlqr.cli import main
 
 
+def console_script(name):
+    """The installed console script ``name`` of this environment (next to the interpreter)."""
+    found = shutil.which(name, path=sysconfig.get_path("scripts")) or shutil.which(
+        name, path=str(Path(sys.executable).parent))
+    assert found, f"console script {name} is not installed"
+    return found
+
+
+RRLQR = console_script("rrlqr")
+
+
 def run(*argv):
-    return subprocess.run([sys.executable, "-m", "rrlqr.cli", *argv], capture_output=True, text=True)
+    return subprocess.run([RRLQR, *argv], capture_output=True, text=True)
 
 
 def test_design_json_has_the_documented_keys(capsys):
@@ -138,3 +152,17 @@ def test_non_convergence_exit_code_3():
 def test_bad_numeric_options_fail_before_any_work(argv, needle):
     p = run(*argv)
     assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1
+
+
+def test_margin_beyond_the_search_limit_says_at_least(tmp_path):
+    """A model whose vertices vanish is robust for every rho: the margin is only bounded by --rho-max."""
+    f = tmp_path / "robust.json"
+    f.write_text(json.dumps({"F0": [[0.5]], "G0": [[1.0]], "F": [[[0.0]]], "G": [[[0.0]]], "Q": [[1.0]],
+                             "R": [[1.0]], "mu": 1.0}))
+    p = run("margin", "--model", str(f), "--rho-max", "2", "--rho-step", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("rho_bar at least 2 (the search limit --rho-max")
+    assert "inf" not in p.stdout
+    p = run("margin", "--model", str(f), "--rho-max", "2", "--rho-step", "0.5", "--format", "json")
+    out = json.loads(p.stdout)
+    assert out["reached_limit"] is True and out["rho_bar"] == 2.0 and out["rho_unstable"] is None

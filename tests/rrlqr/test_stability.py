@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rrlqr import PolytopicModel, Weights, design, examples
+from rrlqr import ConvergenceError, PolytopicModel, Weights, design, examples
 from rrlqr._stability import polytope_eigenvalues, robustness_margin, simplex_samples, spectral_radius
 
 
@@ -58,3 +58,119 @@ def test_polytope_eigenvalues_at_vertices():
     for i in range(2):
         direct = np.linalg.eigvals(ex.model.F0 + ex.model.F[i] + (ex.model.G0 + ex.model.G[i]) @ K)
         np.testing.assert_allclose(np.sort(np.abs(ev[i])), np.sort(np.abs(direct)), rtol=1e-10)
+
+
+# --- the search's edges: a scripted design and stability measure make the true margin known exactly -------
+def _search(threshold_fn, **kw):
+    """Margin search on a dummy 1-state model whose 'gain' is rho itself and whose measure is scripted."""
+    m = PolytopicModel([[0.5]], [[1.0]], [[[1.0]]], [[[0.0]]])
+    kw.setdefault("rho_max", 2.0)
+    kw.setdefault("rho_step", 0.1)
+    kw.setdefault("tol", 1e-6)
+    return robustness_margin(m, design_fn=lambda rho: np.array([[rho]]),
+                             stability=lambda scaled, K: threshold_fn(float(K[0, 0])), **kw)
+
+
+def test_an_instability_in_the_first_scan_step_is_bisected():
+    res = _search(lambda rho: rho / 0.03)  # stable for rho < 0.03 only, inside the first step (0.1)
+    assert res.rho_bar < 0.03 <= res.rho_unstable
+    assert res.rho_unstable - res.rho_bar <= 1e-6
+    assert res.K is not None and res.K[0, 0] == res.rho_bar  # the gain designed at rho_bar
+    assert res.radius == res.rho_bar / 0.03
+
+
+def test_unstable_at_zero_gives_a_zero_margin():
+    res = _search(lambda rho: 2.0)
+    assert res.rho_bar == 0.0 and res.rho_unstable == 0.0 and res.K is None and not res.reached_limit
+
+
+@pytest.mark.parametrize("tol", [1e-3, 1e-7])
+def test_bisection_stops_within_tol_of_the_true_boundary(tol):
+    res = _search(lambda rho: rho / 1.2345678, tol=tol)
+    assert res.rho_bar < 1.2345678 <= res.rho_unstable
+    assert res.rho_unstable - res.rho_bar <= tol
+    assert res.rho_unstable - res.rho_bar > tol / 4  # it stops once within tol, not long after
+
+
+def test_a_design_that_fails_inside_the_search_counts_as_unstable():
+    m = PolytopicModel([[0.5]], [[1.0]], [[[1.0]]], [[[0.0]]])
+
+    def design_fn(rho):
+        if 0.7 <= rho <= 0.8:
+            return None
+        if 0.4 <= rho <= 0.5:
+            raise ConvergenceError("scripted failure", iterations=1, residual=float("inf"))
+        return np.array([[rho]])
+
+    res = robustness_margin(m, design_fn=design_fn, stability=lambda s, K: 0.5, rho_max=2.0, rho_step=0.1,
+                            tol=1e-6)
+    assert res.rho_bar < 0.4 <= res.rho_unstable and res.rho_unstable - res.rho_bar <= 1e-6
+    assert np.isinf(res.scanned_radius[-1])
+
+
+def test_only_the_first_unstable_interval_counts():
+    res = _search(lambda rho: 2.0 if 0.55 <= rho <= 0.65 else 0.5)  # stable again above 0.65
+    assert res.rho_bar < 0.55 <= res.rho_unstable <= 0.6
+
+
+@pytest.mark.parametrize(("rho_max", "rho_step"), [(2.0, 0.1), (1.05, 0.1), (0.3, 0.7)])
+def test_reaching_rho_max_is_reported_as_a_lower_bound(rho_max, rho_step):
+    res = _search(lambda rho: 0.5, rho_max=rho_max, rho_step=rho_step)
+    assert res.reached_limit and np.isinf(res.rho_unstable)
+    assert res.rho_bar == rho_max  # the last point scanned is the limit itself, never beyond it
+    assert res.scanned_rho.max() == rho_max
+    assert np.all(np.diff(res.scanned_rho) > 0) and np.all(np.diff(res.scanned_rho) <= rho_step + 1e-12)
+
+
+@pytest.mark.parametrize("name", ["rho_max", "rho_step", "tol"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
+def test_search_settings_must_be_positive_and_finite(name, value):
+    with pytest.raises(ValueError, match=name):
+        _search(lambda rho: 0.5, **{name: value})
+
+
+def test_search_needs_weights_and_mu_without_a_design_function():
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match="weights and mu"):
+        robustness_margin(ex.model, None, mu=1.0)
+    with pytest.raises(ValueError, match="weights and mu"):
+        robustness_margin(ex.model, ex.weights)
+
+
+def test_progress_reports_every_design_and_finishes():
+    calls = []
+    res = _search(lambda rho: rho / 0.5, progress=lambda done, total: calls.append((done, total)))
+    dones = [d for d, _ in calls]
+    assert dones[:-1] == list(range(1, res.evaluations + 1))
+    assert calls[-1][0] == calls[-1][1]
+
+
+def test_default_measure_is_the_spectral_radius_with_the_given_points():
+    """With G = 0 the gain does nothing: the radius is |0.5 + rho| at the worst vertex, for any grid."""
+    m = PolytopicModel([[0.5]], [[0.0]], [[[1.0]], [[-1.0]]], [[[0.0]], [[0.0]]])
+    res = robustness_margin(m, Weights.identity(1, 1), form="closed", mu=1.0, rho_max=1.0, rho_step=0.1,
+                            tol=1e-6, points=3)
+    assert abs(res.rho_bar - 0.5) < 1e-6 and abs(res.radius - (0.5 + res.rho_bar)) < 1e-9
+
+
+def test_simplex_samples_counts_and_determinism():
+    assert simplex_samples(1).tolist() == [[1.0]]
+    s2 = simplex_samples(2, 5)
+    np.testing.assert_allclose(s2[:, 0], [0, 0.25, 0.5, 0.75, 1.0])
+    s3 = simplex_samples(3, 7, seed=4)
+    assert s3.shape == (3 + 3 + 1 + 7, 3)
+    np.testing.assert_allclose(s3[6], np.full(3, 1 / 3))
+    np.testing.assert_array_equal(s3, simplex_samples(3, 7, seed=4))
+    assert not np.array_equal(s3[7:], simplex_samples(3, 7, seed=5)[7:])
+    with pytest.raises(ValueError, match="points must be >= 2"):
+        simplex_samples(2, 1)
+
+
+def test_spectral_radius_is_the_largest_over_the_samples():
+    ex = examples.paper1()
+    K = design(ex.model, ex.weights, form="closed", mu=10.0).K
+    ev = polytope_eigenvalues(ex.model, K, points=11)
+    assert ev.shape == (11, 4)
+    assert spectral_radius(ex.model, K, points=11) == np.abs(ev).max()
+    assert spectral_radius(ex.model, K, points=11) >= np.abs(polytope_eigenvalues(ex.model, K,
+                                                                                  alpha=np.eye(2))).max()
