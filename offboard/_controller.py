@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VehicleModel, trajectory_states
 from trajectories import Trajectory
 

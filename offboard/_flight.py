@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
 from ._controller import TrackingController, VelocitySetpointNed

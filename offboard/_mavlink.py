@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sitl_mock import FlightMode, mode_from_px4
 
 from ._controller import VelocitySetpointNed
-from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = ["PymavlinkTransport"]
 
@@ -45,7 +45,7 @@ class _Endpoint(asyncio.DatagramProtocol):
         log.debug("datagram error: %s", exc)
 
 
-class PymavlinkTransport:
+class PymavlinkTransport(Transport):
     """A :class:`~offboard.Transport` over UDP with pymavlink's codec.
 
     Parameters
@@ -85,13 +85,16 @@ class PymavlinkTransport:
     # ------------------------------------------------------------------------------------------------
     @property
     def status(self) -> VehicleStatus:
+        """Latest armed state, mode and landed state, from HEARTBEAT and EXTENDED_SYS_STATE."""
         return self._status
 
     @property
     def latest(self) -> Telemetry | None:
+        """Latest telemetry sample (LOCAL_POSITION_NED with the last ATTITUDE), ``None`` before the first."""
         return self._latest
 
     async def open(self, *, timeout_s: float = 10.0) -> None:
+        """Bind the endpoint, send our heartbeat, wait ``timeout_s`` (s) for the vehicle's; else LinkError."""
         loop = asyncio.get_running_loop()
         if self._scheme == "udpin":
             local = (self._host, self._port)
@@ -113,6 +116,7 @@ class PymavlinkTransport:
             raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout_s:g} s") from None
 
     async def close(self) -> None:
+        """Stop the heartbeat and close the endpoint (idempotent)."""
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
@@ -124,6 +128,7 @@ class PymavlinkTransport:
             self._transport = None
 
     async def __aenter__(self) -> PymavlinkTransport:
+        """The transport itself (call :meth:`open` first or inside); closed on exit."""
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -206,6 +211,7 @@ class PymavlinkTransport:
 
     # ------------------------------------------------------------------------------------------------
     async def next_telemetry(self, *, timeout_s: float) -> Telemetry:
+        """Wait for a sample newer than the one last returned; ``TimeoutError`` after ``timeout_s`` (s)."""
         async with asyncio.timeout(timeout_s):
             while self._latest is None or self._latest is self._returned:
                 self._new_sample.clear()
@@ -252,6 +258,7 @@ class PymavlinkTransport:
             raise CommandError(name, f"NOT_APPLIED (heartbeat still shows {self._status.mode})") from None
 
     async def set_telemetry_rate(self, rate_hz: float) -> None:
+        """Ask for LOCAL_POSITION_NED and ATTITUDE at ``rate_hz`` (Hz) with SET_MESSAGE_INTERVAL."""
         interval_us = 1e6 / float(rate_hz)
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
             await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
@@ -278,9 +285,11 @@ class PymavlinkTransport:
             raise CommandError(f"set parameter {name}", f"vehicle kept {echoed:g}")
 
     async def arm(self) -> None:
+        """Arm the motors (COMPONENT_ARM_DISARM 1); :class:`CommandError` if refused or unanswered."""
         await self._command("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     async def disarm(self) -> None:
+        """Disarm (COMPONENT_ARM_DISARM 0); :class:`CommandError` if refused or unanswered."""
         await self._command("disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
 
     async def takeoff(self, altitude_m: float) -> None:
@@ -290,16 +299,20 @@ class PymavlinkTransport:
         await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
 
     async def land(self) -> None:
+        """Land where the vehicle is (NAV_LAND, PX4 AUTO.LAND)."""
         nan = float("nan")
         await self._command("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
 
     async def hold(self) -> None:
+        """Hold position (PX4 AUTO.LOITER), confirmed by the heartbeat."""
         await self.set_mode(FlightMode.AUTO_LOITER)
 
     async def start_offboard(self) -> None:
+        """Switch to OFFBOARD, confirmed by the heartbeat; refused unless setpoints are streaming."""
         await self.set_mode(FlightMode.OFFBOARD)
 
     async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
+        """Send one SET_POSITION_TARGET_LOCAL_NED (velocity m/s, yaw rate rad/s); ``ValueError`` on NaN."""
         if not setpoint.is_finite():
             raise ValueError("refusing to send a non-finite setpoint")
         boot_ms = int(asyncio.get_running_loop().time() * 1000) & 0xFFFFFFFF

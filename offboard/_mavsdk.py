@@ -39,10 +39,10 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 
 from ._controller import VelocitySetpointNed, wrap_angle
-from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = ["MavsdkTransport", "body_from_ned", "forward_native_log", "px4_mode_name"]
 
@@ -147,7 +147,7 @@ def body_from_ned(north_m_s: float, east_m_s: float, yaw_rad: float) -> tuple[fl
     return c * north_m_s + s * east_m_s, -s * north_m_s + c * east_m_s
 
 
-class MavsdkTransport:
+class MavsdkTransport(Transport):
     """A link to one PX4-style autopilot through MAVSDK 4.x.
 
     Parameters

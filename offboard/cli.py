@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
+from rrlqr import check_gain_for_model, design, load_gain, load_model_file
 from rrlqr.cli import OneLineParser
+from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
 
@@ -64,13 +65,7 @@ def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, 
                    method="doubling")
         return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
     g = load_gain(args.gain)
-    if g.K.shape != (4, 8):
-        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected (4, 8)")
-    if g.model_sha256 is not None and g.model_sha256 != model_digest(vehicle.model):
-        raise ValueError(f"gain in {args.gain} was designed for another model ({g.model!r}), "
-                         f"not for {vehicle.name!r} at {1 / vehicle.dt:g} Hz")
-    if not math.isclose(g.dt, vehicle.dt, rel_tol=1e-9):
-        raise ValueError(f"gain in {args.gain} has dt = {g.dt:g} s, the model {vehicle.dt:g} s")
+    check_gain_for_model(g, vehicle.model, source=f"--gain {args.gain}")
     return g.K, f"from {args.gain}"
 
 

@@ -3,10 +3,28 @@
 Implements Bueno, Rocha and Terra, "Robust Recursive Regulator for Systems Subject to Polytopic
 Uncertainties", IEEE Access, 2021: Lemma 3 (block form), Theorem 1 (closed form) and Theorem 2 (DARE).
 The core is pure numpy/scipy.
+
+Public surface
+--------------
+* Models and weights: :class:`PolytopicModel`, :class:`TimeVaryingModel`, :class:`Weights`; the paper's
+  examples in :mod:`rrlqr.examples`; vehicle models with their state layout in :mod:`rrlqr.vehicles`.
+* Design: :func:`design` (infinite horizon), :func:`finite_horizon`, :func:`block_step`,
+  :func:`closed_step`, :func:`riccati_map`, :func:`nominal_lqr`; results :class:`RegulatorResult`,
+  :class:`HorizonResult`; :class:`ConvergenceError`.
+* Analysis: :func:`spectral_radius`, :func:`polytope_eigenvalues`, :func:`simplex_samples`,
+  :func:`robustness_margin` (:class:`MarginResult`).
+* Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
+  :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool).
+* Studies (sub-modules, imported on first use): :mod:`rrlqr.baselines` (LMI designs, the ``lmi`` extra),
+  :mod:`rrlqr.montecarlo` (the Table 2 study). Input checks shared with the other rooms:
+  :mod:`rrlqr.validation`.
 """
 
-from . import examples
-from ._io import GainFile, ModelFile, load_gain, load_model_file, model_digest
+import importlib
+import warnings
+
+from . import examples, vehicles
+from ._io import GainFile, ModelFile, check_gain_for_model, load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, TimeVaryingModel, Weights
 from ._riccati import (
     ConvergenceError,
@@ -19,8 +37,13 @@ from ._riccati import (
     nominal_lqr,
     riccati_map,
 )
-from ._stability import MarginResult, polytope_eigenvalues, robustness_margin, spectral_radius
-from ._validation import as_positive_scalar
+from ._stability import (
+    MarginResult,
+    polytope_eigenvalues,
+    robustness_margin,
+    simplex_samples,
+    spectral_radius,
+)
 
 __all__ = [
     "ConvergenceError",
@@ -32,8 +55,9 @@ __all__ = [
     "RegulatorResult",
     "TimeVaryingModel",
     "Weights",
-    "as_positive_scalar",
+    "baselines",
     "block_step",
+    "check_gain_for_model",
     "closed_step",
     "design",
     "examples",
@@ -41,9 +65,27 @@ __all__ = [
     "load_gain",
     "load_model_file",
     "model_digest",
+    "montecarlo",
     "nominal_lqr",
     "polytope_eigenvalues",
     "riccati_map",
     "robustness_margin",
+    "simplex_samples",
     "spectral_radius",
+    "validation",
+    "vehicles",
 ]
+
+_SUBMODULES = ("baselines", "montecarlo", "validation")
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:  # the studies pull in more code (trajectories, and cvxpy when used): on demand
+        return importlib.import_module(f"{__name__}.{name}")
+    if name == "as_positive_scalar":  # moved to rrlqr.validation; kept importable for older callers
+        warnings.warn("rrlqr.as_positive_scalar is internal here: import it from rrlqr.validation",
+                      DeprecationWarning, stacklevel=2)
+        from .validation import as_positive_scalar
+
+        return as_positive_scalar
+    raise AttributeError(f"module 'rrlqr' has no attribute {name!r}")

@@ -17,7 +17,8 @@ import numpy as np
 
 from trajectories import Figure8, Hover, Trajectory
 
-from ._io import load_gain
+from ._io import check_gain_for_model, load_gain
+from ._model import PolytopicModel
 from ._montecarlo import (
     PAPER_TABLE2,
     MonteCarloResult,
@@ -119,10 +120,11 @@ def _describe(traj: Trajectory) -> dict[str, Any]:
     return {"type": type(traj).__name__}  # pragma: no cover - the CLI builds only the two above
 
 
-def _gains(args: argparse.Namespace) -> dict[str, np.ndarray]:
+def _gains(args: argparse.Namespace, model: PolytopicModel) -> dict[str, np.ndarray]:
     gains = paper_gains(include_printed=args.include_printed)
     for path in args.gain:
         gf = load_gain(path)
+        check_gain_for_model(gf, model, source=f"--gain {path}")
         name = f"file {Path(path).name}"
         if name in gains:
             raise ValueError(f"--gain {path} given twice")
@@ -258,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     x0 = _parse_x0(args.x0, args.pad_index)
     if args.at_rest:
         x0[:4] = 0.0 - reference_states(traj, model=ex.model, steps=1).states[0, :4]
-    gains = _gains(args)
+    gains = _gains(args, ex.model)
     w = np.array([args.process_noise] * 4 + [0.0] * 4)
     with tqdm(total=len(gains) * args.steps, unit="step", desc="montecarlo", file=sys.stderr,
               disable=True if args.no_progress else None, leave=False) as bar:

@@ -35,7 +35,8 @@ import numpy as np
 from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
 
-__all__ = ["GainFile", "ModelFile", "load_gain", "load_model_file", "model_digest", "parse_model"]
+__all__ = ["GainFile", "ModelFile", "check_gain_for_model", "load_gain", "load_model_file", "model_digest",
+           "parse_model"]
 
 GAIN_FORMAT = "rrlqr-gain"
 
@@ -117,6 +118,7 @@ class GainFile:
     form: str | None
     mu: float | None
     beta: float | None
+    rho: float | None = None
 
 
 def load_gain(path: str | Path) -> GainFile:
@@ -129,6 +131,60 @@ def load_gain(path: str | Path) -> GainFile:
         raise ValueError(f"K in {path} must be a matrix (list of rows), got {K.ndim} dimension(s)")
     dt = data.get("dt", 1.0)
     beta = data.get("beta")
-    return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
-                    data.get("form"), None if data.get("mu") is None else float(data["mu"]),
-                    None if beta is None or (isinstance(beta, float) and math.isnan(beta)) else float(beta))
+    if isinstance(beta, float) and math.isnan(beta):
+        beta = None
+    rho = data.get("rho")
+    try:
+        return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
+                        data.get("form"), None if data.get("mu") is None else float(data["mu"]),
+                        None if beta is None else float(beta), None if rho is None else float(rho))
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: dt, mu, beta and rho must be numbers") from None
+
+
+def check_gain_for_model(gain: GainFile, model: PolytopicModel, *, source: str = "the gain file") -> None:
+    """Refuse a gain that was not designed for ``model``; the one compatibility rule of every tool.
+
+    A gain fits when its shape is ``(m, n)``, its sample time equals ``model.dt`` and, when the gain file
+    records the model's hash (:func:`model_digest`), the hash is that of ``model``. The message says what
+    differs: the shape, the sample time, the vertex scaling ``rho`` the gain was designed with
+    (``rrlqr design --rho``), or the matrices themselves (both hashes shown).
+
+    Parameters
+    ----------
+    gain : GainFile
+        A gain read by :func:`load_gain`.
+    model : PolytopicModel
+        The model the gain is about to be used on (``n`` states, ``m`` inputs, ``dt`` in s).
+    source : str
+        How to name the gain in the message (e.g. ``"--gain g.json"``).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``source``, the model, and each difference found.
+    """
+    expected = (model.m, model.n)
+    if gain.K.shape != expected:
+        raise ValueError(f"{source}: K has shape {gain.K.shape}, model {model.name!r} needs {expected} "
+                         f"(m inputs x n states)")
+    differences = []
+    rho = 1.0 if gain.rho is None else gain.rho
+    if rho != 1.0:
+        differences.append(f"designed with the vertices scaled by rho = {rho:g} (rrlqr design --rho), "
+                           "the model as given is rho = 1")
+    if not math.isclose(gain.dt, model.dt, rel_tol=1e-9):
+        differences.append(f"dt {gain.dt:g} s, the model {model.dt:g} s")
+    digest = model_digest(model)
+    if gain.model_sha256 is not None and gain.model_sha256 != digest:
+        try:  # the model as the gain file describes it: is rho or dt all that differs?
+            described = PolytopicModel(model.F0, model.G0, rho * model.F, model.G, dt=gain.dt)
+            explained = differences and gain.model_sha256 == model_digest(described)
+        except ValueError:
+            explained = False
+        if not explained:
+            differences.append(f"different matrices (model hash {gain.model_sha256[:12]} in the gain file, "
+                               f"{digest[:12]} here)")
+    if differences:
+        raise ValueError(f"{source} (designed for {gain.model!r}) does not fit model {model.name!r}: "
+                         + "; ".join(differences))

@@ -102,7 +102,7 @@ class MarginResult:
 
     @property
     def reached_limit(self) -> bool:
-        """True when no unstable rho was found up to ``rho_max``: the margin is then *at least* ``rho_bar``."""
+        """True when no unstable rho was found up to ``rho_max``: the margin is *at least* ``rho_bar``."""
         return not np.isfinite(self.rho_unstable)
 
 

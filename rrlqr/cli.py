@@ -235,8 +235,8 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         bar.close()
     payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
                "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
-               "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step, "tol": args.tol,
-               "points": args.points}
+               "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step,
+               "tol": args.tol, "points": args.points}
     if args.format == "json":
         sys.stdout.write(json.dumps(payload) + "\n")
     else:

@@ -11,7 +11,7 @@ from typing import Literal
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource

@@ -234,7 +234,8 @@ def test_gain_file_round_trip(tmp_path):
     np.testing.assert_allclose(load_gain(gain).K, K, rtol=1e-8, atol=1e-10)
     p = subprocess.run([sys.executable, "-m", "offboard", "fly", "--model", "quadrotor", "--gain", str(gain)],
                        capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2 and "another model" in p.stderr
+    assert p.returncode == 2 and "does not fit model 'quadrotor'" in p.stderr
+    assert "different matrices" in p.stderr
 
 
 class DeafToHeartbeats(PymavlinkTransport):

@@ -166,3 +166,41 @@ def test_margin_beyond_the_search_limit_says_at_least(tmp_path):
     p = run("margin", "--model", str(f), "--rho-max", "2", "--rho-step", "0.5", "--format", "json")
     out = json.loads(p.stdout)
     assert out["reached_limit"] is True and out["rho_bar"] == 2.0 and out["rho_unstable"] is None
+
+
+def _gain_file(tmp_path, name, *argv):
+    out = tmp_path / name
+    p = run("design", *argv, "--format", "json", "--output", str(out))
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_montecarlo_gain_must_fit_example2(tmp_path):
+    """One compatibility rule (rrlqr.check_gain_for_model): shape, dt, rho and the model hash."""
+    fits = _gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling")
+    p = run("montecarlo", "--gain", str(fits), "--runs", "2", "--steps", "5", "--no-progress",
+            "--format", "json")
+    assert p.returncode == 0, p.stderr
+    assert any(g["name"] == "file q.json" for g in json.loads(p.stdout)["gains"])
+    other = _gain_file(tmp_path, "p1.json", "--example", "paper1")
+    p = run("montecarlo", "--gain", str(other), "--runs", "2", "--steps", "5")
+    assert p.returncode == 2 and p.stdout == "" and len(p.stderr.strip().splitlines()) == 1
+    assert "K has shape (1, 4)" in p.stderr and "(4, 8)" in p.stderr
+    scaled = _gain_file(tmp_path, "q13.json", "--example", "quadrotor", "--rho", "1.3",
+                        "--method", "doubling")
+    p = run("montecarlo", "--gain", str(scaled), "--runs", "2", "--steps", "5")
+    assert p.returncode == 2 and "rho = 1.3" in p.stderr and "different matrices" not in p.stderr
+
+
+def test_gain_check_names_each_difference(tmp_path):
+    from rrlqr import PolytopicModel, check_gain_for_model, load_gain
+
+    ex = examples.quadrotor()
+    g = load_gain(_gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling"))
+    check_gain_for_model(g, ex.model)  # fits: no error
+    slow = PolytopicModel(ex.model.F0, ex.model.G0, ex.model.F, ex.model.G, dt=0.02, name="slow")
+    with pytest.raises(ValueError, match=r"dt 0.01 s, the model 0.02 s$"):
+        check_gain_for_model(g, slow)
+    other = PolytopicModel(ex.model.F0, ex.model.G0, 0.5 * ex.model.F, ex.model.G, dt=0.01, name="mydrone")
+    with pytest.raises(ValueError, match=r"does not fit model 'mydrone': different matrices \(model hash"):
+        check_gain_for_model(g, other)
