@@ -41,22 +41,35 @@ def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
 
     A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
-    m/s, and ``dt = 1 / rate_hz``.
+    m/s, and ``dt = 1 / rate_hz`` (s); design settings it leaves out take the defaults of
+    :meth:`rrlqr.ModelFile.design_settings` (the same rule as ``rrlqr design``).
+
+    Parameters
+    ----------
+    spec : str
+        ``px4``, ``quadrotor`` or the path of a model file.
+    rate_hz : float
+        Control rate, Hz.
     """
+    return _load_vehicle(spec, rate_hz)[0]
+
+
+def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None]:
+    """:func:`load_vehicle` and the note on the defaults a model file left to the design (or ``None``)."""
+    note = None
     if spec == "px4":
-        return px4(dt=1.0 / rate_hz)
+        return px4(dt=1.0 / rate_hz), None
     if spec in VEHICLES:
         vehicle = get_vehicle(spec)
     else:
         mf = load_model_file(spec)
-        form = mf.form or "closed"
-        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
-                               (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(4),
+        form, mu, beta, note = mf.design_settings()
+        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mu, beta, "m/s", np.ones(4),
                                f"model file {spec}")
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
-    return vehicle
+    return vehicle, note
 
 
 def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str]:
@@ -134,8 +147,11 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any]) ->
 
 
 async def _fly(args: argparse.Namespace) -> int:
-    vehicle = load_vehicle(args.model, args.rate)
+    vehicle, model_note = _load_vehicle(args.model, args.rate)
     K, gain_note = _gain(args, vehicle)
+    if model_note is not None and args.gain is None:
+        print(f"offboard: note: {model_note}", file=sys.stderr)
+        gain_note += f"; {model_note}"
     traj = _trajectory(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)

@@ -14,7 +14,8 @@ Public surface
 * Analysis: :func:`spectral_radius`, :func:`polytope_eigenvalues`, :func:`simplex_samples`,
   :func:`robustness_margin` (:class:`MarginResult`).
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
-  :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool).
+  :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
+  :data:`DEFAULT_MU`, :data:`DEFAULT_BETA`, :data:`DEFAULT_FORM` for model files that leave them out.
 * Studies (sub-modules, imported on first use): :mod:`rrlqr.baselines` (LMI designs, the ``lmi`` extra),
   :mod:`rrlqr.montecarlo` (the Table 2 study). Input checks shared with the other rooms:
   :mod:`rrlqr.validation`.
@@ -24,7 +25,17 @@ import importlib
 import warnings
 
 from . import examples, vehicles
-from ._io import GainFile, ModelFile, check_gain_for_model, load_gain, load_model_file, model_digest
+from ._io import (
+    DEFAULT_BETA,
+    DEFAULT_FORM,
+    DEFAULT_MU,
+    GainFile,
+    ModelFile,
+    check_gain_for_model,
+    load_gain,
+    load_model_file,
+    model_digest,
+)
 from ._model import PolytopicModel, TimeVaryingModel, Weights
 from ._riccati import (
     ConvergenceError,
@@ -46,6 +57,9 @@ from ._stability import (
 )
 
 __all__ = [
+    "DEFAULT_BETA",
+    "DEFAULT_FORM",
+    "DEFAULT_MU",
     "ConvergenceError",
     "GainFile",
     "HorizonResult",

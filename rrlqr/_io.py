@@ -9,7 +9,7 @@ Model file (JSON or TOML), matrices as lists of rows::
     Q  = [[...]]           # (n, n), symmetric positive definite
     R  = [[...]]           # (m, m), symmetric positive definite
     P0 = [[...]]           # optional, (n, n); default I_n
-    mu = 1e10              # optional design defaults
+    mu = 1e10              # optional design defaults (see ModelFile.design_settings when absent)
     beta = 1.2
     form = "closed"
     dt = 0.01
@@ -35,10 +35,19 @@ import numpy as np
 from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
 
-__all__ = ["GainFile", "ModelFile", "check_gain_for_model", "load_gain", "load_model_file", "model_digest",
-           "parse_model"]
+__all__ = ["DEFAULT_BETA", "DEFAULT_FORM", "DEFAULT_MU", "GainFile", "ModelFile", "check_gain_for_model",
+           "load_gain", "load_model_file", "model_digest", "parse_model"]
 
 GAIN_FORMAT = "rrlqr-gain"
+
+#: Penalty used when a model file gives no ``mu``: Lemma 3's ``mu`` or Theorem 1's ``mu_bar``. In the paper's
+#: Table 1 the margin no longer changes from ``mu = 1e10`` on (1.91300 at 1e10 and 1e12), and the closed form
+#: is computed accurately for any ``mu_bar`` (square-root form), so 1e10 is inside the flat region for both.
+DEFAULT_MU = 1e10
+#: ``beta`` of the block form when a model file gives none: the value that reproduces Table 1.
+DEFAULT_BETA = 1.2
+#: Form used when a model file names none: Theorem 1.
+DEFAULT_FORM = "closed"
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +59,32 @@ class ModelFile:
     mu: float | None
     beta: float | None
     form: str | None
+
+    def design_settings(self) -> tuple[str, float, float | None, str | None]:
+        """The design settings of the file, with the documented defaults for what it leaves out.
+
+        The one rule for every tool that designs from a model file (``rrlqr design``, ``offboard fly``).
+
+        Returns
+        -------
+        form : {"closed", "block"}
+            The file's ``form``, else :data:`DEFAULT_FORM`.
+        mu : float
+            The file's ``mu``, else :data:`DEFAULT_MU` (1e10, in the flat region of the paper's Table 1).
+        beta : float or None
+            Block form: the file's ``beta``, else :data:`DEFAULT_BETA`; ``None`` for the closed form.
+        note : str or None
+            A one-line note saying which default was used for ``mu`` (``None`` when the file gives it), for
+            the tool to print.
+        """
+        form = self.form or DEFAULT_FORM
+        mu = DEFAULT_MU if self.mu is None else self.mu
+        beta = (DEFAULT_BETA if self.beta is None else self.beta) if form == "block" else None
+        note = None
+        if self.mu is None:
+            note = (f"model {self.model.name!r} has no 'mu': using the default mu = {DEFAULT_MU:g} "
+                    "(flat region of the paper's Table 1)")
+        return form, mu, beta, note
 
 
 def _read_mapping(path: str | Path) -> dict[str, Any]:

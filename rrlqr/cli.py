@@ -20,7 +20,7 @@ import numpy as np
 
 from . import examples
 from ._baselines import MissingExtraError
-from ._io import load_gain, load_model_file, model_digest
+from ._io import DEFAULT_BETA, DEFAULT_MU, load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
@@ -60,7 +60,8 @@ def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None
                    help="Lemma 3 block form or Theorem 1 closed form "
                    "(default: the example's or the file's, else closed)")
     p.add_argument("--mu", type=float, metavar="X",
-                   help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed); default per example")
+                   help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed), dimensionless; "
+                   f"default: the example's, the model file's, else {DEFAULT_MU:g} (printed)")
     p.add_argument("--beta", type=float, metavar="X", help="block form only, > 1 (paper1 default 1.2)")
     if rho:
         p.add_argument("--rho", type=float, metavar="X", default=1.0,
@@ -76,7 +77,10 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
     else:
         mf = load_model_file(args.model)
         model, weights, label = mf.model, mf.weights, mf.model.name
-        form, mu, beta = mf.form or "closed", mf.mu, mf.beta
+        form, mu, beta, note = mf.design_settings()
+        beta = mf.beta
+        if note is not None and args.mu is None:
+            print(f"rrlqr: note: {note}; pass --mu to choose", file=sys.stderr)
     if args.form is not None:
         form = args.form
     if args.mu is not None:
@@ -85,11 +89,10 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         if form != "block":
             raise ValueError("--beta applies to the block form only (use --form block)")
         beta = args.beta
-    if mu is None:
-        raise ValueError("no penalty given: pass --mu (the model file has no 'mu')")
-    mu = as_positive_scalar("mu", mu)
+    mu = as_positive_scalar("--mu" if args.mu is not None else "mu", mu)
     if form == "block":
-        beta = as_positive_scalar("beta", 1.2 if beta is None else beta, greater_than=1.0)
+        beta = as_positive_scalar("--beta" if args.beta is not None else "beta",
+                                  DEFAULT_BETA if beta is None else beta, greater_than=1.0)
     else:
         beta = None
     rho = getattr(args, "rho", 1.0)

@@ -204,3 +204,26 @@ def test_gain_check_names_each_difference(tmp_path):
     other = PolytopicModel(ex.model.F0, ex.model.G0, 0.5 * ex.model.F, ex.model.G, dt=0.01, name="mydrone")
     with pytest.raises(ValueError, match=r"does not fit model 'mydrone': different matrices \(model hash"):
         check_gain_for_model(g, other)
+
+
+def test_a_model_file_without_mu_gets_the_documented_default(tmp_path):
+    """One rule with offboard fly (ModelFile.design_settings): mu = 1e10, from Table 1's flat region; printed.
+    """
+    from rrlqr import DEFAULT_MU
+
+    ex = examples.paper1()
+    f = tmp_path / "nomu.json"
+    f.write_text(json.dumps({"F0": ex.model.F0.tolist(), "G0": ex.model.G0.tolist(), "F": ex.model.F.tolist(),
+                             "G": ex.model.G.tolist(), "Q": np.eye(4).tolist(), "R": [[1.0]]}))
+    p = run("design", "--model", str(f), "--format", "json", "--method", "doubling")
+    assert p.returncode == 0, p.stderr
+    assert "has no 'mu'" in p.stderr and "mu = 1e+10" in p.stderr and len(p.stderr.splitlines()) == 1
+    out = json.loads(p.stdout)
+    assert out["mu"] == DEFAULT_MU == 1e10 and out["form"] == "closed"
+    np.testing.assert_allclose(out["K"], design(ex.model, ex.weights, form="closed", mu=1e10,
+                                                method="doubling").K)
+    # Table 1's flat region: the margin at the default equals the margin at 1e12
+    p = run("margin", "--model", str(f), "--form", "block", "--format", "json", "--rho-max", "2.5")
+    assert abs(json.loads(p.stdout)["rho_bar"] - 1.913) < 2e-3
+    p = run("design", "--model", str(f), "--mu", "10", "--format", "json")
+    assert p.returncode == 0 and p.stderr == "" and json.loads(p.stdout)["mu"] == 10.0
