@@ -59,8 +59,9 @@ def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None]:
     note = None
     if spec == "px4":
         return px4(dt=1.0 / rate_hz), None
-    if spec in VEHICLES:
-        vehicle = get_vehicle(spec)
+    looks_like_file = Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file()
+    if spec in VEHICLES or not looks_like_file:
+        vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
     else:
         mf = load_model_file(spec)
         form, mu, beta, note = mf.design_settings()
@@ -211,29 +212,40 @@ def build_parser() -> argparse.ArgumentParser:
                        "UDP.")
     f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL) or udpout://HOST:PORT; "
                    "default: the embedded mock vehicle")
-    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="MAVLink library: pymavlink's codec on our own UDP endpoint, or MAVSDK 4.x")
     f.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help=f"vehicle model: {', '.join(VEHICLES)} or a model file (default px4)")
     f.add_argument("--gain", type=Path, metavar="FILE", help="gain file from 'rrlqr design --format json' "
                    "(default: design at start-up)")
-    f.add_argument("--trajectory", choices=("figure8", "hover"), default="figure8")
-    f.add_argument("--laps", type=int, default=1)
-    f.add_argument("--period", type=float, default=12.0, help="seconds per lap (default 12)")
-    f.add_argument("--size-x", type=float, default=2.0, help="figure-8 half-width along north, m (default 2)")
-    f.add_argument("--size-y", type=float, default=1.0, help="figure-8 half-width along east, m (default 1)")
-    f.add_argument("--altitude", type=float, default=2.0, help="flight altitude above home, m (default 2)")
-    f.add_argument("--rate", type=float, default=100.0, help="control and telemetry rate, Hz (default 100)")
+    f.add_argument("--trajectory", choices=("figure8", "hover"), default="figure8",
+                   help="figure-8 (Gerono lemniscate) or hover at the take-off point")
+    f.add_argument("--laps", type=int, default=1, metavar="N", help="number of laps (or hover periods)")
+    f.add_argument("--period", type=float, default=12.0, metavar="S", help="duration of one lap, s")
+    f.add_argument("--size-x", type=float, default=2.0, metavar="M",
+                   help="figure-8 half-width along north, m")
+    f.add_argument("--size-y", type=float, default=1.0, metavar="M",
+                   help="figure-8 half-width along east, m")
+    f.add_argument("--altitude", type=float, default=2.0, metavar="M",
+                   help="flight altitude above the take-off point, m")
+    f.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control and telemetry rate, Hz")
     f.add_argument("--fast", action="store_true", help="embedded mock in lockstep: as fast as the loop runs")
     f.add_argument("--alpha", default="random",
-                   help="embedded mock: random | fixed:a1,...,aV (default random)")
-    f.add_argument("--seed", type=int, default=0, help="embedded mock's random seed")
-    f.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops tracking, s")
-    f.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s (default 15)")
-    f.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
-    f.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
-    f.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
-    f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per setpoint")
-    f.add_argument("--plot", type=Path, metavar="FILE.png", help="the flown 8 over the reference, and errors")
+                   help="embedded mock's uncertainty: random | fixed:a1,...,aV (simplex weights)")
+    f.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="embedded mock's random seed (integer >= 0)")
+    f.add_argument("--stale-after", type=float, default=0.2, metavar="S",
+                   help="telemetry age that stops tracking, s")
+    f.add_argument("--connect-timeout", type=float, default=15.0, metavar="S", help="wait for the vehicle, s")
+    f.add_argument("--max-speed", type=float, default=5.0, metavar="M_S",
+                   help="horizontal setpoint limit, m/s")
+    f.add_argument("--max-vertical-speed", type=float, default=2.0, metavar="M_S",
+                   help="vertical setpoint limit, m/s")
+    f.add_argument("--max-yaw-rate", type=float, default=1.5, metavar="RAD_S",
+                   help="yaw-rate setpoint limit, rad/s")
+    f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per control period")
+    f.add_argument("--plot", type=Path, metavar="FILE.png",
+                   help="flight picture: path, altitude, per-axis errors and velocities, phases (PNG)")
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
@@ -244,8 +256,11 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("laps",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
-    for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout"):
+    for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout",
+                 "max_speed", "max_vertical_speed", "max_yaw_rate"):
         as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
     if args.fast and args.transport == "mavsdk":

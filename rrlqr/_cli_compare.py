@@ -302,7 +302,7 @@ def register(subparsers: Any) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--example", choices=sorted(_examples.EXAMPLES), help="built-in example")
     src.add_argument("--model", metavar="FILE", help="model file (JSON or TOML)")
-    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--format", choices=("text", "json"), default="text", help="output format")
     p.add_argument("--plot", metavar="FILE",
                    help="closed-loop eigenvalue clouds at the --at points (PNG, PDF)")
     p.add_argument("--at", type=float, nargs="+", metavar="RHO",

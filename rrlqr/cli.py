@@ -10,8 +10,9 @@ import argparse
 import io
 import json
 import math
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -25,15 +26,92 @@ from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
+from .validation import closest
 
-__all__ = ["OneLineParser", "Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
+__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "main", "name_options",
+           "progress_bar", "resolve_settings"]
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Help that shows every option's default (and its choices when a metavar hides them).
+
+    Units belong in each option's own help text (``"control rate, Hz"``); the default is appended here, once
+    for every parser built on :class:`OneLineParser`, unless the help already states it.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if text == argparse.SUPPRESS:
+            return text
+        if action.choices is not None and action.metavar is not None:
+            text += f" (one of: {', '.join(map(str, action.choices))})"
+        hidden = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        shown = not hidden and action.nargs != 0 and action.default != []
+        if shown and "default" not in text and action.option_strings:
+            text += " (default: %(default)s)"
+        return text
+
+
+_NEGATIVE_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+(e[-+]?\d+)?$|^-\d+e[-+]?\d+$", re.IGNORECASE)
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr with exit code 2 (no usage dump)."""
+    """An ArgumentParser for every command of the project: one-line errors, defaults in the help.
+
+    * Errors are one line on stderr with exit code 2 (no usage dump).
+    * Options are never abbreviated (``--lap`` is not ``--laps``), and an unknown option is reported first,
+      with the closest known one, before any complaint about missing required options.
+    * :class:`HelpFormatter` shows the defaults; sub-parsers made with ``parser_class=OneLineParser`` get the
+      same behaviour.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE`` as one line on stderr and exit with code 2."""
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: Any = None):  # type: ignore[override]
+        """As :meth:`argparse.ArgumentParser.parse_known_args`, after refusing unknown options by name."""
+        argv = list(sys.argv[1:] if args is None else args)
+        self._refuse_unknown_options(argv)
+        return super().parse_known_args(argv, namespace)
+
+    def _refuse_unknown_options(self, argv: list[str]) -> None:
+        known = set(self._option_string_actions)
+        has_commands = self._subparsers is not None
+        for token in argv:
+            if token == "--":
+                return
+            if not token.startswith("-") or token == "-" or _NEGATIVE_NUMBER.match(token):
+                if has_commands:
+                    return  # what follows belongs to the sub-command's parser
+                continue
+            name = token.split("=", 1)[0]
+            if name in known:
+                continue
+            guess = closest(name, [o for o in known if o.startswith("--")])
+            hint = f" (did you mean {guess}?)" if guess else ""
+            self.error(f"unrecognized option {name}{hint}")
+
+
+def name_options(message: str, options: Mapping[str, str]) -> str:
+    """Say ``message`` in the command line's words: each field name in ``options`` becomes its option.
+
+    The library validates its arguments by their Python names (``rate_hz must be ...``); a command passes
+    its table ``{"rate_hz": "--rate", ...}`` so that the user reads the option they typed.
+
+    Examples
+    --------
+    >>> name_options("rate_hz must be in (0, 250], got 0.0", {"rate_hz": "--rate"})
+    '--rate must be in (0, 250], got 0.0'
+    """
+    for field, option in options.items():
+        message = re.sub(rf"(?<![\w-]){re.escape(field)}(?![\w-])", option, message)
+    return message
 
 
 @dataclass(frozen=True)
@@ -62,11 +140,13 @@ def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None
     p.add_argument("--mu", type=float, metavar="X",
                    help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed), dimensionless; "
                    f"default: the example's, the model file's, else {DEFAULT_MU:g} (printed)")
-    p.add_argument("--beta", type=float, metavar="X", help="block form only, > 1 (paper1 default 1.2)")
+    p.add_argument("--beta", type=float, metavar="X",
+                   help="block form only, > 1, dimensionless "
+                   "(default: the example's or the file's, else 1.2)")
     if rho:
         p.add_argument("--rho", type=float, metavar="X", default=1.0,
-                       help="scale the vertex matrices F_i by rho (as in the paper's margin search); "
-                       "default 1")
+                       help="scale the vertex matrices F_i by rho, dimensionless (as in the paper's margin "
+                       "search)")
 
 
 def resolve_settings(args: argparse.Namespace) -> Settings:
@@ -267,33 +347,42 @@ def build_parser() -> argparse.ArgumentParser:
                        f"settings: {_EXAMPLE_HELP}.")
     add_model_arguments(d)
     d.add_argument("--horizon", type=int, metavar="N",
-                   help="finite horizon N (K is K_0; K_sequence lists K_0..K_{N-1})")
+                   help="finite horizon N, number of steps (K is K_0; K_sequence lists K_0..K_{N-1})")
     d.add_argument("--method", choices=("iterate", "dare", "doubling"), default="iterate",
-                   help="iterate the recursion from P0 (default, the paper's procedure), or solve the DARE "
+                   help="iterate the recursion from P0 (the paper's procedure), or solve the DARE "
                    "of Theorem 2 by scipy's Schur method (dare) or by structure-preserving doubling")
-    d.add_argument("--tol", type=float, default=1e-12, help="relative convergence tolerance on P (iterate)")
-    d.add_argument("--max-iter", type=int, default=100_000, help="iteration limit (iterate)")
-    d.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="text")
+    d.add_argument("--tol", type=float, default=1e-12, metavar="X",
+                   help="convergence tolerance of iterate: relative change of P per step, dimensionless")
+    d.add_argument("--max-iter", type=int, default=100_000, metavar="N",
+                   help="iteration limit of iterate, number of steps")
+    d.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="text",
+                   help="json: the gain file other tools read; csv: K with a header; npz: K, P, L and the "
+                   "metadata; text: a summary; c: a C header")
     d.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
     d.set_defaults(func=_cmd_design)
 
     e = sub.add_parser("export", help="convert a gain file (from design --format json) to another format")
     e.add_argument("gain", type=Path, metavar="GAIN_FILE")
     e.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="c",
-                   help="c writes a C header with K; default c")
-    e.add_argument("--output", type=Path, metavar="FILE")
+                   help="c: a C header with K; csv: K with a header; json, npz, text as for design")
+    e.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
     e.set_defaults(func=_cmd_export)
 
     mg = sub.add_parser("margin", help="robustness margin rho_bar (scan, then bisect)",
                         description="Largest rho such that for every rho' <= rho the gain designed for the "
                         "vertices (rho' F_i, G_i) keeps the closed loop Schur stable over that polytope.")
     add_model_arguments(mg, rho=False)
-    mg.add_argument("--method", choices=("iterate", "dare", "doubling"), default="dare")
-    mg.add_argument("--rho-max", type=float, default=20.0)
-    mg.add_argument("--rho-step", type=float, default=0.01, help="scan step (default 0.01)")
-    mg.add_argument("--tol", type=float, default=1e-5, help="bisection tolerance on rho")
-    mg.add_argument("--points", type=int, default=201, help="simplex grid points for the spectral radius")
-    mg.add_argument("--format", choices=("json", "text"), default="text")
+    mg.add_argument("--method", choices=("iterate", "dare", "doubling"), default="dare",
+                    help="solver of each design (as for design --method)")
+    mg.add_argument("--rho-max", type=float, default=20.0, metavar="X",
+                    help="largest rho scanned (rho scales the vertices F_i, dimensionless)")
+    mg.add_argument("--rho-step", type=float, default=0.01, metavar="X",
+                    help="scan step of rho, dimensionless")
+    mg.add_argument("--tol", type=float, default=1e-5, metavar="X",
+                    help="bisection tolerance on rho, dimensionless")
+    mg.add_argument("--points", type=int, default=201, metavar="N",
+                    help="number of simplex points at which the spectral radius is evaluated")
+    mg.add_argument("--format", choices=("json", "text"), default="text", help="output format")
     mg.set_defaults(func=_cmd_margin)
 
     from . import _cli_compare, _cli_montecarlo  # each adds its sub-command

@@ -99,7 +99,8 @@ EXAMPLES = {"paper1": paper1, "quadrotor": quadrotor}
 
 def get(name: str) -> Example:
     """Return the built-in example ``name`` (one of :data:`EXAMPLES`)."""
-    try:
-        return EXAMPLES[name]()
-    except KeyError:
-        raise ValueError(f"unknown example {name!r}; choose one of {', '.join(EXAMPLES)}") from None
+    if name not in EXAMPLES:
+        from .validation import unknown_choice
+
+        raise unknown_choice("example", name, EXAMPLES)
+    return EXAMPLES[name]()

@@ -15,6 +15,49 @@ ValueError: rate_hz must be a finite number > 0, got '50'
 1.2
 """
 
+import difflib
+from collections.abc import Iterable
+
 from ._validation import as_matrix, as_positive_scalar, as_vertex_stack
 
-__all__ = ["as_matrix", "as_positive_scalar", "as_vertex_stack"]
+__all__ = ["as_matrix", "as_positive_scalar", "as_vertex_stack", "closest", "unknown_choice"]
+
+
+def closest(name: str, choices: Iterable[str]) -> str | None:
+    """The choice most similar to ``name`` (a likely typo of it), or ``None`` when none is close.
+
+    Examples
+    --------
+    >>> closest("quadrotr", ["px4", "quadrotor"])
+    'quadrotor'
+    >>> closest("xyz", ["px4", "quadrotor"]) is None
+    True
+    """
+    found = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.6)
+    return found[0] if found else None
+
+
+def unknown_choice(kind: str, name: str, choices: Iterable[str], *, also: str = "") -> ValueError:
+    """A one-line ``ValueError`` for an unknown ``name``, suggesting the closest of ``choices``.
+
+    Parameters
+    ----------
+    kind : str
+        What is unknown (``"example"``, ``"vehicle model"``).
+    name : str
+        What was given.
+    choices : iterable of str
+        The valid names.
+    also : str, optional
+        What else would be accepted (e.g. ``"or a model file (.json, .toml)"``).
+
+    Examples
+    --------
+    >>> str(unknown_choice("vehicle model", "quadrotr", ["px4", "quadrotor"]))
+    "unknown vehicle model 'quadrotr': did you mean 'quadrotor'? (choose one of px4, quadrotor)"
+    """
+    choices = list(choices)
+    guess = closest(name, choices)
+    hint = f": did you mean {guess!r}?" if guess else ""
+    tail = f" {also}" if also else ""
+    return ValueError(f"unknown {kind} {name!r}{hint} (choose one of {', '.join(choices)}{tail})")

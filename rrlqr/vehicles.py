@@ -199,7 +199,8 @@ VEHICLES = {"px4": px4, "quadrotor": quadrotor}
 
 def get_vehicle(name: str) -> VehicleModel:
     """Return the built-in vehicle model ``name`` (one of :data:`VEHICLES`)."""
-    try:
-        return VEHICLES[name]()
-    except KeyError:
-        raise ValueError(f"unknown vehicle model {name!r}; choose one of {', '.join(VEHICLES)}") from None
+    if name not in VEHICLES:
+        from .validation import unknown_choice
+
+        raise unknown_choice("vehicle model", name, VEHICLES, also="or a model file (.json, .toml)")
+    return VEHICLES[name]()

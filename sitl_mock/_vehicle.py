@@ -100,7 +100,8 @@ def resolve_vehicle(model: str | VehicleModel) -> VehicleModel:
         if (mf.model.n, mf.model.m) != (8, 4):
             raise ValueError(f"model file {name} must describe a vehicle (n = 8, m = 4), got "
                              f"n = {mf.model.n}, m = {mf.model.m}")
-        return VehicleModel(mf.model.name, mf.model, mf.weights, mf.form or "closed", mf.mu or 1.0, mf.beta,
+        form, mu, beta, _ = mf.design_settings()  # the same defaults as rrlqr design and offboard fly
+        return VehicleModel(mf.model.name, mf.model, mf.weights, form, mu, beta,
                             "m/s", np.ones(4), f"model file {Path(name).name}, setpoints in m/s")
     return get_vehicle(name)
 

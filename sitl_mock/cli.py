@@ -16,9 +16,10 @@ import asyncio
 import contextlib
 import logging
 import signal
-import sys
 from collections.abc import Sequence
-from typing import NoReturn
+
+from rrlqr.cli import OneLineParser, name_options
+from rrlqr.validation import as_positive_scalar
 
 from ._config import MockConfig
 from ._mock import MockVehicle
@@ -26,36 +27,56 @@ from ._mock import MockVehicle
 __all__ = ["main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="sitl-mock", description="A MAVLink mock vehicle flying the uncertain model "
+    p = OneLineParser(prog="sitl-mock", description="A MAVLink mock vehicle flying the uncertain model "
                                               "with PX4's offboard semantics.")
     p.add_argument("--url", default="udpout://127.0.0.1:14540",
                    help="udpout://HOST:PORT (send to a listening ground station; default "
                         "udpout://127.0.0.1:14540) or udpin://HOST:PORT (listen)")
-    p.add_argument("--model", default="px4", help="px4 (default), quadrotor, or a model file (JSON/TOML)")
-    p.add_argument("--rate", type=float, default=50.0, help="LOCAL_POSITION_NED/ATTITUDE rate, Hz (<= 250)")
-    p.add_argument("--seed", type=int, default=0, help="seed of random alpha and noise")
-    p.add_argument("--alpha", default="random", help="fixed[:a1,...,aV] | random | script:FILE")
+    p.add_argument("--model", default="px4", metavar="NAME|FILE",
+                   help="vehicle model: px4, quadrotor, or a model file (JSON/TOML)")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+                   help="LOCAL_POSITION_NED/ATTITUDE rate, Hz (at most 250)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of random alpha and noise (integer)")
+    p.add_argument("--alpha", default="random", help="uncertainty: fixed[:a1,...,aV] | random | script:FILE")
     p.add_argument("--offboard-loss-timeout", type=float, default=1.0, metavar="S",
-                   help="COM_OF_LOSS_T, s (default 1.0)")
-    p.add_argument("--failsafe", default="hold", help="action on offboard loss: hold | land")
-    p.add_argument("--speed", default="realtime", help="realtime | fast (lockstep)")
+                   help="COM_OF_LOSS_T: setpoint silence before the failsafe, s")
+    p.add_argument("--failsafe", choices=("hold", "land"), default="hold", help="action on offboard loss")
+    p.add_argument("--speed", choices=("realtime", "fast"), default="realtime",
+                   help="realtime: physics on the wall clock; fast: lockstep, one step per setpoint")
     p.add_argument("--preflight-failure", default=None, metavar="TEXT",
                    help="simulate a failed preflight check: every arming request is denied with TEXT")
     p.add_argument("--log", default=None, metavar="FILE", help="CSV log of every step")
     p.add_argument("--process-noise", type=float, default=0.0, metavar="STD",
-                   help="velocity process noise per step, m/s")
+                   help="velocity process noise per step (standard deviation), m/s")
     p.add_argument("--measurement-noise", type=float, default=0.0, metavar="STD",
-                   help="noise on reported values")
+                   help="noise on reported values (standard deviation), in each state's unit: m, m/s, rad")
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback host")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     return p
+
+
+#: MockConfig's field names as the options that set them, for error messages.
+_OPTIONS = {"rate_hz": "--rate", "offboard_loss_timeout_s": "--offboard-loss-timeout",
+            "process_noise_std": "--process-noise", "measurement_noise_std": "--measurement-noise",
+            "allow_remote": "--allow-remote", "log_path": "--log", "preflight_failure": "--preflight-failure",
+            "seed": "--seed", "alpha": "--alpha", "failsafe": "--failsafe", "speed": "--speed",
+            "model": "--model", "URL": "--url"}
+
+
+def _check(args: argparse.Namespace) -> None:
+    """The numeric options, checked under their own names before the configuration is built."""
+    rate = as_positive_scalar("--rate", args.rate)
+    if rate > 250:
+        raise ValueError(f"--rate must be at most 250 Hz, got {rate:g}")
+    as_positive_scalar("--offboard-loss-timeout", args.offboard_loss_timeout)
+    for name in ("process_noise", "measurement_noise"):
+        value = getattr(args, name)
+        if not value >= 0 or value == float("inf"):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value:g}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
 
 
 async def _serve(vehicle: MockVehicle) -> None:
@@ -85,6 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=(logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)],
                         format="%(levelname)s %(name)s: %(message)s")
     try:
+        _check(args)
         cfg = MockConfig(url=args.url, model=args.model, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
                          offboard_loss_timeout_s=args.offboard_loss_timeout, failsafe=args.failsafe,
                          speed=args.speed, process_noise_std=args.process_noise,
@@ -92,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          allow_remote=args.allow_remote, preflight_failure=args.preflight_failure)
         asyncio.run(_run(cfg))
     except (ValueError, OSError) as exc:
-        parser.error(str(exc))
+        parser.error(name_options(str(exc), _OPTIONS))
     except KeyboardInterrupt:
         pass
     return 0

@@ -22,16 +22,16 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["--rate", "0"], "rate_hz"),
+    (["--rate", "0"], "--rate must be"),
     (["--rate", "abc"], "--rate"),
     (["--url", "udpin://10.1.2.3:14540"], "loopback"),
-    (["--url", "udp://:14540"], "URL"),
+    (["--url", "udp://:14540"], "--url must be"),
     (["--model", "hexacopter"], "unknown vehicle"),
     (["--model", "missing.json"], "cannot read"),
     (["--alpha", "fixed:1,2"], "entries"),
     (["--failsafe", "rtl"], "failsafe"),
     (["--speed", "warp"], "speed"),
-    (["--offboard-loss-timeout", "-1"], "offboard_loss_timeout"),
+    (["--offboard-loss-timeout", "-1"], "--offboard-loss-timeout must be"),
     (["--bogus"], "unrecognized"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(argv, words, capsys) -> None:
