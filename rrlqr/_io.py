@@ -14,10 +14,13 @@ Model file (JSON or TOML), matrices as lists of rows::
     form = "closed"
     dt = 0.01
     name = "my-model"
+    states = ["x1", ...]   # optional names of the n states, units as a suffix ("north_m"); default x1..xn
+    inputs = ["u1", ...]   # optional names of the m inputs; default u1..um
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
-``model_sha256``, ``n``, ``m``, and ``K_sequence`` for finite horizons), read back by :func:`load_gain`.
+``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, and ``K_sequence`` for finite horizons),
+read back by :func:`load_gain`.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ class ModelFile:
     mu: float | None
     beta: float | None
     form: str | None
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
 
     def design_settings(self) -> tuple[str, float, float | None, str | None]:
         """The design settings of the file, with the documented defaults for what it leaves out.
@@ -123,8 +128,19 @@ def parse_model(data: dict[str, Any], *, name: str = "model") -> ModelFile:
         raise ValueError(f"form must be 'block' or 'closed', got {form!r}")
     mu = data.get("mu")
     beta = data.get("beta")
+    states = _labels(data, "states", n, "x")
+    inputs = _labels(data, "inputs", m, "u")
     return ModelFile(model, weights, None if mu is None else float(mu), None if beta is None else float(beta),
-                     form)
+                     form, states, inputs)
+
+
+def _labels(data: dict[str, Any], key: str, count: int, prefix: str) -> tuple[str, ...]:
+    if key not in data:
+        return tuple(f"{prefix}{i + 1}" for i in range(count))
+    value = data[key]
+    if not isinstance(value, list) or len(value) != count or not all(isinstance(v, str) and v for v in value):
+        raise ValueError(f"{key} must be a list of {count} names, got {value!r}")
+    return tuple(value)
 
 
 def load_model_file(path: str | Path) -> ModelFile:
@@ -154,6 +170,8 @@ class GainFile:
     mu: float | None
     beta: float | None
     rho: float | None = None
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
 
 
 def load_gain(path: str | Path) -> GainFile:
@@ -169,10 +187,12 @@ def load_gain(path: str | Path) -> GainFile:
     if isinstance(beta, float) and math.isnan(beta):
         beta = None
     rho = data.get("rho")
+    m, n = K.shape
+    labels = {"states": _labels(data, "states", n, "x"), "inputs": _labels(data, "inputs", m, "u")}
     try:
         return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
                         data.get("form"), None if data.get("mu") is None else float(data["mu"]),
-                        None if beta is None else float(beta), None if rho is None else float(rho))
+                        None if beta is None else float(beta), None if rho is None else float(rho), **labels)
     except (TypeError, ValueError):
         raise ValueError(f"{path}: dt, mu, beta and rho must be numbers") from None
 

@@ -7,7 +7,6 @@ converge (the residual reached is printed); 4 an optional dependency is missing.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import re
@@ -124,6 +123,8 @@ class Settings:
     mu: float
     beta: float | None
     label: str
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
 
 
 _EXAMPLE_HELP = "; ".join(f"{name}: {fn().description}" for name, fn in examples.EXAMPLES.items())
@@ -154,9 +155,11 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
     if args.example is not None:
         ex = examples.get(args.example)
         model, weights, form, mu, beta, label = ex.model, ex.weights, ex.form, ex.mu, ex.beta, ex.name
+        states, inputs = ex.states, ex.inputs
     else:
         mf = load_model_file(args.model)
         model, weights, label = mf.model, mf.weights, mf.model.name
+        states, inputs = mf.states, mf.inputs
         form, mu, beta, note = mf.design_settings()
         beta = mf.beta
         if note is not None and args.mu is None:
@@ -181,7 +184,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
             raise ValueError(f"rho must be a finite number >= 0, got {rho}")
         if rho != 1.0:
             model = model.scaled(rho)
-    return Settings(model, weights, form, float(mu), beta, label)
+    return Settings(model, weights, form, float(mu), beta, label, tuple(states), tuple(inputs))
 
 
 def progress_bar(total: int, desc: str):
@@ -207,7 +210,7 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
     payload: dict[str, Any] = {
         "format": "rrlqr-gain", "version": 1, "model": st.label, "model_sha256": model_digest(st.model),
         "n": st.model.n, "m": st.model.m, "dt": st.model.dt, "form": st.form, "mu": st.mu, "beta": st.beta,
-        "rho": args.rho,
+        "rho": args.rho, "states": list(st.states), "inputs": list(st.inputs),
     }
     if args.horizon is not None:
         if args.horizon < 1:
@@ -226,10 +229,19 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
     return payload
 
 
-def _csv(matrix: Any) -> str:
-    buf = io.StringIO()
-    np.savetxt(buf, np.atleast_2d(np.asarray(matrix, dtype=float)), delimiter=",", fmt="%.17g")
-    return buf.getvalue()
+def _labels(payload: dict[str, Any], key: str, count: int, prefix: str) -> list[str]:
+    names = list(payload.get(key) or ())
+    return names if len(names) == count else [f"{prefix}{i + 1}" for i in range(count)]
+
+
+def _csv(payload: dict[str, Any]) -> str:
+    """K as CSV: a header ``input,<state names>``, then one row per input, ``<input name>,<gains>``."""
+    K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
+    m, n = K.shape
+    states, inputs = _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")
+    rows = [",".join(["input", *states])]
+    rows += [",".join([name, *(f"{v + 0.0:.17g}" for v in row)]) for name, row in zip(inputs, K, strict=True)]
+    return "\n".join(rows) + "\n"
 
 
 def _text(payload: dict[str, Any]) -> str:
@@ -245,14 +257,37 @@ def _text(payload: dict[str, Any]) -> str:
 
 
 def _c_header(payload: dict[str, Any]) -> str:
-    K = np.asarray(payload["K"], dtype=float)
+    """K as a C header: include guard, a comment with the order and units of x and u, dt, the model hash."""
+    K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
     m, n = K.shape
-    body = ",\n".join("    {" + ", ".join(f"{v:.17g}" for v in row) + "}" for row in K)
-    return (f"/* rrlqr gain for model '{payload.get('model')}' (u = K x), form {payload.get('form')}, "
-            f"mu {payload.get('mu')}, dt {payload.get('dt')} s */\n"
+    states, inputs = _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")
+    name = str(payload.get("model") or "model")
+    guard = "RRLQR_GAIN_" + (re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper() or "MODEL") + "_H"
+    dt = float(payload.get("dt") or 1.0)
+    beta = payload.get("beta")
+    rho = payload.get("rho")
+    mu = payload.get("mu")
+    settings = ", ".join(part for part in (
+        f"form {payload.get('form')}" if payload.get("form") else "",
+        f"mu {mu:g}" if mu is not None else "", f"beta {beta:g}" if beta else "",
+        f"rho {rho:g} (vertices F_i scaled)" if rho not in (None, 1.0) else "") if part) or "settings unknown"
+    lines = ["/*", f" * rrlqr gain for model '{name}': u = K x, K[i][j] is the gain from state j to input i.",
+             f" * {settings}; sample time dt = {dt:.17g} s ({1.0 / dt:g} Hz).",
+             f" * model sha256: {payload.get('model_sha256') or 'not recorded'}",
+             " * Units are the suffixes of the names (_m, _m_s, _rad, _rad_s); plain x<i>, u<i> are in the",
+             " * model's own units.",
+             f" * state x, n = {n}, in order:"]
+    lines += [f" *   x[{j}] {label}" for j, label in enumerate(states)]
+    lines.append(f" * input u, m = {m}, in order:")
+    lines += [f" *   u[{i}] {label}" for i, label in enumerate(inputs)]
+    lines.append(" */")
+    body = ",\n".join("    {" + ", ".join(f"{v + 0.0:.17g}" for v in row) + "}" for row in K)
+    return ("\n".join(lines) + "\n"
+            f"#ifndef {guard}\n#define {guard}\n\n"
             f"#define RRLQR_N {n}\n#define RRLQR_M {m}\n"
-            f"static const double RRLQR_DT = {float(payload.get('dt', 1.0)):.17g};\n"
-            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n")
+            f"static const double RRLQR_DT = {dt:.17g};\n"
+            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n\n"
+            f"#endif /* {guard} */\n")
 
 
 def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
@@ -268,7 +303,7 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
         text = json.dumps({k: (_json_number(v) if isinstance(v, float) else v) for k, v in payload.items()},
                           indent=None) + "\n"
     elif fmt == "csv":
-        text = _csv(payload["K"])
+        text = _csv(payload)
     elif fmt == "c":
         text = _c_header(payload)
     else:
@@ -290,7 +325,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     g = load_gain(args.gain)
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
-               "model_sha256": g.model_sha256}
+               "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
+               "inputs": list(g.inputs)}
     _write(payload, args.format, args.output)
     return 0
 

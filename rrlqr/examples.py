@@ -19,12 +19,17 @@ import numpy as np
 
 from ._model import PolytopicModel, Weights
 
-__all__ = ["EXAMPLES", "K_PAPER_QUADROTOR", "K_REF26_QUADROTOR", "Example", "get", "paper1", "quadrotor"]
+__all__ = ["EXAMPLES", "K_PAPER_QUADROTOR", "K_REF26_QUADROTOR", "QUADROTOR_INPUTS", "QUADROTOR_STATES",
+           "Example", "default_labels", "get", "paper1", "quadrotor"]
 
 
 @dataclass(frozen=True, eq=False)
 class Example:
-    """A built-in example: model, weights and the paper's default design settings."""
+    """A built-in example: model, weights and the paper's default design settings.
+
+    ``states`` and ``inputs`` name the entries of ``x`` and ``u`` in order, with their units as a suffix
+    (``e_vx_m_s``: m/s); exported gains carry them.
+    """
 
     name: str
     model: PolytopicModel
@@ -33,6 +38,17 @@ class Example:
     mu: float
     beta: float | None
     description: str
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "states", tuple(self.states) or default_labels("x", self.model.n))
+        object.__setattr__(self, "inputs", tuple(self.inputs) or default_labels("u", self.model.m))
+
+
+def default_labels(prefix: str, count: int) -> tuple[str, ...]:
+    """``(prefix1, ..., prefixN)``: the names of states or inputs whose meaning is not given."""
+    return tuple(f"{prefix}{i + 1}" for i in range(count))
 
 
 def paper1() -> Example:
@@ -91,7 +107,14 @@ def quadrotor() -> Example:
     weights = Weights(np.diag([0.5e10] * 4 + [1e10] * 4), np.eye(4), 1e12 * np.eye(8))
     return Example("quadrotor", model, weights, "closed", 1e10, None,
                    "Example 2: closed form, mu_bar = 1e10, P0 = 1e12 I8, Q = diag(0.5e10 I4, 1e10 I4), "
-                   "R = I4")
+                   "R = I4", QUADROTOR_STATES, QUADROTOR_INPUTS)
+
+
+#: Example 2's state x = [e_v; e_p] over (x, y, z, yaw): velocity errors, then position errors (unit suffix).
+QUADROTOR_STATES = ("e_vx_m_s", "e_vy_m_s", "e_vz_m_s", "e_yaw_rate_rad_s", "e_x_m", "e_y_m", "e_z_m",
+                    "e_yaw_rad")
+#: Example 2's input: the identified model's normalized velocity commands (no physical unit).
+QUADROTOR_INPUTS = ("u_x_normalized", "u_y_normalized", "u_z_normalized", "u_yaw_normalized")
 
 
 EXAMPLES = {"paper1": paper1, "quadrotor": quadrotor}

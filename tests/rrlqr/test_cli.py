@@ -1,5 +1,7 @@
 """The rrlqr command line: outputs and one-line errors with exit codes."""
 
+import csv
+import io
 import json
 import shutil
 import subprocess
@@ -62,14 +64,20 @@ def test_design_formats_and_export(tmp_path, fmt, capsys):
     out = tmp_path / f"out.{fmt}"
     assert main(["design", "--example", "paper1", "--format", fmt, "--output", str(out)]) == 0
     if fmt == "csv":
-        np.testing.assert_allclose(np.atleast_2d(np.loadtxt(out, delimiter=",")), K)
+        np.testing.assert_allclose(_read_csv(out.read_text())[2], K)
     elif fmt == "npz":
         np.testing.assert_allclose(np.load(out)["K"], K)
     else:
         assert out.read_text().strip()
     assert main(["export", str(gain), "--format", "csv"]) == 0
-    np.testing.assert_allclose(np.atleast_2d(np.loadtxt(capsys.readouterr().out.splitlines(),
-                                                        delimiter=",")), K)
+    np.testing.assert_allclose(_read_csv(capsys.readouterr().out)[2], K)
+
+
+def _read_csv(text):
+    """(state names, input names, K) from the exported CSV: a header row, then one row per input."""
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0][0] == "input"
+    return rows[0][1:], [r[0] for r in rows[1:]], np.array([[float(v) for v in r[1:]] for r in rows[1:]])
 
 
 def test_model_file_json_and_toml(tmp_path, capsys):
@@ -227,3 +235,50 @@ def test_a_model_file_without_mu_gets_the_documented_default(tmp_path):
     assert abs(json.loads(p.stdout)["rho_bar"] - 1.913) < 2e-3
     p = run("design", "--model", str(f), "--mu", "10", "--format", "json")
     assert p.returncode == 0 and p.stderr == "" and json.loads(p.stdout)["mu"] == 10.0
+
+
+def test_exported_gains_carry_their_labels(tmp_path):
+    """Item 5: the CSV has a header with the state order; the C header has a guard and a comment block."""
+    from rrlqr.vehicles import STATE_LABELS
+
+    gain = _gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling")
+    data = json.loads(gain.read_text())
+    p = run("export", str(gain), "--format", "csv")
+    states, inputs, K = _read_csv(p.stdout)
+    assert len(states) == 8 and len(inputs) == 4 and states == data["states"]
+    # Example 2's state is x = [e_v; e_p] in the vehicle layout: the same quantities in the same order
+    assert [s.removeprefix("e_").split("_")[0] for s in states] == ["vx", "vy", "vz", "yaw", "x", "y", "z",
+                                                                   "yaw"]
+    def unit(name):
+        return next(u for u in ("_rad_s", "_m_s", "_rad", "_m") if name.endswith(u))
+
+    assert [unit(s) for s in states] == [unit(s) for s in STATE_LABELS]  # the same units
+    np.testing.assert_array_equal(K, np.array(data["K"]))
+    header = run("export", str(gain), "--format", "c").stdout
+    comment = header[:header.index("*/")]
+    for text in ("dt = 0.01 s", data["model_sha256"], "u = K x", *states, *inputs):
+        assert text in comment, text
+    assert header.index("*/") < header.index("#ifndef RRLQR_GAIN_QUADROTOR_H")
+    assert "#define RRLQR_GAIN_QUADROTOR_H" in header
+    assert header.rstrip().endswith("#endif /* RRLQR_GAIN_QUADROTOR_H */")
+
+
+def test_the_c_header_compiles_and_holds_the_gain(tmp_path):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    gain = _gain_file(tmp_path, "p.json", "--example", "paper1", "--rho", "1.3")
+    p = run("export", str(gain), "--format", "c", "--output", str(tmp_path / "gain.h"))
+    assert p.returncode == 0, p.stderr
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "gain.h"\n#include "gain.h"\n'  # twice: the guard must hold
+        'int main(void) { for (int i = 0; i < RRLQR_M; i++) for (int j = 0; j < RRLQR_N; j++) '
+        'printf("%.17g\\n", RRLQR_K[i][j]); printf("%.17g\\n", RRLQR_DT); return 0; }\n')
+    exe = tmp_path / "main"
+    c = subprocess.run([cc, "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c")],
+                       capture_output=True, text=True)
+    assert c.returncode == 0, c.stderr
+    values = [float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True).stdout.split()]
+    data = json.loads(gain.read_text())
+    np.testing.assert_array_equal(values[:-1], np.ravel(data["K"]))
+    assert values[-1] == data["dt"] == 1.0
