@@ -17,6 +17,7 @@ import contextlib
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -29,7 +30,7 @@ import numpy as np
 from rrlqr import check_gain_for_model, design, load_gain, load_model_file, spectral_radius
 from rrlqr.cli import OneLineParser
 from rrlqr.validation import as_positive_scalar
-from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from rrlqr.vehicles import STATE_LABELS, VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
@@ -128,31 +129,75 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any]) -> None:
+def _gain_lines(K: np.ndarray) -> list[str]:
+    """The gain as text: one row per setpoint axis, one column per tracking-error state."""
+    head = "  gain K (u = u_ff + K x; x = measured - reference, columns " + ", ".join(STATE_LABELS) + "):"
+    axes = ("north m/s", "east m/s", "down m/s", "yaw rad/s")
+    rows = [f"    {axis:>9s}: " + " ".join(f"{v + 0.0:9.4f}" for v in row)
+            for axis, row in zip(axes, K, strict=True)]
+    return [head, *rows]
+
+
+def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray) -> None:
+    """The summary of what happened: parts of the flight that never took place are left out."""
     if as_json:
-        sys.stdout.write(json.dumps({**extra, **s.as_dict()}) + "\n")
+        gain = {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(STATE_LABELS)}
+        sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
         return
+    reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
+    if not reached and not s.completed:
+        return  # the vehicle was never reached: the one-line error says it all
+    head = f"flight {'completed' if s.completed else 'NOT completed'}"
+    lines = [f"{head}: {s.reason}" if s.reason else head]
+    if s.tracking_s > 0 and math.isfinite(s.rms_position_error_m):
+        lines.append(f"  position error: RMS {s.rms_position_error_m:.4f} m, max "
+                     f"{s.max_position_error_m:.4f} m over {s.tracking_s:.2f} s of tracking")
+    else:
+        lines.append("  no tracking: the trajectory was not started")
+    if s.setpoints_sent > 0:
+        rate = f"{s.setpoint_rate_hz:.1f} Hz while tracking, " if s.tracking_s > 0 else ""
+        lines.append(f"  setpoints: {s.setpoints_sent} sent, {rate}{s.missed_periods} missed periods, "
+                     f"{s.saturated} limited")
+    if s.telemetry_duplicates or s.telemetry_reordered:
+        lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
+                     "samples dropped (by the vehicle's time_boot_ms)")
     lat = s.latency_ms
-    lines = [
-        f"flight {'completed' if s.completed else 'NOT completed'}: {s.reason}",
-        f"  position error: RMS {s.rms_position_error_m:.4f} m, max {s.max_position_error_m:.4f} m "
-        f"over {s.tracking_s:.2f} s of tracking",
-        f"  setpoints: {s.setpoint_rate_hz:.1f} Hz while tracking, {s.missed_periods} missed periods, "
-        f"{s.saturated} limited",
-    ]
-    lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
-                 "samples dropped (by the vehicle's time_boot_ms)")
     if lat:
         lines.append(f"  receive-to-send latency: p50 {lat['p50']:.3f} ms, p90 {lat['p90']:.3f} ms, "
                      f"p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
-    lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
-                 f"{'armed' if s.armed_at_end else 'disarmed'}")
+    if s.final_mode not in ("", "UNKNOWN"):
+        lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
+                     f"{'armed' if s.armed_at_end else 'disarmed'}")
     for k, v in extra.items():
         lines.append(f"  {k}: {v}")
+    lines.extend(_gain_lines(K))
     sys.stdout.write("\n".join(lines) + "\n")
 
 
+def _check_plot_target(path: Path) -> None:
+    """Before the flight: the plot extra is installed and ``path`` can be written (else exit 4 or 2)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise MissingPlotExtra("--plot needs matplotlib: install the 'plot' extra "
+                               "(pip install 'rrlqr[plot]')") from None
+    parent = path.resolve().parent
+    if path.is_dir() or (parent.is_dir() and not os.access(parent, os.W_OK)) or (
+            path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"cannot write --plot {path}: not a writable file")
+    if not parent.is_dir():
+        raise ValueError(f"cannot write --plot {path}: directory {parent} does not exist")
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"--plot {path}: the picture is a PNG file, name it *.png")
+
+
+class MissingPlotExtra(RuntimeError):
+    """``--plot`` without matplotlib (exit code 4)."""
+
+
 async def _fly(args: argparse.Namespace) -> int:
+    if args.plot is not None:
+        _check_plot_target(args.plot)
     vehicle, model_note = _load_vehicle(args.model, args.rate)
     K, gain_note = _gain(args, vehicle)
     if model_note is not None and args.gain is None:
@@ -199,18 +244,24 @@ async def _fly(args: argparse.Namespace) -> int:
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
+        plot_error: str | None = None
         try:
             await flight.run()
         finally:
             progress.close()
-            _print_summary(flight.summary, as_json=args.json, extra=extra)
             if args.plot is not None and log_path is not None and Path(log_path).exists():
                 from ._report import plot_flight
 
-                with contextlib.suppress(Exception):
+                try:
                     plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
+                    extra["plot"] = f"written to {Path(args.plot).resolve()}"
+                except (OSError, ValueError) as exc:
+                    plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
+            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
+    if plot_error is not None:
+        raise ValueError(plot_error)
     return 0 if flight.summary.completed else 1
 
 
@@ -341,6 +392,7 @@ def _check(args: argparse.Namespace) -> None:
 #: How a failure ends the command: exception type, the word on stderr, the exit code (first match wins).
 _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (ValueError, "error", 2),
+    (MissingPlotExtra, "error", 4),
     (CommandError, "command failed", 3),
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),

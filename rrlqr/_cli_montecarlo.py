@@ -198,35 +198,43 @@ def _plot(res: MonteCarloResult, directory: str) -> list[str]:
     ref = res.reference.states
     files = []
 
+    # Fig. 3 seen from above as the flight picture shows it: east to the right, north up.
     fig, ax = plt.subplots(figsize=(6, 5))
-    ax.plot(ref[:, 4], ref[:, 5], "k--", lw=1.5, label="reference")
+    ax.plot(ref[:, 5], ref[:, 4], "k--", lw=1.5, label="reference")
     for g in ok:
         pos = g.first_flight_position_m
-        ax.plot(pos[:, 0], pos[:, 1], lw=1, label=f"{g.name} (flight 0)")
-    ax.set_xlabel("north (m)")
-    ax.set_ylabel("east (m)")
-    ax.set_title("Trajectory in the horizontal plane (Fig. 3)")
-    ax.axis("equal")
+        ax.plot(pos[:, 1], pos[:, 0], lw=1, label=f"{g.name} (flight 0)")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title("Trajectory seen from above, north up (Fig. 3)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     files.append(out / "fig3_trajectory.png")
 
-    fig4, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    # Figs. 4-5 on a logarithmic scale: the t = 0 transient (the initial error) would flatten a linear one.
+    fig4, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
     for g in ok:
         a1.plot(t, g.mean_e_v_norm, lw=1, label=g.name)
         a2.plot(t, g.mean_e_p_norm, lw=1, label=g.name)
-    a1.set_ylabel("mean ||e_v||")
-    a2.set_ylabel("mean ||e_p||")
+    a1.set_ylabel("mean ||e_v||\n(m/s; yaw rate rad/s)")
+    a2.set_ylabel("mean ||e_p||\n(m; yaw rad)")
     a2.set_xlabel("time (s)")
-    a1.set_title(f"Tracking error norms averaged over {res.runs} flights (Fig. 4)")
+    a1.set_title(f"Tracking error norms averaged over {res.runs} flights, log scale (Fig. 4)")
+    for a in (a1, a2):
+        a.set_yscale("log")
+        a.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=8)
     files.append(out / "fig4_error_norms.png")
 
     fig5, a5 = plt.subplots(figsize=(7, 3.5))
     for g in ok:
         a5.plot(t, g.mean_u_norm, lw=1, label=g.name)
-    a5.set_ylabel("mean ||u|| (normalized)")
+    a5.set_ylabel("mean ||u||\n(normalized command, no unit)")
     a5.set_xlabel("time (s)")
-    a5.set_title(f"Input norms averaged over {res.runs} flights (Fig. 5)")
+    a5.set_yscale("log")
+    a5.grid(True, which="both", alpha=0.3)
+    a5.set_title(f"Input norms averaged over {res.runs} flights, log scale (Fig. 5)")
     a5.legend(fontsize=8)
     files.append(out / "fig5_input_norms.png")
 

@@ -194,7 +194,7 @@ async def test_cli_sigint_lands_and_reports(tmp_path):
 async def test_cli_arming_denied_one_line_exit_3():
     async with MockVehicle(mock_config(speed="realtime", preflight_failure="gyro not calibrated")) as mock:
         code, _, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--quiet")
-    errors = [line for line in err.splitlines() if line.startswith("offboard:")]  # after the pre-flight summary
+    errors = [line for line in err.splitlines() if line.startswith("offboard:")]
     assert code == 3 and len(errors) == 1 and "arm rejected: DENIED" in errors[0]
 
 
