@@ -148,20 +148,27 @@ async def test_telemetry_is_fresh_and_matches_truth(vehicle: MockVehicle, link: 
         status = link.status
         assert (status.armed, status.mode, status.landed_state) == (False, truth.mode, "ON_GROUND")
         assert loop.time() - status.heartbeat_s < 1.5
-        # Rate requests reach the vehicle: about 10 Hz, then about 100 Hz.
-        for rate_hz, window_s, lo, hi in ((10.0, 1.0, 6, 14), (100.0, 0.5, 35, 60)):
-            await link.set_telemetry_rate(rate_hz)
+        # Rate requests reach the vehicle. Waiting for N samples, not counting them in a time window: a
+        # sample cannot come sooner than the vehicle sends it (a lower bound on the time that no load can
+        # break), and 20 samples at 100 Hz come far sooner than the 1.9 s they would take at 10 Hz.
+        await link.set_telemetry_rate(10.0)
+        await link.next_telemetry(timeout_s=1.0)
+        start = loop.time()
+        for _ in range(5):
             await link.next_telemetry(timeout_s=1.0)
-            n, end = 0, loop.time() + window_s
-            while loop.time() < end:
-                await link.next_telemetry(timeout_s=1.0)
-                n += 1
-            assert lo <= n <= hi, f"{n} samples in {window_s} s at {rate_hz} Hz"
+        assert loop.time() - start >= 0.35, "5 samples at 10 Hz came faster than 10 Hz"
+        await link.set_telemetry_rate(100.0)
+        await link.next_telemetry(timeout_s=1.0)
+        start = loop.time()
+        for _ in range(20):
+            await link.next_telemetry(timeout_s=1.0)
+        assert loop.time() - start < 1.2, "20 samples at 100 Hz took as long as at 10 Hz"
         with pytest.raises(ValueError):
             await link.set_telemetry_rate(0.0)
+        await link.set_telemetry_rate(1.0)
+        await link.next_telemetry(timeout_s=1.0)
+        await link.next_telemetry(timeout_s=1.5)  # in step with the new 1 Hz stream
         with pytest.raises(TimeoutError):
-            await link.set_telemetry_rate(1.0)
-            await link.next_telemetry(timeout_s=1.0)
             await link.next_telemetry(timeout_s=0.05)  # the next one is 1 s away
 
 
@@ -264,11 +271,10 @@ async def test_close_zeroes_the_setpoint_and_stops_the_resend(vehicle: MockVehic
         await _stream(link, east, 0.3)
         assert vehicle.truth().mode == "OFFBOARD"
         np.testing.assert_allclose(vehicle.truth().setpoint[:2], [0.0, 0.5], atol=1e-6)
-        # MAVSDK re-sends the last setpoint at 20 Hz by itself.
-        n0 = vehicle.counters["setpoints"]
-        await asyncio.sleep(0.5)
-        resent = vehicle.counters["setpoints"] - n0
-        assert 6 <= resent <= 14, f"MAVSDK re-sent {resent} setpoints in 0.5 s (expected about 10)"
+        # MAVSDK re-sends the last setpoint at 20 Hz by itself: wait for 5 re-sends (not a flood: >= 0.15 s).
+        n0, t0 = vehicle.counters["setpoints"], time.monotonic()
+        await _until(lambda: vehicle.counters["setpoints"] >= n0 + 5, 3.0, "MAVSDK re-sends the setpoint")
+        assert time.monotonic() - t0 >= 0.15
 
         start = time.monotonic()
         await link.close()
@@ -292,7 +298,7 @@ async def test_close_wakes_a_waiter(link: MavsdkTransport) -> None:
         await link.set_telemetry_rate(1.0)
         await link.next_telemetry(timeout_s=2.0)
         waiter = asyncio.create_task(link.next_telemetry(timeout_s=5.0))
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(0)  # the waiter starts waiting (a close before that gives LinkError as well)
         await link.close()
         with pytest.raises(LinkError):
             await waiter

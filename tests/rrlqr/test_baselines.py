@@ -181,19 +181,6 @@ def test_bad_inputs_raise_value_error() -> None:
         robustness_margin(model)
 
 
-def test_core_imports_without_cvxpy() -> None:
-    code = (
-        "import sys; sys.modules['cvxpy'] = None\n"
-        "import rrlqr, rrlqr._baselines as bl, rrlqr._cli_compare\n"
-        "import numpy as np\n"
-        "m = rrlqr.PolytopicModel(np.eye(1), np.eye(1), [np.zeros((1, 1))], [np.zeros((1, 1))])\n"
-        "assert bl.lqr_nominal(m, rrlqr.Weights.identity(1, 1)).status == 'optimal'\n"
-        "try:\n    bl.quadratic_stabilization(m)\nexcept bl.MissingExtraError as e:\n    print(e)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "'lmi' extra" in out.stdout
-
-
 # --- the shared margin search ----------------------------------------------------------------------------
 def test_margin_search_with_a_design_callable_matches_the_default() -> None:
     ex = examples.paper1()

@@ -57,7 +57,13 @@ def test_symmetry_tolerance_is_relative():
     big = 1e12 * np.eye(2)
     big[0, 1] = 1e-3  # asymmetry tiny relative to the entries
     big[1, 0] = 0.0
-    Weights(big, np.eye(1), np.eye(2))  # accepted and symmetrized
+    w = Weights(big, np.eye(1), np.eye(2))  # accepted and symmetrized
+    np.testing.assert_array_equal(w.Q, w.Q.T)
+    assert w.Q[0, 1] == w.Q[1, 0] == 0.5e-3
+    small = np.eye(2)
+    small[0, 1] = 1e-3  # the same asymmetry is large next to entries of size one
+    with pytest.raises(ValueError, match="Q must be symmetric"):
+        Weights(small, np.eye(1), np.eye(2))
 
 
 def test_step_matches_matrices_for_a_batch():

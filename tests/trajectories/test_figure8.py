@@ -148,7 +148,8 @@ def test_shapes_and_frames() -> None:
     ({"period_s": float("nan")}, "period_s"),
 ])
 def test_bad_parameters_are_rejected(kwargs, word) -> None:
-    with pytest.raises(ValueError, match=word):
+    """The check of that very parameter fires (anchored: 'laps = 0' must not pass on the ramp_s check)."""
+    with pytest.raises(ValueError, match=rf"^{word} must"):
         Figure8(**kwargs)
 
 
