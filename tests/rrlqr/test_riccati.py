@@ -16,6 +16,8 @@ from rrlqr import (
     design,
     examples,
     finite_horizon,
+    nominal_lqr,
+    riccati_map,
 )
 
 
@@ -309,3 +311,112 @@ def test_block_form_is_consistent_from_small_to_huge_mu(mu):
     for r in rs:
         assert r.residual < 1e-9
         np.testing.assert_allclose(r.K, rs[1].K, rtol=1e-6, atol=1e-9)
+
+
+# --- stopping rules and validation, each against its own definition -------------------------------------
+@pytest.mark.parametrize("form", ["closed", "block"])
+@pytest.mark.parametrize("tol", [1e-4, 1e-8, 1e-12])
+def test_iteration_stops_at_the_first_step_within_tol(form, tol):
+    """``iterations`` is the first k with ||P_k - P_{k-1}|| <= tol ||P_k||, recomputed with the public map."""
+    ex = examples.paper1()
+    r = design(ex.model, ex.weights, form=form, mu=1e5, beta=1.2, method="iterate", tol=tol)
+    step = riccati_map(ex.model, ex.weights, form=form, mu=1e5, beta=1.2)
+    P, changes = np.asarray(ex.weights.P0), []
+    for _ in range(r.iterations):
+        _, _, Pn = step(P)
+        changes.append(np.linalg.norm(Pn - P) / np.linalg.norm(Pn))
+        P = Pn
+    assert changes[-1] <= tol * (1 + 1e-6)
+    assert all(c > tol * (1 - 1e-6) for c in changes[:-1])
+    np.testing.assert_allclose(r.P, P, rtol=1e-9)
+
+
+def test_a_looser_tol_stops_sooner_and_a_tighter_one_is_more_accurate():
+    ex = examples.quadrotor()
+    ref = design(ex.model, ex.weights, form="closed", mu=1e10, method="doubling")
+    loose = design(ex.model, ex.weights, form="closed", mu=1e10, tol=1e-6)
+    tight = design(ex.model, ex.weights, form="closed", mu=1e10, tol=1e-12)
+    assert loose.iterations < tight.iterations
+    err = [np.linalg.norm(r.P - ref.P) / np.linalg.norm(ref.P) for r in (loose, tight)]
+    assert err[1] < err[0] and err[1] < 1e-9
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    (dict(tol=0.0), "tol must be"), (dict(tol=-1e-3), "tol must be"), (dict(tol=float("nan")), "tol must be"),
+    (dict(max_iter=0), "max_iter must be"), (dict(max_iter=2.5), "max_iter must be"),
+    (dict(max_iter=True), "max_iter must be"),
+])
+def test_bad_stopping_rules_are_refused(kw, message):
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match=message):
+        design(ex.model, ex.weights, form="closed", mu=1.0, **kw)
+
+
+def test_max_iter_is_the_exact_limit():
+    ex = examples.quadrotor()
+    converged = design(ex.model, ex.weights, form="closed", mu=1e10)
+    again = design(ex.model, ex.weights, form="closed", mu=1e10, max_iter=converged.iterations)
+    assert again.iterations == converged.iterations
+    with pytest.raises(ConvergenceError) as info:
+        design(ex.model, ex.weights, form="closed", mu=1e10, max_iter=converged.iterations - 1)
+    assert info.value.iterations == converged.iterations - 1 and info.value.residual > 1e-12
+
+
+def test_results_record_their_settings():
+    ex = examples.paper1()
+    c = design(ex.model, ex.weights, form="closed", mu=10.0, method="dare")
+    assert (c.form, c.method, c.mu, c.iterations) == ("closed", "dare", 10.0, 0) and np.isnan(c.beta)
+    b = design(ex.model, ex.weights, form="block", mu=10.0, beta=1.5, method="doubling")
+    assert (b.form, b.method, b.mu, b.beta) == ("block", "doubling", 10.0, 1.5)
+    assert b.K.shape == (1, 4) and b.L.shape == (4, 4) and b.P.shape == (4, 4)
+    np.testing.assert_allclose(b.P, b.P.T)
+    assert np.all(np.linalg.eigvalsh(b.P) > 0)
+
+
+def test_the_block_forms_L_is_its_own_predicted_closed_loop():
+    """Lemma 3's L is not F0 + G0 K (the fictitious input acts too): the literal solve says the same."""
+    ex = examples.paper1()
+    P = 2.0 * np.eye(4)
+    L, K, _ = block_step(ex.model, ex.weights.Q, ex.weights.R, P, mu=10.0, beta=1.2)
+    L0, _, _ = literal_lemma3(ex.model, np.asarray(ex.weights.Q), np.asarray(ex.weights.R), P, 10.0, 1.2)
+    np.testing.assert_allclose(L, L0, atol=1e-10)
+    assert np.abs(L - (ex.model.F0 + ex.model.G0 @ K)).max() > 1e-3
+
+
+def test_finite_horizon_checks_its_arguments():
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match="horizon is required"):
+        finite_horizon(ex.model, ex.weights, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="horizon must be >= 1"):
+        finite_horizon(ex.model, ex.weights, horizon=0, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="must be a PolytopicModel or a TimeVaryingModel"):
+        finite_horizon("model", ex.weights, horizon=2, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="beta is required"):
+        finite_horizon(ex.model, ex.weights, horizon=2, form="block", mu=1.0)
+    hr = finite_horizon(ex.model, ex.weights, horizon=1, form="block", mu=1.0, beta=2.0)
+    assert hr.K.shape == (1, 1, 4) and (hr.form, hr.mu, hr.beta) == ("block", 1.0, 2.0)
+    _, K, P = block_step(ex.model, ex.weights.Q, ex.weights.R, ex.weights.P0, mu=1.0, beta=2.0)
+    np.testing.assert_allclose(hr.K[0], K)
+    np.testing.assert_allclose(hr.P[0], P)
+
+
+def test_step_functions_check_their_penalties():
+    ex = examples.paper1()
+    Q, R, P = ex.weights.Q, ex.weights.R, ex.weights.P0
+    with pytest.raises(ValueError, match="mu_bar must be"):
+        closed_step(ex.model, Q, R, P, mu_bar=0.0)
+    with pytest.raises(ValueError, match="beta must be a finite number > 1"):
+        block_step(ex.model, Q, R, P, mu=1.0, beta=0.5)
+    with pytest.raises(ValueError, match="form must be one of"):
+        riccati_map(ex.model, ex.weights, form="open", mu=1.0)
+    with pytest.raises(ValueError, match=r"R must have shape \(1, 1\)"):
+        riccati_map(ex.model, Weights(np.eye(4), np.eye(2), np.eye(4)), form="closed", mu=1.0)
+
+
+def test_nominal_lqr_is_scipys_lqr():
+    ex = examples.quadrotor()
+    K_ref, _ = lqr(ex.model.F0, ex.model.G0, np.asarray(ex.weights.Q), np.asarray(ex.weights.R))
+    np.testing.assert_allclose(nominal_lqr(ex.model, ex.weights), K_ref, rtol=1e-8)
+    bad = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
+    with pytest.raises(ConvergenceError):
+        nominal_lqr(bad, Weights.identity(2, 1))
