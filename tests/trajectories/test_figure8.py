@@ -163,3 +163,46 @@ def test_package_is_pure() -> None:
             "if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_documented_defaults() -> None:
+    """The documented defaults: Gerono's 8 of 0.4 m x 0.2 m at 1 m, one lap, a ramp of half a period."""
+    f = Figure8(period_s=6.0)
+    assert (f.amplitude_x_m, f.amplitude_y_m, f.altitude_m, f.laps, f.yaw_rad, f.frame) == (
+        0.4, 0.2, 1.0, 1, 0.0, "ned")
+    assert f.ramp_duration_s == 3.0 and f.duration_s == 9.0
+    assert f.omega_rad_s == pytest.approx(2 * math.pi / 6.0)
+    assert f.sample(0.0).position_m.tolist() == [0.0, 0.0, -1.0]
+
+
+def test_lap_length_limits_and_mean_speed_arguments() -> None:
+    # |cos| has kinks, so the periodic trapezoid rule is only algebraically accurate here: rel 1e-6
+    assert gerono_arc_length(2.0, 0.0) == pytest.approx(8.0, rel=1e-6)  # a straight back-and-forth: 4 a
+    assert gerono_arc_length(0.0, 1.0) == pytest.approx(8.0, rel=1e-6)  # 2 b |cos 2 th| integrates to 8 b
+    with pytest.raises(ValueError, match="amplitude_x_m"):
+        gerono_arc_length(-1.0, 0.5)
+    flat = Figure8.from_mean_speed(mean_speed_m_s=1.0, amplitude_x_m=1.0, amplitude_y_m=0.0)
+    assert flat.period_s == pytest.approx(4.0, rel=1e-6) and flat.amplitude_y_m == 0.0
+    assert Figure8.from_mean_speed(amplitude_x_m=1.0).amplitude_y_m == 0.5
+    bad = (({"mean_speed_m_s": 0.0}, "mean_speed_m_s"), ({"amplitude_x_m": 0.0}, "amplitude_x_m"),
+           ({"amplitude_y_m": -0.1}, "amplitude_y_m"))
+    for kwargs, word in bad:
+        with pytest.raises(ValueError, match=rf"^{word} must"):
+            Figure8.from_mean_speed(**kwargs)
+
+
+def test_yaw_and_frame_pass_through() -> None:
+    f = Figure8(period_s=4.0, yaw_rad=-1.25, frame="enu", altitude_m=3.0, centre_m=(1.0, 2.0))
+    s = f.sample(np.array([0.0, 1.0, 2.5]))
+    np.testing.assert_array_equal(s.yaw_rad, -1.25)
+    np.testing.assert_array_equal(s.yaw_rate_rad_s, 0.0)
+    np.testing.assert_array_equal(s.position_m[:, 2], 3.0)
+    assert s.frame == "enu"
+    np.testing.assert_allclose(s.position_m[0, :2], [1.0, 2.0])
+
+
+def test_peak_speed_of_an_abrupt_start_is_the_cruise_speed() -> None:
+    f = Figure8(period_s=2.0, amplitude_x_m=1.0, amplitude_y_m=0.25, ramp_s=0.0)
+    assert f.peak_speed_m_s == pytest.approx(math.pi * math.hypot(1.0, 0.5), rel=1e-12)
+    t = np.linspace(0.0, f.duration_s, 20001)
+    assert np.linalg.norm(f.sample(t).velocity_m_s, axis=1).max() <= f.peak_speed_m_s * (1 + 1e-12)
