@@ -160,3 +160,46 @@ def test_velocity_setpoint_helpers():
         values[i] = math.nan
         assert not VelocitySetpointNed(*values).is_finite()
     assert VelocitySetpointNed.zero().as_array().tolist() == [0.0] * 4
+
+
+class Counting:
+    """A trajectory that counts how often it is evaluated (the controller must use its table on the grid)."""
+
+    def __init__(self, inner, duration_s=None):
+        self.inner, self.calls, self.frame = inner, 0, inner.frame
+        self.duration_s = inner.duration_s if duration_s is None else duration_s
+
+    def sample(self, t):
+        self.calls += 1
+        return self.inner.sample(t)
+
+
+def test_on_the_control_grid_the_reference_is_looked_up_to_the_last_step():
+    traj = Counting(F8)
+    c = TrackingController(VEHICLE, K, traj)
+    traj.calls = 0
+    n = round(F8.duration_s / VEHICLE.dt)
+    for k in (0, 1, n // 2, n - 1, n):  # update() also needs k + 1: the table reaches one step past the end
+        c.update(k * VEHICLE.dt, c._table[k])
+    assert traj.calls == 0
+    c.reference_state(0.5 * VEHICLE.dt)  # off the grid: evaluated
+    assert traj.calls == 1
+
+
+def test_an_endless_trajectory_is_evaluated_directly():
+    endless = Counting(F8, duration_s=math.inf)
+    c = TrackingController(VEHICLE, K, endless)
+    plain = TrackingController(VEHICLE, K, F8)
+    t = np.array([1.0, 2.0])
+    np.testing.assert_allclose(c.reference_state(t), plain.reference_state(t), atol=1e-12)
+    assert endless.calls >= 1
+
+
+def test_library_limits_are_the_command_lines_defaults():
+    from offboard.cli import build_parser
+
+    fly = build_parser()._subparsers._group_actions[0].choices["fly"]
+    d = {a.dest: a.default for a in fly._actions}
+    lim = SetpointLimits()
+    assert (lim.horizontal_speed_m_s, lim.vertical_speed_m_s, lim.yaw_rate_rad_s) == (
+        d["max_speed"], d["max_vertical_speed"], d["max_yaw_rate"])
