@@ -55,7 +55,7 @@ class PymavlinkTransport(Transport):
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
     command_timeout_s : float
-        Total time to wait for a COMMAND_ACK; the command is re-sent 3 times within it.
+        Total time to wait for a COMMAND_ACK; the command is sent up to 5 times within it.
     """
 
     name = "pymavlink"
@@ -82,6 +82,7 @@ class PymavlinkTransport(Transport):
         self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0,
                          "telemetry_duplicates": 0, "telemetry_reordered": 0}
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
+        self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -244,7 +245,7 @@ class PymavlinkTransport(Transport):
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
-        attempts = 3
+        attempts = 5  # within command_timeout_s: a lossy link gets several chances
         try:
             for confirmation in range(attempts):
                 self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
@@ -289,11 +290,11 @@ class PymavlinkTransport(Transport):
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            for _ in range(3):
+            for _ in range(5):
                 self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
                                                       mavlink2.MAV_PARAM_TYPE_REAL32))
                 try:
-                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 3)
+                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 5)
                     break
                 except TimeoutError:
                     continue
@@ -314,7 +315,9 @@ class PymavlinkTransport(Transport):
 
     async def takeoff(self, altitude_m: float) -> None:
         """Climb to ``altitude_m`` above home (PX4: MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN altitude)."""
-        await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        if self._takeoff_alt_m != altitude_m:  # a retry under loss re-sends only what is not yet confirmed
+            await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+            self._takeoff_alt_m = altitude_m
         nan = float("nan")
         await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
 

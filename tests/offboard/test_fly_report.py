@@ -86,7 +86,9 @@ def test_no_vehicle_prints_no_summary_of_nothing():
     with socket_port() as port:
         p = offboard("--url", f"udpout://127.0.0.1:{port}", "--quiet", "--connect-timeout", "1")
     assert p.returncode == 4
-    assert p.stdout == ""  # nothing happened: the one-line error says it all
+    # nothing happened: after the pre-flight summary, no flight summary of nothing
+    assert "flight NOT completed" not in p.stdout and "nan" not in p.stdout and "RMS" not in p.stdout
+    assert p.stdout.startswith("pre-flight summary (nothing sent yet):")
     errors = [line for line in p.stderr.splitlines() if line.startswith("offboard:")]
     assert len(errors) == 1 and "no link" in errors[0]
 
@@ -116,7 +118,7 @@ async def test_a_refused_flight_summarizes_what_happened_only():
         out, err = await asyncio.wait_for(proc.communicate(), 60)
     out, err = out.decode(), err.decode()
     assert proc.returncode == 3, err
-    first = out.splitlines()[0]
+    first = next(line for line in out.splitlines() if line.startswith("flight "))
     assert first.startswith("flight NOT completed: ") and len(first) > len("flight NOT completed: ")
     assert "nan" not in out and "RMS" not in out  # no tracking happened: no tracking figures
     assert "no tracking" in out and "vehicle at the end" in out
