@@ -174,3 +174,22 @@ def test_spectral_radius_is_the_largest_over_the_samples():
     assert spectral_radius(ex.model, K, points=11) == np.abs(ev).max()
     assert spectral_radius(ex.model, K, points=11) >= np.abs(polytope_eigenvalues(ex.model, K,
                                                                                   alpha=np.eye(2))).max()
+
+
+def test_a_radius_of_exactly_one_is_not_stable():
+    """Schur stability is |eig| < 1 strictly, in the scan and in the bisection."""
+    res = _search(lambda rho: 1.0 if rho >= 0.5 else 0.5, rho_step=0.1, tol=1e-6)
+    assert res.rho_bar < 0.5 <= res.rho_unstable and res.rho_unstable - res.rho_bar <= 1e-6
+    res = _search(lambda rho: 1.0 if rho >= 0.45 else 0.5, rho_step=0.1, tol=1e-6)  # inside a scan step
+    assert res.rho_bar < 0.45 <= res.rho_unstable
+
+
+def test_scan_records_and_progress_estimate():
+    calls = []
+    res = _search(lambda rho: rho / 0.73, rho_step=0.1, tol=1e-6,
+                  progress=lambda done, total: calls.append((done, total)))
+    np.testing.assert_allclose(res.scanned_radius, res.scanned_rho / 0.73)
+    np.testing.assert_allclose(res.scanned_rho, 0.1 * np.arange(1, len(res.scanned_rho) + 1))
+    assert res.scanned_rho[-1] == pytest.approx(0.8)  # the scan stops at the first unstable point
+    totals = {total for _, total in calls}
+    assert len(totals) == 1 and res.evaluations <= totals.pop()  # one estimate, an upper bound
