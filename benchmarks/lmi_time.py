@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from rrlqr import PolytopicModel, Weights, design, examples
-from rrlqr import _baselines as bl
+from rrlqr import baselines as bl
 from rrlqr._cli_compare import hinf_channel, median_ms
 
 

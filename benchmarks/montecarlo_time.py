@@ -17,11 +17,11 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 
 from rrlqr import examples  # noqa: E402
-from rrlqr._montecarlo import monte_carlo  # noqa: E402
+from rrlqr.montecarlo import monte_carlo  # noqa: E402
 
 
 def main() -> None:
-    """Time :func:`rrlqr._montecarlo.monte_carlo` with the paper's K_ref[26] and print the median."""
+    """Time :func:`rrlqr.montecarlo.monte_carlo` with the paper's K_ref[26] and print the median."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--steps", type=int, default=3000)
