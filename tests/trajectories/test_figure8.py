@@ -206,3 +206,17 @@ def test_peak_speed_of_an_abrupt_start_is_the_cruise_speed() -> None:
     assert f.peak_speed_m_s == pytest.approx(math.pi * math.hypot(1.0, 0.5), rel=1e-12)
     t = np.linspace(0.0, f.duration_s, 20001)
     assert np.linalg.norm(f.sample(t).velocity_m_s, axis=1).max() <= f.peak_speed_m_s * (1 + 1e-12)
+
+
+def test_default_mean_speed_is_half_a_metre_per_second() -> None:
+    f = Figure8.from_mean_speed(amplitude_x_m=0.4)
+    assert f.period_s == pytest.approx(gerono_arc_length(0.4, 0.2) / 0.5, rel=1e-12)
+
+
+def test_peak_acceleration_of_an_abrupt_start_is_the_cruise_peak() -> None:
+    """No ramp: the grid must still be dense (a lap's 2000 points), the peak is the cruise's analytic one."""
+    f = Figure8(period_s=2.0, amplitude_x_m=1.0, amplitude_y_m=0.25, ramp_s=0.0)
+    w = math.pi
+    th = np.linspace(0, 2 * np.pi, 200001)
+    cruise = w**2 * np.sqrt(np.sin(th) ** 2 + (4 * 0.25) ** 2 * np.sin(2 * th) ** 2).max()
+    assert f.peak_acceleration_m_s2 == pytest.approx(cruise, rel=1e-5)
