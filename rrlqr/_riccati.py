@@ -183,9 +183,7 @@ def _penalized_lsq(Gv: np.ndarray, Fv: np.ndarray, weight: float, s: float, R: n
     stacked[:rows, :m] = sw * Gv
     stacked[:rows, m:] = sw * Fv
     stacked[rows:, :m] = np.sqrt(s) * U
-    T = np.linalg.qr(stacked, mode="r")
-    if T.shape[0] < m + n:  # fewer rows than columns: pad the triangle
-        T = np.vstack([T, np.zeros((m + n - T.shape[0], m + n))])
+    T = np.linalg.qr(stacked, mode="r")  # (m + n) square: the stack has nV + m >= n + m rows
     T11, T12, T22 = T[:m, :m], T[:m, m:], T[m:, m:]
     K2 = sla.solve_triangular(T11, T12, check_finite=False)
     return K2, T11.T @ T11, s * Q + T22.T @ T22

@@ -420,3 +420,28 @@ def test_nominal_lqr_is_scipys_lqr():
     bad = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
     with pytest.raises(ConvergenceError):
         nominal_lqr(bad, Weights.identity(2, 1))
+
+
+@pytest.mark.parametrize("form", ["closed", "block"])
+def test_starting_at_the_fixed_point_takes_one_step(form):
+    """From P0 = the DARE's P the first step already changes nothing: one iteration, allowed by max_iter=1."""
+    ex = examples.paper1()
+    fixed = design(ex.model, ex.weights, form=form, mu=1e5, beta=1.2, method="dare")
+    at_fixed = Weights(ex.weights.Q, ex.weights.R, fixed.P)
+    r = design(ex.model, at_fixed, form=form, mu=1e5, beta=1.2, method="iterate", tol=1e-9, max_iter=1)
+    assert r.iterations == 1
+    np.testing.assert_allclose(r.K, fixed.K, rtol=1e-8)
+
+
+def test_failures_of_the_direct_solvers_report_no_iterations():
+    bad = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
+    w = Weights.identity(2, 1)
+    with pytest.raises(ConvergenceError) as info:
+        design(bad, w, form="closed", mu=1.0, method="dare")
+    assert info.value.iterations == 0 and info.value.residual == float("inf")
+    with pytest.raises(ConvergenceError) as info:
+        nominal_lqr(bad, w)
+    assert info.value.iterations == 0 and info.value.residual == float("inf")
+    with pytest.raises(ConvergenceError) as info:
+        design(bad, w, form="closed", mu=1.0, method="doubling")
+    assert "doubling" in str(info.value)
