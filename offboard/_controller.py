@@ -170,6 +170,8 @@ class TrackingController:
 
         What the vehicle must accept just to follow the reference, before any feedback: on a slow velocity
         loop (or a model with normalized commands) it can be much more than the trajectory's own speed.
+        A trajectory without an end (infinite ``duration_s``) is not tabulated, so nothing can be checked
+        ahead: its peaks are reported as ``(0, 0, 0)``.
         """
         if len(self._table) < 2:
             return 0.0, 0.0, 0.0

@@ -193,6 +193,8 @@ def test_an_endless_trajectory_is_evaluated_directly():
     t = np.array([1.0, 2.0])
     np.testing.assert_allclose(c.reference_state(t), plain.reference_state(t), atol=1e-12)
     assert endless.calls >= 1
+    assert c.feedforward_peaks() == (0.0, 0.0, 0.0)  # documented: nothing to check ahead without an end
+    c.check_limits()
 
 
 def test_library_limits_are_the_command_lines_defaults():
