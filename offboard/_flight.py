@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
 from ._controller import ControlOutput, TrackingController, VelocitySetpointNed

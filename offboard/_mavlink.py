@@ -27,7 +27,7 @@ from sitl_mock import FlightMode, Link, create_link, mode_from_px4
 from sitl_mock import parse_url as parse_link_url
 
 from ._controller import VelocitySetpointNed
-from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = ["PymavlinkTransport"]
 
@@ -39,7 +39,7 @@ _RESULTS = {k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink2.enums["MA
 VELOCITY_YAW_RATE_MASK = 0x05C7
 
 
-class PymavlinkTransport:
+class PymavlinkTransport(Transport):
     """A :class:`~offboard.Transport` with pymavlink's codec over UDP, TCP, a serial port or in process.
 
     Parameters
@@ -128,6 +128,7 @@ class PymavlinkTransport:
                             + (f" (cannot connect: {why})" if why else "")) from None
 
     async def close(self) -> None:
+        """Stop the heartbeat and close the endpoint (idempotent)."""
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
@@ -139,6 +140,7 @@ class PymavlinkTransport:
             await self._link.close()
 
     async def __aenter__(self) -> PymavlinkTransport:
+        """The transport itself (call :meth:`open` first or inside); closed on exit."""
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -233,6 +235,7 @@ class PymavlinkTransport:
 
     # ------------------------------------------------------------------------------------------------
     async def next_telemetry(self, *, timeout_s: float) -> Telemetry:
+        """Wait for a sample newer than the one last returned; ``TimeoutError`` after ``timeout_s`` (s)."""
         async with asyncio.timeout(timeout_s):
             while self._latest is None or self._latest is self._returned:
                 self._new_sample.clear()
@@ -279,6 +282,7 @@ class PymavlinkTransport:
             raise CommandError(name, f"NOT_APPLIED (heartbeat still shows {self._status.mode})") from None
 
     async def set_telemetry_rate(self, rate_hz: float) -> None:
+        """Ask for LOCAL_POSITION_NED and ATTITUDE at ``rate_hz`` (Hz) with SET_MESSAGE_INTERVAL."""
         interval_us = 1e6 / float(rate_hz)
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
             await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
@@ -305,9 +309,11 @@ class PymavlinkTransport:
             raise CommandError(f"set parameter {name}", f"vehicle kept {echoed:g}")
 
     async def arm(self) -> None:
+        """Arm the motors (COMPONENT_ARM_DISARM 1); :class:`CommandError` if refused or unanswered."""
         await self._command("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
     async def disarm(self) -> None:
+        """Disarm (COMPONENT_ARM_DISARM 0); :class:`CommandError` if refused or unanswered."""
         await self._command("disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
 
     async def takeoff(self, altitude_m: float) -> None:
@@ -319,13 +325,16 @@ class PymavlinkTransport:
         await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
 
     async def land(self) -> None:
+        """Land where the vehicle is (NAV_LAND, PX4 AUTO.LAND)."""
         nan = float("nan")
         await self._command("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
 
     async def hold(self) -> None:
+        """Hold position (PX4 AUTO.LOITER), confirmed by the heartbeat."""
         await self.set_mode(FlightMode.AUTO_LOITER)
 
     async def start_offboard(self) -> None:
+        """Switch to OFFBOARD, confirmed by the heartbeat; refused unless setpoints are streaming."""
         await self.set_mode(FlightMode.OFFBOARD)
 
     async def stop_setpoints(self) -> None:

@@ -23,7 +23,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from rrlqr import as_positive_scalar
+from rrlqr.validation import as_positive_scalar
 
 __all__ = ["AbortLimits", "TrackingMonitor"]
 

@@ -17,6 +17,7 @@ import contextlib
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -26,9 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest, spectral_radius
+from rrlqr import check_gain_for_model, design, load_gain, load_model_file, spectral_radius
 from rrlqr.cli import OneLineParser
-from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from rrlqr.validation import as_positive_scalar
+from rrlqr.vehicles import STATE_LABELS, VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
@@ -43,22 +45,36 @@ def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
 
     A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
-    m/s, and ``dt = 1 / rate_hz``.
+    m/s, and ``dt = 1 / rate_hz`` (s); design settings it leaves out take the defaults of
+    :meth:`rrlqr.ModelFile.design_settings` (the same rule as ``rrlqr design``).
+
+    Parameters
+    ----------
+    spec : str
+        ``px4``, ``quadrotor`` or the path of a model file.
+    rate_hz : float
+        Control rate, Hz.
     """
+    return _load_vehicle(spec, rate_hz)[0]
+
+
+def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None]:
+    """:func:`load_vehicle` and the note on the defaults a model file left to the design (or ``None``)."""
+    note = None
     if spec == "px4":
-        return px4(dt=1.0 / rate_hz)
-    if spec in VEHICLES:
-        vehicle = get_vehicle(spec)
+        return px4(dt=1.0 / rate_hz), None
+    looks_like_file = Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file()
+    if spec in VEHICLES or not looks_like_file:
+        vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
     else:
         mf = load_model_file(spec)
-        form = mf.form or "closed"
-        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
-                               (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(4),
+        form, mu, beta, note = mf.design_settings()
+        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mu, beta, "m/s", np.ones(4),
                                f"model file {spec}")
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
-    return vehicle
+    return vehicle, note
 
 
 def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str]:
@@ -67,13 +83,7 @@ def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, 
                    method="doubling")
         return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
     g = load_gain(args.gain)
-    if g.K.shape != (4, 8):
-        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected (4, 8)")
-    if g.model_sha256 is not None and g.model_sha256 != model_digest(vehicle.model):
-        raise ValueError(f"gain in {args.gain} was designed for another model ({g.model!r}), "
-                         f"not for {vehicle.name!r} at {1 / vehicle.dt:g} Hz")
-    if not math.isclose(g.dt, vehicle.dt, rel_tol=1e-9):
-        raise ValueError(f"gain in {args.gain} has dt = {g.dt:g} s, the model {vehicle.dt:g} s")
+    check_gain_for_model(g, vehicle.model, source=f"--gain {args.gain}")
     return g.K, f"from {args.gain}"
 
 
@@ -119,33 +129,80 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any]) -> None:
+def _gain_lines(K: np.ndarray) -> list[str]:
+    """The gain as text: one row per setpoint axis, one column per tracking-error state."""
+    head = "  gain K (u = u_ff + K x; x = measured - reference, columns " + ", ".join(STATE_LABELS) + "):"
+    axes = ("north m/s", "east m/s", "down m/s", "yaw rad/s")
+    rows = [f"    {axis:>9s}: " + " ".join(f"{v + 0.0:9.4f}" for v in row)
+            for axis, row in zip(axes, K, strict=True)]
+    return [head, *rows]
+
+
+def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray) -> None:
+    """The summary of what happened: parts of the flight that never took place are left out."""
     if as_json:
-        sys.stdout.write(json.dumps({**extra, **s.as_dict()}) + "\n")
+        gain = {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(STATE_LABELS)}
+        sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
         return
+    reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
+    if not reached and not s.completed:
+        return  # the vehicle was never reached: the one-line error says it all
+    head = f"flight {'completed' if s.completed else 'NOT completed'}"
+    lines = [f"{head}: {s.reason}" if s.reason else head]
+    if s.tracking_s > 0 and math.isfinite(s.rms_position_error_m):
+        lines.append(f"  position error: RMS {s.rms_position_error_m:.4f} m, max "
+                     f"{s.max_position_error_m:.4f} m over {s.tracking_s:.2f} s of tracking")
+    else:
+        lines.append("  no tracking: the trajectory was not started")
+    if s.setpoints_sent > 0:
+        rate = f"{s.setpoint_rate_hz:.1f} Hz while tracking, " if s.tracking_s > 0 else ""
+        lines.append(f"  setpoints: {s.setpoints_sent} sent, {rate}{s.missed_periods} missed periods, "
+                     f"{s.saturated} limited")
+    if s.telemetry_duplicates or s.telemetry_reordered:
+        lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
+                     "samples dropped (by the vehicle's time_boot_ms)")
     lat = s.latency_ms
-    lines = [
-        f"flight {'completed' if s.completed else 'NOT completed'}: {s.reason}",
-        f"  position error: RMS {s.rms_position_error_m:.4f} m, max {s.max_position_error_m:.4f} m "
-        f"over {s.tracking_s:.2f} s of tracking",
-        f"  setpoints: {s.setpoint_rate_hz:.1f} Hz while tracking, {s.missed_periods} missed periods, "
-        f"{s.saturated} limited",
-    ]
-    lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
-                 "samples dropped (by the vehicle's time_boot_ms)")
     if lat:
         lines.append(f"  receive-to-send latency: p50 {lat['p50']:.3f} ms, p90 {lat['p90']:.3f} ms, "
                      f"p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
-    lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
-                 f"{'armed' if s.armed_at_end else 'disarmed'}")
+    if s.final_mode not in ("", "UNKNOWN"):
+        lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
+                     f"{'armed' if s.armed_at_end else 'disarmed'}")
     for k, v in extra.items():
         lines.append(f"  {k}: {v}")
+    lines.extend(_gain_lines(K))
     sys.stdout.write("\n".join(lines) + "\n")
 
 
+def _check_plot_target(path: Path) -> None:
+    """Before the flight: the plot extra is installed and ``path`` can be written (else exit 4 or 2)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise MissingPlotExtra("--plot needs matplotlib: install the 'plot' extra "
+                               "(pip install 'rrlqr[plot]')") from None
+    parent = path.resolve().parent
+    if path.is_dir() or (parent.is_dir() and not os.access(parent, os.W_OK)) or (
+            path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"cannot write --plot {path}: not a writable file")
+    if not parent.is_dir():
+        raise ValueError(f"cannot write --plot {path}: directory {parent} does not exist")
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"--plot {path}: the picture is a PNG file, name it *.png")
+
+
+class MissingPlotExtra(RuntimeError):
+    """``--plot`` without matplotlib (exit code 4)."""
+
+
 async def _fly(args: argparse.Namespace) -> int:
-    vehicle = load_vehicle(args.model, args.rate)
+    if args.plot is not None:
+        _check_plot_target(args.plot)
+    vehicle, model_note = _load_vehicle(args.model, args.rate)
     K, gain_note = _gain(args, vehicle)
+    if model_note is not None and args.gain is None:
+        print(f"offboard: note: {model_note}", file=sys.stderr)
+        gain_note += f"; {model_note}"
     traj = _trajectory(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)
@@ -186,20 +243,26 @@ async def _fly(args: argparse.Namespace) -> int:
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
+        plot_error: str | None = None
         try:
             await flight.run()
         finally:
             progress.close()
             if getattr(args, "preflight", None):
                 extra["preflight"] = args.preflight
-            _print_summary(flight.summary, as_json=args.json, extra=extra)
             if args.plot is not None and log_path is not None and Path(log_path).exists():
                 from ._report import plot_flight
 
-                with contextlib.suppress(Exception):
+                try:
                     plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
+                    extra["plot"] = f"written to {Path(args.plot).resolve()}"
+                except (OSError, ValueError) as exc:
+                    plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
+            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
+    if plot_error is not None:
+        raise ValueError(plot_error)
     return 0 if flight.summary.completed else 1
 
 
@@ -259,38 +322,48 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, "
                    "tcpout://HOST:PORT, tcpin://HOST:PORT or serial:///dev/DEVICE:BAUD (a telemetry radio "
                    "or a companion computer's UART); default: the embedded mock vehicle")
-    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="MAVLink library: pymavlink's codec on the shared link layer, or MAVSDK 4.x")
     f.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help=f"vehicle model: {', '.join(VEHICLES)} or a model file (default px4)")
     f.add_argument("--gain", type=Path, metavar="FILE", help="gain file from 'rrlqr design --format json' "
                    "(default: design at start-up)")
-    f.add_argument("--trajectory", choices=("figure8", "hover"), default="figure8")
-    f.add_argument("--laps", type=int, default=1)
-    f.add_argument("--period", type=float, default=12.0, help="seconds per lap (default 12)")
-    f.add_argument("--size-x", type=float, default=2.0, help="figure-8 half-width along north, m (default 2)")
-    f.add_argument("--size-y", type=float, default=1.0, help="figure-8 half-width along east, m (default 1)")
-    f.add_argument("--altitude", type=float, default=2.0, help="flight altitude above home, m (default 2)")
-    f.add_argument("--rate", type=float, default=100.0, help="control and telemetry rate, Hz (default 100)")
+    f.add_argument("--trajectory", choices=("figure8", "hover"), default="figure8",
+                   help="figure-8 (Gerono lemniscate) or hover at the take-off point")
+    f.add_argument("--laps", type=int, default=1, metavar="N", help="number of laps (or hover periods)")
+    f.add_argument("--period", type=float, default=12.0, metavar="S", help="duration of one lap, s")
+    f.add_argument("--size-x", type=float, default=2.0, metavar="M",
+                   help="figure-8 half-width along north, m")
+    f.add_argument("--size-y", type=float, default=1.0, metavar="M",
+                   help="figure-8 half-width along east, m")
+    f.add_argument("--altitude", type=float, default=2.0, metavar="M",
+                   help="flight altitude above the take-off point, m")
+    f.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control and telemetry rate, Hz")
     f.add_argument("--fast", action="store_true", help="embedded mock in lockstep: as fast as the loop runs")
     f.add_argument("--alpha", default="random",
-                   help="embedded mock: random | fixed:a1,...,aV (default random)")
-    f.add_argument("--seed", type=int, default=0, help="embedded mock's random seed")
-    f.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops tracking, s")
-    f.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s (default 15)")
+                   help="embedded mock's uncertainty: random | fixed:a1,...,aV (simplex weights)")
+    f.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="embedded mock's random seed (integer >= 0)")
+    f.add_argument("--stale-after", type=float, default=0.2, metavar="S",
+                   help="telemetry age that stops tracking, s")
+    f.add_argument("--connect-timeout", type=float, default=15.0, metavar="S", help="wait for the vehicle, s")
     f.add_argument("--min-altitude", type=float, default=0.5, metavar="M",
-                   help="abort below this height above the take-off point while tracking, m (default 0.5)")
+                   help="abort below this height above the take-off point while tracking, m")
     f.add_argument("--abort-error", type=float, default=1.0, metavar="M",
-                   help="abort when the position error exceeds this, m (default 1)")
+                   help="abort when the position error exceeds this, m")
     f.add_argument("--saturation-timeout", type=float, default=1.0, metavar="S",
-                   help="abort when setpoints stay saturated this long, s (default 1)")
+                   help="abort when setpoints stay saturated this long, s")
     f.add_argument("--recovery-timeout", type=float, default=60.0, metavar="S",
-                   help="after an abort or an outage, keep trying hold, land, disarm this long, s "
-                   "(default 60)")
-    f.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
-    f.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
-    f.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
-    f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per setpoint")
-    f.add_argument("--plot", type=Path, metavar="FILE.png", help="the flown 8 over the reference, and errors")
+                   help="after an abort or an outage, keep trying hold, land, disarm this long, s")
+    f.add_argument("--max-speed", type=float, default=5.0, metavar="M_S",
+                   help="horizontal setpoint limit, m/s")
+    f.add_argument("--max-vertical-speed", type=float, default=2.0, metavar="M_S",
+                   help="vertical setpoint limit, m/s")
+    f.add_argument("--max-yaw-rate", type=float, default=1.5, metavar="RAD_S",
+                   help="yaw-rate setpoint limit, rad/s")
+    f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per control period")
+    f.add_argument("--plot", type=Path, metavar="FILE.png",
+                   help="flight picture: path, altitude, per-axis errors and velocities, phases (PNG)")
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
@@ -302,8 +375,16 @@ def _check(args: argparse.Namespace) -> None:
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
     for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout",
-                 "min_altitude", "abort_error", "saturation_timeout", "recovery_timeout"):
+                 "min_altitude", "abort_error", "saturation_timeout", "recovery_timeout",
+                 "max_speed", "max_vertical_speed", "max_yaw_rate"):
         as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
+    if args.url is not None:
+        try:  # a bad URL is bad input, before anything is printed or opened
+            parse_url(args.url)
+        except ValueError as exc:
+            raise ValueError(f"bad --url: {exc}") from None
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
     if args.fast and args.transport == "mavsdk":
@@ -311,8 +392,6 @@ def _check(args: argparse.Namespace) -> None:
                          "which would step the lockstep vehicle behind the controller's back")
     if args.fast and args.url is not None:
         raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
-    if args.url is not None:
-        parse_url(args.url)  # a bad URL is bad input, before anything is printed or opened
     if args.min_altitude >= args.altitude:
         raise ValueError(f"--min-altitude ({args.min_altitude:g} m) must be below --altitude "
                          f"({args.altitude:g} m)")
@@ -321,6 +400,7 @@ def _check(args: argparse.Namespace) -> None:
 #: How a failure ends the command: exception type, the word on stderr, the exit code (first match wins).
 _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (ValueError, "error", 2),
+    (MissingPlotExtra, "error", 4),
     (CommandError, "command failed", 3),
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),

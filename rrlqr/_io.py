@@ -9,15 +9,18 @@ Model file (JSON or TOML), matrices as lists of rows::
     Q  = [[...]]           # (n, n), symmetric positive definite
     R  = [[...]]           # (m, m), symmetric positive definite
     P0 = [[...]]           # optional, (n, n); default I_n
-    mu = 1e10              # optional design defaults
+    mu = 1e10              # optional design defaults (see ModelFile.design_settings when absent)
     beta = 1.2
     form = "closed"
     dt = 0.01
     name = "my-model"
+    states = ["x1", ...]   # optional names of the n states, units as a suffix ("north_m"); default x1..xn
+    inputs = ["u1", ...]   # optional names of the m inputs; default u1..um
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
-``model_sha256``, ``n``, ``m``, and ``K_sequence`` for finite horizons), read back by :func:`load_gain`.
+``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, and ``K_sequence`` for finite horizons),
+read back by :func:`load_gain`.
 """
 
 from __future__ import annotations
@@ -35,9 +38,19 @@ import numpy as np
 from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
 
-__all__ = ["GainFile", "ModelFile", "load_gain", "load_model_file", "model_digest", "parse_model"]
+__all__ = ["DEFAULT_BETA", "DEFAULT_FORM", "DEFAULT_MU", "GainFile", "ModelFile", "check_gain_for_model",
+           "load_gain", "load_model_file", "model_digest", "parse_model"]
 
 GAIN_FORMAT = "rrlqr-gain"
+
+#: Penalty used when a model file gives no ``mu``: Lemma 3's ``mu`` or Theorem 1's ``mu_bar``. In the paper's
+#: Table 1 the margin no longer changes from ``mu = 1e10`` on (1.91300 at 1e10 and 1e12), and the closed form
+#: is computed accurately for any ``mu_bar`` (square-root form), so 1e10 is inside the flat region for both.
+DEFAULT_MU = 1e10
+#: ``beta`` of the block form when a model file gives none: the value that reproduces Table 1.
+DEFAULT_BETA = 1.2
+#: Form used when a model file names none: Theorem 1.
+DEFAULT_FORM = "closed"
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +62,34 @@ class ModelFile:
     mu: float | None
     beta: float | None
     form: str | None
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
+
+    def design_settings(self) -> tuple[str, float, float | None, str | None]:
+        """The design settings of the file, with the documented defaults for what it leaves out.
+
+        The one rule for every tool that designs from a model file (``rrlqr design``, ``offboard fly``).
+
+        Returns
+        -------
+        form : {"closed", "block"}
+            The file's ``form``, else :data:`DEFAULT_FORM`.
+        mu : float
+            The file's ``mu``, else :data:`DEFAULT_MU` (1e10, in the flat region of the paper's Table 1).
+        beta : float or None
+            Block form: the file's ``beta``, else :data:`DEFAULT_BETA`; ``None`` for the closed form.
+        note : str or None
+            A one-line note saying which default was used for ``mu`` (``None`` when the file gives it), for
+            the tool to print.
+        """
+        form = self.form or DEFAULT_FORM
+        mu = DEFAULT_MU if self.mu is None else self.mu
+        beta = (DEFAULT_BETA if self.beta is None else self.beta) if form == "block" else None
+        note = None
+        if self.mu is None:
+            note = (f"model {self.model.name!r} has no 'mu': using the default mu = {DEFAULT_MU:g} "
+                    "(flat region of the paper's Table 1)")
+        return form, mu, beta, note
 
 
 def _read_mapping(path: str | Path) -> dict[str, Any]:
@@ -87,8 +128,19 @@ def parse_model(data: dict[str, Any], *, name: str = "model") -> ModelFile:
         raise ValueError(f"form must be 'block' or 'closed', got {form!r}")
     mu = data.get("mu")
     beta = data.get("beta")
+    states = _labels(data, "states", n, "x")
+    inputs = _labels(data, "inputs", m, "u")
     return ModelFile(model, weights, None if mu is None else float(mu), None if beta is None else float(beta),
-                     form)
+                     form, states, inputs)
+
+
+def _labels(data: dict[str, Any], key: str, count: int, prefix: str) -> tuple[str, ...]:
+    if key not in data:
+        return tuple(f"{prefix}{i + 1}" for i in range(count))
+    value = data[key]
+    if not isinstance(value, list) or len(value) != count or not all(isinstance(v, str) and v for v in value):
+        raise ValueError(f"{key} must be a list of {count} names, got {value!r}")
+    return tuple(value)
 
 
 def load_model_file(path: str | Path) -> ModelFile:
@@ -117,6 +169,9 @@ class GainFile:
     form: str | None
     mu: float | None
     beta: float | None
+    rho: float | None = None
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
 
 
 def load_gain(path: str | Path) -> GainFile:
@@ -129,6 +184,62 @@ def load_gain(path: str | Path) -> GainFile:
         raise ValueError(f"K in {path} must be a matrix (list of rows), got {K.ndim} dimension(s)")
     dt = data.get("dt", 1.0)
     beta = data.get("beta")
-    return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
-                    data.get("form"), None if data.get("mu") is None else float(data["mu"]),
-                    None if beta is None or (isinstance(beta, float) and math.isnan(beta)) else float(beta))
+    if isinstance(beta, float) and math.isnan(beta):
+        beta = None
+    rho = data.get("rho")
+    m, n = K.shape
+    labels = {"states": _labels(data, "states", n, "x"), "inputs": _labels(data, "inputs", m, "u")}
+    try:
+        return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
+                        data.get("form"), None if data.get("mu") is None else float(data["mu"]),
+                        None if beta is None else float(beta), None if rho is None else float(rho), **labels)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: dt, mu, beta and rho must be numbers") from None
+
+
+def check_gain_for_model(gain: GainFile, model: PolytopicModel, *, source: str = "the gain file") -> None:
+    """Refuse a gain that was not designed for ``model``; the one compatibility rule of every tool.
+
+    A gain fits when its shape is ``(m, n)``, its sample time equals ``model.dt`` and, when the gain file
+    records the model's hash (:func:`model_digest`), the hash is that of ``model``. The message says what
+    differs: the shape, the sample time, the vertex scaling ``rho`` the gain was designed with
+    (``rrlqr design --rho``), or the matrices themselves (both hashes shown).
+
+    Parameters
+    ----------
+    gain : GainFile
+        A gain read by :func:`load_gain`.
+    model : PolytopicModel
+        The model the gain is about to be used on (``n`` states, ``m`` inputs, ``dt`` in s).
+    source : str
+        How to name the gain in the message (e.g. ``"--gain g.json"``).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``source``, the model, and each difference found.
+    """
+    expected = (model.m, model.n)
+    if gain.K.shape != expected:
+        raise ValueError(f"{source}: K has shape {gain.K.shape}, model {model.name!r} needs {expected} "
+                         f"(m inputs x n states)")
+    differences = []
+    rho = 1.0 if gain.rho is None else gain.rho
+    if rho != 1.0:
+        differences.append(f"designed with the vertices scaled by rho = {rho:g} (rrlqr design --rho), "
+                           "the model as given is rho = 1")
+    if not math.isclose(gain.dt, model.dt, rel_tol=1e-9):
+        differences.append(f"dt {gain.dt:g} s, the model {model.dt:g} s")
+    digest = model_digest(model)
+    if gain.model_sha256 is not None and gain.model_sha256 != digest:
+        try:  # the model as the gain file describes it: is rho or dt all that differs?
+            described = PolytopicModel(model.F0, model.G0, rho * model.F, model.G, dt=gain.dt)
+            explained = differences and gain.model_sha256 == model_digest(described)
+        except ValueError:
+            explained = False
+        if not explained:
+            differences.append(f"different matrices (model hash {gain.model_sha256[:12]} in the gain file, "
+                               f"{digest[:12]} here)")
+    if differences:
+        raise ValueError(f"{source} (designed for {gain.model!r}) does not fit model {model.name!r}: "
+                         + "; ".join(differences))

@@ -7,11 +7,11 @@ converge (the residual reached is printed); 4 an optional dependency is missing.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -20,20 +20,97 @@ import numpy as np
 
 from . import examples
 from ._baselines import MissingExtraError
-from ._io import load_gain, load_model_file, model_digest
+from ._io import DEFAULT_BETA, DEFAULT_MU, load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
+from .validation import closest
 
-__all__ = ["OneLineParser", "Settings", "add_model_arguments", "main", "progress_bar", "resolve_settings"]
+__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "main", "name_options",
+           "progress_bar", "resolve_settings"]
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Help that shows every option's default (and its choices when a metavar hides them).
+
+    Units belong in each option's own help text (``"control rate, Hz"``); the default is appended here, once
+    for every parser built on :class:`OneLineParser`, unless the help already states it.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if text == argparse.SUPPRESS:
+            return text
+        if action.choices is not None and action.metavar is not None:
+            text += f" (one of: {', '.join(map(str, action.choices))})"
+        hidden = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        shown = not hidden and action.nargs != 0 and action.default != []
+        if shown and "default" not in text and action.option_strings:
+            text += " (default: %(default)s)"
+        return text
+
+
+_NEGATIVE_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+(e[-+]?\d+)?$|^-\d+e[-+]?\d+$", re.IGNORECASE)
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr with exit code 2 (no usage dump)."""
+    """An ArgumentParser for every command of the project: one-line errors, defaults in the help.
+
+    * Errors are one line on stderr with exit code 2 (no usage dump).
+    * Options are never abbreviated (``--lap`` is not ``--laps``), and an unknown option is reported first,
+      with the closest known one, before any complaint about missing required options.
+    * :class:`HelpFormatter` shows the defaults; sub-parsers made with ``parser_class=OneLineParser`` get the
+      same behaviour.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE`` as one line on stderr and exit with code 2."""
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def parse_known_args(self, args: Sequence[str] | None = None, namespace: Any = None):  # type: ignore[override]
+        """As :meth:`argparse.ArgumentParser.parse_known_args`, after refusing unknown options by name."""
+        argv = list(sys.argv[1:] if args is None else args)
+        self._refuse_unknown_options(argv)
+        return super().parse_known_args(argv, namespace)
+
+    def _refuse_unknown_options(self, argv: list[str]) -> None:
+        known = set(self._option_string_actions)
+        has_commands = self._subparsers is not None
+        for token in argv:
+            if token == "--":
+                return
+            if not token.startswith("-") or token == "-" or _NEGATIVE_NUMBER.match(token):
+                if has_commands:
+                    return  # what follows belongs to the sub-command's parser
+                continue
+            name = token.split("=", 1)[0]
+            if name in known:
+                continue
+            guess = closest(name, [o for o in known if o.startswith("--")])
+            hint = f" (did you mean {guess}?)" if guess else ""
+            self.error(f"unrecognized option {name}{hint}")
+
+
+def name_options(message: str, options: Mapping[str, str]) -> str:
+    """Say ``message`` in the command line's words: each field name in ``options`` becomes its option.
+
+    The library validates its arguments by their Python names (``rate_hz must be ...``); a command passes
+    its table ``{"rate_hz": "--rate", ...}`` so that the user reads the option they typed.
+
+    Examples
+    --------
+    >>> name_options("rate_hz must be in (0, 250], got 0.0", {"rate_hz": "--rate"})
+    '--rate must be in (0, 250], got 0.0'
+    """
+    for field, option in options.items():
+        message = re.sub(rf"(?<![\w-]){re.escape(field)}(?![\w-])", option, message)
+    return message
 
 
 @dataclass(frozen=True)
@@ -46,6 +123,8 @@ class Settings:
     mu: float
     beta: float | None
     label: str
+    states: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
 
 
 _EXAMPLE_HELP = "; ".join(f"{name}: {fn().description}" for name, fn in examples.EXAMPLES.items())
@@ -60,12 +139,15 @@ def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None
                    help="Lemma 3 block form or Theorem 1 closed form "
                    "(default: the example's or the file's, else closed)")
     p.add_argument("--mu", type=float, metavar="X",
-                   help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed); default per example")
-    p.add_argument("--beta", type=float, metavar="X", help="block form only, > 1 (paper1 default 1.2)")
+                   help="penalty: Lemma 3's mu (block) or Theorem 1's mu_bar (closed), dimensionless; "
+                   f"default: the example's, the model file's, else {DEFAULT_MU:g} (printed)")
+    p.add_argument("--beta", type=float, metavar="X",
+                   help="block form only, > 1, dimensionless "
+                   "(default: the example's or the file's, else 1.2)")
     if rho:
         p.add_argument("--rho", type=float, metavar="X", default=1.0,
-                       help="scale the vertex matrices F_i by rho (as in the paper's margin search); "
-                       "default 1")
+                       help="scale the vertex matrices F_i by rho, dimensionless (as in the paper's margin "
+                       "search)")
 
 
 def resolve_settings(args: argparse.Namespace) -> Settings:
@@ -73,10 +155,15 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
     if args.example is not None:
         ex = examples.get(args.example)
         model, weights, form, mu, beta, label = ex.model, ex.weights, ex.form, ex.mu, ex.beta, ex.name
+        states, inputs = ex.states, ex.inputs
     else:
         mf = load_model_file(args.model)
         model, weights, label = mf.model, mf.weights, mf.model.name
-        form, mu, beta = mf.form or "closed", mf.mu, mf.beta
+        states, inputs = mf.states, mf.inputs
+        form, mu, beta, note = mf.design_settings()
+        beta = mf.beta
+        if note is not None and args.mu is None:
+            print(f"rrlqr: note: {note}; pass --mu to choose", file=sys.stderr)
     if args.form is not None:
         form = args.form
     if args.mu is not None:
@@ -85,11 +172,10 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         if form != "block":
             raise ValueError("--beta applies to the block form only (use --form block)")
         beta = args.beta
-    if mu is None:
-        raise ValueError("no penalty given: pass --mu (the model file has no 'mu')")
-    mu = as_positive_scalar("mu", mu)
+    mu = as_positive_scalar("--mu" if args.mu is not None else "mu", mu)
     if form == "block":
-        beta = as_positive_scalar("beta", 1.2 if beta is None else beta, greater_than=1.0)
+        beta = as_positive_scalar("--beta" if args.beta is not None else "beta",
+                                  DEFAULT_BETA if beta is None else beta, greater_than=1.0)
     else:
         beta = None
     rho = getattr(args, "rho", 1.0)
@@ -98,7 +184,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
             raise ValueError(f"rho must be a finite number >= 0, got {rho}")
         if rho != 1.0:
             model = model.scaled(rho)
-    return Settings(model, weights, form, float(mu), beta, label)
+    return Settings(model, weights, form, float(mu), beta, label, tuple(states), tuple(inputs))
 
 
 def progress_bar(total: int, desc: str):
@@ -124,7 +210,7 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
     payload: dict[str, Any] = {
         "format": "rrlqr-gain", "version": 1, "model": st.label, "model_sha256": model_digest(st.model),
         "n": st.model.n, "m": st.model.m, "dt": st.model.dt, "form": st.form, "mu": st.mu, "beta": st.beta,
-        "rho": args.rho,
+        "rho": args.rho, "states": list(st.states), "inputs": list(st.inputs),
     }
     if args.horizon is not None:
         if args.horizon < 1:
@@ -143,10 +229,19 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
     return payload
 
 
-def _csv(matrix: Any) -> str:
-    buf = io.StringIO()
-    np.savetxt(buf, np.atleast_2d(np.asarray(matrix, dtype=float)), delimiter=",", fmt="%.17g")
-    return buf.getvalue()
+def _labels(payload: dict[str, Any], key: str, count: int, prefix: str) -> list[str]:
+    names = list(payload.get(key) or ())
+    return names if len(names) == count else [f"{prefix}{i + 1}" for i in range(count)]
+
+
+def _csv(payload: dict[str, Any]) -> str:
+    """K as CSV: a header ``input,<state names>``, then one row per input, ``<input name>,<gains>``."""
+    K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
+    m, n = K.shape
+    states, inputs = _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")
+    rows = [",".join(["input", *states])]
+    rows += [",".join([name, *(f"{v + 0.0:.17g}" for v in row)]) for name, row in zip(inputs, K, strict=True)]
+    return "\n".join(rows) + "\n"
 
 
 def _text(payload: dict[str, Any]) -> str:
@@ -162,14 +257,37 @@ def _text(payload: dict[str, Any]) -> str:
 
 
 def _c_header(payload: dict[str, Any]) -> str:
-    K = np.asarray(payload["K"], dtype=float)
+    """K as a C header: include guard, a comment with the order and units of x and u, dt, the model hash."""
+    K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
     m, n = K.shape
-    body = ",\n".join("    {" + ", ".join(f"{v:.17g}" for v in row) + "}" for row in K)
-    return (f"/* rrlqr gain for model '{payload.get('model')}' (u = K x), form {payload.get('form')}, "
-            f"mu {payload.get('mu')}, dt {payload.get('dt')} s */\n"
+    states, inputs = _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")
+    name = str(payload.get("model") or "model")
+    guard = "RRLQR_GAIN_" + (re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper() or "MODEL") + "_H"
+    dt = float(payload.get("dt") or 1.0)
+    beta = payload.get("beta")
+    rho = payload.get("rho")
+    mu = payload.get("mu")
+    settings = ", ".join(part for part in (
+        f"form {payload.get('form')}" if payload.get("form") else "",
+        f"mu {mu:g}" if mu is not None else "", f"beta {beta:g}" if beta else "",
+        f"rho {rho:g} (vertices F_i scaled)" if rho not in (None, 1.0) else "") if part) or "settings unknown"
+    lines = ["/*", f" * rrlqr gain for model '{name}': u = K x, K[i][j] is the gain from state j to input i.",
+             f" * {settings}; sample time dt = {dt:.17g} s ({1.0 / dt:g} Hz).",
+             f" * model sha256: {payload.get('model_sha256') or 'not recorded'}",
+             " * Units are the suffixes of the names (_m, _m_s, _rad, _rad_s); plain x<i>, u<i> are in the",
+             " * model's own units.",
+             f" * state x, n = {n}, in order:"]
+    lines += [f" *   x[{j}] {label}" for j, label in enumerate(states)]
+    lines.append(f" * input u, m = {m}, in order:")
+    lines += [f" *   u[{i}] {label}" for i, label in enumerate(inputs)]
+    lines.append(" */")
+    body = ",\n".join("    {" + ", ".join(f"{v + 0.0:.17g}" for v in row) + "}" for row in K)
+    return ("\n".join(lines) + "\n"
+            f"#ifndef {guard}\n#define {guard}\n\n"
             f"#define RRLQR_N {n}\n#define RRLQR_M {m}\n"
-            f"static const double RRLQR_DT = {float(payload.get('dt', 1.0)):.17g};\n"
-            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n")
+            f"static const double RRLQR_DT = {dt:.17g};\n"
+            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n\n"
+            f"#endif /* {guard} */\n")
 
 
 def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
@@ -185,7 +303,7 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
         text = json.dumps({k: (_json_number(v) if isinstance(v, float) else v) for k, v in payload.items()},
                           indent=None) + "\n"
     elif fmt == "csv":
-        text = _csv(payload["K"])
+        text = _csv(payload)
     elif fmt == "c":
         text = _c_header(payload)
     else:
@@ -207,7 +325,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     g = load_gain(args.gain)
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
-               "model_sha256": g.model_sha256}
+               "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
+               "inputs": list(g.inputs)}
     _write(payload, args.format, args.output)
     return 0
 
@@ -235,13 +354,18 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         bar.close()
     payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
                "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
-               "evaluations": res.evaluations, "rho_step": args.rho_step, "tol": args.tol,
-               "points": args.points}
+               "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step,
+               "tol": args.tol, "points": args.points}
     if args.format == "json":
         sys.stdout.write(json.dumps(payload) + "\n")
     else:
-        sys.stdout.write(f"rho_bar = {res.rho_bar:.5f} (closed-loop radius there {res.radius:.6f}; "
-                         f"unstable at {res.rho_unstable:.5f}; {res.evaluations} designs)\n")
+        if res.reached_limit:
+            sys.stdout.write(f"rho_bar at least {res.rho_bar:g} (the search limit --rho-max: stable at every "
+                             f"rho scanned; closed-loop radius there {res.radius:.6f}; "
+                             f"{res.evaluations} designs)\n")
+        else:
+            sys.stdout.write(f"rho_bar = {res.rho_bar:.5f} (closed-loop radius there {res.radius:.6f}; "
+                             f"unstable at {res.rho_unstable:.5f}; {res.evaluations} designs)\n")
     return 0
 
 
@@ -259,33 +383,42 @@ def build_parser() -> argparse.ArgumentParser:
                        f"settings: {_EXAMPLE_HELP}.")
     add_model_arguments(d)
     d.add_argument("--horizon", type=int, metavar="N",
-                   help="finite horizon N (K is K_0; K_sequence lists K_0..K_{N-1})")
+                   help="finite horizon N, number of steps (K is K_0; K_sequence lists K_0..K_{N-1})")
     d.add_argument("--method", choices=("iterate", "dare", "doubling"), default="iterate",
-                   help="iterate the recursion from P0 (default, the paper's procedure), or solve the DARE "
+                   help="iterate the recursion from P0 (the paper's procedure), or solve the DARE "
                    "of Theorem 2 by scipy's Schur method (dare) or by structure-preserving doubling")
-    d.add_argument("--tol", type=float, default=1e-12, help="relative convergence tolerance on P (iterate)")
-    d.add_argument("--max-iter", type=int, default=100_000, help="iteration limit (iterate)")
-    d.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="text")
+    d.add_argument("--tol", type=float, default=1e-12, metavar="X",
+                   help="convergence tolerance of iterate: relative change of P per step, dimensionless")
+    d.add_argument("--max-iter", type=int, default=100_000, metavar="N",
+                   help="iteration limit of iterate, number of steps")
+    d.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="text",
+                   help="json: the gain file other tools read; csv: K with a header; npz: K, P, L and the "
+                   "metadata; text: a summary; c: a C header")
     d.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
     d.set_defaults(func=_cmd_design)
 
     e = sub.add_parser("export", help="convert a gain file (from design --format json) to another format")
     e.add_argument("gain", type=Path, metavar="GAIN_FILE")
     e.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="c",
-                   help="c writes a C header with K; default c")
-    e.add_argument("--output", type=Path, metavar="FILE")
+                   help="c: a C header with K; csv: K with a header; json, npz, text as for design")
+    e.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
     e.set_defaults(func=_cmd_export)
 
     mg = sub.add_parser("margin", help="robustness margin rho_bar (scan, then bisect)",
                         description="Largest rho such that for every rho' <= rho the gain designed for the "
                         "vertices (rho' F_i, G_i) keeps the closed loop Schur stable over that polytope.")
     add_model_arguments(mg, rho=False)
-    mg.add_argument("--method", choices=("iterate", "dare", "doubling"), default="dare")
-    mg.add_argument("--rho-max", type=float, default=20.0)
-    mg.add_argument("--rho-step", type=float, default=0.01, help="scan step (default 0.01)")
-    mg.add_argument("--tol", type=float, default=1e-5, help="bisection tolerance on rho")
-    mg.add_argument("--points", type=int, default=201, help="simplex grid points for the spectral radius")
-    mg.add_argument("--format", choices=("json", "text"), default="text")
+    mg.add_argument("--method", choices=("iterate", "dare", "doubling"), default="dare",
+                    help="solver of each design (as for design --method)")
+    mg.add_argument("--rho-max", type=float, default=20.0, metavar="X",
+                    help="largest rho scanned (rho scales the vertices F_i, dimensionless)")
+    mg.add_argument("--rho-step", type=float, default=0.01, metavar="X",
+                    help="scan step of rho, dimensionless")
+    mg.add_argument("--tol", type=float, default=1e-5, metavar="X",
+                    help="bisection tolerance on rho, dimensionless")
+    mg.add_argument("--points", type=int, default=201, metavar="N",
+                    help="number of simplex points at which the spectral radius is evaluated")
+    mg.add_argument("--format", choices=("json", "text"), default="text", help="output format")
     mg.set_defaults(func=_cmd_margin)
 
     from . import _cli_compare, _cli_montecarlo  # each adds its sub-command

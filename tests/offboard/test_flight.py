@@ -195,7 +195,8 @@ async def test_cli_sigint_lands_and_reports(tmp_path):
 async def test_cli_arming_denied_one_line_exit_3():
     async with MockVehicle(mock_config(speed="realtime", preflight_failure="gyro not calibrated")) as mock:
         code, _, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--quiet")
-    assert code == 3 and "arm rejected: DENIED" in err and len(err.strip().splitlines()) == 1
+    errors = [line for line in err.splitlines() if line.startswith("offboard:")]
+    assert code == 3 and len(errors) == 1 and "arm rejected: DENIED" in errors[0]
 
 
 @pytest.mark.parametrize(("argv", "needle"), [
@@ -239,7 +240,8 @@ def test_gain_file_round_trip(tmp_path):
     np.testing.assert_allclose(load_gain(gain).K, K, rtol=1e-8, atol=1e-10)
     p = subprocess.run([sys.executable, "-m", "offboard", "fly", "--model", "quadrotor", "--gain", str(gain)],
                        capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2 and "another model" in p.stderr
+    assert p.returncode == 2 and "does not fit model 'quadrotor'" in p.stderr
+    assert "different matrices" in p.stderr
 
 
 class DeafToHeartbeats(PymavlinkTransport):

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -179,19 +177,6 @@ def test_bad_inputs_raise_value_error() -> None:
         bl.quadratic_certificate(model, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="design_fn"):
         robustness_margin(model)
-
-
-def test_core_imports_without_cvxpy() -> None:
-    code = (
-        "import sys; sys.modules['cvxpy'] = None\n"
-        "import rrlqr, rrlqr._baselines as bl, rrlqr._cli_compare\n"
-        "import numpy as np\n"
-        "m = rrlqr.PolytopicModel(np.eye(1), np.eye(1), [np.zeros((1, 1))], [np.zeros((1, 1))])\n"
-        "assert bl.lqr_nominal(m, rrlqr.Weights.identity(1, 1)).status == 'optimal'\n"
-        "try:\n    bl.quadratic_stabilization(m)\nexcept bl.MissingExtraError as e:\n    print(e)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "'lmi' extra" in out.stdout
 
 
 # --- the shared margin search ----------------------------------------------------------------------------

@@ -1,8 +1,13 @@
 """The rrlqr command line: outputs and one-line errors with exit codes."""
 
+import csv
+import io
 import json
+import shutil
 import subprocess
 import sys
+import sysconfig
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +16,19 @@ from rrlqr import design, examples
 from rrlqr.cli import main
 
 
+def console_script(name):
+    """The installed console script ``name`` of this environment (next to the interpreter)."""
+    found = shutil.which(name, path=sysconfig.get_path("scripts")) or shutil.which(
+        name, path=str(Path(sys.executable).parent))
+    assert found, f"console script {name} is not installed"
+    return found
+
+
+RRLQR = console_script("rrlqr")
+
+
 def run(*argv):
-    return subprocess.run([sys.executable, "-m", "rrlqr.cli", *argv], capture_output=True, text=True)
+    return subprocess.run([RRLQR, *argv], capture_output=True, text=True)
 
 
 def test_design_json_has_the_documented_keys(capsys):
@@ -48,14 +64,20 @@ def test_design_formats_and_export(tmp_path, fmt, capsys):
     out = tmp_path / f"out.{fmt}"
     assert main(["design", "--example", "paper1", "--format", fmt, "--output", str(out)]) == 0
     if fmt == "csv":
-        np.testing.assert_allclose(np.atleast_2d(np.loadtxt(out, delimiter=",")), K)
+        np.testing.assert_allclose(_read_csv(out.read_text())[2], K)
     elif fmt == "npz":
         np.testing.assert_allclose(np.load(out)["K"], K)
     else:
         assert out.read_text().strip()
     assert main(["export", str(gain), "--format", "csv"]) == 0
-    np.testing.assert_allclose(np.atleast_2d(np.loadtxt(capsys.readouterr().out.splitlines(),
-                                                        delimiter=",")), K)
+    np.testing.assert_allclose(_read_csv(capsys.readouterr().out)[2], K)
+
+
+def _read_csv(text):
+    """(state names, input names, K) from the exported CSV: a header row, then one row per input."""
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0][0] == "input"
+    return rows[0][1:], [r[0] for r in rows[1:]], np.array([[float(v) for v in r[1:]] for r in rows[1:]])
 
 
 def test_model_file_json_and_toml(tmp_path, capsys):
@@ -138,3 +160,125 @@ def test_non_convergence_exit_code_3():
 def test_bad_numeric_options_fail_before_any_work(argv, needle):
     p = run(*argv)
     assert p.returncode == 2 and needle in p.stderr and p.stderr.count("\n") == 1
+
+
+def test_margin_beyond_the_search_limit_says_at_least(tmp_path):
+    """A model whose vertices vanish is robust for every rho: the margin is only bounded by --rho-max."""
+    f = tmp_path / "robust.json"
+    f.write_text(json.dumps({"F0": [[0.5]], "G0": [[1.0]], "F": [[[0.0]]], "G": [[[0.0]]], "Q": [[1.0]],
+                             "R": [[1.0]], "mu": 1.0}))
+    p = run("margin", "--model", str(f), "--rho-max", "2", "--rho-step", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("rho_bar at least 2 (the search limit --rho-max")
+    assert "inf" not in p.stdout
+    p = run("margin", "--model", str(f), "--rho-max", "2", "--rho-step", "0.5", "--format", "json")
+    out = json.loads(p.stdout)
+    assert out["reached_limit"] is True and out["rho_bar"] == 2.0 and out["rho_unstable"] is None
+
+
+def _gain_file(tmp_path, name, *argv):
+    out = tmp_path / name
+    p = run("design", *argv, "--format", "json", "--output", str(out))
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_montecarlo_gain_must_fit_example2(tmp_path):
+    """One compatibility rule (rrlqr.check_gain_for_model): shape, dt, rho and the model hash."""
+    fits = _gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling")
+    p = run("montecarlo", "--gain", str(fits), "--runs", "2", "--steps", "5", "--no-progress",
+            "--format", "json")
+    assert p.returncode == 0, p.stderr
+    assert any(g["name"] == "file q.json" for g in json.loads(p.stdout)["gains"])
+    other = _gain_file(tmp_path, "p1.json", "--example", "paper1")
+    p = run("montecarlo", "--gain", str(other), "--runs", "2", "--steps", "5")
+    assert p.returncode == 2 and p.stdout == "" and len(p.stderr.strip().splitlines()) == 1
+    assert "K has shape (1, 4)" in p.stderr and "(4, 8)" in p.stderr
+    scaled = _gain_file(tmp_path, "q13.json", "--example", "quadrotor", "--rho", "1.3",
+                        "--method", "doubling")
+    p = run("montecarlo", "--gain", str(scaled), "--runs", "2", "--steps", "5")
+    assert p.returncode == 2 and "rho = 1.3" in p.stderr and "different matrices" not in p.stderr
+
+
+def test_gain_check_names_each_difference(tmp_path):
+    from rrlqr import PolytopicModel, check_gain_for_model, load_gain
+
+    ex = examples.quadrotor()
+    g = load_gain(_gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling"))
+    check_gain_for_model(g, ex.model)  # fits: no error
+    slow = PolytopicModel(ex.model.F0, ex.model.G0, ex.model.F, ex.model.G, dt=0.02, name="slow")
+    with pytest.raises(ValueError, match=r"dt 0.01 s, the model 0.02 s$"):
+        check_gain_for_model(g, slow)
+    other = PolytopicModel(ex.model.F0, ex.model.G0, 0.5 * ex.model.F, ex.model.G, dt=0.01, name="mydrone")
+    with pytest.raises(ValueError, match=r"does not fit model 'mydrone': different matrices \(model hash"):
+        check_gain_for_model(g, other)
+
+
+def test_a_model_file_without_mu_gets_the_documented_default(tmp_path):
+    """One rule with offboard fly (ModelFile.design_settings): mu = 1e10, from Table 1's flat region; printed.
+    """
+    from rrlqr import DEFAULT_MU
+
+    ex = examples.paper1()
+    f = tmp_path / "nomu.json"
+    f.write_text(json.dumps({"F0": ex.model.F0.tolist(), "G0": ex.model.G0.tolist(), "F": ex.model.F.tolist(),
+                             "G": ex.model.G.tolist(), "Q": np.eye(4).tolist(), "R": [[1.0]]}))
+    p = run("design", "--model", str(f), "--format", "json", "--method", "doubling")
+    assert p.returncode == 0, p.stderr
+    assert "has no 'mu'" in p.stderr and "mu = 1e+10" in p.stderr and len(p.stderr.splitlines()) == 1
+    out = json.loads(p.stdout)
+    assert out["mu"] == DEFAULT_MU == 1e10 and out["form"] == "closed"
+    np.testing.assert_allclose(out["K"], design(ex.model, ex.weights, form="closed", mu=1e10,
+                                                method="doubling").K)
+    # Table 1's flat region: the margin at the default equals the margin at 1e12
+    p = run("margin", "--model", str(f), "--form", "block", "--format", "json", "--rho-max", "2.5")
+    assert abs(json.loads(p.stdout)["rho_bar"] - 1.913) < 2e-3
+    p = run("design", "--model", str(f), "--mu", "10", "--format", "json")
+    assert p.returncode == 0 and p.stderr == "" and json.loads(p.stdout)["mu"] == 10.0
+
+
+def test_exported_gains_carry_their_labels(tmp_path):
+    """Item 5: the CSV has a header with the state order; the C header has a guard and a comment block."""
+    from rrlqr.vehicles import STATE_LABELS
+
+    gain = _gain_file(tmp_path, "q.json", "--example", "quadrotor", "--method", "doubling")
+    data = json.loads(gain.read_text())
+    p = run("export", str(gain), "--format", "csv")
+    states, inputs, K = _read_csv(p.stdout)
+    assert len(states) == 8 and len(inputs) == 4 and states == data["states"]
+    # Example 2's state is x = [e_v; e_p] in the vehicle layout: the same quantities in the same order
+    assert [s.removeprefix("e_").split("_")[0] for s in states] == ["vx", "vy", "vz", "yaw", "x", "y", "z",
+                                                                   "yaw"]
+    def unit(name):
+        return next(u for u in ("_rad_s", "_m_s", "_rad", "_m") if name.endswith(u))
+
+    assert [unit(s) for s in states] == [unit(s) for s in STATE_LABELS]  # the same units
+    np.testing.assert_array_equal(K, np.array(data["K"]))
+    header = run("export", str(gain), "--format", "c").stdout
+    comment = header[:header.index("*/")]
+    for text in ("dt = 0.01 s", data["model_sha256"], "u = K x", *states, *inputs):
+        assert text in comment, text
+    assert header.index("*/") < header.index("#ifndef RRLQR_GAIN_QUADROTOR_H")
+    assert "#define RRLQR_GAIN_QUADROTOR_H" in header
+    assert header.rstrip().endswith("#endif /* RRLQR_GAIN_QUADROTOR_H */")
+
+
+def test_the_c_header_compiles_and_holds_the_gain(tmp_path):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    gain = _gain_file(tmp_path, "p.json", "--example", "paper1", "--rho", "1.3")
+    p = run("export", str(gain), "--format", "c", "--output", str(tmp_path / "gain.h"))
+    assert p.returncode == 0, p.stderr
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include "gain.h"\n#include "gain.h"\n'  # twice: the guard must hold
+        'int main(void) { for (int i = 0; i < RRLQR_M; i++) for (int j = 0; j < RRLQR_N; j++) '
+        'printf("%.17g\\n", RRLQR_K[i][j]); printf("%.17g\\n", RRLQR_DT); return 0; }\n')
+    exe = tmp_path / "main"
+    c = subprocess.run([cc, "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c")],
+                       capture_output=True, text=True)
+    assert c.returncode == 0, c.stderr
+    values = [float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True).stdout.split()]
+    data = json.loads(gain.read_text())
+    np.testing.assert_array_equal(values[:-1], np.ravel(data["K"]))
+    assert values[-1] == data["dt"] == 1.0

@@ -16,6 +16,8 @@ from rrlqr import (
     design,
     examples,
     finite_horizon,
+    nominal_lqr,
+    riccati_map,
 )
 
 
@@ -216,3 +218,230 @@ def test_weights_must_match_the_model():
     ex = examples.paper1()
     with pytest.raises(ValueError, match=r"Q must have shape \(4, 4\)"):
         design(ex.model, Weights.identity(3, 1), form="closed", mu=1.0)
+
+
+def literal_lemma3(model, Q, R, P, mu, beta):
+    """One step of Lemma 3 exactly as printed: the 7x7 block system (15), one LU solve (moderate mu only)."""
+    n, m, V = model.n, model.m, model.V
+    nV = n * V
+    sizes = [n, m, n, nV, nV, n, m]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    N = int(off[-1])
+    Fv = V * model.F.reshape(nV, n)
+    Gv = V * model.G.reshape(nV, m)
+    M = np.zeros((N, N))
+
+    def put(i, j, block):
+        M[off[i]:off[i + 1], off[j]:off[j + 1]] = block
+        if i != j:
+            M[off[j]:off[j + 1], off[i]:off[i + 1]] = block.T
+
+    put(0, 0, np.linalg.inv(P))
+    put(0, 5, np.eye(n))
+    put(1, 1, np.linalg.inv(R))
+    put(1, 6, np.eye(m))
+    put(2, 2, np.linalg.inv(Q))
+    put(3, 3, (1.0 - 1.0 / beta) / mu * np.eye(nV))
+    put(3, 5, np.tile(np.eye(n), (V, 1)))
+    put(3, 6, -np.tile(model.G0, (V, 1)))
+    put(4, 4, 1.0 / (beta * mu) * np.eye(nV))
+    put(4, 6, -Gv)
+    rhs = np.zeros((N, n))
+    rhs[off[2]:off[3]] = -np.eye(n)
+    rhs[off[3]:off[4]] = np.tile(model.F0, (V, 1))
+    rhs[off[4]:off[5]] = Fv
+    X = np.linalg.solve(M, rhs)
+    Pk = rhs.T @ X
+    return X[off[5]:off[6]], X[off[6]:off[7]], 0.5 * (Pk + Pk.T)
+
+
+@settings(max_examples=30, deadline=None)
+@given(systems(), st.sampled_from([0.5, 1.0, 100.0]), st.sampled_from([1.05, 1.2, 3.0]))
+def test_block_step_equals_the_literal_block_system(sys_and_P, mu, beta):
+    """The scaled form of the block step is eq. (15) itself, where the literal solve is still accurate."""
+    model, P = sys_and_P
+    Q, R = np.eye(model.n), np.eye(model.m)
+    L, K, Pk = block_step(model, Q, R, P, mu=mu, beta=beta)
+    L0, K0, P0 = literal_lemma3(model, Q, R, P, mu, beta)
+    np.testing.assert_allclose(K, K0, atol=1e-7 * max(1.0, np.abs(K0).max()))
+    np.testing.assert_allclose(L, L0, atol=1e-7 * max(1.0, np.abs(L0).max()))
+    np.testing.assert_allclose(Pk, P0, atol=1e-7 * np.abs(P0).max())
+
+
+@settings(max_examples=25, deadline=None)
+@given(rho=st.floats(0.5, 2.0), mu=st.sampled_from([1.0, 1e5, 1e10, 1.2e15]),
+       form=st.sampled_from(["block", "closed"]))
+def test_three_solvers_agree_over_the_margin_search_range(rho, mu, form):
+    """Example 1 at every rho the margin search visits: iterate, dare and doubling give one gain, or all fail.
+
+    The fixed point is checked by its own property (one more step of the form's map leaves P unchanged) and
+    the three methods against each other; Example 1 is stabilizable at every rho, so none may fail.
+    """
+    ex = examples.paper1()
+    model = ex.model.scaled(rho)
+    results = [design(model, ex.weights, form=form, mu=mu, beta=1.2, method=method)
+               for method in ("iterate", "dare", "doubling")]
+    ref = results[1]
+    assert np.all(np.abs(np.linalg.eigvals(ref.L)) < 1.0)  # Theorem 2: the design's own loop is Schur
+    for r in results:
+        assert r.residual < 1e-9
+        np.testing.assert_allclose(r.K, ref.K, rtol=1e-6, atol=1e-8 * np.abs(ref.K).max())
+        np.testing.assert_allclose(r.P, ref.P, rtol=1e-6, atol=1e-8 * np.abs(ref.P).max())
+
+
+@pytest.mark.parametrize("rho", [1.3, 1.5, 1.9])
+def test_block_form_at_the_papers_penalty_does_not_diverge(rho):
+    """The paper's own Example 1 (mu = 1.2e15) at rho the literal block solve diverged on."""
+    ex = examples.paper1()
+    model = ex.model.scaled(rho)
+    it = design(model, ex.weights, form="block", mu=1.2e15, beta=1.2, method="iterate")
+    db = design(model, ex.weights, form="block", mu=1.2e15, beta=1.2, method="doubling")
+    np.testing.assert_allclose(it.K, db.K, rtol=1e-7)
+    # same gain as at mu = 1e10 (the penalty is in the flat region of Table 1 there)
+    K10 = design(model, ex.weights, form="block", mu=1e10, beta=1.2, method="dare").K
+    np.testing.assert_allclose(it.K, K10, rtol=1e-4)
+
+
+@pytest.mark.parametrize("mu", [1e-2, 1.0, 1e5, 1e10, 1.2e15, 1e16])
+def test_block_form_is_consistent_from_small_to_huge_mu(mu):
+    """Across the whole mu range, a converged block design is a fixed point and the three methods agree."""
+    ex = examples.paper1()
+    rs = [design(ex.model, ex.weights, form="block", mu=mu, beta=1.2, method=m)
+          for m in ("iterate", "dare", "doubling")]
+    for r in rs:
+        assert r.residual < 1e-9
+        np.testing.assert_allclose(r.K, rs[1].K, rtol=1e-6, atol=1e-9)
+
+
+# --- stopping rules and validation, each against its own definition -------------------------------------
+@pytest.mark.parametrize("form", ["closed", "block"])
+@pytest.mark.parametrize("tol", [1e-4, 1e-8, 1e-12])
+def test_iteration_stops_at_the_first_step_within_tol(form, tol):
+    """``iterations`` is the first k with ||P_k - P_{k-1}|| <= tol ||P_k||, recomputed with the public map."""
+    ex = examples.paper1()
+    r = design(ex.model, ex.weights, form=form, mu=1e5, beta=1.2, method="iterate", tol=tol)
+    step = riccati_map(ex.model, ex.weights, form=form, mu=1e5, beta=1.2)
+    P, changes = np.asarray(ex.weights.P0), []
+    for _ in range(r.iterations):
+        _, _, Pn = step(P)
+        changes.append(np.linalg.norm(Pn - P) / np.linalg.norm(Pn))
+        P = Pn
+    assert changes[-1] <= tol * (1 + 1e-6)
+    assert all(c > tol * (1 - 1e-6) for c in changes[:-1])
+    np.testing.assert_allclose(r.P, P, rtol=1e-9)
+
+
+def test_a_looser_tol_stops_sooner_and_a_tighter_one_is_more_accurate():
+    ex = examples.quadrotor()
+    ref = design(ex.model, ex.weights, form="closed", mu=1e10, method="doubling")
+    loose = design(ex.model, ex.weights, form="closed", mu=1e10, tol=1e-6)
+    tight = design(ex.model, ex.weights, form="closed", mu=1e10, tol=1e-12)
+    assert loose.iterations < tight.iterations
+    err = [np.linalg.norm(r.P - ref.P) / np.linalg.norm(ref.P) for r in (loose, tight)]
+    assert err[1] < err[0] and err[1] < 1e-9
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    (dict(tol=0.0), "tol must be"), (dict(tol=-1e-3), "tol must be"), (dict(tol=float("nan")), "tol must be"),
+    (dict(max_iter=0), "max_iter must be"), (dict(max_iter=2.5), "max_iter must be"),
+    (dict(max_iter=True), "max_iter must be"),
+])
+def test_bad_stopping_rules_are_refused(kw, message):
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match=message):
+        design(ex.model, ex.weights, form="closed", mu=1.0, **kw)
+
+
+def test_max_iter_is_the_exact_limit():
+    ex = examples.quadrotor()
+    converged = design(ex.model, ex.weights, form="closed", mu=1e10)
+    again = design(ex.model, ex.weights, form="closed", mu=1e10, max_iter=converged.iterations)
+    assert again.iterations == converged.iterations
+    with pytest.raises(ConvergenceError) as info:
+        design(ex.model, ex.weights, form="closed", mu=1e10, max_iter=converged.iterations - 1)
+    assert info.value.iterations == converged.iterations - 1 and info.value.residual > 1e-12
+
+
+def test_results_record_their_settings():
+    ex = examples.paper1()
+    c = design(ex.model, ex.weights, form="closed", mu=10.0, method="dare")
+    assert (c.form, c.method, c.mu, c.iterations) == ("closed", "dare", 10.0, 0) and np.isnan(c.beta)
+    b = design(ex.model, ex.weights, form="block", mu=10.0, beta=1.5, method="doubling")
+    assert (b.form, b.method, b.mu, b.beta) == ("block", "doubling", 10.0, 1.5)
+    assert b.K.shape == (1, 4) and b.L.shape == (4, 4) and b.P.shape == (4, 4)
+    np.testing.assert_allclose(b.P, b.P.T)
+    assert np.all(np.linalg.eigvalsh(b.P) > 0)
+
+
+def test_the_block_forms_L_is_its_own_predicted_closed_loop():
+    """Lemma 3's L is not F0 + G0 K (the fictitious input acts too): the literal solve says the same."""
+    ex = examples.paper1()
+    P = 2.0 * np.eye(4)
+    L, K, _ = block_step(ex.model, ex.weights.Q, ex.weights.R, P, mu=10.0, beta=1.2)
+    L0, _, _ = literal_lemma3(ex.model, np.asarray(ex.weights.Q), np.asarray(ex.weights.R), P, 10.0, 1.2)
+    np.testing.assert_allclose(L, L0, atol=1e-10)
+    assert np.abs(L - (ex.model.F0 + ex.model.G0 @ K)).max() > 1e-3
+
+
+def test_finite_horizon_checks_its_arguments():
+    ex = examples.paper1()
+    with pytest.raises(ValueError, match="horizon is required"):
+        finite_horizon(ex.model, ex.weights, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="horizon must be >= 1"):
+        finite_horizon(ex.model, ex.weights, horizon=0, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="must be a PolytopicModel or a TimeVaryingModel"):
+        finite_horizon("model", ex.weights, horizon=2, form="closed", mu=1.0)
+    with pytest.raises(ValueError, match="beta is required"):
+        finite_horizon(ex.model, ex.weights, horizon=2, form="block", mu=1.0)
+    hr = finite_horizon(ex.model, ex.weights, horizon=1, form="block", mu=1.0, beta=2.0)
+    assert hr.K.shape == (1, 1, 4) and (hr.form, hr.mu, hr.beta) == ("block", 1.0, 2.0)
+    _, K, P = block_step(ex.model, ex.weights.Q, ex.weights.R, ex.weights.P0, mu=1.0, beta=2.0)
+    np.testing.assert_allclose(hr.K[0], K)
+    np.testing.assert_allclose(hr.P[0], P)
+
+
+def test_step_functions_check_their_penalties():
+    ex = examples.paper1()
+    Q, R, P = ex.weights.Q, ex.weights.R, ex.weights.P0
+    with pytest.raises(ValueError, match="mu_bar must be"):
+        closed_step(ex.model, Q, R, P, mu_bar=0.0)
+    with pytest.raises(ValueError, match="beta must be a finite number > 1"):
+        block_step(ex.model, Q, R, P, mu=1.0, beta=0.5)
+    with pytest.raises(ValueError, match="form must be one of"):
+        riccati_map(ex.model, ex.weights, form="open", mu=1.0)
+    with pytest.raises(ValueError, match=r"R must have shape \(1, 1\)"):
+        riccati_map(ex.model, Weights(np.eye(4), np.eye(2), np.eye(4)), form="closed", mu=1.0)
+
+
+def test_nominal_lqr_is_scipys_lqr():
+    ex = examples.quadrotor()
+    K_ref, _ = lqr(ex.model.F0, ex.model.G0, np.asarray(ex.weights.Q), np.asarray(ex.weights.R))
+    np.testing.assert_allclose(nominal_lqr(ex.model, ex.weights), K_ref, rtol=1e-8)
+    bad = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
+    with pytest.raises(ConvergenceError):
+        nominal_lqr(bad, Weights.identity(2, 1))
+
+
+@pytest.mark.parametrize("form", ["closed", "block"])
+def test_starting_at_the_fixed_point_takes_one_step(form):
+    """From P0 = the DARE's P the first step already changes nothing: one iteration, allowed by max_iter=1."""
+    ex = examples.paper1()
+    fixed = design(ex.model, ex.weights, form=form, mu=1e5, beta=1.2, method="dare")
+    at_fixed = Weights(ex.weights.Q, ex.weights.R, fixed.P)
+    r = design(ex.model, at_fixed, form=form, mu=1e5, beta=1.2, method="iterate", tol=1e-9, max_iter=1)
+    assert r.iterations == 1
+    np.testing.assert_allclose(r.K, fixed.K, rtol=1e-8)
+
+
+def test_failures_of_the_direct_solvers_report_no_iterations():
+    bad = PolytopicModel(2.0 * np.eye(2), np.zeros((2, 1)), [np.zeros((2, 2))], [np.zeros((2, 1))])
+    w = Weights.identity(2, 1)
+    with pytest.raises(ConvergenceError) as info:
+        design(bad, w, form="closed", mu=1.0, method="dare")
+    assert info.value.iterations == 0 and info.value.residual == float("inf")
+    with pytest.raises(ConvergenceError) as info:
+        nominal_lqr(bad, w)
+    assert info.value.iterations == 0 and info.value.residual == float("inf")
+    with pytest.raises(ConvergenceError) as info:
+        design(bad, w, form="closed", mu=1.0, method="doubling")
+    assert "doubling" in str(info.value)
