@@ -72,7 +72,6 @@ __all__ = ["MockVehicle", "run_in_thread"]
 logger = logging.getLogger(__name__)
 
 _EARTH_RADIUS_M = 6_378_137.0
-_GRAVITY_M_S2 = 9.80665
 _FORCE_MAGIC = 21196
 _EPS_S = 1e-6
 
@@ -378,14 +377,16 @@ class MockVehicle:
         if msg_id in (_ID["ATTITUDE"], _ID["ATTITUDE_QUATERNION"]):
             s = self._measured()
             yaw = math.remainder(float(s[7]), 2 * math.pi)
-            roll, pitch = self._tilt(yaw)
+            roll, pitch = sim.plant.tilt_rad(yaw)
+            p_rate, q_rate, _ = sim.plant.body_rates_rad_s()
             if msg_id == _ID["ATTITUDE"]:
-                return mav.attitude_encode(t_ms, roll, pitch, _f32(yaw), 0.0, 0.0, _f32(s[3]))
+                return mav.attitude_encode(t_ms, roll, pitch, _f32(yaw), _f32(p_rate), _f32(q_rate),
+                                           _f32(s[3]))
             cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
                                       math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2))
             q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
                  cr * cp * sy - sr * sp * cy)
-            return mav.attitude_quaternion_encode(t_ms, *q, 0.0, 0.0, _f32(s[3]))
+            return mav.attitude_quaternion_encode(t_ms, *q, _f32(p_rate), _f32(q_rate), _f32(s[3]))
         if msg_id == _ID["GLOBAL_POSITION_INT"]:
             s = self._measured()
             lat, lon = self._geodetic(s[4], s[5])
@@ -411,15 +412,6 @@ class MockVehicle:
             return mav.autopilot_version_encode(_CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
                                                 [0] * 8, 0, 0, uid)
         return None
-
-    def _tilt(self, yaw: float) -> tuple[float, float]:
-        """Roll and pitch a multicopter needs for the current horizontal acceleration, rad."""
-        a = self._sim.accel_ned
-        c, s = math.cos(yaw), math.sin(yaw)
-        fwd, right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
-        if not (math.isfinite(fwd) and math.isfinite(right)):
-            return 0.0, 0.0
-        return math.atan2(right, _GRAVITY_M_S2), -math.atan2(fwd, _GRAVITY_M_S2)
 
     def _geodetic(self, north_m: float, east_m: float) -> tuple[float, float]:
         lat0, lon0, _ = self.config.home

@@ -1,30 +1,24 @@
 """The simulated vehicle: PX4-like state machine around the uncertain model, no I/O.
 
-Physics, one step of the model's sample time ``dt``::
+Physics: each step the mode's setpoint goes to the plant (:mod:`sitl_mock._plants`) as a
+:class:`~sitl_mock._plants.PlantSetpoint` (PX4's ``trajectory_setpoint``: per axis a position target or
+none, a velocity, an acceleration feed-forward, a yaw or a yaw rate), and the plant does its loops, its
+physics and the ground contact. The default plant is the uncertain model itself
+(:class:`~sitl_mock._plants.LinearPlant`); the state is the absolute state in the vehicle layout
+``rrlqr.vehicles.STATE_LABELS``. Where the setpoint comes from depends on the mode:
 
-    sp    = setpoint of the current mode, (4,) = (vn, ve, vd m/s, yaw rate rad/s), clamped to the limits
-    u     = vehicle.input_from_setpoint(sp)                  # the model's input (identity for "px4")
-    alpha = alpha_source(k, k dt)                            # a point of the simplex
-    s     = model.step(s, u, alpha) (+ process noise)        # eq. (1), the core's function
-    ground contact: down >= 0 clamps down to 0 and downward velocity to <= 0
-
-``s`` is the absolute state in the vehicle layout ``rrlqr.vehicles.STATE_LABELS``. Where the setpoint comes
-from depends on the mode:
-
-* OFFBOARD: the last SET_POSITION_TARGET_LOCAL_NED (zero-order hold). Velocity (and yaw rate) go to the model
-  as they are; axes given by position only, and an absolute yaw, are tracked by the internal loop below.
+* OFFBOARD: the last SET_POSITION_TARGET_LOCAL_NED (zero-order hold): velocity (and yaw rate) as given,
+  axes given by position (with a velocity and acceleration feed-forward), an absolute yaw.
 * AUTO.LOITER (Hold), and MANUAL/ALTCTL/POSCTL (no sticks here: centred sticks, i.e. hold): hold the position
   and yaw captured when the mode was entered.
 * AUTO.TAKEOFF: hold the horizontal position, climb at most MPC_TKO_SPEED to MIS_TAKEOFF_ALT (or the
   commanded altitude), then switch to AUTO.LOITER there.
 * AUTO.LAND: hold the horizontal position, descend at MPC_LAND_SPEED until ground contact.
-* Disarmed: no thrust; on the ground all velocities are zero, in the air it falls at the vertical limit.
+* Disarmed: no thrust (the plant gets no setpoint); on the ground all velocities are zero, in the air it
+  falls.
 
-The internal loop (Hold, Takeoff, Land, position setpoints) is a P controller on position, ``v_cmd = Kp (p_t -
-p)`` (1/s), fed to the model through a velocity loop ``sp = ff v_cmd - Kv v`` whose gains are computed from
-the nominal model so that every axis responds at least as fast as a 0.3 s first-order lag with unit gain;
-for the "px4" model that loop is the identity (``ff = 1``, ``Kv = 0``), the model being a velocity loop
-already.
+The position loop that tracks position targets is the plant's (the linear plant's P loop, or PX4's
+MPC_XY_P / MPC_Z_P for the multirotor).
 
 Landing detection: armed and on the ground (down within 2 cm of the ground, not climbing) for COM_DISARM_LAND
 seconds after a flight, or COM_DISARM_PRFLT seconds after arming without a takeoff, disarms the vehicle (as
@@ -49,6 +43,7 @@ from rrlqr.vehicles import VehicleModel, get_vehicle
 from ._alpha import AlphaSource
 from ._config import Limits
 from ._modes import FlightMode, LandedState
+from ._plants import LinearPlant, Plant, PlantSetpoint, wrap_angle
 
 __all__ = ["HistoryEntry", "OffboardSetpoint", "SetpointVerdict", "SimVehicle", "Truth",
            "parse_position_target", "resolve_vehicle"]
@@ -65,15 +60,11 @@ _IGNORE_ACC = (64, 128, 256)
 _FORCE, _IGNORE_YAW, _IGNORE_YAW_RATE = 512, 1024, 2048
 _KNOWN_BITS = 4095
 
-_KP_POS = np.array([1.0, 1.0, 1.0])  # 1/s
-_KP_YAW = 1.0  # 1/s
-_TAU_LOOP_S = 0.3
 _GROUND_TOL_M = 0.02
 _CLIMB_TOL_M_S = 0.05
 _TAKEOFF_ACCEPT_M = 0.1
 _STREAM_GAP_S = 0.5  # setpoints must arrive faster than 2 Hz
 _STREAM_WARMUP_S = 1.0  # ... for about a second before OFFBOARD is allowed
-_STATE_BOUND = 1e9
 
 
 def resolve_vehicle(model: str | VehicleModel) -> VehicleModel:
@@ -164,6 +155,8 @@ class OffboardSetpoint:
     yaw_rad : float or None
         Absolute yaw to track (when no yaw rate is given).
     yaw_rate_rad_s : float or None
+    acceleration_ned_m_s2 : (3,) ndarray or None
+        Acceleration feed-forward, m/s^2 (zeros on axes without one); None: none given.
     """
 
     use_velocity: np.ndarray
@@ -172,6 +165,7 @@ class OffboardSetpoint:
     position_ned_m: np.ndarray
     yaw_rad: float | None
     yaw_rate_rad_s: float | None
+    acceleration_ned_m_s2: np.ndarray | None = None
 
 
 class SetpointVerdict(NamedTuple):
@@ -183,8 +177,7 @@ class SetpointVerdict(NamedTuple):
     reason: str
 
 
-def _wrap(angle: float) -> float:
-    return math.remainder(angle, 2.0 * math.pi)
+_wrap = wrap_angle
 
 
 def parse_position_target(frame: int, type_mask: int, position: tuple[float, float, float],
@@ -200,8 +193,9 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
         ``current_yaw_rad``; positions and absolute yaw in BODY_NED are rejected.
     type_mask : int
         POSITION_TARGET_TYPEMASK: a set bit means "ignore". Force (512) and unknown bits (>= 4096) are
-        rejected; an acceleration is used only as a feed-forward PX4 would accept and is ignored here when a
-        velocity or position is given on the same axis, rejected otherwise.
+        rejected; an acceleration is taken only as the feed-forward of an axis that also has a velocity or a
+        position (PX4 flies it; the linear plant, whose input is a velocity, ignores it) and rejected
+        otherwise; a non-finite acceleration counts as none.
     position, velocity, acceleration : 3 floats
         m, m/s, m/s^2.
     yaw, yaw_rate : float
@@ -261,9 +255,17 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
         if abs(rate) > limits.yaw_rate_rad_s:
             rate = math.copysign(limits.yaw_rate_rad_s, rate)
             reasons.append("yaw rate")
-    sp = OffboardSetpoint(use_vel, vel, use_pos, pos, _wrap(float(yaw)) if use_yaw else None, rate)
-    for a in (sp.use_velocity, sp.velocity_ned_m_s, sp.use_position, sp.position_ned_m):
-        a.flags.writeable = False
+    acc = None
+    if use_acc.any():
+        acc = np.where(use_acc, np.nan_to_num(np.asarray(acceleration, dtype=float), nan=0.0, posinf=0.0,
+                                              neginf=0.0), 0.0)
+        if frame == FRAME_BODY_NED:
+            acc = np.array([c * acc[0] - s * acc[1], s * acc[0] + c * acc[1], acc[2]])
+    sp = OffboardSetpoint(use_vel, vel, use_pos, pos, _wrap(float(yaw)) if use_yaw else None, rate, acc)
+    for a in (sp.use_velocity, sp.velocity_ned_m_s, sp.use_position, sp.position_ned_m,
+              sp.acceleration_ned_m_s2):
+        if a is not None:
+            a.flags.writeable = False
     return SetpointVerdict(sp, bool(reasons), ", ".join(reasons))
 
 
@@ -337,11 +339,15 @@ class SimVehicle:
         Number of steps kept in :attr:`history`.
     preflight_failure : str or None
         A failed preflight check: arming is denied with this reason.
+    plant : Plant or None
+        The physics (:mod:`sitl_mock._plants`); None (default): the :class:`~sitl_mock._plants.LinearPlant`
+        of ``vehicle``, ``alpha``, ``process_noise`` and ``rng``. It is stepped at ``vehicle.dt``.
     """
 
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits, params: Params,
                  now: Callable[[], float], process_noise: np.ndarray, rng: np.random.Generator,
-                 history_len: int = 10_000, preflight_failure: str | None = None) -> None:
+                 history_len: int = 10_000, preflight_failure: str | None = None,
+                 plant: Plant | None = None) -> None:
         self.preflight_failure = preflight_failure
         self.vehicle = vehicle
         self.model = vehicle.model
@@ -350,18 +356,14 @@ class SimVehicle:
         self.limits = limits
         self.params = params
         self._now = now
-        self._noise = np.asarray(process_noise, dtype=float)
-        self._rng = rng
+        self.plant: Plant = plant if plant is not None else LinearPlant(
+            vehicle, alpha, limits=limits, process_noise=process_noise, rng=rng)
         self._lock = threading.Lock()
         self.k = 0
-        self.state = np.zeros(8)
-        self.accel_ned = np.zeros(3)
         self.armed = False
         self.mode = FlightMode.AUTO_LOITER
         self.landed_state = LandedState.ON_GROUND
-        self.alpha = np.full(self.model.V, 1.0 / self.model.V)
-        self.setpoint = np.zeros(4)
-        self.u = np.zeros(4)
+        self.saturated_steps = 0
         self.history: deque[HistoryEntry] = deque(maxlen=max(int(history_len), 1))
         self._keep_history = history_len > 0
         self.events: list[tuple[int, str]] = []
@@ -375,20 +377,32 @@ class SimVehicle:
         self._target_yaw = 0.0
         self._ground_since_s: float | None = None
         self._has_flown = False
-        self._ff, self._kv = self._velocity_loop_gains()
 
-    # --- the internal velocity loop -------------------------------------------------------------------
-    def _velocity_loop_gains(self) -> tuple[np.ndarray, np.ndarray]:
-        ff, kv = np.ones(4), np.zeros(4)
-        c_min = min(1.0, self.dt / _TAU_LOOP_S)
-        for i in range(4):
-            a = float(self.model.F0[i, i])
-            b = float(self.model.G0[i, i]) * float(self.vehicle.input_gain[i])
-            if b <= 1e-12 or not math.isfinite(a):
-                continue
-            c = max(c_min, 1.0 - a)
-            ff[i], kv[i] = c / b, max(0.0, (a - 1.0 + c) / b)
-        return ff, kv
+    # --- what the plant exposes -------------------------------------------------------------------------
+    @property
+    def state(self) -> np.ndarray:
+        """True absolute state (8,) in the vehicle layout (the plant's; do not modify)."""
+        return self.plant.state
+
+    @property
+    def accel_ned(self) -> np.ndarray:
+        """Acceleration over the last step (3,), m/s^2."""
+        return self.plant.accel_ned
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """Simplex point of the last step (V,) (empty for a plant without one)."""
+        return self.plant.alpha
+
+    @property
+    def setpoint(self) -> np.ndarray:
+        """Velocity setpoint (4,) flown by the last step (vn, ve, vd m/s, yaw rate rad/s)."""
+        return self.plant.applied
+
+    @property
+    def u(self) -> np.ndarray:
+        """The plant's input in the last step (4,)."""
+        return self.plant.u
 
     # --- snapshots --------------------------------------------------------------------------------------
     @property
@@ -529,33 +543,17 @@ class SimVehicle:
 
     # --- one physics step -------------------------------------------------------------------------------
     def step(self) -> None:
-        """Advance one model step (supervision, setpoint, model, ground, landing detection)."""
+        """Advance one step of ``dt`` (supervision, setpoint, plant, landing detection)."""
         now = self._now()
         with self._lock:
             self._supervise(now)
-            sp = self._clamp(self._mode_setpoint())
-            u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
-            alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
-            if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
-                raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
-            old = self.state
-            s = self.model.step(old, u, alpha)
-            if np.any(self._noise > 0):
-                s = s + self._rng.normal(0.0, 1.0, 8) * self._noise
-            contact = s[6] >= 0.0
-            if contact:
-                s[6] = 0.0
-                s[2] = min(s[2], 0.0)
-                if not self.armed:
-                    s[0:4] = 0.0
-            if not np.all(np.isfinite(s)) or np.max(np.abs(s)) > _STATE_BOUND:
+            result = self.plant.step(self._mode_setpoint(), self.dt, armed=self.armed)
+            if result.diverged:
                 self.nonfinite_steps += 1
-                s = old.copy()
-                s[0:4] = 0.0
                 self._say(SEV_CRITICAL, "Physics diverged: velocities reset")
-            self.state = s
-            self.accel_ned = (s[0:3] - old[0:3]) / self.dt
-            self.alpha, self.setpoint, self.u = alpha, sp, u
+            if result.saturated:
+                self.saturated_steps += 1
+            s = self.state
             self.k += 1
             self._update_landed(now)
             if self.mode == FlightMode.AUTO_TAKEOFF and -s[6] >= -self._target_pos[2] - _TAKEOFF_ACCEPT_M:
@@ -563,7 +561,8 @@ class SimVehicle:
                 self.status_changed = True
                 self._say(SEV_INFO, "Takeoff complete, holding")
             if self._keep_history:
-                self.history.append(HistoryEntry(self.time_s, s.copy(), u.copy(), alpha.copy(), sp.copy()))
+                self.history.append(HistoryEntry(self.time_s, s.copy(), self.u.copy(), self.alpha.copy(),
+                                                 self.setpoint.copy()))
 
     def _supervise(self, now: float) -> None:
         if self.mode == FlightMode.OFFBOARD:
@@ -603,48 +602,33 @@ class SimVehicle:
             self.landed_state = new
             self.status_changed = True
 
-    def _track(self, target_pos: np.ndarray, target_yaw: float | None) -> tuple[np.ndarray, np.ndarray]:
-        """Velocity command toward a position (and yaw), and which axes go through the velocity loop."""
-        v = _KP_POS * (target_pos - self.state[4:7])
-        yaw_rate = 0.0 if target_yaw is None else _KP_YAW * _wrap(target_yaw - float(self.state[7]))
-        return np.r_[v, yaw_rate], np.ones(4, dtype=bool)
-
-    def _mode_setpoint(self) -> np.ndarray:
+    def _mode_setpoint(self) -> PlantSetpoint | None:
         if not self.armed:
-            on_ground = self.state[6] >= -_GROUND_TOL_M
-            return np.zeros(4) if on_ground else np.array([0.0, 0.0, self.limits.vertical_m_s, 0.0])
+            return None
         if self.mode == FlightMode.OFFBOARD and self._offboard is not None:
             sp = self._offboard
-            v_cmd = np.r_[sp.velocity_ned_m_s, 0.0]
-            via_loop = np.zeros(4, dtype=bool)
-            p_err = _KP_POS * (sp.position_ned_m - self.state[4:7])
-            v_cmd[:3] += np.where(sp.use_position, p_err, 0.0)
-            via_loop[:3] = sp.use_position & ~sp.use_velocity
+            direct = np.ones(4, dtype=bool)
+            direct[:3] = ~(sp.use_position & ~sp.use_velocity)
             if sp.yaw_rate_rad_s is not None:
-                v_cmd[3] = sp.yaw_rate_rad_s
+                yaw, rate = math.nan, sp.yaw_rate_rad_s
             elif sp.yaw_rad is not None:
-                v_cmd[3] = _KP_YAW * _wrap(sp.yaw_rad - float(self.state[7]))
-                via_loop[3] = True
-        elif self.mode == FlightMode.AUTO_TAKEOFF:
-            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
-            v_cmd[2] = max(v_cmd[2], -self.params["MPC_TKO_SPEED"])
-        elif self.mode == FlightMode.AUTO_LAND:
-            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
-            v_cmd[2] = self.params["MPC_LAND_SPEED"]
-        else:  # Hold and the manual modes with centred sticks
-            v_cmd, via_loop = self._track(self._target_pos, self._target_yaw)
-        v_cmd = self._clamp(v_cmd)
-        return np.where(via_loop, self._ff * v_cmd - self._kv * self.state[0:4], v_cmd)
-
-    def _clamp(self, sp: np.ndarray) -> np.ndarray:
-        sp = np.array(sp, dtype=float)
-        lim = self.limits
-        h = math.hypot(sp[0], sp[1])
-        if h > lim.horizontal_m_s:
-            sp[:2] *= lim.horizontal_m_s / h
-        sp[2] = min(max(sp[2], -lim.vertical_m_s), lim.vertical_m_s)
-        sp[3] = min(max(sp[3], -lim.yaw_rate_rad_s), lim.yaw_rate_rad_s)
-        return sp
+                yaw, rate = sp.yaw_rad, 0.0
+                direct[3] = False
+            else:
+                yaw, rate = math.nan, 0.0
+            acc = np.zeros(3) if sp.acceleration_ned_m_s2 is None else sp.acceleration_ned_m_s2
+            return PlantSetpoint(np.where(sp.use_position, sp.position_ned_m, math.nan), sp.velocity_ned_m_s,
+                                 acc, yaw, rate, direct)
+        hold = PlantSetpoint.hold(self._target_pos, self._target_yaw)
+        if self.mode == FlightMode.AUTO_TAKEOFF:
+            return PlantSetpoint(hold.position_m, hold.velocity_m_s, hold.acceleration_m_s2, hold.yaw_rad,
+                                 0.0, hold.direct, max_up_m_s=self.params["MPC_TKO_SPEED"])
+        if self.mode == FlightMode.AUTO_LAND:
+            pos = hold.position_m.copy()
+            pos[2] = math.nan
+            return PlantSetpoint(pos, np.array([0.0, 0.0, self.params["MPC_LAND_SPEED"]]),
+                                 hold.acceleration_m_s2, hold.yaw_rad, 0.0, hold.direct)
+        return hold  # Hold and the manual modes with centred sticks
 
     def drain_events(self) -> tuple[bool, list[tuple[int, str]]]:
         """Return and clear (status changed since last call, status texts queued)."""
