@@ -27,6 +27,7 @@ import numpy as np
 from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from sitl_mock import add_plant_arguments
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
@@ -160,7 +161,7 @@ async def _fly(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import Limits, MockConfig, MockVehicle
+            from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
 
             d = Limits()  # the vehicle accepts at least what the controller may send
             accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
@@ -168,7 +169,8 @@ async def _fly(args: argparse.Namespace) -> int:
                             max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
             mock = await stack.enter_async_context(MockVehicle(MockConfig(
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime", limits=accept)))
+                speed="fast" if args.fast else "realtime", limits=accept,
+                plant=plant_options_from_args(args))))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             clock = "fast lockstep" if args.fast else "real time"
             extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
@@ -226,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
+    add_plant_arguments(f)  # the embedded mock's plant
     return parser
 
 
@@ -251,6 +254,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
+    (ImportError, "missing extra", 4),
 )
 
 

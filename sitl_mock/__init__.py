@@ -21,6 +21,19 @@ from ._clock import Lockstep, RealTime
 from ._config import Endpoint, Limits, MockConfig, parse_url
 from ._mock import MockVehicle, run_in_thread
 from ._modes import FlightMode, LandedState, mode_from_px4
+from ._plants import (
+    AIRFRAMES,
+    PLANTS,
+    LinearPlant,
+    MissingExtraError,
+    Plant,
+    PlantOptions,
+    PlantSetpoint,
+    StepResult,
+    add_plant_arguments,
+    make_plant,
+    plant_options_from_args,
+)
 from ._vehicle import (
     HistoryEntry,
     OffboardSetpoint,
@@ -31,6 +44,8 @@ from ._vehicle import (
 )
 
 __all__ = [
+    "AIRFRAMES",
+    "PLANTS",
     "AlphaSource",
     "Endpoint",
     "FixedAlpha",
@@ -38,19 +53,28 @@ __all__ = [
     "HistoryEntry",
     "LandedState",
     "Limits",
+    "LinearPlant",
     "Lockstep",
+    "MissingExtraError",
     "MockConfig",
     "MockVehicle",
     "OffboardSetpoint",
+    "Plant",
+    "PlantOptions",
+    "PlantSetpoint",
     "RandomAlpha",
     "RealTime",
     "ScriptedAlpha",
     "SetpointVerdict",
+    "StepResult",
     "Truth",
+    "add_plant_arguments",
+    "make_plant",
     "mode_from_px4",
     "parse_alpha",
     "parse_position_target",
     "parse_url",
+    "plant_options_from_args",
     "resolve_vehicle",
     "run_in_thread",
 ]

@@ -15,6 +15,7 @@ from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
+from ._plants import PlantOptions
 
 __all__ = ["Endpoint", "Limits", "MockConfig", "parse_url"]
 
@@ -166,6 +167,10 @@ class MockConfig:
         HOME_POSITION; altitude AMSL.
     system_id : int
         MAVLink system id (component id is always 1, the autopilot).
+    plant : PlantOptions or {"linear", "multirotor"}
+        What flies (:mod:`sitl_mock._plants`): the uncertain model itself (``"linear"``, default) or a
+        rigid-body multirotor behind a PX4-style controller, with its airframe, scalings and wind; a name
+        stands for ``PlantOptions(kind=name)``. Read back as a :class:`PlantOptions`.
     """
 
     url: str = "udpout://127.0.0.1:14540"
@@ -186,8 +191,13 @@ class MockConfig:
     history_len: int = 10_000
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     system_id: int = 1
+    plant: PlantOptions | str = "linear"
 
     def __post_init__(self) -> None:
+        if isinstance(self.plant, str):
+            object.__setattr__(self, "plant", PlantOptions(kind=self.plant))  # type: ignore[arg-type]
+        elif not isinstance(self.plant, PlantOptions):
+            raise ValueError(f"plant must be 'linear', 'multirotor' or a PlantOptions, got {self.plant!r}")
         object.__setattr__(self, "_endpoint", parse_url(self.url, allow_remote=self.allow_remote))
         if not isinstance(self.rate_hz, int | float) or not (0 < self.rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {self.rate_hz!r}")

@@ -53,6 +53,7 @@ from ._alpha import parse_alpha
 from ._clock import Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
 from ._modes import FlightMode, mode_from_px4
+from ._plants import make_plant
 from ._protocol import Address, MavlinkEndpoint, RateLimiter
 from ._vehicle import (
     ACCEPTED,
@@ -177,7 +178,7 @@ class MockVehicle:
         self.config = cfg
         self.vehicle_model: VehicleModel = resolve_vehicle(cfg.model)
         model = self.vehicle_model.model
-        seeds = np.random.SeedSequence(cfg.seed).spawn(3)
+        seeds = np.random.SeedSequence(cfg.seed).spawn(4)  # alpha, process noise, measurement noise, wind
         self.alpha_source = parse_alpha(cfg.alpha, model.V, seed=seeds[0])
         self._meas_rng = np.random.default_rng(seeds[2])
         self._meas_noise = cfg.measurement_noise
@@ -186,10 +187,13 @@ class MockVehicle:
                                             else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
                              limits=cfg.limits)
+        plant = make_plant(cfg.plant, self.vehicle_model, self.alpha_source, limits=cfg.limits,
+                           process_noise=cfg.process_noise, rng=np.random.default_rng(seeds[1]),
+                           wind_rng=np.random.default_rng(seeds[3]))
         self._sim = SimVehicle(self.vehicle_model, self.alpha_source, limits=cfg.limits, params=self.params,
                                now=self._clock.now_s, process_noise=cfg.process_noise,
                                rng=np.random.default_rng(seeds[1]), history_len=cfg.history_len,
-                               preflight_failure=cfg.preflight_failure)
+                               preflight_failure=cfg.preflight_failure, plant=plant)
         self._counters: dict[str, int] = dict.fromkeys(_COUNTER_KEYS, 0)
         ep = cfg.endpoint
         self._endpoint = MavlinkEndpoint(self._on_message, self._counters, system_id=cfg.system_id,
@@ -239,11 +243,12 @@ class MockVehicle:
     def counters(self) -> dict[str, int]:
         """What was received, rejected and sent (a copy).
 
-        Also ``steps``, ``failsafes`` and ``physics_nonfinite`` from the simulation.
+        Also ``steps``, ``failsafes``, ``physics_nonfinite`` and ``actuator_saturated`` (steps with a rotor
+        at its speed limit; always 0 for the linear plant) from the simulation.
         """
         out = dict(self._counters)
         out.update(steps=self._sim.k, failsafes=self._sim.failsafe_count,
-                   physics_nonfinite=self._sim.nonfinite_steps)
+                   physics_nonfinite=self._sim.nonfinite_steps, actuator_saturated=self._sim.saturated_steps)
         return out
 
     @property

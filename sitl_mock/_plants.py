@@ -22,12 +22,15 @@ Both are built by :func:`make_plant` from :class:`PlantOptions`; :func:`add_plan
 
 from __future__ import annotations
 
+import argparse
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
+from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
@@ -35,7 +38,10 @@ from ._alpha import AlphaSource
 if TYPE_CHECKING:
     from ._config import Limits
 
-__all__ = ["LinearPlant", "Plant", "PlantSetpoint", "StepResult", "wrap_angle"]
+__all__ = [
+    "AIRFRAMES", "PLANTS", "LinearPlant", "MissingExtraError", "Plant", "PlantOptions", "PlantSetpoint",
+    "StepResult", "add_plant_arguments", "make_plant", "parse_wind", "plant_options_from_args", "wrap_angle",
+]
 
 # Position P loop of the linear plant's internal modes, and its velocity loop's slowest time constant.
 _KP_POS = np.array([1.0, 1.0, 1.0])  # 1/s
@@ -325,3 +331,144 @@ class LinearPlant:
     def on_ground(self) -> bool:
         """Down within 2 cm of the ground."""
         return bool(self.state[6] >= -_GROUND_TOL_M)
+
+
+# --- choosing and configuring a plant ----------------------------------------------------------------------
+PlantKind = Literal["linear", "multirotor"]
+PLANTS = ("linear", "multirotor")
+#: Built-in airframes of the multirotor plant (rotorpy's parameter sets).
+AIRFRAMES = ("px4-sih", "hummingbird", "crazyflie")
+_SIM_HINT = "install the 'sim' extra (pip install 'rrlqr[sim]')"
+
+
+class MissingExtraError(ImportError):
+    """An optional extra needed for the requested plant is not installed (the CLIs exit with code 4)."""
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """Which plant the mock flies, and the multirotor's airframe, scalings and wind.
+
+    Attributes
+    ----------
+    kind : {"linear", "multirotor"}
+        ``linear`` (default): the uncertain model itself. ``multirotor``: rotorpy's rigid body behind a
+        PX4-style controller (extra ``sim``).
+    airframe : str
+        ``px4-sih`` (default), ``hummingbird``, ``crazyflie`` or a JSON/TOML file of rotorpy parameters.
+    mass_scale, drag_scale, motor_tau_scale, thrust_scale : float
+        Factors (> 0) on the true mass, drag coefficients, motor time constant and thrust coefficient; the
+        controller keeps the nominal airframe.
+    wind : str
+        ``none``, ``constant:N,E,D`` (m/s, NED: the air's velocity) or ``dryden:MEAN_M_S`` (mean wind toward
+        north with Dryden turbulence), seeded by the mock's seed.
+    attitude_substeps : int
+        Attitude-loop evaluations (and RK4 steps) per control period.
+    """
+
+    kind: PlantKind = "linear"
+    airframe: str = "px4-sih"
+    mass_scale: float = 1.0
+    drag_scale: float = 1.0
+    motor_tau_scale: float = 1.0
+    thrust_scale: float = 1.0
+    wind: str = "none"
+    attitude_substeps: int = 1
+
+    def __post_init__(self) -> None:
+        if self.kind not in PLANTS:
+            raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {self.kind!r}")
+        for name in ("mass_scale", "drag_scale", "motor_tau_scale", "thrust_scale"):
+            object.__setattr__(self, name, as_positive_scalar(name.replace("_", "-"), getattr(self, name)))
+        if not isinstance(self.airframe, str | Path) or not str(self.airframe):
+            raise ValueError(f"airframe must be a name or a file, got {self.airframe!r}")
+        object.__setattr__(self, "airframe", str(self.airframe))
+        parse_wind(self.wind)
+        if not isinstance(self.attitude_substeps, int) or not 1 <= self.attitude_substeps <= 20:
+            raise ValueError(f"attitude_substeps must be an integer in 1..20, got {self.attitude_substeps!r}")
+        defaults = {f.name: f.default for f in fields(self)}
+        if self.kind == "linear" and any(getattr(self, k) != v for k, v in defaults.items() if k != "kind"):
+            raise ValueError("airframe, scalings and wind apply to the multirotor plant (plant 'multirotor')")
+
+
+def parse_wind(spec: str) -> tuple[str, tuple[float, ...]]:
+    """``none``, ``constant:N,E,D`` (m/s) or ``dryden:MEAN_M_S`` -> (kind, numbers).
+
+    Raises
+    ------
+    ValueError
+        Another form, non-finite numbers or a negative mean speed.
+    """
+    text = spec.strip() if isinstance(spec, str) else ""
+    kind, _, rest = text.partition(":")
+    try:
+        nums = tuple(float(v) for v in rest.split(",")) if rest else ()
+    except ValueError:
+        nums = (math.nan,)
+    ok = ((kind == "none" and not rest) or (kind == "constant" and len(nums) == 3)
+          or (kind == "dryden" and len(nums) == 1 and nums[0] >= 0))
+    if not ok or not all(math.isfinite(v) for v in nums):
+        raise ValueError(f"wind must be 'none', 'constant:N,E,D' (m/s) or 'dryden:MEAN_M_S', got {spec!r}")
+    return kind, nums
+
+
+def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
+               process_noise: np.ndarray, rng: np.random.Generator, wind_rng: np.random.Generator) -> Plant:
+    """The plant ``options`` ask for, stepped at ``vehicle.dt``.
+
+    Parameters
+    ----------
+    options : PlantOptions
+    vehicle : VehicleModel
+        The linear plant's model; for the multirotor its ``dt`` is the control period.
+    alpha : AlphaSource
+    limits : Limits
+    process_noise : (8,) ndarray
+        Linear plant only (the multirotor has wind instead): per-state standard deviation per step.
+    rng, wind_rng : numpy.random.Generator
+        Generators of the process noise and of the turbulence.
+
+    Raises
+    ------
+    MissingExtraError
+        ``multirotor`` without rotorpy installed.
+    ValueError
+        A bad airframe, or process noise asked of the multirotor.
+    """
+    if options.kind == "linear":
+        return LinearPlant(vehicle, alpha, limits=limits, process_noise=process_noise, rng=rng)
+    if np.any(np.asarray(process_noise) > 0):
+        raise ValueError("process noise applies to the linear plant; the multirotor has wind (--wind)")
+    try:
+        from ._multirotor import MultirotorPlant, load_airframe
+    except ImportError:
+        raise MissingExtraError(f"the multirotor plant needs rotorpy: {_SIM_HINT}") from None
+    airframe = load_airframe(options.airframe, mass_scale=options.mass_scale, drag_scale=options.drag_scale,
+                             motor_tau_scale=options.motor_tau_scale, thrust_scale=options.thrust_scale)
+    return MultirotorPlant(airframe, dt=vehicle.dt, limits=limits, wind=options.wind, rng=wind_rng,
+                           attitude_substeps=options.attitude_substeps)
+
+
+def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
+    ``--thrust-scale`` and ``--wind`` to ``parser`` (read back with :func:`plant_options_from_args`)."""
+    g = parser.add_argument_group("plant (what the mock vehicle flies)")
+    g.add_argument("--plant", choices=PLANTS, default="linear",
+                   help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
+                        "behind a PX4-style controller (extra 'sim')")
+    g.add_argument("--airframe", default="px4-sih", metavar="NAME|FILE",
+                   help=f"multirotor airframe: {', '.join(AIRFRAMES)} (default px4-sih) or a JSON/TOML "
+                        "file of rotorpy parameters")
+    for name, what in (("mass", "mass"), ("drag", "drag coefficients"), ("motor-tau", "motor time constant"),
+                       ("thrust", "thrust coefficient")):
+        g.add_argument(f"--{name}-scale", type=float, default=1.0, metavar="X",
+                       help=f"multirotor: true {what} = nominal times X (default 1)")
+    g.add_argument("--wind", default="none", metavar="SPEC",
+                   help="multirotor: none | constant:N,E,D (m/s) | dryden:MEAN_M_S (seeded by --seed)")
+
+
+def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
+    """:class:`PlantOptions` from arguments added by :func:`add_plant_arguments` (``ValueError`` if bad)."""
+    return PlantOptions(kind=args.plant, airframe=args.airframe, mass_scale=args.mass_scale,
+                        drag_scale=args.drag_scale, motor_tau_scale=args.motor_tau_scale,
+                        thrust_scale=args.thrust_scale, wind=args.wind)

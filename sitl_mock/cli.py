@@ -5,8 +5,11 @@ Usage::
     sitl-mock [--url URL] [--model NAME|FILE] [--rate HZ] [--seed S] [--alpha fixed:...|random|script:FILE]
               [--offboard-loss-timeout S] [--failsafe hold|land] [--speed realtime|fast] [--log FILE]
               [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
+              [--plant linear|multirotor] [--airframe px4-sih|hummingbird|crazyflie|FILE] [--mass-scale X]
+              [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X] [--wind none|constant:N,E,D|dryden:M]
 
-Prints one line saying where it talks, then runs. Bad input: one line on stderr, exit code 2.
+Prints one line saying where it talks, then runs. Bad input: one line on stderr, exit code 2; a missing
+optional extra (``--plant multirotor`` without ``sim``): exit code 4.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from typing import NoReturn
 
 from ._config import MockConfig
 from ._mock import MockVehicle
+from ._plants import MissingExtraError, add_plant_arguments, plant_options_from_args
 
 __all__ = ["main"]
 
@@ -55,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="noise on reported values")
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback host")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
+    add_plant_arguments(p)
     return p
 
 
@@ -73,7 +78,9 @@ async def _run(cfg: MockConfig) -> None:
         ep = cfg.endpoint
         where = (f"sending to {ep.host}:{ep.port} from {host}:{port}" if ep.mode == "udpout"
                  else f"listening on {host}:{port}")
-        print(f"sitl-mock: {vehicle.vehicle_model.name} model, {where} ({ep.url}); ground station: "
+        what = (f"{vehicle.vehicle_model.name} model" if cfg.plant.kind == "linear"  # type: ignore[union-attr]
+                else f"multirotor {cfg.plant.airframe}, wind {cfg.plant.wind}")  # type: ignore[union-attr]
+        print(f"sitl-mock: {what}, {where} ({ep.url}); ground station: "
               f"{vehicle.client_url}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
         await _serve(vehicle)
 
@@ -89,8 +96,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                          offboard_loss_timeout_s=args.offboard_loss_timeout, failsafe=args.failsafe,
                          speed=args.speed, process_noise_std=args.process_noise,
                          measurement_noise_std=args.measurement_noise, log_path=args.log,
-                         allow_remote=args.allow_remote, preflight_failure=args.preflight_failure)
+                         allow_remote=args.allow_remote, preflight_failure=args.preflight_failure,
+                         plant=plant_options_from_args(args))
         asyncio.run(_run(cfg))
+    except MissingExtraError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 4
     except (ValueError, OSError) as exc:
         parser.error(str(exc))
     except KeyboardInterrupt:

@@ -105,3 +105,11 @@ async def gcs() -> AsyncIterator[Gcs]:
         yield proto
     finally:
         transport.close()
+
+
+@pytest.fixture(params=["linear", "multirotor"])
+def plant(request: pytest.FixtureRequest) -> str:
+    """The mock's plant: the uncertain model itself, or rotorpy's rigid body behind a PX4-style controller."""
+    if request.param == "multirotor":
+        pytest.importorskip("rotorpy", reason="the multirotor plant needs the 'sim' extra")
+    return request.param

@@ -39,8 +39,8 @@ def _ground_station() -> Mavsdk:
     return Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
 
 
-async def test_mavsdk_discovers_arms_flies_offboard_and_reads_back() -> None:
-    cfg = MockConfig(url="udpin://127.0.0.1:0", speed="fast", alpha="random", seed=2)
+async def test_mavsdk_discovers_arms_flies_offboard_and_reads_back(plant: str) -> None:
+    cfg = MockConfig(url="udpin://127.0.0.1:0", speed="fast", alpha="random", seed=2, plant=plant)
     async with MockVehicle(cfg) as vehicle, _ground_station() as mavsdk:
         t0 = time.monotonic()
         system = await _autopilot(mavsdk, vehicle.client_url)
@@ -85,10 +85,10 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-async def test_mavsdk_in_px4_sitl_layout_takes_off_and_lands() -> None:
+async def test_mavsdk_in_px4_sitl_layout_takes_off_and_lands(plant: str) -> None:
     """The vehicle sends to a listening MAVSDK (udpout, as PX4 SITL does); takeoff, hold, land, disarm."""
     port = _free_udp_port()
-    cfg = MockConfig(url=f"udpout://127.0.0.1:{port}", speed="fast", alpha="fixed")
+    cfg = MockConfig(url=f"udpout://127.0.0.1:{port}", speed="fast", alpha="fixed", plant=plant)
     async with MockVehicle(cfg) as vehicle, _ground_station() as mavsdk:
         system = await _autopilot(mavsdk, f"udpin://127.0.0.1:{port}")
         telemetry, action = TelemetryAsync(system), ActionAsync(system)

@@ -83,9 +83,10 @@ async def test_discovery_identity_and_requests(gcs: Gcs) -> None:
         assert vehicle.counters["unsupported_commands"] == 4
 
 
-async def test_arm_offboard_stream_and_read_back_in_real_time(gcs: Gcs) -> None:
+async def test_arm_offboard_stream_and_read_back_in_real_time(gcs: Gcs, plant: str) -> None:
     """The pymavlink client flies at 50 Hz on the wall clock and reads position and velocity back."""
-    cfg = MockConfig(url=f"udpout://127.0.0.1:{gcs.address[1]}", speed="realtime", alpha="random", seed=1)
+    cfg = MockConfig(url=f"udpout://127.0.0.1:{gcs.address[1]}", speed="realtime", alpha="random", seed=1,
+                     plant=plant)
     async with MockVehicle(cfg) as vehicle:
         await gcs.wait_for("HEARTBEAT", timeout=2.0)
         assert await gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
@@ -114,7 +115,9 @@ async def test_arm_offboard_stream_and_read_back_in_real_time(gcs: Gcs) -> None:
         gcs.on_message = None
         truth = vehicle.truth()
     last = lpns[-1][1]
-    assert last.vx == pytest.approx(1.0, abs=0.05) and last.vz == pytest.approx(-0.5, abs=0.05)
+    # 2 s after the step PX4's velocity PID still overshoots by about 10 % (its I term; see the step test)
+    tol = 0.05 if plant == "linear" else 0.12
+    assert last.vx == pytest.approx(1.0, abs=tol) and last.vz == pytest.approx(-0.5, abs=tol)
     assert last.x == pytest.approx(1.0 * 2.0, abs=0.6) and last.z == pytest.approx(-0.5 * 2.0, abs=0.4)
     assert truth.mode == "OFFBOARD" and truth.landed_state == "IN_AIR" and truth.armed
     rate = (n_end - n_start) / (t_end - t_start)
@@ -126,8 +129,8 @@ async def test_arm_offboard_stream_and_read_back_in_real_time(gcs: Gcs) -> None:
     assert np.all(stamps > 0) and np.median(stamps) == 20
 
 
-async def test_offboard_is_denied_without_a_setpoint_stream(gcs: Gcs) -> None:
-    async with MockVehicle(_fast(gcs)) as vehicle:
+async def test_offboard_is_denied_without_a_setpoint_stream(gcs: Gcs, plant: str) -> None:
+    async with MockVehicle(_fast(gcs, plant=plant)) as vehicle:
         await gcs.wait_for("HEARTBEAT", timeout=2.0)
         assert await gcs.set_mode(PX4_OFFBOARD) == TEMPORARILY_REJECTED
         assert await gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
@@ -147,8 +150,9 @@ async def test_offboard_is_denied_without_a_setpoint_stream(gcs: Gcs) -> None:
 
 
 @pytest.mark.parametrize("failsafe", ["hold", "land"])
-async def test_offboard_loss_triggers_the_failsafe(gcs: Gcs, failsafe: str) -> None:
-    async with MockVehicle(_fast(gcs, failsafe=failsafe, offboard_loss_timeout_s=1.0)) as vehicle:
+async def test_offboard_loss_triggers_the_failsafe(gcs: Gcs, failsafe: str, plant: str) -> None:
+    cfg = _fast(gcs, failsafe=failsafe, offboard_loss_timeout_s=1.0, plant=plant)
+    async with MockVehicle(cfg) as vehicle:
         await _into_offboard(gcs, vehicle)
         _clock(gcs, (0.0, 0.0, -2.0, 0.0))
         await _until(lambda: vehicle.truth().state[6] < -1.5)
@@ -182,10 +186,10 @@ async def test_offboard_loss_triggers_the_failsafe(gcs: Gcs, failsafe: str) -> N
         gcs.on_message = None
 
 
-async def test_takeoff_hold_land_and_states_are_truthful(gcs: Gcs) -> None:
+async def test_takeoff_hold_land_and_states_are_truthful(gcs: Gcs, plant: str) -> None:
     landed: list[int] = []
     modes: list[tuple[int, bool]] = []
-    async with MockVehicle(_fast(gcs)) as vehicle:
+    async with MockVehicle(_fast(gcs, plant=plant)) as vehicle:
         await gcs.wait_for("HEARTBEAT", timeout=2.0)
 
         def watch(m) -> None:
@@ -337,8 +341,8 @@ async def test_log_file(gcs: Gcs, tmp_path) -> None:
     assert PX4_HOLD and PX4_LAND  # the modes the other tests use
 
 
-async def test_position_yaw_and_body_frame_setpoints(gcs: Gcs) -> None:
-    async with MockVehicle(_fast(gcs)) as vehicle:
+async def test_position_yaw_and_body_frame_setpoints(gcs: Gcs, plant: str) -> None:
+    async with MockVehicle(_fast(gcs, plant=plant)) as vehicle:
         await _into_offboard(gcs, vehicle)
         nan = math.nan
         target = (2.0, -1.0, -3.0)
@@ -360,7 +364,7 @@ async def test_position_yaw_and_body_frame_setpoints(gcs: Gcs) -> None:
             1.0, 0.0, 0.0, frame=mavlink.MAV_FRAME_BODY_NED)
         gcs.velocity(1.0, 0.0, 0.0, frame=mavlink.MAV_FRAME_BODY_NED)
         t0 = vehicle.truth().time_s
-        await _until(lambda: vehicle.truth().time_s > t0 + 3.0)
+        await _until(lambda: vehicle.truth().time_s > t0 + 10.0)  # past a PX4 velocity loop's slow tail
         gcs.on_message = None
         s = vehicle.truth().state
         yaw = s[7]

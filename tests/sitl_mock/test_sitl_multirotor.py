@@ -1,0 +1,255 @@
+"""The multirotor plant: rotorpy's rigid body, PX4's cascade, the state machine on top; no network here."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rotorpy", reason="the multirotor plant needs the 'sim' extra")
+
+from rotorpy.vehicles.multirotor import Multirotor
+
+from rrlqr.vehicles import get_vehicle
+from sitl_mock import (
+    AIRFRAMES,
+    FixedAlpha,
+    FlightMode,
+    Limits,
+    MockConfig,
+    MockVehicle,
+    PlantOptions,
+)
+from sitl_mock._multirotor import DrydenWind, MultirotorPlant, _RigidBody, load_airframe
+from sitl_mock._plants import make_plant
+from sitl_mock._vehicle import OffboardSetpoint, Params, SimVehicle
+
+DT = 0.01
+
+
+class _Sim:
+    """The state machine around a multirotor plant, on a simulated clock."""
+
+    def __init__(self, airframe: str = "px4-sih", **options) -> None:
+        opts = PlantOptions(kind="multirotor", airframe=airframe, **options)
+        vm = get_vehicle("px4")
+        limits = Limits()
+        self.params = Params(offboard_loss_timeout_s=1.0, failsafe="hold", limits=limits)
+        alpha = FixedAlpha(np.full(vm.model.V, 1.0 / vm.model.V))
+        self.plant = make_plant(opts, vm, alpha, limits=limits, process_noise=np.zeros(8),
+                                rng=np.random.default_rng(0), wind_rng=np.random.default_rng(7))
+        self.stream: OffboardSetpoint | None = None
+        self.sim = SimVehicle(vm, alpha, limits=limits, params=self.params, now=lambda: self.sim.time_s,
+                              process_noise=np.zeros(8), rng=np.random.default_rng(0), plant=self.plant)
+
+    def run(self, seconds: float) -> np.ndarray:
+        """Step ``seconds`` of simulated time (re-sending the offboard setpoint, if any, before each step,
+        as a client streaming at the step rate does); the states visited, (steps, 8)."""
+        out = []
+        for _ in range(round(seconds / DT)):
+            if self.stream is not None:
+                self.sim.offboard_setpoint(self.stream)
+            self.sim.step()
+            out.append(self.sim.state.copy())
+        return np.array(out)
+
+    def hover_at(self, altitude_m: float) -> None:
+        assert self.sim.arm() == 0 and self.sim.takeoff(altitude_m) == 0
+        self.run(8.0)
+        assert self.sim.mode == "AUTO.LOITER" and self.sim.landed_state == "IN_AIR"
+
+    def offboard_velocity(self, v_ned: tuple[float, float, float]) -> None:
+        sp = OffboardSetpoint(np.ones(3, dtype=bool), np.asarray(v_ned, dtype=float), np.zeros(3, dtype=bool),
+                              np.zeros(3), None, 0.0)
+        self.sim.offboard_setpoint(sp)
+        self.sim._stream_start_s = self.sim.time_s - 2.0  # a stream has been arriving for 2 s
+        self.stream = sp
+        assert self.sim.set_mode(FlightMode.OFFBOARD) == 0
+
+
+# --- the physics is rotorpy's ---------------------------------------------------------------------------
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_rigid_body_derivative_is_rotorpys(airframe: str) -> None:
+    """The fast derivative equals rotorpy's Multirotor._s_dot_fn (aero on) at random states."""
+    params = load_airframe(airframe).true
+    ours = _RigidBody(params, aero=True)
+    theirs = Multirotor(params, aero=True, enable_ground=False)
+    rng = np.random.default_rng(1)
+    w_hover = math.sqrt(ours.mass * ours.g / (len(ours.rotors) * ours.k_eta))
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        s = np.r_[rng.normal(size=3) + 5.0, rng.normal(size=3) * 3, q, rng.normal(size=3) * 2]
+        wind = rng.normal(size=3) * 2
+        rotor = w_hover * (1 + 0.2 * rng.normal(size=4))
+        full = np.r_[s, wind, rotor]
+        want = theirs._s_dot_fn(0.0, full, rotor)
+        got = ours.deriv(list(s), list(rotor), tuple(wind), False)
+        np.testing.assert_allclose(got, want[:13], rtol=1e-9, atol=1e-9 * (1 + np.max(np.abs(want))))
+
+
+def test_fixed_step_matches_rotorpys_adaptive_integration() -> None:
+    """One 10 ms RK4 step (exact motor response) against rotorpy's step() with scipy at tight tolerances."""
+    params = load_airframe("hummingbird").true
+    ours = _RigidBody(params, aero=True)
+    theirs = Multirotor(params, control_abstraction="cmd_motor_speeds", aero=True, enable_ground=False,
+                        integrator_kwargs={"method": "RK45", "rtol": 1e-10, "atol": 1e-12})
+    q = np.array([0.05, -0.03, 0.2, 1.0])
+    q /= np.linalg.norm(q)
+    state = {"x": np.array([0.0, 0.0, 2.0]), "v": np.array([1.0, -0.5, 0.2]), "q": q,
+             "w": np.array([0.3, -0.2, 0.1]), "wind": np.array([2.0, 0.0, 0.0]),
+             "rotor_speeds": np.array([450.0, 470.0, 480.0, 460.0])}
+    cmd = np.array([520.0, 400.0, 500.0, 430.0])
+    want = theirs.step(dict(state), {"cmd_motor_speeds": cmd}, DT)
+    s0 = list(np.r_[state["x"], state["v"], state["q"], state["w"]])
+    got, rotor = ours.rk4(s0, list(state["rotor_speeds"]), list(cmd), tuple(state["wind"]), DT, False)
+    np.testing.assert_allclose(got[0:3], want["x"], atol=1e-7)
+    np.testing.assert_allclose(got[3:6], want["v"], atol=1e-4)  # RK4's truncation error at 10 ms
+    np.testing.assert_allclose(got[6:10], want["q"], atol=1e-5)
+    np.testing.assert_allclose(got[10:13], want["w"], atol=1e-3)
+    np.testing.assert_allclose(rotor, want["rotor_speeds"], rtol=1e-8)
+
+
+# --- what it must show ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_each_airframe_hovers_at_2_m_within_5_cm_without_saturation(airframe: str) -> None:
+    sim = _Sim(airframe)
+    sim.hover_at(2.0)
+    sat0 = sim.sim.saturated_steps
+    states = sim.run(10.0)
+    err = np.max(np.linalg.norm(states[:, 4:7] - [0.0, 0.0, -2.0], axis=1))
+    print(f"{airframe}: hover at 2 m for 10 s, max position error {100 * err:.2f} cm, "
+          f"hover thrust {sim.plant.hover_thrust:.3f}")
+    assert err < 0.05
+    assert sim.sim.saturated_steps == sat0 == 0  # not in the climb either
+
+
+def _step_metrics(t: np.ndarray, v: np.ndarray, final: float) -> tuple[float, float, float]:
+    """90 % rise time (s), overshoot (fraction), 5 % settling time (s) of a step to ``final``."""
+    rise = float(t[np.argmax(v >= 0.9 * final)])
+    overshoot = max(0.0, float(v.max()) / final - 1.0)
+    outside = np.nonzero(np.abs(v - final) > 0.05 * final)[0]
+    settle = float(t[outside[-1]]) + t[0] if outside.size else 0.0
+    return rise, overshoot, settle
+
+
+def _velocity_step(airframe: str, **options) -> tuple[np.ndarray, np.ndarray, _Sim]:
+    sim = _Sim(airframe, **options)
+    sim.hover_at(2.0)
+    sim.offboard_velocity((1.0, 0.0, 0.0))
+    states = sim.run(12.0)
+    return np.arange(1, len(states) + 1) * DT, states, sim
+
+
+def test_a_1_m_s_north_step_responds_as_a_px4_multicopter() -> None:
+    t, states, sim = _velocity_step("px4-sih")
+    rise, overshoot, settle = _step_metrics(t, states[:, 0], 1.0)
+    print(f"px4-sih 1 m/s north step: 90 % rise {rise:.2f} s, overshoot {100 * overshoot:.1f} %, "
+          f"5 % settling {settle:.2f} s")
+    assert 0.3 <= rise <= 1.5 and overshoot < 0.30 and settle < 10.0
+    assert np.max(np.abs(states[:, 1])) < 0.02 and np.max(np.abs(states[:, 6] + 2.0)) < 0.05  # decoupled
+    assert sim.sim.saturated_steps == 0
+
+
+def test_a_crude_first_order_fit_of_the_step_against_the_px4_model() -> None:
+    """Time constant and gain from the step, against the polytope of the built-in 'px4' model."""
+    t, states, _ = _velocity_step("px4-sih")
+    v = states[:, 0]
+    gain = float(np.mean(v[t > 10.0]))
+    tau = float(t[np.argmax(v >= (1.0 - math.exp(-1.0)) * gain)])  # 63 % time
+    tau_nominal = 0.30  # rrlqr.vehicles.px4: north axis
+    inside = 0.6 * tau_nominal <= tau <= 1.6 * tau_nominal and 0.8 <= gain <= 1.2
+    print(f"first-order fit of the px4-sih step: tau {tau:.2f} s (px4 model {0.6 * tau_nominal:.2f}.."
+          f"{1.6 * tau_nominal:.2f} s), gain {gain:.3f} (0.8..1.2): {'inside' if inside else 'OUTSIDE'}")
+    assert tau > 0 and 0.9 < gain < 1.1  # PX4's integrator removes the steady-state error
+
+
+def test_constant_wind_tilts_the_vehicle_by_the_drag_it_causes() -> None:
+    """Hovering in a 5 m/s wind toward north, the thrust leans south by atan(D / m g), D = c_D |w| w."""
+    sim = _Sim("px4-sih", wind="constant:5,0,0")
+    sim.hover_at(2.0)
+    states = sim.run(15.0)
+    p = sim.plant.airframe.true
+    drag = p["c_Dx"] * 5.0 * 5.0
+    pitch_expected = math.atan2(drag, p["mass"] * 9.81)
+    roll, pitch, _ = sim.plant.attitude_rad
+    assert pitch == pytest.approx(pitch_expected, rel=0.05) and abs(roll) < 1e-3  # nose up, into the wind
+    assert np.max(np.abs(states[-300:, 4:7] - [0, 0, -2.0])) < 0.05  # the integrator holds the position
+
+
+def test_dryden_turbulence_has_the_spec_intensity_and_is_seeded() -> None:
+    mean = 3.0
+    step = 0.1  # the filters are discretized exactly: any step; a long one covers many correlation times
+    w = DrydenWind((mean, 0.0, 0.0), step, np.random.default_rng(5))
+    samples = np.array([w.update() for _ in range(40_000)])
+    h_ft = 2.0 * 3.281
+    sigma_w = 0.1 * mean
+    sigma_u = sigma_w / (0.177 + 0.000823 * h_ft) ** 0.4  # MIL-F-8785C low altitude
+    np.testing.assert_allclose(samples.mean(axis=0), [mean, 0, 0], atol=0.1)
+    np.testing.assert_allclose(samples.std(axis=0), [sigma_u, sigma_u, sigma_w], rtol=0.1)
+    again = DrydenWind((mean, 0.0, 0.0), step, np.random.default_rng(5))
+    np.testing.assert_array_equal([again.update() for _ in range(100)], samples[:100])
+
+
+def test_a_heavier_weaker_slower_vehicle_still_hovers_on_pxs_integrators() -> None:
+    sim = _Sim("px4-sih", mass_scale=1.2, thrust_scale=0.9, motor_tau_scale=1.5, drag_scale=2.0)
+    sim.hover_at(2.0)
+    states = sim.run(5.0)
+    assert np.max(np.abs(states[:, 4:7] - [0.0, 0.0, -2.0])) < 0.05
+    assert sim.plant.airframe.true["mass"] == pytest.approx(1.2 * sim.plant.airframe.nominal["mass"])
+
+
+def test_land_touches_down_and_disarms_with_the_rigid_body_on_the_ground() -> None:
+    sim = _Sim("crazyflie")
+    sim.hover_at(1.0)
+    assert sim.sim.land() == 0
+    sim.run(8.0)
+    assert not sim.sim.armed and sim.sim.landed_state == "ON_GROUND" and sim.plant.on_ground()
+    assert sim.sim.state[6] == 0.0 and np.all(np.abs(sim.sim.state[0:4]) < 1e-9)
+
+
+def test_position_setpoint_with_feedforward_is_tracked_by_the_px4_position_loop() -> None:
+    """Position + velocity + acceleration feed-forward of a 0.5 m/s^2 ramp: tracked closely (PX4's way)."""
+    sim = _Sim("px4-sih")
+    sim.hover_at(2.0)
+    sim.offboard_velocity((0.0, 0.0, 0.0))
+    err = []
+    for k in range(400):
+        tk = (k + 1) * DT
+        a = 0.5
+        p, v = 0.5 * a * tk * tk, a * tk
+        sim.stream = None
+        sim.sim.offboard_setpoint(OffboardSetpoint(np.ones(3, dtype=bool), np.array([v, 0.0, 0.0]),
+                                                   np.ones(3, dtype=bool), np.array([p, 0.0, -2.0]), None,
+                                                   0.0, np.array([a, 0.0, 0.0])))
+        sim.sim.step()
+        err.append(sim.sim.state[4] - p)
+    assert np.max(np.abs(err)) < 0.1
+
+
+def test_options_are_checked() -> None:
+    for bad in ({"wind": "gale"}, {"wind": "constant:1,2"}, {"wind": "dryden:-1"}, {"mass_scale": 0.0},
+                {"thrust_scale": math.nan}, {"kind": "rocket"}):
+        with pytest.raises(ValueError):
+            PlantOptions(**{"kind": "multirotor", **bad})
+    with pytest.raises(ValueError, match="multirotor"):
+        PlantOptions(kind="linear", wind="dryden:3")
+    with pytest.raises(ValueError, match="airframe"):
+        MockVehicle(MockConfig(url="udpin://127.0.0.1:0", plant=PlantOptions(kind="multirotor",
+                                                                          airframe="zeppelin")))
+    with pytest.raises(ValueError, match="process noise"):
+        MockVehicle(MockConfig(url="udpin://127.0.0.1:0", plant="multirotor", process_noise_std=0.01))
+
+
+def test_airframe_file_overrides_a_base(tmp_path) -> None:
+    f = tmp_path / "heavy.toml"
+    f.write_text('base = "px4-sih"\nmass = 1.5\n')
+    af = load_airframe(str(f))
+    assert af.nominal["mass"] == 1.5 and af.nominal["k_eta"] == load_airframe("px4-sih").nominal["k_eta"]
+    plant = MultirotorPlant(af, dt=DT, limits=Limits())
+    assert plant.hover_thrust == pytest.approx(1.5 * 9.80665 / (4 * af.nominal["k_eta"] * 1000.0**2))
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"mass": 1.0}')
+    with pytest.raises(ValueError, match="lacks"):
+        load_airframe(str(bad))
