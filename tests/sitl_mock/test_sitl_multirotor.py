@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -253,3 +254,25 @@ def test_airframe_file_overrides_a_base(tmp_path) -> None:
     bad.write_text('{"mass": 1.0}')
     with pytest.raises(ValueError, match="lacks"):
         load_airframe(str(bad))
+
+
+def test_sitl_mock_without_the_sim_extra_says_so_and_exits_4(monkeypatch, capsys) -> None:
+    from sitl_mock.cli import main
+
+    for name in [m for m in sys.modules if m == "rotorpy" or m.startswith("rotorpy.")] + ["rotorpy"]:
+        monkeypatch.setitem(sys.modules, name, None)  # as if it were not installed
+    monkeypatch.delitem(sys.modules, "sitl_mock._multirotor", raising=False)
+    assert main(["--url", "udpin://127.0.0.1:0", "--plant", "multirotor"]) == 4
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("sitl-mock: error:") and "rrlqr[sim]" in err
+
+
+@pytest.mark.parametrize("argv", [["--plant", "multirotor", "--wind", "constant:1"],
+                                  ["--plant", "multirotor", "--drag-scale", "-1"],
+                                  ["--airframe", "crazyflie"], ["--plant", "blimp"]])
+def test_sitl_mock_bad_plant_options_exit_2(argv, capsys) -> None:
+    from sitl_mock.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--url", "udpin://127.0.0.1:0", *argv])
+    assert exc.value.code == 2 and capsys.readouterr().err.count("\n") == 1
