@@ -88,6 +88,7 @@ _DRYDEN_ALTITUDE_M = 2.0
 _GROUND_FRICTION = 0.3  # share of the horizontal velocity lost per 10 ms on the ground (rotorpy's default)
 _YAW_SP_LEAD_RAD = 0.5  # how far the yaw setpoint may run ahead of the yaw
 _STATE_BOUND = 1e6
+_ATTITUDE_PERIOD_S = 0.01  # longest attitude-loop period
 
 _REQUIRED = ("mass", "Ixx", "Iyy", "Izz", "num_rotors", "rotor_pos", "rotor_directions", "k_eta", "k_m",
              "tau_m", "rotor_speed_min", "rotor_speed_max")
@@ -405,7 +406,8 @@ class MultirotorPlant:
     aero : bool
         Aerodynamic terms of the rigid body (drag, rotor drag, lift, flapping).
     attitude_substeps : int
-        Attitude-loop evaluations per period (each with its own RK4 step).
+        Attitude-loop evaluations per period (each with its own RK4 step); at least enough for a 100 Hz
+        attitude loop.
 
     Attributes
     ----------
@@ -444,7 +446,8 @@ class MultirotorPlant:
         self._veld_alpha = 1.0 - math.exp(-2.0 * math.pi * p["MPC_VELD_LP"] * self.dt)
         if not isinstance(attitude_substeps, int) or attitude_substeps < 1:
             raise ValueError(f"attitude_substeps must be an integer >= 1, got {attitude_substeps!r}")
-        self.substeps = attitude_substeps
+        # the attitude loop runs at 100 Hz or faster whatever the control period
+        self.substeps = max(attitude_substeps, math.ceil(self.dt / _ATTITUDE_PERIOD_S - 1e-9))
         kind, nums = parse_wind(wind)
         self.wind_kind = kind
         self._wind_const = np.zeros(3)

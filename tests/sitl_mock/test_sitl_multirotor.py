@@ -276,3 +276,28 @@ def test_sitl_mock_bad_plant_options_exit_2(argv, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--url", "udpin://127.0.0.1:0", *argv])
     assert exc.value.code == 2 and capsys.readouterr().err.count("\n") == 1
+
+
+async def test_telemetry_reports_the_rigid_bodys_attitude_and_rates(gcs) -> None:
+    """Over MAVLink: ATTITUDE carries the quaternion's roll and pitch (leaning into a constant wind)."""
+    import asyncio
+
+    from sitl_mock import MockVehicle as Vehicle
+
+    cfg = MockConfig(url=f"udpout://127.0.0.1:{gcs.address[1]}", speed="fast", rate_hz=100.0,
+                     plant=PlantOptions(kind="multirotor", wind="constant:0,5,0"), fast_idle_s=0.001)
+    async with Vehicle(cfg) as vehicle:
+        await gcs.wait_for("HEARTBEAT", timeout=3.0)
+        assert await gcs.command(400, 1.0) == 0
+        assert await gcs.command(22, *[math.nan] * 6, 488.0 + 2.0) == 0
+        async with asyncio.timeout(20.0):
+            while vehicle.truth().time_s < 15.0:
+                await asyncio.sleep(0.01)
+        att = await gcs.wait_for("ATTITUDE", timeout=3.0)
+        plant = vehicle._sim.plant  # the truth of the rigid body
+        roll, _, yaw = plant.attitude_rad
+    p = plant.airframe.true
+    expected = math.atan2(p["c_Dy"] * 25.0, p["mass"] * 9.81)  # wind toward east: lean west, roll left
+    assert att.roll == pytest.approx(-expected, rel=0.05) and abs(att.pitch) < 1e-3
+    assert att.roll == pytest.approx(roll, abs=1e-4) and att.yaw == pytest.approx(yaw, abs=1e-4)
+    assert abs(att.rollspeed) < 1e-2 and abs(att.pitchspeed) < 1e-2
