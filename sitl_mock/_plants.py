@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr import PolytopicModel, as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
@@ -188,18 +188,27 @@ class LinearPlant:
         Per-state standard deviation of the noise added to the model state after each step.
     rng : numpy.random.Generator
         Generator of the process noise.
+    model : PolytopicModel or None
+        The model stepped, with m = 4 inputs in the vehicle's input convention (default
+        ``vehicle.model``). Its state may hold more than the vehicle layout (history states of an
+        identified model): then ``output`` says what is reported.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
-        state is the vehicle layout (n = 8, identity). With another ``output`` the reported state is
-        ``output @ x``; ground contact then acts on the reported state only through the velocity loop.
+        state is the vehicle layout (n = 8, identity). With an ``output`` the reported state is ``output @
+        x``, ground contact clamps the reported state only, the internal velocity loop is the identity
+        (the model's input is taken as the velocity setpoint), and a diverged step keeps the last state.
     """
 
     kind = "linear"
 
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
-                 process_noise: np.ndarray, rng: np.random.Generator, output: Any = None) -> None:
+                 process_noise: np.ndarray, rng: np.random.Generator, model: PolytopicModel | None = None,
+                 output: Any = None) -> None:
         self.vehicle = vehicle
-        self.model = vehicle.model
+        self.model = vehicle.model if model is None else model
+        if self.model.m != 4 or not math.isclose(self.model.dt, vehicle.dt, rel_tol=1e-9):
+            raise ValueError(f"the model must have m = 4 inputs and dt = {vehicle.dt:g} s, got "
+                             f"m = {self.model.m}, dt = {self.model.dt:g} s")
         self.dt = float(vehicle.dt)
         self.alpha_source = alpha
         self.limits = limits
