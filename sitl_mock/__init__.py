@@ -10,6 +10,9 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   after one model period of wall time without a setpoint. Every timestamp and timeout (time_boot_ms,
   heartbeat, COM_OF_LOSS_T, the setpoint stream required before OFFBOARD) is in simulated time.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
+* Plants (:mod:`sitl_mock._plants`): ``MockConfig(plant="linear")`` (default) flies the model itself;
+  ``plant="multirotor"`` or a :class:`PlantOptions` flies rotorpy's rigid-body quadrotor behind a PX4-style
+  controller (:mod:`sitl_mock._multirotor`, extra ``sim``), with the same modes, rules and failsafes.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
 >>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:

@@ -53,7 +53,18 @@ _GRAVITY_M_S2 = 9.80665
 
 
 def wrap_angle(angle: float) -> float:
-    """``angle`` wrapped to [-pi, pi], rad."""
+    """An angle wrapped to [-pi, pi].
+
+    Parameters
+    ----------
+    angle : float
+        rad.
+
+    Returns
+    -------
+    float
+        rad.
+    """
     return math.remainder(angle, 2.0 * math.pi)
 
 
@@ -459,8 +470,14 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
 
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
-    ``--thrust-scale`` and ``--wind`` to ``parser`` (read back with :func:`plant_options_from_args`)."""
+    """Add the plant options to a command line, in a group of their own.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        Gets ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
+        ``--thrust-scale`` and ``--wind``; read them back with :func:`plant_options_from_args`.
+    """
     g = parser.add_argument_group("plant (what the mock vehicle flies)")
     g.add_argument("--plant", choices=PLANTS, default="linear",
                    help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
@@ -477,7 +494,22 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
-    """:class:`PlantOptions` from arguments added by :func:`add_plant_arguments` (``ValueError`` if bad)."""
+    """The :class:`PlantOptions` of parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From a parser set up by :func:`add_plant_arguments`.
+
+    Returns
+    -------
+    PlantOptions
+
+    Raises
+    ------
+    ValueError
+        A bad value (scale <= 0, wind form), or multirotor options with ``--plant linear``.
+    """
     return PlantOptions(kind=args.plant, airframe=args.airframe, mass_scale=args.mass_scale,
                         drag_scale=args.drag_scale, motor_tau_scale=args.motor_tau_scale,
                         thrust_scale=args.thrust_scale, wind=args.wind)

@@ -114,11 +114,13 @@ class Truth:
     landed_state : LandedState
         ``"ON_GROUND"``, ``"IN_AIR"``, ``"TAKEOFF"`` or ``"LANDING"`` (a ``str``).
     alpha : (V,) ndarray
-        Simplex point used by the last step.
+        Simplex point used by the last step (empty for the multirotor plant).
     setpoint : (4,) ndarray
-        Setpoint applied by the last step (vn, ve, vd m/s, yaw rate rad/s).
+        Velocity setpoint flown by the last step (vn, ve, vd m/s, yaw rate rad/s): the model's for the
+        linear plant, the PX4-style velocity loop's for the multirotor.
     u : (4,) ndarray
-        Model input applied by the last step.
+        The plant's input in the last step: the model input (linear), the rotor speed commands as
+        fractions of the largest rotor speed (multirotor).
     """
 
     time_s: float
