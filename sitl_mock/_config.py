@@ -148,7 +148,8 @@ class MockConfig:
         model period).
     process_noise_std : float or 8 floats
         Standard deviation of the noise added to the state after each step, per state (units of the state,
-        per step). A single number applies to the four velocity states only.
+        per step). A single number applies to the four velocity states only. Linear plant only (the
+        multirotor has wind instead).
     measurement_noise_std : float or 8 floats
         Standard deviation of the noise on reported values, per state; a single number applies to all.
     log_path : str or Path or None

@@ -193,6 +193,8 @@ def load_airframe(spec: str, *, mass_scale: float = 1.0, drag_scale: float = 1.0
     if int(params["num_rotors"]) != len(params["rotor_pos"]) or \
             len(params["rotor_directions"]) != len(params["rotor_pos"]):
         raise ValueError(f"airframe {spec}: num_rotors, rotor_pos and rotor_directions disagree")
+    if int(params["num_rotors"]) != 4:
+        raise ValueError(f"airframe {spec}: rotorpy's allocation needs 4 rotors, got {params['num_rotors']}")
     true = dict(params)
     true["mass"] = params["mass"] * mass_scale
     for key in ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 
@@ -254,6 +255,11 @@ def test_airframe_file_overrides_a_base(tmp_path) -> None:
     bad.write_text('{"mass": 1.0}')
     with pytest.raises(ValueError, match="lacks"):
         load_airframe(str(bad))
+    hexa = tmp_path / "hexa.json"
+    hexa.write_text(json.dumps({"base": "px4-sih", "num_rotors": 6, "rotor_directions": [1, -1] * 3,
+                                "rotor_pos": {f"r{i}": [0.1, 0.0, 0.0] for i in range(6)}}))
+    with pytest.raises(ValueError, match="4 rotors"):
+        load_airframe(str(hexa))
 
 
 def test_sitl_mock_without_the_sim_extra_says_so_and_exits_4(monkeypatch, capsys) -> None:
