@@ -63,14 +63,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported only for this plant)
+from rotorpy.wind.default_winds import ConstantWind
 
 from ._plants import AIRFRAMES, PlantSetpoint, StepResult, parse_wind, wrap_angle
-
-try:
-    from rotorpy.vehicles.multirotor import Multirotor
-    from rotorpy.wind.default_winds import ConstantWind
-except ImportError as exc:  # the 'sim' extra
-    raise ImportError(str(exc)) from exc
 
 __all__ = ["AIRFRAMES", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
 
