@@ -40,10 +40,11 @@ saturation with MPC_THR_XY_MARG -> anti-windup (tracking, ``2 / P``, horizontall
 the vertical thrust saturates) -> attitude setpoint from the thrust direction and the yaw setpoint
 (integrated yaw rate, or MC_YAW_P toward an absolute yaw) -> attitude tracking with yaw-rate feed-forward,
 ``w_dot = -kp e_R - kd (w - w_d)`` (rotorpy's geometric law at the attitude level, PX4's MC_ROLL_P as the
-ratio ``kp / kd``), moments -> rotorpy's allocation -> rotor speed commands, clipped at the rotor limits
-(counted as saturation). The controller knows the *nominal* airframe (hover thrust, allocation); the
-``*_scale`` options change the true one only, so a heavier or weaker vehicle is what PX4's integrators, not
-the model, must absorb.
+ratio ``kp / kd``; on yaw a quarter of that ``kd`` and MC_YAW_P), moments -> rotorpy's allocation, the
+yaw moment reduced first when a rotor would leave its range (as PX4's control allocation gives up yaw
+first) -> rotor speed commands, clipped at the rotor limits (counted as saturation). The controller knows
+the *nominal* airframe (hover thrust, allocation); the ``*_scale`` options change the true one only, so a
+heavier or weaker vehicle is what PX4's integrators, not the model, must absorb.
 
 Wind (``--wind``): ``none``; ``constant:N,E,D`` (m/s, rotorpy's ``ConstantWind``); ``dryden:MEAN`` a mean
 wind of MEAN m/s toward north with Dryden turbulence (MIL-F-8785C low-altitude forms at 2 m: length scales
@@ -436,6 +437,10 @@ class MultirotorPlant:
         self.thr_max = p["MPC_THR_MAX"]
         self.kp_att = float(airframe.nominal.get("kp_att", 3000.0))
         self.kd_att = float(airframe.nominal.get("kd_att", 360.0))
+        # Yaw: a rate loop a quarter as fast as roll and pitch (a quadrotor's yaw authority, from rotor drag
+        # torque, is a small fraction of its roll authority), PX4's MC_YAW_P as the angle gain.
+        self.kd_yaw = 0.25 * self.kd_att
+        self.kp_yaw = p["MC_YAW_P"] * self.kd_yaw
         self._gain_pos = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
         self._gain_vel_p = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
         self._gain_vel_i = np.array([p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]])
@@ -571,7 +576,7 @@ class MultirotorPlant:
         kp, kd = self.kp_att, self.kd_att
         ax = -kp * ex - kd * (wx - wdx)
         ay = -kp * ey - kd * (wy - wdy)
-        az = -kp * ez - kd * (wz - wdz)
+        az = -self.kp_yaw * ez - self.kd_yaw * (wz - wdz)
         J = self._I_nom_t
         hx = J[0] * wx + J[1] * wy + J[2] * wz
         hy = J[3] * wx + J[4] * wy + J[5] * wz
@@ -581,9 +586,20 @@ class MultirotorPlant:
               J[3] * ax + J[4] * ay + J[5] * az + wz * hx - wx * hz,
               J[6] * ax + J[7] * ay + J[8] * az + wx * hy - wy * hx)
         lo, hi, k = self.body.w_min, self.body.w_max, self._k_eta_nom
+        f_lo, f_hi = k * lo * lo, k * hi * hi
+        base = [row[0] * tm[0] + row[1] * tm[1] + row[2] * tm[2] for row in self._alloc]
+        yaw = [row[3] * tm[3] for row in self._alloc]
+        # Yaw gives way first when a rotor would leave its range (as PX4's sequential desaturation does):
+        # the largest share of the yaw moment that keeps every rotor inside, if any does.
+        share = 1.0
+        for f0, fy in zip(base, yaw, strict=True):
+            if fy > 0.0 and f0 + fy > f_hi:
+                share = min(share, max(0.0, (f_hi - f0) / fy))
+            elif fy < 0.0 and f0 + fy < f_lo:
+                share = min(share, max(0.0, (f_lo - f0) / fy))
         out, sat = [], False
-        for row in self._alloc:
-            f = row[0] * tm[0] + row[1] * tm[1] + row[2] * tm[2] + row[3] * tm[3]
+        for f0, fy in zip(base, yaw, strict=True):
+            f = f0 + share * fy
             c = math.copysign(math.sqrt(abs(f) / k), f)
             if c < lo or c > hi:
                 sat = True

@@ -127,6 +127,22 @@ def test_each_airframe_hovers_at_2_m_within_5_cm_without_saturation(airframe: st
     assert sim.sim.saturated_steps == sat0 == 0  # not in the climb either
 
 
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_a_yaw_rate_step_is_tracked_without_saturation_or_losing_the_position(airframe: str) -> None:
+    sim = _Sim(airframe)
+    sim.hover_at(2.0)
+    sp = OffboardSetpoint(np.ones(3, dtype=bool), np.zeros(3), np.ones(3, dtype=bool),
+                          np.array([0.0, 0.0, -2.0]), None, 0.5)
+    sim.sim.offboard_setpoint(sp)
+    sim.sim._stream_start_s = sim.sim.time_s - 2.0  # a stream has been arriving for 2 s
+    sim.stream = sp
+    assert sim.sim.set_mode(FlightMode.OFFBOARD) == 0
+    states = sim.run(3.0)
+    np.testing.assert_allclose(states[150:, 3], 0.5, atol=0.01)  # from 1.5 s on
+    assert np.max(np.abs(states[:, 4:7] - [0.0, 0.0, -2.0])) < 0.05
+    assert sim.sim.saturated_steps == 0  # yaw gives way first, as in PX4's allocation
+
+
 def _step_metrics(t: np.ndarray, v: np.ndarray, final: float) -> tuple[float, float, float]:
     """90 % rise time (s), overshoot (fraction), 5 % settling time (s) of a step to ``final``."""
     rise = float(t[np.argmax(v >= 0.9 * final)])
