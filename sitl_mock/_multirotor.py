@@ -375,18 +375,6 @@ class _RigidBody:
         return out, r_full
 
 
-def _euler_ned(R: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (ZYX, rad) of a NED-from-FRD rotation matrix."""
-    pitch = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
-
-
-def _D_rot(R: np.ndarray) -> np.ndarray:
-    """A rotation between rotorpy's frames and NED/FRD: ``D R D`` with ``D = diag(1, -1, -1)``."""
-    d = np.array([1.0, -1.0, -1.0])
-    return R * d[:, None] * d[None, :]
-
-
 class MultirotorPlant:
     """rotorpy's rigid-body multirotor behind PX4's multicopter cascade (see the module documentation).
 
@@ -629,7 +617,8 @@ class MultirotorPlant:
         old_v = self.state[0:3].copy()
         if self._dryden is not None:
             self.wind_ned = self._dryden.update()
-        wind_rp = tuple(float(c) for c in _ned(self.wind_ned))
+        wn = self.wind_ned
+        wind_rp = (float(wn[0]), -float(wn[1]), -float(wn[2]))
         saturated = False
         if setpoint is None:
             self._reset_controller()
@@ -646,7 +635,7 @@ class MultirotorPlant:
                 self._yaw_sp = wrap_angle(float(self.state[7]) + math.copysign(_YAW_SP_LEAD_RAD, lead))
             R_d = self._attitude_setpoint(thr)
             thrust_n = float(np.linalg.norm(thr)) * self._thrust_max_n
-            self.applied = np.r_[vel_sp, rate]
+            self.applied = np.array([vel_sp[0], vel_sp[1], vel_sp[2], rate])
             self.thrust_sp = thr
         h = self.dt / self.substeps
         s, rotor = self._s, self._rotor
@@ -662,7 +651,7 @@ class MultirotorPlant:
                 s = self._s
         self._rotor = rotor
         self.u = np.asarray(rotor_cmd) / self.body.w_max
-        diverged = not all(math.isfinite(c) for c in self._s) or max(abs(c) for c in self._s) > _STATE_BOUND
+        diverged = not all(map(math.isfinite, self._s)) or max(map(abs, self._s)) > _STATE_BOUND
         if diverged:
             self._s = [self._s[0], self._s[1], 0.0, 0.0, 0.0, 0.0] + [0.0] * 3 + [1.0] + [0.0] * 3
             if not all(math.isfinite(c) for c in self._s):
@@ -689,20 +678,19 @@ class MultirotorPlant:
 
     def _publish(self, old_v: np.ndarray) -> None:
         s = self._s
-        R = _D_rot(np.array(_R_from_q(*s[6:10])).reshape(3, 3))
-        roll, pitch, yaw = _euler_ned(R)
-        w_frd = _ned(np.array(s[10:13]))
-        # yaw rate: d(yaw)/dt from the body rates (ZYX kinematics)
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp = math.cos(pitch)
-        yaw_rate = (sr * w_frd[1] + cr * w_frd[2]) / cp if abs(cp) > 1e-6 else w_frd[2]
-        v = _ned(np.array(s[3:6]))
-        p = _ned(np.array(s[0:3]))
-        self.state = np.array([v[0], v[1], v[2], yaw_rate, p[0], p[1], p[2], yaw])
-        self.accel_ned = (v - old_v) / self.dt
+        R = _R_from_q(s[6], s[7], s[8], s[9])
+        # NED/FRD attitude is D R D (D = diag(1, -1, -1)); ZYX Euler angles of it
+        roll = math.atan2(R[7], R[8])
+        pitch = math.asin(max(-1.0, min(1.0, R[6])))
+        yaw = math.atan2(-R[3], R[0])
+        p_rate, q_rate, r_rate = s[10], -s[11], -s[12]  # FLU -> FRD
+        cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
+        yaw_rate = (sr * q_rate + cr * r_rate) / cp if abs(cp) > 1e-6 else r_rate  # ZYX kinematics
+        self.state = np.array([s[3], -s[4], -s[5], yaw_rate, s[0], -s[1], -s[2], yaw])
+        self.accel_ned = (self.state[0:3] - old_v) / self.dt
         self._vel_dot += self._veld_alpha * (self.accel_ned - self._vel_dot)
         self.attitude_rad = (roll, pitch, yaw)
-        self.body_rates = (float(w_frd[0]), float(w_frd[1]), float(w_frd[2]))
+        self.body_rates = (p_rate, q_rate, r_rate)
 
     # --- what the state machine and the telemetry read --------------------------------------------------
     def tilt_rad(self, yaw_rad: float) -> tuple[float, float]:
