@@ -86,6 +86,7 @@ _GROUND_FRICTION = 0.3  # share of the horizontal velocity lost per 10 ms on the
 _YAW_SP_LEAD_RAD = 0.5  # how far the yaw setpoint may run ahead of the yaw
 _STATE_BOUND = 1e6
 _ATTITUDE_PERIOD_S = 0.01  # longest attitude-loop period
+_ACC_FF_MAX = 2.0 * 9.80665  # acceleration feed-forward beyond 2 g per axis is clipped, m/s^2
 
 _REQUIRED = ("mass", "Ixx", "Iyy", "Izz", "num_rotors", "rotor_pos", "rotor_directions", "k_eta", "k_m",
              "tau_m", "rotor_speed_min", "rotor_speed_max")
@@ -628,7 +629,8 @@ class MultirotorPlant:
             R_d, thrust_n, rate = None, 0.0, 0.0
         else:
             vel_sp, rate = self._velocity_setpoint(setpoint)
-            thr = self._thrust_vector(vel_sp, np.asarray(setpoint.acceleration_m_s2, dtype=float))
+            acc_ff = np.clip(np.asarray(setpoint.acceleration_m_s2, dtype=float), -_ACC_FF_MAX, _ACC_FF_MAX)
+            thr = self._thrust_vector(vel_sp, acc_ff)
             self._yaw_sp = wrap_angle(self._yaw_sp + rate * self.dt)
             lead = wrap_angle(self._yaw_sp - float(self.state[7]))
             if abs(lead) > _YAW_SP_LEAD_RAD:
