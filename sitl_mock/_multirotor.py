@@ -431,9 +431,9 @@ class MultirotorPlant:
         self.kd_yaw = 0.25 * self.kd_att
         self.kp_yaw = p["MC_YAW_P"] * self.kd_yaw
         self._gain_pos = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
-        self._gain_vel_p = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
-        self._gain_vel_i = np.array([p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]])
-        self._gain_vel_d = np.array([p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"]])
+        self._gain_vel_p = (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"])
+        self._gain_vel_i = (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"])
+        self._gain_vel_d = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
         self._tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
         self._veld_alpha = 1.0 - math.exp(-2.0 * math.pi * p["MPC_VELD_LP"] * self.dt)
         if not isinstance(attitude_substeps, int) or attitude_substeps < 1:
@@ -467,8 +467,8 @@ class MultirotorPlant:
 
     # --- controller -----------------------------------------------------------------------------------
     def _reset_controller(self) -> None:
-        self._vel_int = np.zeros(3)
-        self._vel_dot = np.zeros(3)
+        self._vel_int = [0.0, 0.0, 0.0]
+        self._vel_dot = [0.0, 0.0, 0.0]
         self._yaw_sp = float(self.state[7])
 
     def _velocity_setpoint(self, sp: PlantSetpoint) -> tuple[np.ndarray, float]:
@@ -490,45 +490,46 @@ class MultirotorPlant:
         rate = min(max(rate, -lim.yaw_rate_rad_s), lim.yaw_rate_rad_s)
         return vel, rate
 
-    def _thrust_vector(self, vel_sp: np.ndarray, acc_ff: np.ndarray) -> np.ndarray:
+    def _thrust_vector(self, vel_sp: np.ndarray, acc_ff: np.ndarray) -> tuple[float, float, float]:
         """PX4's velocity PID -> acceleration -> thrust vector (normalized, NED), with anti-windup."""
-        v = self.state[0:3]
-        vel_err = vel_sp - v
-        acc_sp = acc_ff + self._gain_vel_p * vel_err + self._vel_int - self._gain_vel_d * self._vel_dot
+        st, vi, vd = self.state, self._vel_int, self._vel_dot
+        kp, ki, kd = self._gain_vel_p, self._gain_vel_i, self._gain_vel_d
+        err = [float(vel_sp[i]) - float(st[i]) for i in range(3)]
+        acc = [float(acc_ff[i]) + kp[i] * err[i] + vi[i] - kd[i] * vd[i] for i in range(3)]
         # acceleration -> thrust (PX4 PositionControl::_accelerationControl)
-        body_z = np.array([-acc_sp[0], -acc_sp[1], _ONE_G])
-        body_z /= np.linalg.norm(body_z)
-        tilt = math.acos(max(-1.0, min(1.0, body_z[2])))
-        if tilt > self._tilt_max:
-            hz = math.hypot(body_z[0], body_z[1])
-            body_z = np.array([body_z[0] / hz * math.sin(self._tilt_max),
-                               body_z[1] / hz * math.sin(self._tilt_max), math.cos(self._tilt_max)])
-        collective = acc_sp[2] * (self.hover_thrust / _ONE_G) - self.hover_thrust
-        collective /= body_z[2]
+        bx, by, bz = -acc[0], -acc[1], _ONE_G
+        n = math.sqrt(bx * bx + by * by + bz * bz)
+        bx, by, bz = bx / n, by / n, bz / n
+        if math.acos(max(-1.0, min(1.0, bz))) > self._tilt_max:
+            hz = math.hypot(bx, by)
+            st_, ct_ = math.sin(self._tilt_max), math.cos(self._tilt_max)
+            bx, by, bz = bx / hz * st_, by / hz * st_, ct_
+        hover = self.hover_thrust
+        collective = (acc[2] * (hover / _ONE_G) - hover) / bz
         collective = min(collective, -self.thr_min)
-        thr = body_z * collective  # points up (negative down) for a positive thrust
+        tx, ty, tz = bx * collective, by * collective, bz * collective  # up (negative down) for thrust
         # vertical priority with a horizontal margin (PX4 PositionControl::_velocityControl)
-        thr_xy = math.hypot(thr[0], thr[1])
+        thr_xy = math.hypot(tx, ty)
         margin = min(thr_xy, PX4_DEFAULTS["MPC_THR_XY_MARG"])
         thr_z_max = math.sqrt(max(self.thr_max**2 - margin**2, 0.0))
-        thr[2] = max(thr[2], -thr_z_max)
-        thr_xy_max = math.sqrt(max(self.thr_max**2 - thr[2] ** 2, 0.0))
+        tz = max(tz, -thr_z_max)
+        thr_xy_max = math.sqrt(max(self.thr_max**2 - tz * tz, 0.0))
         if thr_xy > thr_xy_max:
-            thr[:2] *= thr_xy_max / thr_xy
-            thr_xy = thr_xy_max
-        # anti-windup: tracking horizontally, conditional integration vertically
-        acc_xy_produced = thr[:2] * (_ONE_G / self.hover_thrust)
-        acc_xy = acc_sp[:2]
-        acc_limited = acc_xy_produced if acc_xy @ acc_xy > acc_xy_produced @ acc_xy_produced else acc_xy
-        err = vel_err.copy()
-        err[:2] -= (2.0 / self._gain_vel_p[0]) * (acc_xy - acc_limited)
-        if (thr[2] >= -self.thr_min and err[2] >= 0.0) or (thr[2] <= -thr_z_max and err[2] <= 0.0):
+            tx, ty = tx * thr_xy_max / thr_xy, ty * thr_xy_max / thr_xy
+        # anti-windup: tracking horizontally (Rundqwist), conditional integration vertically
+        px, py = tx * (_ONE_G / hover), ty * (_ONE_G / hover)  # acceleration the thrust produces
+        if acc[0] * acc[0] + acc[1] * acc[1] > px * px + py * py:
+            arw = 2.0 / kp[0]
+            err[0] -= arw * (acc[0] - px)
+            err[1] -= arw * (acc[1] - py)
+        if (tz >= -self.thr_min and err[2] >= 0.0) or (tz <= -thr_z_max and err[2] <= 0.0):
             err[2] = 0.0
-        self._vel_int += self._gain_vel_i * err * self.dt
-        self._vel_int[2] = max(min(self._vel_int[2], _ONE_G), -_ONE_G)
-        return thr
+        for i in range(3):
+            vi[i] += ki[i] * err[i] * self.dt
+        vi[2] = max(min(vi[2], _ONE_G), -_ONE_G)
+        return tx, ty, tz
 
-    def _attitude_setpoint(self, thr: np.ndarray) -> tuple[float, ...]:
+    def _attitude_setpoint(self, thr: tuple[float, float, float]) -> tuple[float, ...]:
         """Desired attitude in rotorpy's frames (row-major 3x3) from the thrust vector ``thr`` (NED) and the
         yaw setpoint: body z along ``-thr``, heading from the yaw (PX4's bodyzToAttitude)."""
         tx, ty, tz = float(thr[0]), float(thr[1]), float(thr[2])
@@ -636,9 +637,9 @@ class MultirotorPlant:
             if abs(lead) > _YAW_SP_LEAD_RAD:
                 self._yaw_sp = wrap_angle(float(self.state[7]) + math.copysign(_YAW_SP_LEAD_RAD, lead))
             R_d = self._attitude_setpoint(thr)
-            thrust_n = float(np.linalg.norm(thr)) * self._thrust_max_n
+            thrust_n = math.sqrt(thr[0] ** 2 + thr[1] ** 2 + thr[2] ** 2) * self._thrust_max_n
             self.applied = np.array([vel_sp[0], vel_sp[1], vel_sp[2], rate])
-            self.thrust_sp = thr
+            self.thrust_sp = np.array(thr)
         h = self.dt / self.substeps
         s, rotor = self._s, self._rotor
         for _ in range(self.substeps):
@@ -690,7 +691,9 @@ class MultirotorPlant:
         yaw_rate = (sr * q_rate + cr * r_rate) / cp if abs(cp) > 1e-6 else r_rate  # ZYX kinematics
         self.state = np.array([s[3], -s[4], -s[5], yaw_rate, s[0], -s[1], -s[2], yaw])
         self.accel_ned = (self.state[0:3] - old_v) / self.dt
-        self._vel_dot += self._veld_alpha * (self.accel_ned - self._vel_dot)
+        a, vd = self._veld_alpha, self._vel_dot
+        for i in range(3):
+            vd[i] += a * (float(self.accel_ned[i]) - vd[i])
         self.attitude_rad = (roll, pitch, yaw)
         self.body_rates = (p_rate, q_rate, r_rate)
 
