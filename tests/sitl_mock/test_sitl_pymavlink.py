@@ -115,10 +115,12 @@ async def test_arm_offboard_stream_and_read_back_in_real_time(gcs: Gcs, plant: s
         gcs.on_message = None
         truth = vehicle.truth()
     last = lpns[-1][1]
-    # 2 s after the step PX4's velocity PID still overshoots by about 10 % (its I term; see the step test)
-    tol = 0.05 if plant == "linear" else 0.12
+    # 2 s after the step PX4's velocity PID still overshoots by about 10 % (its I term) and has lagged the
+    # step by about half a metre (1.47 m flown at 2 s in the multirotor's step test)
+    tol, lag = (0.05, 0.0) if plant == "linear" else (0.12, 0.5)
     assert last.vx == pytest.approx(1.0, abs=tol) and last.vz == pytest.approx(-0.5, abs=tol)
-    assert last.x == pytest.approx(1.0 * 2.0, abs=0.6) and last.z == pytest.approx(-0.5 * 2.0, abs=0.4)
+    assert last.x == pytest.approx(1.0 * (2.0 - lag), abs=0.6)
+    assert last.z == pytest.approx(-0.5 * 2.0, abs=0.4)
     assert truth.mode == "OFFBOARD" and truth.landed_state == "IN_AIR" and truth.armed
     rate = (n_end - n_start) / (t_end - t_start)
     assert 40.0 < rate < 60.0, rate
