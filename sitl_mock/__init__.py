@@ -14,6 +14,9 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without a socket. A vehicle
   may have several links at once (``MockConfig(links=...)``), each with its own telemetry stream.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
+* Plants (:mod:`sitl_mock._plants`): ``MockConfig(plant="linear")`` (default) flies the model itself;
+  ``plant="multirotor"`` or a :class:`PlantOptions` flies rotorpy's rigid-body quadrotor behind a PX4-style
+  controller (:mod:`sitl_mock._multirotor`, extra ``sim``), with the same modes, rules and failsafes.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
 >>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:
@@ -26,6 +29,19 @@ from ._config import Limits, MockConfig
 from ._links import Channel, Endpoint, InProcessLink, Link, StreamFramer, create_link, link_pair, parse_url
 from ._mock import MockVehicle, run_in_thread
 from ._modes import FlightMode, LandedState, mode_from_px4
+from ._plants import (
+    AIRFRAMES,
+    PLANTS,
+    LinearPlant,
+    MissingExtraError,
+    Plant,
+    PlantOptions,
+    PlantSetpoint,
+    StepResult,
+    add_plant_arguments,
+    make_plant,
+    plant_options_from_args,
+)
 from ._vehicle import (
     HistoryEntry,
     OffboardSetpoint,
@@ -36,6 +52,8 @@ from ._vehicle import (
 )
 
 __all__ = [
+    "AIRFRAMES",
+    "PLANTS",
     "AlphaSource",
     "Channel",
     "Endpoint",
@@ -45,23 +63,32 @@ __all__ = [
     "InProcessLink",
     "LandedState",
     "Limits",
+    "LinearPlant",
     "Link",
     "Lockstep",
+    "MissingExtraError",
     "MockConfig",
     "MockVehicle",
     "OffboardSetpoint",
+    "Plant",
+    "PlantOptions",
+    "PlantSetpoint",
     "RandomAlpha",
     "RealTime",
     "ScriptedAlpha",
     "SetpointVerdict",
+    "StepResult",
     "StreamFramer",
     "Truth",
+    "add_plant_arguments",
     "create_link",
     "link_pair",
+    "make_plant",
     "mode_from_px4",
     "parse_alpha",
     "parse_position_target",
     "parse_url",
+    "plant_options_from_args",
     "resolve_vehicle",
     "run_in_thread",
 ]

@@ -61,6 +61,7 @@ from ._clock import Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
 from ._links import Channel, Link, create_link
 from ._modes import FlightMode, mode_from_px4
+from ._plants import make_plant
 from ._protocol import Address, MavlinkEndpoint, RateLimiter
 from ._vehicle import (
     ACCEPTED,
@@ -80,7 +81,6 @@ __all__ = ["MockVehicle", "run_in_thread"]
 logger = logging.getLogger(__name__)
 
 _EARTH_RADIUS_M = 6_378_137.0
-_GRAVITY_M_S2 = 9.80665
 _FORCE_MAGIC = 21196
 _EPS_S = 1e-6
 
@@ -192,7 +192,7 @@ class MockVehicle:
         self.config = cfg
         self.vehicle_model: VehicleModel = resolve_vehicle(cfg.model)
         model = self.vehicle_model.model
-        seeds = np.random.SeedSequence(cfg.seed).spawn(3)
+        seeds = np.random.SeedSequence(cfg.seed).spawn(4)  # alpha, process noise, measurement noise, wind
         self.alpha_source = parse_alpha(cfg.alpha, model.V, seed=seeds[0])
         self._meas_rng = np.random.default_rng(seeds[2])
         self._meas_noise = cfg.measurement_noise
@@ -201,10 +201,13 @@ class MockVehicle:
                                             else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
                              limits=cfg.limits)
+        plant = make_plant(cfg.plant, self.vehicle_model, self.alpha_source, limits=cfg.limits,
+                           process_noise=cfg.process_noise, rng=np.random.default_rng(seeds[1]),
+                           wind_rng=np.random.default_rng(seeds[3]))
         self._sim = SimVehicle(self.vehicle_model, self.alpha_source, limits=cfg.limits, params=self.params,
                                now=self._clock.now_s, process_noise=cfg.process_noise,
                                rng=np.random.default_rng(seeds[1]), history_len=cfg.history_len,
-                               preflight_failure=cfg.preflight_failure)
+                               preflight_failure=cfg.preflight_failure, plant=plant)
         self._counters: dict[str, int] = dict.fromkeys(_COUNTER_KEYS, 0)
         self._endpoint = MavlinkEndpoint(self._on_message, self._counters, system_id=cfg.system_id,
                                          on_malformed=self._notice_malformed)
@@ -274,12 +277,13 @@ class MockVehicle:
     def counters(self) -> dict[str, int]:
         """What was received, rejected and sent (a copy).
 
-        Also ``steps``, ``failsafes`` and ``physics_nonfinite`` from the simulation.
+        Also ``steps``, ``failsafes``, ``physics_nonfinite`` and ``actuator_saturated`` (steps with a rotor
+        at its speed limit; always 0 for the linear plant) from the simulation.
         """
         out = dict(self._counters)
         out["datalink_failsafes"] = len(self._sim.datalink_losses)  # of the failsafes, data-link losses
         out.update(steps=self._sim.k, failsafes=self._sim.failsafe_count,
-                   physics_nonfinite=self._sim.nonfinite_steps)
+                   physics_nonfinite=self._sim.nonfinite_steps, actuator_saturated=self._sim.saturated_steps)
         return out
 
     @property
@@ -461,14 +465,16 @@ class MockVehicle:
         if msg_id in (_ID["ATTITUDE"], _ID["ATTITUDE_QUATERNION"]):
             s = self._measured()
             yaw = math.remainder(float(s[7]), 2 * math.pi)
-            roll, pitch = self._tilt(yaw)
+            roll, pitch = sim.plant.tilt_rad(yaw)
+            p_rate, q_rate, _ = sim.plant.body_rates_rad_s()
             if msg_id == _ID["ATTITUDE"]:
-                return mav.attitude_encode(t_ms, roll, pitch, _f32(yaw), 0.0, 0.0, _f32(s[3]))
+                return mav.attitude_encode(t_ms, roll, pitch, _f32(yaw), _f32(p_rate), _f32(q_rate),
+                                           _f32(s[3]))
             cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2),
                                       math.sin(pitch / 2), math.cos(yaw / 2), math.sin(yaw / 2))
             q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
                  cr * cp * sy - sr * sp * cy)
-            return mav.attitude_quaternion_encode(t_ms, *q, 0.0, 0.0, _f32(s[3]))
+            return mav.attitude_quaternion_encode(t_ms, *q, _f32(p_rate), _f32(q_rate), _f32(s[3]))
         if msg_id == _ID["GLOBAL_POSITION_INT"]:
             s = self._measured()
             lat, lon = self._geodetic(s[4], s[5])
@@ -494,15 +500,6 @@ class MockVehicle:
             return mav.autopilot_version_encode(_CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
                                                 [0] * 8, 0, 0, uid)
         return None
-
-    def _tilt(self, yaw: float) -> tuple[float, float]:
-        """Roll and pitch a multicopter needs for the current horizontal acceleration, rad."""
-        a = self._sim.accel_ned
-        c, s = math.cos(yaw), math.sin(yaw)
-        fwd, right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
-        if not (math.isfinite(fwd) and math.isfinite(right)):
-            return 0.0, 0.0
-        return math.atan2(right, _GRAVITY_M_S2), -math.atan2(fwd, _GRAVITY_M_S2)
 
     def _geodetic(self, north_m: float, east_m: float) -> tuple[float, float]:
         lat0, lon0, _ = self.config.home

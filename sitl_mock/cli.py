@@ -6,11 +6,13 @@ Usage::
               [--alpha fixed:...|random|script:FILE] [--offboard-loss-timeout S] [--failsafe hold|land]
               [--datalink-loss-timeout S] [--datalink-loss-action land|hold|none] [--speed realtime|fast]
               [--log FILE] [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
+              [--plant linear|multirotor] [--airframe px4-sih|hummingbird|crazyflie|FILE] [--mass-scale X]
+              [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X] [--wind none|constant:N,E,D|dryden:M]
 
 ``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
 computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
 ``serial:///dev/DEVICE:BAUD``. Prints one line saying where it talks, then runs. Bad input: one line on
-stderr, exit code 2.
+stderr, exit code 2; a missing optional extra (``--plant multirotor`` without ``sim``): exit code 4.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import asyncio
 import contextlib
 import logging
 import signal
+import sys
 from collections.abc import Sequence
 
 from rrlqr.cli import OneLineParser, name_options
@@ -27,6 +30,7 @@ from rrlqr.validation import as_positive_scalar
 
 from ._config import MockConfig
 from ._mock import MockVehicle
+from ._plants import MissingExtraError, add_plant_arguments, plant_options_from_args
 
 __all__ = ["main"]
 
@@ -63,6 +67,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="noise on reported values (standard deviation), in each state's unit: m, m/s, rad")
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback host")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
+    add_plant_arguments(p)
     return p
 
 
@@ -120,8 +125,9 @@ async def _run(cfg: MockConfig) -> None:
                         f"{link.endpoint.host}:{link.endpoint.port}")
                  for link, local, client in zip(vehicle.links, vehicle.addresses, vehicle.client_urls,
                                                 strict=True)]
-        print(f"sitl-mock: {vehicle.vehicle_model.name} model, {'; '.join(parts)}; {cfg.speed}, "
-              f"{cfg.rate_hz:g} Hz", flush=True)
+        what = (f"{vehicle.vehicle_model.name} model" if cfg.plant.kind == "linear"  # type: ignore[union-attr]
+                else f"multirotor {cfg.plant.airframe}, wind {cfg.plant.wind}")  # type: ignore[union-attr]
+        print(f"sitl-mock: {what}, {'; '.join(parts)}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
         await _serve(vehicle)
 
 
@@ -140,8 +146,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                          datalink_loss_action=args.datalink_loss_action,
                          speed=args.speed, process_noise_std=args.process_noise,
                          measurement_noise_std=args.measurement_noise, log_path=args.log,
-                         allow_remote=args.allow_remote, preflight_failure=args.preflight_failure)
+                         allow_remote=args.allow_remote, preflight_failure=args.preflight_failure,
+                         plant=plant_options_from_args(args))
         asyncio.run(_run(cfg))
+    except MissingExtraError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 4
     except (ValueError, OSError) as exc:
         parser.error(name_options(str(exc), _OPTIONS))
     except KeyboardInterrupt:
