@@ -1,0 +1,337 @@
+"""Output-error fits of one velocity axis: setpoint ``u`` in, measured velocity ``y`` out, uniform grid.
+
+Model structures (``d`` = delay in samples, ``k`` = sample index)::
+
+    order 1:  y_{k+1} = a1 y_k + b1 u_{k-d}
+    order 2:  y_{k+1} = a1 y_k + a2 y_{k-1} + b1 u_{k-d} + b2 u_{k-d-1}
+
+The coefficient vector is ``theta = (a1, [a2,] b1, [b2])``; the realization (:mod:`rrlqr.identify._realize`)
+is affine in it, so a polytope in ``theta`` is a polytope of models.
+
+Output error, not equation error: the residual is measured minus *simulated* velocity, the simulation fed
+only with the setpoints (and started from the measured velocity at the start of each segment). A one-step
+(equation-error, ARX) fit scores well one step ahead and can be useless in simulation; the controller
+needs the simulation to be right.
+
+Order and delay are chosen by the simulation fit on held-out data: every segment is cut into blocks of
+``block_s`` seconds, every third block is held out, the others are fitted, and each candidate is scored on
+the held-out blocks (each simulated from its own measured initial velocity). A more complex candidate wins
+only if it improves the held-out fit by more than ``parsimony_percent``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import optimize, signal
+
+__all__ = ["AxisFit", "NotExcitedError", "fit_axis", "fit_structure", "nrmse_fit_percent", "simulate",
+           "static_gain", "time_constant_s"]
+
+
+class NotExcitedError(ValueError):
+    """An axis whose setpoints do not excite the loop (too little variation to identify anything)."""
+
+
+def nrmse_fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
+    """Normalized root-mean-square fit, ``100 (1 - ||y - y_hat|| / ||y - mean(y)||)``, percent.
+
+    100 is a perfect fit, 0 is no better than the mean, negative is worse. ``y, y_hat : (N,)``, same units.
+    """
+    y = np.asarray(y, dtype=float)
+    y_hat = np.asarray(y_hat, dtype=float)
+    den = float(np.linalg.norm(y - y.mean()))
+    if den == 0.0:
+        return float("nan")
+    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / den)
+
+
+def _split(theta: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(theta[:order], dtype=float), np.asarray(theta[order:], dtype=float)
+
+
+def simulate(theta: np.ndarray, order: int, delay_steps: int, u: np.ndarray, y0: float) -> np.ndarray:
+    """Simulate one segment from rest at velocity ``y0`` with the setpoint held at ``u[0]`` before it.
+
+    Parameters
+    ----------
+    theta : (2 order,) array_like
+        ``(a1, [a2,] b1, [b2])``.
+    order : {1, 2}
+    delay_steps : int
+        Delay ``d`` in samples (>= 0).
+    u : (N,) array_like
+        Setpoints, one per sample.
+    y0 : float
+        Velocity at sample 0 (the system is at rest there: ``y_{-1} = y0``, ``u_{<0} = u[0]``).
+
+    Returns
+    -------
+    (N,) ndarray
+        Simulated velocity, ``y_hat[0] = y0``.
+    """
+    a, b = _split(np.asarray(theta, dtype=float), order)
+    u = np.asarray(u, dtype=float)
+    if len(u) == 0:
+        return np.zeros(0)
+    # w_n = y_{n+1} = sum_i a_i w_{n-i} + sum_j b_j u_{n-d-j+1}: a filter of u whose initial conditions
+    # are the past outputs (y0) and the past inputs (u[0]).
+    num = np.concatenate([np.zeros(delay_steps), b])
+    den = np.concatenate([[1.0], -a])
+    zi = signal.lfiltic(num, den, y=np.full(order, float(y0)), x=np.full(max(len(num) - 1, 1), u[0]))
+    w = signal.lfilter(num, den, u[:-1], zi=zi[: max(len(num), len(den)) - 1])[0]
+    return np.concatenate([[float(y0)], w])
+
+
+def static_gain(theta: np.ndarray, order: int) -> float:
+    """Steady-state gain ``sum(b) / (1 - sum(a))`` (velocity per unit setpoint)."""
+    a, b = _split(np.asarray(theta, dtype=float), order)
+    den = 1.0 - float(a.sum())
+    return float(b.sum()) / den if den != 0 else float("inf")
+
+
+def time_constant_s(theta: np.ndarray, order: int, dt: float) -> float:
+    """Time constant of the (dominant) pole ``p``, ``-dt / ln |p|``, s (inf for ``|p| >= 1``)."""
+    a, _ = _split(np.asarray(theta, dtype=float), order)
+    poles = np.roots(np.concatenate([[1.0], -a]))
+    r = float(np.max(np.abs(poles)))
+    return -dt / math.log(r) if 0 < r < 1 else float("inf")
+
+
+def _stable(theta: np.ndarray, order: int) -> bool:
+    a, _ = _split(theta, order)
+    return bool(np.all(np.abs(np.roots(np.concatenate([[1.0], -a]))) < 1.0 - 1e-9))
+
+
+@dataclass(frozen=True)
+class _Segments:
+    """Setpoint and velocity segments on one grid (each simulated from its own first sample)."""
+
+    u: tuple[np.ndarray, ...]
+    y: tuple[np.ndarray, ...]
+
+    def residual(self, theta: np.ndarray, order: int, delay: int) -> np.ndarray:
+        return np.concatenate([simulate(theta, order, delay, u, y[0]) - y for u, y in zip(self.u, self.y,
+                                                                                           strict=True)])
+
+    def fit_percent(self, theta: np.ndarray, order: int, delay: int) -> float:
+        y = np.concatenate(self.y)
+        return nrmse_fit_percent(y, y + self.residual(theta, order, delay))
+
+    @property
+    def samples(self) -> int:
+        return sum(len(y) for y in self.y)
+
+
+def _first_order(seg: _Segments, delay: int, dt: float) -> np.ndarray:
+    """Grid over the pole (gain in closed form for each), then a nonlinear refinement of (a1, b1)."""
+    best, best_cost = None, math.inf
+    for tau in np.geomspace(dt / 2, 20.0, 60):
+        a = math.exp(-dt / tau)
+        unit = seg.residual(np.array([a, 1.0 - a]), 1, delay) + np.concatenate(seg.y)  # unit-gain response
+        free = seg.residual(np.array([a, 0.0]), 1, delay) + np.concatenate(seg.y)  # zero-input response
+        y = np.concatenate(seg.y)
+        g = unit - free
+        k = float(g @ (y - free) / (g @ g)) if g @ g > 0 else 0.0
+        cost = float(np.sum((free + k * g - y) ** 2))
+        if cost < best_cost:
+            best, best_cost = np.array([a, k * (1.0 - a)]), cost
+    assert best is not None
+    return _refine(seg, best, 1, delay)
+
+
+def _refine(seg: _Segments, theta0: np.ndarray, order: int, delay: int) -> np.ndarray:
+    try:
+        sol = optimize.least_squares(seg.residual, theta0, args=(order, delay), method="lm", max_nfev=400,
+                                     x_scale="jac")
+    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - degenerate data
+        return theta0
+    theta = sol.x
+    if not (np.all(np.isfinite(theta)) and _stable(theta, order)):
+        return theta0
+    cost = float(np.sum(seg.residual(theta, order, delay) ** 2))
+    cost0 = float(np.sum(seg.residual(theta0, order, delay) ** 2))
+    return theta if cost <= cost0 else theta0
+
+
+def _second_order(seg: _Segments, delay: int, dt: float, first: np.ndarray) -> np.ndarray:
+    """Start from the first-order fit with a second, faster pole; refine all four coefficients."""
+    a = float(first[0])
+    best, best_cost = None, math.inf
+    for ratio in (0.2, 0.5, 0.8):
+        p2 = a * ratio
+        den_a = np.array([a + p2, -a * p2])
+        # numerator split so that the static gain matches the first-order fit
+        k = static_gain(first, 1) * (1.0 - den_a.sum())
+        for split in (1.0, 0.5):
+            theta0 = np.concatenate([den_a, [k * split, k * (1.0 - split)]])
+            theta = _refine(seg, theta0, 2, delay)
+            if not _stable(theta, 2):
+                continue
+            cost = float(np.sum(seg.residual(theta, 2, delay) ** 2))
+            if cost < best_cost:
+                best, best_cost = theta, cost
+    return best if best is not None else np.concatenate([[a, 0.0], [first[1], 0.0]])
+
+
+def fit_structure(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, order: int,
+                  delay_steps: int, dt: float) -> np.ndarray:
+    """Output-error fit of one structure (order, delay) to the given segments.
+
+    Parameters
+    ----------
+    u_segments, y_segments : lists of (N_j,) array_like
+        Setpoints and measured velocities (same units), one pair per contiguous segment, sample time ``dt``.
+    order : {1, 2}
+    delay_steps : int
+        Delay in samples (>= 0).
+    dt : float
+        Sample time, s.
+
+    Returns
+    -------
+    (2 order,) ndarray
+        ``theta = (a1, [a2,] b1, [b2])``, stable.
+    """
+    seg = _Segments(tuple(np.asarray(u, float) for u in u_segments),
+                    tuple(np.asarray(y, float) for y in y_segments))
+    first = _first_order(seg, delay_steps, dt)
+    return first if order == 1 else _second_order(seg, delay_steps, dt, first)
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """The model chosen for one axis.
+
+    Attributes
+    ----------
+    order : int
+        1 or 2.
+    delay_steps : int
+        Delay in samples.
+    theta : (2 order,) ndarray
+        ``(a1, [a2,] b1, [b2])`` fitted on the training blocks.
+    gain : float
+        Steady-state gain (velocity per unit setpoint).
+    time_constant_s : float
+        Time constant of the (dominant) pole, s.
+    fit_percent : float
+        Simulation fit (NRMSE, %) on the held-out blocks.
+    train_fit_percent : float
+        Simulation fit on the training blocks, %.
+    samples : int
+        Samples used (training and held out).
+    candidates : tuple of (order, delay_steps, held-out fit %)
+        Every structure tried.
+    """
+
+    order: int
+    delay_steps: int
+    theta: np.ndarray
+    gain: float
+    time_constant_s: float
+    fit_percent: float
+    train_fit_percent: float
+    samples: int
+    candidates: tuple[tuple[int, int, float], ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        return {"order": self.order, "delay_steps": self.delay_steps, "theta": [float(v) for v in self.theta],
+                "gain": self.gain, "time_constant_s": self.time_constant_s, "fit_percent": self.fit_percent,
+                "train_fit_percent": self.train_fit_percent, "samples": self.samples}
+
+
+def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, block_steps: int,
+                 holdout_every: int = 3) -> tuple[_Segments, _Segments]:
+    """Cut segments into blocks; every ``holdout_every``-th block (1-based) is held out."""
+    train_u, train_y, test_u, test_y = [], [], [], []
+    count = 0
+    for u, y in zip(u_segments, y_segments, strict=True):
+        for start in range(0, len(u), block_steps):
+            stop = start + block_steps
+            if len(u) - stop < block_steps // 2:  # a short tail joins the last block
+                stop = len(u)
+            bu, by = np.asarray(u[start:stop], float), np.asarray(y[start:stop], float)
+            if len(bu) >= 2:
+                count += 1
+                (test_u if count % holdout_every == 0 else train_u).append(bu)
+                (test_y if count % holdout_every == 0 else train_y).append(by)
+            if stop == len(u):
+                break
+    if not test_u or not train_u:
+        raise ValueError(f"too little data to hold any out: {count} block(s) of {block_steps} samples; "
+                         "fly longer or use shorter blocks")
+    return _Segments(tuple(train_u), tuple(train_y)), _Segments(tuple(test_u), tuple(test_y))
+
+
+def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: float, max_order: int = 2,
+             max_delay_steps: int = 5, block_s: float = 2.0, parsimony_percent: float = 0.5,
+             min_excitation: float = 0.05, name: str = "axis") -> AxisFit:
+    """Choose order and delay for one axis by held-out simulation fit and return the chosen model.
+
+    Parameters
+    ----------
+    u_segments, y_segments : lists of (N_j,) array_like
+        Setpoints and measured velocities (m/s, or rad/s for yaw), one pair per contiguous segment, on a
+        uniform grid of sample time ``dt``.
+    dt : float
+        Sample time, s.
+    max_order : {1, 2}
+        Largest order tried.
+    max_delay_steps : int
+        Largest delay tried, samples.
+    block_s : float
+        Length of the blocks of the train/held-out split, s.
+    parsimony_percent : float
+        A structure with more parameters (or delay) must beat a simpler one by this much held-out fit, %.
+    min_excitation : float
+        Smallest standard deviation of the setpoint that counts as excitation (units of the axis).
+    name : str
+        Axis name for messages.
+
+    Returns
+    -------
+    AxisFit
+
+    Raises
+    ------
+    NotExcitedError
+        The setpoint's standard deviation is below ``min_excitation``.
+    ValueError
+        Bad options, or too little data for a held-out split.
+    """
+    if max_order not in (1, 2):
+        raise ValueError(f"max_order must be 1 or 2, got {max_order}")
+    if int(max_delay_steps) < 0:
+        raise ValueError(f"max_delay_steps must be >= 0, got {max_delay_steps}")
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be a positive number, got {dt}")
+    if len(u_segments) != len(y_segments) or not u_segments:
+        raise ValueError("need one velocity segment per setpoint segment, and at least one")
+    u_all = np.concatenate([np.asarray(u, float) for u in u_segments])
+    y_all = np.concatenate([np.asarray(y, float) for y in y_segments])
+    if u_all.shape != y_all.shape or not (np.all(np.isfinite(u_all)) and np.all(np.isfinite(y_all))):
+        raise ValueError(f"{name}: setpoints and velocities must be finite and of equal lengths")
+    spread = float(np.std(u_all))
+    if spread < min_excitation:
+        raise NotExcitedError(f"axis {name} is not excited (setpoint standard deviation {spread:.3g} < "
+                              f"{min_excitation:g}): nothing to identify")
+    block = max(4, round(block_s / dt))
+    train, test = split_blocks(list(u_segments), list(y_segments), block_steps=block)
+    results = []
+    for order in range(1, max_order + 1):
+        for delay in range(int(max_delay_steps) + 1):
+            theta = fit_structure(list(train.u), list(train.y), order=order, delay_steps=delay, dt=dt)
+            results.append((order, delay, theta, test.fit_percent(theta, order, delay)))
+    # the simplest structure within the parsimony margin of the best held-out fit
+    best_fit = max(r[3] for r in results if math.isfinite(r[3]))
+    chosen = next(r for r in sorted(results, key=lambda r: (r[0], r[1]))
+                  if math.isfinite(r[3]) and r[3] >= best_fit - parsimony_percent)
+    order, delay, theta, fit = chosen
+    return AxisFit(order, delay, theta, static_gain(theta, order), time_constant_s(theta, order, dt),
+                   float(fit), float(train.fit_percent(theta, order, delay)), train.samples + test.samples,
+                   tuple((o, d, float(f)) for o, d, _, f in results))
