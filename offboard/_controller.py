@@ -1,20 +1,26 @@
 """The tracking controller: a pure object, measured state in, velocity setpoint out.
 
-Convention (the paper's Example 2): the state is ``s = [v_ned (3), yaw_rate, p_ned (3), yaw]`` in the layout
-of :data:`rrlqr.vehicles.STATE_LABELS`; the tracking error is ``x = s - s_ref`` (measured minus reference),
-with the yaw error wrapped to [-pi, pi). The model input is
+Convention (the paper's Example 2): the telemetry gives ``s = [v_ned (3), yaw_rate, p_ned (3), yaw]`` in the
+layout of :data:`rrlqr.vehicles.STATE_LABELS`. The model's state is formed from it and from what was sent
+(:meth:`rrlqr._layout.Layout.form`: history entries are past telemetry and past setpoints), the same way
+for the measurement and for the reference; the tracking error is ``x = x(s) - x(s_ref)`` (measured minus
+reference), heading errors wrapped to [-pi, pi). The model input is
 
-    u = u_ff + K x,     u_ff = G0^+ (s_ref(t + dt) - F0 s_ref(t))
+    u = u_ff + K x,     u_ff = D^+ (v_ref(t + r dt) - e F0^r x_ref(t))
 
-(the feedforward inverts the nominal model, :meth:`rrlqr.vehicles.VehicleModel.feedforward`), and the
-setpoint that carries ``u`` is ``VehicleModel.setpoint_from_input(u)`` (m/s and rad/s). Limits are applied
-last: the horizontal speed is scaled down to its limit (direction kept), the vertical speed and the yaw rate
-are clipped. Nothing non-finite ever leaves :meth:`TrackingController.update`.
+the nominal model's inversion with preview ``r`` (1 + the delay; :meth:`VehicleModel.inverse_input`), whose
+history of reference setpoints is tabulated once on the control grid. For the built-in layout this is
+``u_ff = G0^+ (s_ref(t + dt) - F0 s_ref(t))``. The setpoint that carries ``u`` is
+``VehicleModel.setpoint_from_input(u)`` (m/s and rad/s) on the model's axes; an axis the model leaves out is
+held on the reference by position hold, ``v_ref + Kp (p_ref - p)`` (``Kp = hold_gain_1_s``). Limits are
+applied last: the horizontal speed is scaled down to its limit (direction kept), the vertical speed and the
+yaw rate are clipped. Nothing non-finite ever leaves :meth:`TrackingController.update`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,13 +97,15 @@ class ControlOutput:
     setpoint : VelocitySetpointNed
         What to send (limited, finite).
     reference : (8,) ndarray
-        ``s_ref(t)``.
-    error : (8,) ndarray
-        ``x = s - s_ref`` (yaw wrapped).
-    u : (4,) ndarray
+        ``s_ref(t)`` in the telemetry layout.
+    error : (n,) ndarray
+        ``x``, the model's tracking error (headings wrapped); for the built-in layout ``s - s_ref``.
+    u : (m,) ndarray
         Model input before limiting.
     saturated : bool
         True when a limit changed the setpoint.
+    tracking_error : (8,) ndarray or None
+        ``s - s_ref`` in the telemetry layout (yaw wrapped); None: ``error`` is in that layout.
     """
 
     setpoint: VelocitySetpointNed
@@ -105,46 +113,60 @@ class ControlOutput:
     error: np.ndarray
     u: np.ndarray
     saturated: bool
+    tracking_error: np.ndarray | None = None
 
     @property
     def position_error_m(self) -> float:
         """Norm of the position error (north, east, down), m."""
-        return float(np.linalg.norm(self.error[4:7]))
+        e = self.error if self.tracking_error is None else self.tracking_error
+        return float(np.linalg.norm(e[4:7]))
 
 
 class TrackingController:
-    """``u = u_ff + K (s - s_ref)`` for one vehicle model, gain and trajectory.
+    """``u = u_ff + K x`` for one vehicle model, gain and trajectory (any layout the telemetry can form).
 
     Parameters
     ----------
     vehicle : VehicleModel
         The model the gain was designed for (its ``dt`` is the control period).
-    K : (4, 8) array_like
+    K : (m, n) array_like
         Gain, ``u = K x``.
     trajectory : Trajectory
         Reference in NED; the controller evaluates it at ``t - start_time_s``.
     limits : SetpointLimits, optional
     origin_ned_m : (3,) array_like, optional
         Added to the trajectory's positions (fly the 8 around where the vehicle is).
+    hold_gain_1_s : float, optional
+        Position-hold gain of the axes the model leaves out, 1/s (default 1, PX4's MPC_Z_P).
     """
 
     def __init__(self, vehicle: VehicleModel, K: np.ndarray, trajectory: Trajectory, *,
-                 limits: SetpointLimits | None = None, origin_ned_m: np.ndarray | None = None) -> None:
+                 limits: SetpointLimits | None = None, origin_ned_m: np.ndarray | None = None,
+                 hold_gain_1_s: float = 1.0) -> None:
         K = np.asarray(K, dtype=float)
-        if K.shape != (4, 8):
-            raise ValueError(f"K must have shape (4, 8) for vehicle model {vehicle.name!r}, got {K.shape}")
+        lay = vehicle.layout
+        if K.shape != (lay.m, lay.n):
+            raise ValueError(f"K must have shape ({lay.m}, {lay.n}) for vehicle model {vehicle.name!r}, "
+                             f"got {K.shape}")
         if not np.all(np.isfinite(K)):
             raise ValueError("K must be finite")
         if getattr(trajectory, "frame", None) != "ned":
             raise ValueError("the trajectory must be in the NED frame")
         self.vehicle = vehicle
+        self.layout = lay
         self.K = K
         self.trajectory = trajectory
         self.limits = limits or SetpointLimits()
+        self.hold_gain_1_s = as_positive_scalar("hold_gain_1_s", hold_gain_1_s)
         self.origin_ned_m = np.zeros(3) if origin_ned_m is None else np.asarray(origin_ned_m, dtype=float)
         if self.origin_ned_m.shape != (3,) or not np.all(np.isfinite(self.origin_ned_m)):
             raise ValueError("origin_ned_m must be 3 finite numbers")
         self.start_time_s = 0.0
+        self._axes = lay.axis_indices
+        self._held = np.array([i for i in range(4) if i not in self._axes], dtype=int)
+        self._yaw_rows = lay.yaw_rows()
+        self._H = lay.history
+        self._preview = vehicle.relative_degrees
         # The reference on the control grid t = k dt, evaluated once: in lockstep (and whenever the clock
         # falls on the grid) the 100 Hz path looks it up instead of evaluating the trajectory.
         self._dt = float(vehicle.dt)
@@ -152,6 +174,25 @@ class TrackingController:
         steps = math.ceil(duration / self._dt) + 2 if math.isfinite(duration) else 0
         self._table = (trajectory_states(trajectory, np.arange(steps) * self._dt) if 0 < steps <= 10_000_000
                        else np.zeros((0, 8)))
+        self._sp_table = self._feedforward_table()
+        self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
+        self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
+
+    # -- the reference ------------------------------------------------------------------------------------
+    def _feedforward_table(self) -> np.ndarray:
+        """Feedforward setpoints ``(N, 4)`` on the grid (model axes inverted, held axes the ref velocity)."""
+        N = len(self._table)
+        sp = np.zeros((N, 4))
+        if N == 0:
+            return sp
+        sp[:] = self._table[:, :4]
+        H = self._H
+        for k in range(N):
+            idx = np.clip(np.arange(k - H, k + 1), 0, N - 1)
+            x_ref = self.layout.form(self._table[idx], sp[idx[:-1]] if H else np.zeros((0, 4)))
+            fut = self._table[np.minimum(k + self._preview, N - 1), self._axes]
+            sp[k, self._axes] = self.vehicle.setpoint_from_input(self.vehicle.inverse_input(x_ref, fut))
+        return sp
 
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
         """``s_ref`` at time(s) ``t_s`` (controller clock), shape ``(..., 8)``."""
@@ -161,9 +202,20 @@ class TrackingController:
                 and np.all((k >= 0) & (k < len(self._table)))):
             s = self._table[k.astype(int)].copy()
         else:
-            s = trajectory_states(self.trajectory, t)
+            s = trajectory_states(self.trajectory, np.maximum(t, 0.0))
         s[..., 4:7] += self.origin_ned_m
         return s
+
+    def _feedforward_setpoints(self, t: np.ndarray) -> np.ndarray:
+        """Tabulated feedforward setpoints at trajectory times ``t (k,)``, interpolated off the grid."""
+        tab = self._sp_table
+        if len(tab) == 0:
+            return trajectory_states(self.trajectory, np.maximum(t, 0.0))[:, :4]
+        pos = np.clip(t / self._dt, 0.0, len(tab) - 1)
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, len(tab) - 1)
+        w = (pos - lo)[:, None]
+        return (1.0 - w) * tab[lo] + w * tab[hi]
 
     def feedforward_peaks(self) -> tuple[float, float, float]:
         """Largest feedforward setpoint over the trajectory: horizontal speed, |vertical|, |yaw rate|.
@@ -173,8 +225,7 @@ class TrackingController:
         """
         if len(self._table) < 2:
             return 0.0, 0.0, 0.0
-        u = self.vehicle.feedforward(self._table[:-1], self._table[1:])
-        sp = self.vehicle.setpoint_from_input(u)
+        sp = self._sp_table[:-1]
         return (float(np.hypot(sp[:, 0], sp[:, 1]).max()), float(np.abs(sp[:, 2]).max()),
                 float(np.abs(sp[:, 3]).max()))
 
@@ -198,6 +249,9 @@ class TrackingController:
     def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
         """Setpoint for the measured state ``s (8,)`` at controller time ``t_s`` (s).
 
+        Each call is one control period: the measured state and the setpoint sent are kept as the history
+        that the model's history states are formed from.
+
         Raises
         ------
         ValueError
@@ -206,13 +260,36 @@ class TrackingController:
         s = np.asarray(measured, dtype=float)
         if s.shape != (8,) or not np.all(np.isfinite(s)):
             raise ValueError("measured state must be 8 finite numbers")
-        refs = self.reference_state(np.array([t_s, t_s + self.vehicle.dt]))
-        ref, ref_next = refs[0], refs[1]
-        x = s - ref
-        x[7] = float(wrap_angle(x[7]))
-        u = self.vehicle.feedforward(ref, ref_next) + self.K @ x
-        sp = self.vehicle.setpoint_from_input(u)
+        H, dt = self._H, self._dt
+        t = float(t_s) - self.start_time_s
+        if not self._tel:  # no history yet: the vehicle has been where it is now
+            self._tel.extend([s] * (H + 1))
+            self._sent.extend([np.r_[s[:4]]] * max(H, 1))
+        else:
+            self._tel.append(s)
+        lags = t + dt * np.arange(-H, 1)
+        refs = self.reference_state(self.start_time_s + lags)
+        ref = refs[-1]
+        sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
+        tel = np.array(self._tel)
+        sent = np.array(self._sent)[-H:] if H else np.zeros((0, 4))
+        x_ref = self.layout.form(refs, sp_ref)
+        x = self.layout.form(tel, sent) - x_ref
+        x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
+        fut = self.reference_state(self.start_time_s + t + dt * self._preview)[np.arange(len(self._axes)),
+                                                                              self._axes]
+        u = self.vehicle.inverse_input(x_ref, fut) + self.K @ x
+        sp = np.empty(4)
+        sp[self._axes] = self.vehicle.setpoint_from_input(u)
+        if len(self._held):
+            h = self._held
+            err = ref[4 + h] - s[4 + h]
+            err[h == 3] = wrap_angle(err[h == 3])
+            sp[h] = ref[h] + self.hold_gain_1_s * err
         if not np.all(np.isfinite(sp)):  # pragma: no cover - finite inputs give finite outputs
             sp = np.zeros(4)
         limited, saturated = self.limits.apply(sp)
-        return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated)
+        self._sent.append(limited)
+        e8 = s - ref
+        e8[7] = float(wrap_angle(e8[7]))
+        return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated, e8)

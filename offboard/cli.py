@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
+from rrlqr import as_positive_scalar, design, load_gain, model_digest
 from rrlqr.cli import OneLineParser
-from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4, vehicle_from_file
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
@@ -39,19 +39,13 @@ __all__ = ["build_parser", "load_vehicle", "main"]
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
 
-    A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
-    m/s, and ``dt = 1 / rate_hz``.
+    A model file (:func:`rrlqr.vehicles.vehicle_from_file`) has the built-in layout of
+    :data:`rrlqr.vehicles.STATE_LABELS` or names its states and inputs; setpoints in m/s;
+    ``dt = 1 / rate_hz``.
     """
     if spec == "px4":
         return px4(dt=1.0 / rate_hz)
-    if spec in VEHICLES:
-        vehicle = get_vehicle(spec)
-    else:
-        mf = load_model_file(spec)
-        form = mf.form or "closed"
-        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
-                               (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(4),
-                               f"model file {spec}")
+    vehicle = get_vehicle(spec) if spec in VEHICLES else vehicle_from_file(spec)
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
@@ -64,8 +58,9 @@ def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, 
                    method="doubling")
         return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
     g = load_gain(args.gain)
-    if g.K.shape != (4, 8):
-        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected (4, 8)")
+    shape = (vehicle.layout.m, vehicle.layout.n)
+    if g.K.shape != shape:
+        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected {shape}")
     if g.model_sha256 is not None and g.model_sha256 != model_digest(vehicle.model):
         raise ValueError(f"gain in {args.gain} was designed for another model ({g.model!r}), "
                          f"not for {vehicle.name!r} at {1 / vehicle.dt:g} Hz")

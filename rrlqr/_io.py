@@ -14,6 +14,9 @@ Model file (JSON or TOML), matrices as lists of rows::
     form = "closed"
     dt = 0.01
     name = "my-model"
+    states = ["vn", ...]   # optional: names of the n states (vocabulary in rrlqr._layout); required when
+    inputs = ["sp_vn", ...]  # the model is not the built-in 8-state, 4-input vehicle layout
+    identification = {...}   # optional, written by ``offboard identify`` (ignored by the design)
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
@@ -32,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ._layout import check_layout_names
 from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
 
@@ -49,6 +53,8 @@ class ModelFile:
     mu: float | None
     beta: float | None
     form: str | None
+    states: tuple[str, ...] | None = None
+    inputs: tuple[str, ...] | None = None
 
 
 def _read_mapping(path: str | Path) -> dict[str, Any]:
@@ -87,8 +93,15 @@ def parse_model(data: dict[str, Any], *, name: str = "model") -> ModelFile:
         raise ValueError(f"form must be 'block' or 'closed', got {form!r}")
     mu = data.get("mu")
     beta = data.get("beta")
+    states, inputs = data.get("states"), data.get("inputs")
+    for key, names in (("states", states), ("inputs", inputs)):
+        if names is not None and not (isinstance(names, list) and all(isinstance(v, str) for v in names)):
+            raise ValueError(f"{key} must be a list of names")
+    if states is not None or inputs is not None:
+        check_layout_names(states, inputs, n, m)
     return ModelFile(model, weights, None if mu is None else float(mu), None if beta is None else float(beta),
-                     form)
+                     form, None if states is None else tuple(states),
+                     None if inputs is None else tuple(inputs))
 
 
 def load_model_file(path: str | Path) -> ModelFile:

@@ -163,7 +163,8 @@ class Layout:
 
     def yaw_rows(self) -> np.ndarray:
         """Indices of the states that are headings (wrapped in errors)."""
-        return np.array([i for i, p in enumerate(self.parsed) if p.kind == "position" and p.axis == "yaw"],
+        return np.array([i for i, p in enumerate(self.parsed)
+                         if p.kind == "position" and p.axis == "yaw_rate"],
                         dtype=int)
 
     def form(self, telemetry: np.ndarray, setpoints: np.ndarray) -> np.ndarray:

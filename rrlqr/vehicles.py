@@ -15,6 +15,11 @@ index  quantity                                   unit
 7      yaw                                        rad
 =====  =========================================  ======
 
+Other layouts (fewer axes, history states for delays and second-order loops) name their states and inputs
+(:class:`rrlqr._layout.Layout`, vocabulary in :mod:`rrlqr._layout`): ``VehicleModel.layout``. The input then
+has one entry per axis of the layout (``layout.axes``); the axes a model leaves out are flown by position
+hold (the controller) or by the built-in ``px4`` nominal loop (the mock, :meth:`VehicleModel.completed`).
+
 The tracking error is ``x = s - s_ref`` (measured minus reference), so the paper's ``x = [e_v; e_p]`` is
 ``s - s_ref`` in this layout. The input ``u`` has one entry per axis (north, east, down, yaw). What it means:
 
@@ -28,16 +33,19 @@ The tracking error is ``x = s - s_ref`` (measured minus reference), so the paper
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from . import examples
+from ._layout import AXES, POSITION_OF, Layout
 from ._model import PolytopicModel, Weights
 
 __all__ = [
     "STATE_LABELS", "VEHICLES", "VehicleModel", "get_vehicle", "px4", "quadrotor", "trajectory_states",
+    "vehicle_from_file",
 ]
 
 #: Names of the 8 states, in order.
@@ -76,7 +84,8 @@ class VehicleModel:
     ----------
     name : str
     model : PolytopicModel
-        Absolute-coordinate model, state layout :data:`STATE_LABELS` (n = 8, m = 4).
+        Absolute-coordinate model in the state layout ``layout`` (default: :data:`STATE_LABELS`, n = 8,
+        m = 4).
     weights : Weights
         Default design weights for the tracking-error regulator.
     form : {"closed", "block"}
@@ -85,9 +94,11 @@ class VehicleModel:
         Default design settings.
     input_kind : {"m/s", "normalized"}
         What ``u`` means (see the module documentation).
-    input_gain : (4,) ndarray
+    input_gain : (m,) ndarray
         ``u = input_gain * setpoint`` (ones for ``"m/s"``).
     description : str
+    layout : Layout
+        Names of the states and inputs (default the built-in 8-state layout).
     """
 
     name: str
@@ -99,37 +110,133 @@ class VehicleModel:
     input_kind: InputKind
     input_gain: np.ndarray
     description: str
+    layout: Layout = field(default_factory=Layout.default)
 
     def __post_init__(self) -> None:
-        if (self.model.n, self.model.m) != (8, 4):
-            raise ValueError(f"a vehicle model needs n = 8 and m = 4, got {(self.model.n, self.model.m)}")
-        gain = np.asarray(self.input_gain, dtype=float).reshape(4)
-        if not np.all(np.isfinite(gain)) or np.any(gain <= 0):
-            raise ValueError("input_gain must be 4 finite positive numbers")
+        lay = self.layout
+        if (self.model.n, self.model.m) != (lay.n, lay.m):
+            raise ValueError(f"model {self.name!r} has n = {self.model.n}, m = {self.model.m}, its layout "
+                             f"names {lay.n} states and {lay.m} inputs")
+        gain = np.asarray(self.input_gain, dtype=float).reshape(-1)
+        if gain.shape != (lay.m,) or not np.all(np.isfinite(gain)) or np.any(gain <= 0):
+            raise ValueError(f"input_gain must be {lay.m} finite positive numbers")
+        if any(p.kind == "setpoint" for p in lay.parsed) and not np.all(gain == 1.0):
+            raise ValueError("a model with setpoint history states takes setpoints in m/s (input_gain 1)")
         gain.flags.writeable = False
         object.__setattr__(self, "input_gain", gain)
         object.__setattr__(self, "_G0_pinv", np.linalg.pinv(self.model.G0))
+        # relative degree of each axis's velocity to the inputs, and the decoupling matrix of the inversion
+        F0, G0 = self.model.F0, self.model.G0
+        rows = lay.velocity_rows()
+        degrees, D = [], []
+        for r in rows:
+            e = np.zeros(lay.n)
+            e[r] = 1.0
+            deg = 1
+            while not np.any(np.abs(d := e @ G0) > 1e-12):
+                if deg >= lay.n:
+                    raise ValueError(f"model {self.name!r}: no input reaches the velocity "
+                                     f"{lay.states[r]!r}")
+                e = e @ F0
+                deg += 1
+            degrees.append(deg)
+            D.append(d)
+        object.__setattr__(self, "_degrees", np.array(degrees, dtype=int))
+        object.__setattr__(self, "_D_pinv", np.linalg.pinv(np.array(D)))
+        object.__setattr__(self, "_F0_powers", [np.linalg.matrix_power(F0, int(k)) for k in degrees])
 
     @property
     def dt(self) -> float:
         """Sample time of the model, s."""
         return self.model.dt
 
+    @property
+    def relative_degrees(self) -> np.ndarray:
+        """Samples from each input to the first response of its velocity, ``(m,)`` int (1 + delay)."""
+        return self._degrees  # type: ignore[attr-defined,no-any-return]
+
     def input_from_setpoint(self, setpoint: np.ndarray) -> np.ndarray:
-        """Model input ``u (..., 4)`` from a setpoint ``(..., 4)`` = (vn, ve, vd m/s, yaw rate rad/s)."""
-        return np.asarray(setpoint, dtype=float) * self.input_gain
+        """Model input ``u (..., m)`` from a setpoint ``(..., 4)`` = (vn, ve, vd m/s, yaw rate rad/s)."""
+        return np.asarray(setpoint, dtype=float)[..., self.layout.axis_indices] * self.input_gain
 
     def setpoint_from_input(self, u: np.ndarray) -> np.ndarray:
-        """Setpoint ``(..., 4)`` = (vn, ve, vd m/s, yaw rate rad/s) that carries the model input ``u``."""
+        """Setpoints ``(..., m)`` on the layout's axes (m/s, rad/s) that carry the model input ``u``."""
         return np.asarray(u, dtype=float) / self.input_gain
 
     def feedforward(self, s_ref: np.ndarray, s_ref_next: np.ndarray) -> np.ndarray:
-        """Input that moves the *nominal* model from ``s_ref`` to ``s_ref_next``, least squares, ``(..., 4)``.
+        """Input that moves the *nominal* model from ``s_ref`` to ``s_ref_next``, least squares, ``(..., m)``.
 
-        ``u_ff = G0^+ (s_ref_next - F0 s_ref)``: exact on the velocity rows, which is where ``G0`` acts.
+        ``u_ff = G0^+ (s_ref_next - F0 s_ref)`` over model states ``(..., n)``: exact on the velocity rows
+        of a delay-free first-order model. Models with delays or history states need the preview of
+        :meth:`inverse_input`.
         """
         r = np.asarray(s_ref_next, dtype=float) - np.asarray(s_ref, dtype=float) @ self.model.F0.T
         return r @ self._G0_pinv.T  # type: ignore[attr-defined]
+
+    def inverse_input(self, x_ref: np.ndarray, future_velocity: np.ndarray) -> np.ndarray:
+        """Input that puts the nominal model's velocities on a reference, with preview.
+
+        Axis ``j``'s velocity first responds to the input ``r_j`` samples later (:attr:`relative_degrees`), so
+        ``u = D^+ (v_ref(t + r_j dt) - e_j F0^r_j x_ref)`` with ``D`` the rows ``e_j F0^(r_j - 1) G0``: the
+        model inversion. For a delay-free first-order model it equals :meth:`feedforward`.
+
+        Parameters
+        ----------
+        x_ref : (n,) array_like
+            Reference model state now (history entries included).
+        future_velocity : (m,) array_like
+            ``v_ref`` of each input axis at ``t + r_j dt``.
+
+        Returns
+        -------
+        (m,) ndarray
+        """
+        x = np.asarray(x_ref, dtype=float)
+        rows = self.layout.velocity_rows()
+        free = np.array([P[r] @ x for P, r in zip(self._F0_powers, rows, strict=True)])  # type: ignore[attr-defined]
+        return self._D_pinv @ (np.asarray(future_velocity, dtype=float) - free)  # type: ignore[attr-defined]
+
+    def completed(self) -> tuple[VehicleModel, np.ndarray]:
+        """This model with every axis it leaves out added as the built-in ``px4`` nominal loop, for a plant.
+
+        Returns
+        -------
+        vehicle : VehicleModel
+            All four axes (its inputs cover vn, ve, vd, yaw_rate; the added axes have no uncertainty).
+        output : (8, N) ndarray
+            Maps its state to the vehicle layout :data:`STATE_LABELS`.
+        """
+        lay = self.layout
+        missing = [a for a in AXES if a not in lay.axes]
+        n, m, k = lay.n, lay.m, len(missing)
+        tau = dict(zip(AXES, (0.30, 0.30, 0.25, 0.20), strict=True))
+        dt = self.dt
+
+        def grow(F: np.ndarray, G: np.ndarray, nominal: bool) -> tuple[np.ndarray, np.ndarray]:
+            Fa, Ga = np.zeros((n + 2 * k, n + 2 * k)), np.zeros((n + 2 * k, m + k))
+            Fa[:n, :n], Ga[:n, :m] = F, G
+            for i, _axis in enumerate(missing):
+                v, p = n + i, n + k + i
+                c = dt / tau[_axis]
+                if nominal:
+                    Fa[v, v], Ga[v, m + i] = 1.0 - c, c
+                    Fa[p, p], Fa[p, v] = 1.0, dt
+            return Fa, Ga
+
+        F0, G0 = grow(self.model.F0, self.model.G0, True)
+        pert = [grow(F, G, False) for F, G in zip(self.model.F, self.model.G, strict=True)]
+        model = PolytopicModel(F0, G0, [f for f, _ in pert], [g for _, g in pert], dt=dt, name=self.name)
+        layout = Layout(lay.states + tuple(missing) + tuple(POSITION_OF[a] for a in missing),
+                        lay.inputs + tuple(f"sp_{a}" for a in missing))
+        output = np.zeros((8, layout.n))
+        for j, p in enumerate(layout.parsed):
+            if p.lag == 0:
+                output[p.index + (4 if p.kind == "position" else 0), j] = 1.0
+        q = np.diag(np.r_[np.diag(self.weights.Q), np.full(2 * k, dt)])
+        weights = Weights(q, np.diag(np.r_[np.diag(self.weights.R), np.full(k, dt)]), np.eye(layout.n))
+        vehicle = VehicleModel(self.name, model, weights, self.form, self.mu, self.beta, self.input_kind,
+                               np.r_[self.input_gain, np.ones(k)], self.description, layout)
+        return vehicle, output
 
 
 def _velocity_position_model(A_v: np.ndarray, B_v: np.ndarray, dA: list[np.ndarray], dB: list[np.ndarray],
@@ -195,6 +302,29 @@ def px4(*, dt: float = 0.01, tau_s: tuple[float, float, float, float] = (0.30, 0
 
 
 VEHICLES = {"px4": px4, "quadrotor": quadrotor}
+
+
+def vehicle_from_file(path: str | Path) -> VehicleModel:
+    """A vehicle model from a model file (JSON or TOML, :mod:`rrlqr._io`), setpoints in m/s.
+
+    The file's ``states`` and ``inputs`` give the layout (default: the built-in 8-state layout, which then
+    needs n = 8, m = 4); its ``form``, ``mu`` and ``beta`` the design settings (default closed form,
+    ``mu = 1``, ``beta = 1.2`` for the block form).
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, bad matrices, or a layout that does not fit the model.
+    """
+    from ._io import load_model_file
+    from ._layout import check_layout_names
+
+    mf = load_model_file(path)
+    layout = check_layout_names(mf.states, mf.inputs, mf.model.n, mf.model.m)
+    form = mf.form or "closed"
+    return VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
+                        (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(layout.m),
+                        f"model file {Path(path).name}, setpoints in m/s", layout)
 
 
 def get_vehicle(name: str) -> VehicleModel:

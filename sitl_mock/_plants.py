@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
+from rrlqr._layout import Layout
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
@@ -184,14 +185,25 @@ class LinearPlant:
         Generator of the process noise.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
-        state is the vehicle layout (n = 8, identity). With another ``output`` the reported state is
-        ``output @ x``; ground contact then acts on the reported state only through the velocity loop.
+        state is the vehicle layout (n = 8, identity), or for a model that names another layout
+        (``vehicle.layout``), which is completed first: the axes it leaves out are added as the built-in
+        ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output`` is the layout's.
+        With another ``output`` the reported state is ``output @ x``; ground contact then acts on the
+        reported state only through the velocity loop.
+    process_noise : (8,) or (n,) ndarray
+        Per-state standard deviation of the noise added to the model state after each step; an (8,) one
+        for a model with another layout applies to the states it reports (``output.T @ noise``).
     """
 
     kind = "linear"
 
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
                  process_noise: np.ndarray, rng: np.random.Generator, output: Any = None) -> None:
+        if output is None and vehicle.layout != Layout.default():
+            vehicle, output = vehicle.completed()
+            noise = np.asarray(process_noise, dtype=float)
+            if noise.shape == (8,):
+                process_noise = output.T @ noise
         self.vehicle = vehicle
         self.model = vehicle.model
         self.dt = float(vehicle.dt)

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rrlqr.vehicles import VehicleModel, get_vehicle
+from rrlqr.vehicles import VehicleModel, get_vehicle, vehicle_from_file
 
 from ._alpha import AlphaSource
 from ._config import Limits
@@ -70,13 +70,14 @@ _STREAM_WARMUP_S = 1.0  # ... for about a second before OFFBOARD is allowed
 def resolve_vehicle(model: str | VehicleModel) -> VehicleModel:
     """A :class:`~rrlqr.vehicles.VehicleModel` from a built-in name, a model file path, or itself.
 
-    A model file gives a generic model; here it must be n = 8, m = 4 in the vehicle state layout, and its
-    input is taken to be the velocity setpoint in m/s (``input_gain`` 1).
+    A model file is read by :func:`rrlqr.vehicles.vehicle_from_file`: the built-in 8-state layout, or the
+    states and inputs it names (axes it leaves out fly as the built-in ``px4`` nominal loop, see
+    :meth:`~rrlqr.vehicles.VehicleModel.completed`); its input is the velocity setpoint in m/s.
 
     Raises
     ------
     ValueError
-        Unknown name, unreadable file, or a model that is not n = 8, m = 4.
+        Unknown name, unreadable file, or a model whose layout does not fit it.
     """
     if isinstance(model, VehicleModel):
         return model
@@ -84,15 +85,7 @@ def resolve_vehicle(model: str | VehicleModel) -> VehicleModel:
         raise ValueError(f"model must be a name, a model file or a VehicleModel, got {type(model).__name__}")
     name = str(model)
     if Path(name).suffix.lower() in (".json", ".toml") or Path(name).is_file():
-        # The core's model-file reader; it is not re-exported by rrlqr's top-level package.
-        from rrlqr import load_model_file
-
-        mf = load_model_file(name)
-        if (mf.model.n, mf.model.m) != (8, 4):
-            raise ValueError(f"model file {name} must describe a vehicle (n = 8, m = 4), got "
-                             f"n = {mf.model.n}, m = {mf.model.m}")
-        return VehicleModel(mf.model.name, mf.model, mf.weights, mf.form or "closed", mf.mu or 1.0, mf.beta,
-                            "m/s", np.ones(4), f"model file {Path(name).name}, setpoints in m/s")
+        return vehicle_from_file(name)
     return get_vehicle(name)
 
 

@@ -129,7 +129,7 @@ def test_models_resolve(tmp_path) -> None:
     small = tmp_path / "small.json"
     small.write_text(json.dumps({"F0": [[1.0]], "G0": [[1.0]], "F": [[[0.0]]], "G": [[[0.0]]], "Q": [[1.0]],
                                  "R": [[1.0]]}))
-    with pytest.raises(ValueError, match="n = 8, m = 4"):
+    with pytest.raises(ValueError, match="must name its states and inputs"):
         resolve_vehicle(str(small))
 
 
