@@ -80,6 +80,8 @@ class PymavlinkTransport:
         self._param_waits: dict[str, asyncio.Future[float]] = {}
         self._tasks: list[asyncio.Task[Any]] = []
         self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0}
+        #: Called with the bytes of every MAVLink packet sent and received (for a telemetry log).
+        self.packet_sink: Any = None
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -136,6 +138,8 @@ class PymavlinkTransport:
         buf = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
         self._transport.sendto(buf, self._remote)
+        if self.packet_sink is not None:
+            self.packet_sink(buf)
         self.counters["tx_messages"] += 1
 
     async def _heartbeat_loop(self) -> None:
@@ -157,6 +161,8 @@ class PymavlinkTransport:
                 self.counters["rx_malformed"] += 1
                 continue
             self.counters["rx_messages"] += 1
+            if self.packet_sink is not None:
+                self.packet_sink(bytes(m.get_msgbuf()))
             handler = getattr(self, f"_on_{kind.lower()}", None)
             if handler is not None:
                 handler(m, addr)

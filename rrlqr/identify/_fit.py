@@ -13,10 +13,12 @@ only with the setpoints (and started from the measured velocity at the start of 
 (equation-error, ARX) fit scores well one step ahead and can be useless in simulation; the controller
 needs the simulation to be right.
 
-Order and delay are chosen by the simulation fit on held-out data: every segment is cut into blocks of
-``block_s`` seconds, every third block is held out, the others are fitted, and each candidate is scored on
-the held-out blocks (each simulated from its own measured initial velocity). A more complex candidate wins
-only if it improves the held-out fit by more than ``parsimony_percent``.
+Order and delay are chosen by the simulation fit on held-out data (cross-validation): every segment is cut
+into blocks of ``block_s`` seconds, the blocks are dealt into ``folds`` (up to 5), and each fold is simulated
+(each block from its own measured initial velocity) by the candidate fitted on the other folds; the fit
+percent is over all blocks, every sample predicted by a model that did not see it. A more complex candidate
+wins only if it improves that fit by more than ``parsimony_percent``. The model returned is then fitted
+on all the data.
 """
 
 from __future__ import annotations
@@ -102,38 +104,63 @@ def time_constant_s(theta: np.ndarray, order: int, dt: float) -> float:
 
 
 def _stable(theta: np.ndarray, order: int) -> bool:
-    a, _ = _split(theta, order)
-    return bool(np.all(np.abs(np.roots(np.concatenate([[1.0], -a]))) < 1.0 - 1e-9))
+    """Poles inside the unit circle and, for order 2, the zero too (the feedforward inverts the model)."""
+    a, b = _split(theta, order)
+    if not np.all(np.abs(np.roots(np.concatenate([[1.0], -a]))) < 1.0 - 1e-9):
+        return False
+    return order == 1 or abs(b[1]) < abs(b[0])
 
 
-@dataclass(frozen=True)
 class _Segments:
-    """Setpoint and velocity segments on one grid (each simulated from its own first sample)."""
+    """Setpoint and velocity segments on one grid, each simulated from its own first sample.
 
-    u: tuple[np.ndarray, ...]
-    y: tuple[np.ndarray, ...]
+    Held as padded ``(B, L)`` matrices so that one ``lfilter`` call simulates every segment.
+    """
+
+    def __init__(self, u: tuple[np.ndarray, ...], y: tuple[np.ndarray, ...]) -> None:
+        self.u, self.y = u, y
+        L = max(len(v) for v in u)
+        B = len(u)
+        self.U = np.empty((B, L))
+        self.Y = np.zeros((B, L))
+        self.mask = np.zeros((B, L), dtype=bool)
+        for i, (uu, yy) in enumerate(zip(u, y, strict=True)):
+            n = len(uu)
+            self.U[i, :n], self.U[i, n:] = uu, uu[-1]
+            self.Y[i, :n], self.mask[i, :n] = yy, True
+        self.y_flat = self.Y[self.mask]
+
+    def simulate(self, theta: np.ndarray, order: int, delay: int) -> np.ndarray:
+        a, b = _split(np.asarray(theta, dtype=float), order)
+        num = np.concatenate([np.zeros(delay), b])
+        den = np.concatenate([[1.0], -a])
+        k = max(len(num), len(den)) - 1
+        zy = signal.lfiltic(num, den, y=np.ones(order), x=np.zeros(max(len(num) - 1, 1)))[:k]
+        zu = signal.lfiltic(num, den, y=np.zeros(order), x=np.ones(max(len(num) - 1, 1)))[:k]
+        y0, u0 = self.Y[:, 0], self.U[:, 0]
+        zi = y0[:, None] * zy[None, :] + u0[:, None] * zu[None, :]
+        w = signal.lfilter(num, den, self.U[:, :-1], axis=1, zi=zi)[0]
+        return np.concatenate([y0[:, None], w], axis=1)
 
     def residual(self, theta: np.ndarray, order: int, delay: int) -> np.ndarray:
-        return np.concatenate([simulate(theta, order, delay, u, y[0]) - y for u, y in zip(self.u, self.y,
-                                                                                           strict=True)])
+        return self.simulate(theta, order, delay)[self.mask] - self.y_flat
 
     def fit_percent(self, theta: np.ndarray, order: int, delay: int) -> float:
-        y = np.concatenate(self.y)
-        return nrmse_fit_percent(y, y + self.residual(theta, order, delay))
+        return nrmse_fit_percent(self.y_flat, self.y_flat + self.residual(theta, order, delay))
 
     @property
     def samples(self) -> int:
-        return sum(len(y) for y in self.y)
+        return int(self.mask.sum())
 
 
 def _first_order(seg: _Segments, delay: int, dt: float) -> np.ndarray:
     """Grid over the pole (gain in closed form for each), then a nonlinear refinement of (a1, b1)."""
     best, best_cost = None, math.inf
-    for tau in np.geomspace(dt / 2, 20.0, 60):
+    for tau in np.geomspace(dt / 2, 20.0, 40):
         a = math.exp(-dt / tau)
-        unit = seg.residual(np.array([a, 1.0 - a]), 1, delay) + np.concatenate(seg.y)  # unit-gain response
-        free = seg.residual(np.array([a, 0.0]), 1, delay) + np.concatenate(seg.y)  # zero-input response
-        y = np.concatenate(seg.y)
+        unit = seg.residual(np.array([a, 1.0 - a]), 1, delay) + seg.y_flat  # unit-gain response
+        free = seg.residual(np.array([a, 0.0]), 1, delay) + seg.y_flat  # zero-input response
+        y = seg.y_flat
         g = unit - free
         k = float(g @ (y - free) / (g @ g)) if g @ g > 0 else 0.0
         cost = float(np.sum((free + k * g - y) ** 2))
@@ -145,7 +172,7 @@ def _first_order(seg: _Segments, delay: int, dt: float) -> np.ndarray:
 
 def _refine(seg: _Segments, theta0: np.ndarray, order: int, delay: int) -> np.ndarray:
     try:
-        sol = optimize.least_squares(seg.residual, theta0, args=(order, delay), method="lm", max_nfev=400,
+        sol = optimize.least_squares(seg.residual, theta0, args=(order, delay), method="lm", max_nfev=200,
                                      x_scale="jac")
     except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - degenerate data
         return theta0
@@ -161,12 +188,12 @@ def _second_order(seg: _Segments, delay: int, dt: float, first: np.ndarray) -> n
     """Start from the first-order fit with a second, faster pole; refine all four coefficients."""
     a = float(first[0])
     best, best_cost = None, math.inf
-    for ratio in (0.2, 0.5, 0.8):
+    for ratio in (0.3, 0.7):
         p2 = a * ratio
         den_a = np.array([a + p2, -a * p2])
         # numerator split so that the static gain matches the first-order fit
         k = static_gain(first, 1) * (1.0 - den_a.sum())
-        for split in (1.0, 0.5):
+        for split in (1.0,):
             theta0 = np.concatenate([den_a, [k * split, k * (1.0 - split)]])
             theta = _refine(seg, theta0, 2, delay)
             if not _stable(theta, 2):
@@ -219,9 +246,9 @@ class AxisFit:
     time_constant_s : float
         Time constant of the (dominant) pole, s.
     fit_percent : float
-        Simulation fit (NRMSE, %) on the held-out blocks.
+        Simulation fit (NRMSE, %) on held-out data (cross-validated over blocks).
     train_fit_percent : float
-        Simulation fit on the training blocks, %.
+        Simulation fit of ``theta`` on all the data it was fitted to (each segment simulated whole), %.
     samples : int
         Samples used (training and held out).
     candidates : tuple of (order, delay_steps, held-out fit %)
@@ -245,31 +272,39 @@ class AxisFit:
                 "train_fit_percent": self.train_fit_percent, "samples": self.samples}
 
 
-def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, block_steps: int,
-                 holdout_every: int = 3) -> tuple[_Segments, _Segments]:
-    """Cut segments into blocks; every ``holdout_every``-th block (1-based) is held out."""
-    train_u, train_y, test_u, test_y = [], [], [], []
-    count = 0
+def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
+                 block_steps: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Cut segments into blocks of ``block_steps`` samples (a short tail joins the last block)."""
+    blocks = []
     for u, y in zip(u_segments, y_segments, strict=True):
         for start in range(0, len(u), block_steps):
             stop = start + block_steps
-            if len(u) - stop < block_steps // 2:  # a short tail joins the last block
+            if len(u) - stop < block_steps // 2:
                 stop = len(u)
-            bu, by = np.asarray(u[start:stop], float), np.asarray(y[start:stop], float)
-            if len(bu) >= 2:
-                count += 1
-                (test_u if count % holdout_every == 0 else train_u).append(bu)
-                (test_y if count % holdout_every == 0 else train_y).append(by)
+            if stop - start >= 2:
+                blocks.append((np.asarray(u[start:stop], float), np.asarray(y[start:stop], float)))
             if stop == len(u):
                 break
-    if not test_u or not train_u:
-        raise ValueError(f"too little data to hold any out: {count} block(s) of {block_steps} samples; "
-                         "fly longer or use shorter blocks")
-    return _Segments(tuple(train_u), tuple(train_y)), _Segments(tuple(test_u), tuple(test_y))
+    return blocks
+
+
+def _cross_validated(blocks: list[tuple[np.ndarray, np.ndarray]], folds: int, order: int, delay: int,
+                     start: np.ndarray) -> float:
+    """Simulation fit (%) of every block by the model fitted (from ``start``) on the other folds' blocks."""
+    y_all, y_hat = [], []
+    for f in range(folds):
+        train = [b for i, b in enumerate(blocks) if i % folds != f]
+        test = [b for i, b in enumerate(blocks) if i % folds == f]
+        seg = _Segments(tuple(u for u, _ in train), tuple(y for _, y in train))
+        theta = _refine(seg, start, order, delay)
+        for u, y in test:
+            y_all.append(y)
+            y_hat.append(simulate(theta, order, delay, u, y[0]))
+    return nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))
 
 
 def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: float, max_order: int = 2,
-             max_delay_steps: int = 5, block_s: float = 2.0, parsimony_percent: float = 0.5,
+             max_delay_steps: int = 5, block_s: float = 2.0, parsimony_percent: float = 1.0,
              min_excitation: float = 0.05, name: str = "axis") -> AxisFit:
     """Choose order and delay for one axis by held-out simulation fit and return the chosen model.
 
@@ -321,17 +356,30 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
         raise NotExcitedError(f"axis {name} is not excited (setpoint standard deviation {spread:.3g} < "
                               f"{min_excitation:g}): nothing to identify")
     block = max(4, round(block_s / dt))
-    train, test = split_blocks(list(u_segments), list(y_segments), block_steps=block)
-    results = []
+    blocks = split_blocks(list(u_segments), list(y_segments), block_steps=block)
+    if len(blocks) < 2:
+        raise ValueError(f"{name}: too little data to hold any out ({len(blocks)} block of {block_s:g} s): "
+                         "fly longer")
+    folds = min(5, len(blocks))
+    whole = _Segments(tuple(np.asarray(u, float) for u in u_segments),
+                      tuple(np.asarray(y, float) for y in y_segments))
+    results, thetas = [], {}
     for order in range(1, max_order + 1):
         for delay in range(int(max_delay_steps) + 1):
-            theta = fit_structure(list(train.u), list(train.y), order=order, delay_steps=delay, dt=dt)
-            results.append((order, delay, theta, test.fit_percent(theta, order, delay)))
+            first = thetas.get((1, delay))
+            if first is None:
+                first = _first_order(whole, delay, dt)
+            theta = first if order == 1 else _second_order(whole, delay, dt, first)
+            thetas[(order, delay)] = theta
+            results.append((order, delay, _cross_validated(blocks, folds, order, delay, theta)))
     # the simplest structure within the parsimony margin of the best held-out fit
-    best_fit = max(r[3] for r in results if math.isfinite(r[3]))
-    chosen = next(r for r in sorted(results, key=lambda r: (r[0], r[1]))
-                  if math.isfinite(r[3]) and r[3] >= best_fit - parsimony_percent)
-    order, delay, theta, fit = chosen
+    finite = [r for r in results if math.isfinite(r[2])]
+    if not finite:
+        raise NotExcitedError(f"axis {name}: the measured velocity does not vary: nothing to identify")
+    best_fit = max(r[2] for r in finite)
+    order, delay, fit = next(r for r in sorted(finite, key=lambda r: (r[0], r[1]))
+                             if r[2] >= best_fit - parsimony_percent)
+    theta = thetas[(order, delay)]
     return AxisFit(order, delay, theta, static_gain(theta, order), time_constant_s(theta, order, dt),
-                   float(fit), float(train.fit_percent(theta, order, delay)), train.samples + test.samples,
-                   tuple((o, d, float(f)) for o, d, _, f in results))
+                   float(fit), float(whole.fit_percent(theta, order, delay)), whole.samples,
+                   tuple((o, d, float(f)) for o, d, f in results))

@@ -1,0 +1,293 @@
+"""Flight-log readers (our CSV logs, MAVLink tlogs, PX4 ULog) and the tlog writer: I/O at the vehicle edge.
+
+Every reader returns one record type, :class:`rrlqr.identify.FlightSeries` (time, velocity setpoint per axis,
+measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.identify` fits.
+
+* CSV (``offboard fly --log``, ``offboard excite --log``): columns by their names in
+  :data:`offboard.LOG_COLUMNS`; time is the vehicle's clock; airborne where the vehicle is in the air *and*
+  in OFFBOARD (elsewhere the autopilot ignores our setpoints).
+* tlog (pymavlink's format: per packet an 8-byte big-endian time in microseconds since the Unix epoch, then
+  the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
+  SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
+  before it) or, when there is none, POSITION_TARGET_LOCAL_NED (the autopilot's echo) the setpoint,
+  ATTITUDE the yaw and yaw rate, HEARTBEAT and EXTENDED_SYS_STATE the airborne flag (OFFBOARD and in air).
+* ULog (PX4's own log, through ``pyulog``, the ``logs`` extra): ``vehicle_local_position`` the measurement,
+  ``vehicle_local_position_setpoint`` (the velocity controller's own setpoint; NaN where an axis is not
+  velocity controlled) or else ``trajectory_setpoint`` (what offboard writes) the setpoint, held between
+  its samples,
+  ``vehicle_land_detected.landed`` the airborne flag. PX4 logs these at 5-10 Hz by default: the series keeps
+  the log's own times and says so in its ``note``; resampling onto the model grid is the fit's
+  (:func:`rrlqr.identify.resample`), which is honest about what a slow log cannot contain.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+import time
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from rrlqr._baselines import MissingExtraError
+from rrlqr.identify import FlightSeries
+from rrlqr.vehicles import STATE_LABELS
+
+from ._flight import LOG_COLUMNS
+
+__all__ = ["MissingExtraError", "TlogWriter", "read_csv_log", "read_log", "read_tlog", "read_ulog"]
+
+_MEAS = tuple(f"meas_{n}" for n in STATE_LABELS)
+_SP = tuple(c for c in LOG_COLUMNS if c.startswith("sp_"))
+
+
+def _column(name: str) -> str:
+    if name not in LOG_COLUMNS:  # pragma: no cover - a schema change must be followed here
+        raise RuntimeError(f"the flight log has no column {name!r}")
+    return name
+
+
+def read_csv_log(path: str | Path) -> FlightSeries:
+    """Read a flight log written by ``offboard fly --log`` or ``offboard excite --log``.
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, or not one of our flight logs (a column is missing).
+    """
+    p = Path(path)
+    t_col, mode_col, landed_col = (_column(c) for c in ("vehicle_time_s", "mode", "landed_state"))
+    if len(_SP) != 4:  # pragma: no cover - schema guard
+        raise RuntimeError(f"expected 4 setpoint columns in LOG_COLUMNS, found {_SP}")
+    try:
+        with p.open(newline="") as f:
+            reader = csv.DictReader(f)
+            header = reader.fieldnames or []
+            missing = [c for c in (t_col, mode_col, landed_col, *_MEAS, *_SP) if c not in header]
+            if missing:
+                raise ValueError(f"{p} is not a flight log of ours (no column {missing[0]!r})")
+            rows = list(reader)
+    except OSError as exc:
+        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{p} is not a CSV flight log: {exc}") from None
+
+    def num(row: dict[str, str], key: str) -> float:
+        try:
+            return float(row[key])
+        except (TypeError, ValueError):
+            return math.nan
+
+    t = np.array([num(r, t_col) for r in rows])
+    meas = np.array([[num(r, c) for c in _MEAS] for r in rows]).reshape(-1, 8)
+    sp = np.array([[num(r, c) for c in _SP] for r in rows]).reshape(-1, 4)
+    air = np.array([r[mode_col] == "OFFBOARD" and r[landed_col] == "IN_AIR" for r in rows], dtype=bool)
+    keep = np.isfinite(t) & np.all(np.isfinite(meas), axis=1)
+    t, meas, sp, air = t[keep], meas[keep], sp[keep], air[keep]
+    # one row per vehicle time (an event row or a re-send may repeat it): keep the last
+    if len(t):
+        last = np.r_[np.diff(t) > 0, True]
+        t, meas, sp, air = t[last], meas[last], sp[last], air[last]
+        order = np.argsort(t, kind="stable")
+        t, meas, sp, air = t[order], meas[order], sp[order], air[order]
+        ok = np.r_[True, np.diff(t) > 0]
+        t, meas, sp, air = t[ok], meas[ok], sp[ok], air[ok]
+    air &= np.all(np.isfinite(sp), axis=1)
+    rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+    return FlightSeries(t, sp, meas[:, 0:3], meas[:, 4:7], meas[:, 7], air, meas[:, 3], source=p.name,
+                        note=f"{p.name}: flight log CSV, {len(t)} rows at {rate:.3g} Hz")
+
+
+# --- tlog ------------------------------------------------------------------------------------------------
+class TlogWriter:
+    """Writes a MAVLink telemetry log (pymavlink's ``.tlog`` format) from the packets a transport sees.
+
+    Use as ``transport.packet_sink = writer`` (a callable taking the packet's bytes); :meth:`close` flushes.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._file: BinaryIO | None = self.path.open("wb")
+        except OSError as exc:
+            raise ValueError(f"cannot write the telemetry log {self.path}: {exc.strerror or exc}") from None
+        self.packets = 0
+
+    def __call__(self, packet: bytes) -> None:
+        if self._file is not None:
+            self._file.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
+            self.packets += 1
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def _tlog_messages(data: bytes) -> list[Any]:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    out = []
+    i = 0
+    while i + 9 < len(data):
+        start = i + 8
+        magic = data[start]
+        if magic == 0xFD:
+            length = 12 + data[start + 1] + (13 if data[start + 2] & 0x01 else 0)
+        elif magic == 0xFE:
+            length = 8 + data[start + 1]
+        else:  # not at a record boundary: resynchronize on the next magic byte
+            i += 1
+            continue
+        try:
+            msgs = mav.parse_buffer(data[start:start + length]) or []
+        except Exception:  # a corrupt packet is skipped, as MAVExplorer does
+            msgs = []
+        out.extend(m for m in msgs if m.get_type() != "BAD_DATA")
+        i = start + length
+    return out
+
+
+def read_tlog(path: str | Path) -> FlightSeries:
+    """Read a MAVLink telemetry log (module documentation for the messages used).
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, or no LOCAL_POSITION_NED with a setpoint in it.
+    """
+    from sitl_mock import mode_from_px4
+
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+    msgs = _tlog_messages(data)
+    sent = any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs)
+    sp_kind = "SET_POSITION_TARGET_LOCAL_NED" if sent else "POSITION_TARGET_LOCAL_NED"
+    rows: list[list[float]] = []
+    sp = [math.nan] * 4
+    yaw = (math.nan, math.nan)
+    offboard, in_air = False, False
+    t_pos = math.nan
+    for m in msgs:
+        kind = m.get_type()
+        if kind == "HEARTBEAT" and m.type != 6:  # not a ground station's (MAV_TYPE_GCS)
+            mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+            offboard = str(mode) == "OFFBOARD"
+        elif kind == "EXTENDED_SYS_STATE":
+            in_air = m.landed_state == 2  # MAV_LANDED_STATE_IN_AIR
+        elif kind == "ATTITUDE":
+            yaw = (m.yaw, m.yawspeed)
+        elif kind == sp_kind:
+            mask = m.type_mask
+            vel = [m.vx, m.vy, m.vz]
+            sp = [math.nan if mask & (8 << i) else float(v) for i, v in enumerate(vel)]
+            sp.append(math.nan if mask & 2048 else float(m.yaw_rate))
+            if rows and (sent or m.time_boot_ms / 1e3 <= t_pos):
+                rows[-1][11:15] = sp  # in force from the latest measurement on
+        elif kind == "LOCAL_POSITION_NED":
+            t_pos = m.time_boot_ms / 1e3
+            if rows and t_pos <= rows[-1][0]:
+                continue
+            rows.append([t_pos, m.vx, m.vy, m.vz, m.x, m.y, m.z, yaw[0], yaw[1], float(offboard and in_air),
+                         0.0, *sp])
+    if len(rows) < 2:
+        raise ValueError(f"{p}: no LOCAL_POSITION_NED stream in the telemetry log")
+    a = np.array(rows)
+    setpoint = a[:, 11:15]
+    air = (a[:, 9] > 0) & np.all(np.isfinite(setpoint), axis=1) & np.all(np.isfinite(a[:, 7:9]), axis=1)
+    rate = 1.0 / float(np.median(np.diff(a[:, 0])))
+    return FlightSeries(a[:, 0], setpoint, a[:, 1:4], a[:, 4:7], a[:, 7], air, a[:, 8], source=p.name,
+                        note=f"{p.name}: tlog, LOCAL_POSITION_NED at {rate:.3g} Hz, setpoint from {sp_kind}")
+
+
+# --- ULog ------------------------------------------------------------------------------------------------
+def _held(t_from: np.ndarray, values: np.ndarray, t_to: np.ndarray) -> np.ndarray:
+    """``values`` sampled at ``t_from`` held (zero-order) at times ``t_to``; NaN before the first sample."""
+    idx = np.searchsorted(t_from, t_to, side="right") - 1
+    out = values[np.clip(idx, 0, len(values) - 1)].astype(float)
+    out[idx < 0] = np.nan
+    return out
+
+
+def read_ulog(path: str | Path) -> FlightSeries:
+    """Read a PX4 ULog (module documentation for the topics used).
+
+    Raises
+    ------
+    MissingExtraError
+        ``pyulog`` is not installed (the ``logs`` extra).
+    ValueError
+        Unreadable file, or a topic that is needed is not in the log.
+    """
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise MissingExtraError("reading PX4 ULog files needs pyulog: install the 'logs' extra "
+                                "(pip install 'rrlqr[logs]')") from None
+    p = Path(path)
+    topics = ["vehicle_local_position", "trajectory_setpoint", "vehicle_local_position_setpoint",
+              "vehicle_land_detected"]
+    try:
+        ulog = ULog(str(p), topics)
+    except OSError as exc:
+        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+    except Exception as exc:  # pyulog raises plain exceptions on corrupt files
+        raise ValueError(f"{p} is not a ULog file: {exc}") from None
+    data = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
+    if "vehicle_local_position" not in data:
+        raise ValueError(f"{p}: no vehicle_local_position in the log")
+    lp = data["vehicle_local_position"]
+    t0 = ulog.start_timestamp
+    t = (lp["timestamp"] - t0) / 1e6
+    if "vehicle_local_position_setpoint" in data:
+        ts = data["vehicle_local_position_setpoint"]
+        sp_name = "vehicle_local_position_setpoint"
+        sp_t = (ts["timestamp"] - t0) / 1e6
+        sp_vals = np.column_stack([ts["vx"], ts["vy"], ts["vz"], ts["yawspeed"]])
+    elif "trajectory_setpoint" in data:
+        ts = data["trajectory_setpoint"]
+        sp_name = "trajectory_setpoint"
+        sp_t = (ts["timestamp"] - t0) / 1e6
+        sp_vals = np.column_stack([ts["velocity[0]"], ts["velocity[1]"], ts["velocity[2]"], ts["yawspeed"]])
+    else:
+        raise ValueError(f"{p}: no trajectory_setpoint or vehicle_local_position_setpoint in the log")
+    sp = np.column_stack([_held(sp_t, sp_vals[:, c], t) for c in range(4)])
+    # the yaw-rate setpoint is NaN when yaw is position controlled: zero rate is what is flown then
+    sp[:, 3] = np.where(np.isfinite(sp[:, 3]), sp[:, 3], 0.0)
+    if "vehicle_land_detected" in data:
+        ld = data["vehicle_land_detected"]
+        landed = _held((ld["timestamp"] - t0) / 1e6, ld["landed"].astype(float), t)
+        air = np.isfinite(landed) & (landed == 0)
+    else:
+        raise ValueError(f"{p}: no vehicle_land_detected in the log (the airborne part is unknown)")
+    air &= np.all(np.isfinite(sp[:, :3]), axis=1)
+    vel = np.column_stack([lp["vx"], lp["vy"], lp["vz"]]).astype(float)
+    pos = np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(float)
+    yaw = np.asarray(lp["heading"], dtype=float)
+    keep = np.r_[True, np.diff(t) > 0]
+    rate = 1.0 / float(np.median(np.diff(t)))
+    sp_rate = 1.0 / float(np.median(np.diff(sp_t))) if len(sp_t) > 1 else float("nan")
+    note = (f"{p.name}: ULog, vehicle_local_position at {rate:.3g} Hz, {sp_name} at {sp_rate:.3g} Hz held "
+            "between samples")
+    return FlightSeries(t[keep], sp[keep], vel[keep], pos[keep], yaw[keep], air[keep], None, source=p.name,
+                        note=note)
+
+
+def read_log(path: str | Path) -> FlightSeries:
+    """Read a flight log by its suffix: ``.csv`` (ours), ``.tlog`` (MAVLink), ``.ulg`` (PX4 ULog)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".csv":
+        return read_csv_log(path)
+    if suffix == ".tlog":
+        return read_tlog(path)
+    if suffix in (".ulg", ".ulog"):
+        return read_ulog(path)
+    raise ValueError(f"{path}: unknown log type {suffix or '(no suffix)'!r} (expected .csv, .tlog or .ulg)")
