@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from rrlqr import as_positive_scalar, design, load_gain, model_digest
+from rrlqr._baselines import MissingExtraError
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4, vehicle_from_file
 from trajectories import Figure8, Hover
@@ -221,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
+    f.set_defaults(run=_fly)
+    from ._identify_cli import add_subcommands  # offboard excite, offboard identify
+
+    add_subcommands(sub)
     return parser
 
 
@@ -246,6 +251,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
+    (MissingExtraError, "missing extra", 4),
 )
 
 
@@ -255,7 +261,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        _check(args)
+        if args.command == "fly":
+            _check(args)
         return asyncio.run(_main(args))
     except tuple(kind for kind, _, _ in _FAILURES) as exc:
         label, code = next((label, code) for kind, label, code in _FAILURES if isinstance(exc, kind))
@@ -280,7 +287,7 @@ async def _main(args: argparse.Namespace) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(s, stop, s)
     try:
-        return await _fly(args)
+        return int(await args.run(args))
     except asyncio.CancelledError:
         raise KeyboardInterrupt from None
 

@@ -5,7 +5,9 @@ measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.
 
 * CSV (``offboard fly --log``, ``offboard excite --log``): columns by their names in
   :data:`offboard.LOG_COLUMNS`; time is the vehicle's clock; airborne where the vehicle is in the air *and*
-  in OFFBOARD (elsewhere the autopilot ignores our setpoints).
+  in OFFBOARD (elsewhere the autopilot ignores our setpoints). A row that re-sends the setpoint from an old
+  sample (no fresh telemetry in time: its latency is empty) has an estimated time and a stale measurement:
+  it is kept out, and the airborne data is split there into separate segments.
 * tlog (pymavlink's format: per packet an 8-byte big-endian time in microseconds since the Unix epoch, then
   the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
   SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
@@ -58,14 +60,15 @@ def read_csv_log(path: str | Path) -> FlightSeries:
         Unreadable file, or not one of our flight logs (a column is missing).
     """
     p = Path(path)
-    t_col, mode_col, landed_col = (_column(c) for c in ("vehicle_time_s", "mode", "landed_state"))
+    t_col, mode_col, landed_col, lat_col = (_column(c) for c in ("vehicle_time_s", "mode", "landed_state",
+                                                                   "latency_ms"))
     if len(_SP) != 4:  # pragma: no cover - schema guard
         raise RuntimeError(f"expected 4 setpoint columns in LOG_COLUMNS, found {_SP}")
     try:
         with p.open(newline="") as f:
             reader = csv.DictReader(f)
             header = reader.fieldnames or []
-            missing = [c for c in (t_col, mode_col, landed_col, *_MEAS, *_SP) if c not in header]
+            missing = [c for c in (t_col, mode_col, landed_col, lat_col, *_MEAS, *_SP) if c not in header]
             if missing:
                 raise ValueError(f"{p} is not a flight log of ours (no column {missing[0]!r})")
             rows = list(reader)
@@ -84,7 +87,12 @@ def read_csv_log(path: str | Path) -> FlightSeries:
     meas = np.array([[num(r, c) for c in _MEAS] for r in rows]).reshape(-1, 8)
     sp = np.array([[num(r, c) for c in _SP] for r in rows]).reshape(-1, 4)
     air = np.array([r[mode_col] == "OFFBOARD" and r[landed_col] == "IN_AIR" for r in rows], dtype=bool)
+    fresh = np.array([math.isfinite(num(r, lat_col)) for r in rows], dtype=bool)
     keep = np.isfinite(t) & np.all(np.isfinite(meas), axis=1)
+    if len(keep) > 1:  # a re-sent row ends the segment before it: the sample before it is not airborne data
+        resent = keep & ~fresh & np.all(np.isfinite(sp), axis=1) & air
+        keep &= ~resent
+        air &= ~np.r_[resent[1:], False]
     t, meas, sp, air = t[keep], meas[keep], sp[keep], air[keep]
     # one row per vehicle time (an event row or a re-send may repeat it): keep the last
     if len(t):

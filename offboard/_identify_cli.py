@@ -1,0 +1,266 @@
+"""``offboard excite`` and ``offboard identify``: fly an excitation, then turn flight logs into a model file.
+
+``offboard excite`` flies :class:`offboard._excite.ExcitationController` through :class:`offboard.Flight`
+(the machinery of ``offboard fly``, every safety rule included) and logs at the control rate (``--log``, our
+CSV; ``--tlog``, the MAVLink telemetry log in pymavlink's format).
+
+``offboard identify LOG...`` reads the logs (:mod:`offboard.logs`), identifies them
+(:func:`rrlqr.identify.identify`) and writes a model file that ``rrlqr design``, ``rrlqr margin``,
+``sitl-mock --model`` and ``offboard fly --model`` read, with an ``identification`` section.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rrlqr import as_positive_scalar
+
+__all__ = ["add_subcommands"]
+
+
+def add_subcommands(sub: Any) -> None:
+    """Register ``excite`` and ``identify`` on the ``offboard`` sub-parsers (each sets ``run``)."""
+    e = sub.add_parser("excite", help="from a hover, excite the velocity loop axis by axis, land",
+                       description="Take off, hover, send per axis velocity setpoints that excite the "
+                       "velocity loop (kept in a box around the hover point by a gentle position "
+                       "correction), land. Every safety rule of 'offboard fly' applies. Without --url an "
+                       "embedded mock vehicle is flown.")
+    e.add_argument("--url", help="udpin://0.0.0.0:14540 or udpout://HOST:PORT; default: the embedded mock")
+    e.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    e.add_argument("--axes", default="north,east,down,yaw", help="axes to excite, in order "
+                   "(north,east,down,yaw; default all four)")
+    e.add_argument("--signal", choices=("chirp", "prbs", "steps"), default="prbs")
+    e.add_argument("--amplitude", type=float, default=0.5, help="signal amplitude, m/s (rad/s on yaw); "
+                   "default 0.5")
+    e.add_argument("--duration", type=float, default=20.0, help="signal per axis, s (default 20)")
+    e.add_argument("--box", type=float, default=2.0, help="half-width of the box around the hover point, m")
+    e.add_argument("--altitude", type=float, default=2.0, help="hover height above the take-off point, m")
+    e.add_argument("--rate", type=float, default=100.0, help="control and log rate, Hz (default 100)")
+    e.add_argument("--model", default="px4", metavar="NAME|FILE",
+                   help="embedded mock: the vehicle model it flies (default px4)")
+    e.add_argument("--fast", action="store_true", help="embedded mock in lockstep (it waits up to 0.25 s "
+                   "for each setpoint, so that the log is exact)")
+    e.add_argument("--alpha", default="random", help="embedded mock: random | fixed:a1,...,aV")
+    e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
+    e.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops the flight, s")
+    e.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s")
+    e.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
+    e.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
+    e.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
+    e.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log at the control rate")
+    e.add_argument("--tlog", type=Path, metavar="FILE.tlog", help="MAVLink telemetry log (pymavlink)")
+    e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    e.add_argument("--quiet", action="store_true", help="no live progress line")
+    e.add_argument("--verbose", action="store_true", help="log everything")
+    e.set_defaults(run=_excite)
+
+    i = sub.add_parser("identify", help="identify the velocity loop and its polytope from flight logs",
+                       description="Fit setpoint -> velocity per axis (first order with delay, second "
+                       "order; output error, order and delay by held-out simulation fit), build the "
+                       "uncertainty polytope from the logs (one estimate per log or window) and write a "
+                       "model file.")
+    i.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="flight logs: .csv (ours), .tlog, .ulg")
+    i.add_argument("--axes", help="axes to identify (north,east,down,yaw); default: every excited axis, "
+                   "the others refused")
+    i.add_argument("--max-order", type=int, choices=(1, 2), default=2)
+    i.add_argument("--max-delay", type=float, default=0.05, metavar="S", help="largest delay tried, s "
+                   "(default 0.05)")
+    i.add_argument("--vertices", type=int, default=16, metavar="N", help="cap on the polytope's vertices")
+    i.add_argument("--polytope", choices=("hull", "box"), default="hull",
+                   help="vertices: the estimates' convex hull, or a box per axis (default hull)")
+    i.add_argument("--windows", type=int, default=1, help="estimates per log (default 1)")
+    i.add_argument("--rate", type=float, default=100.0, help="the model's rate (control rate), Hz")
+    i.add_argument("--name", default="identified", help="model name")
+    i.add_argument("--format", choices=("json", "text"), default="text")
+    i.add_argument("--output", type=Path, metavar="MODEL.json", help="write the model file")
+    i.add_argument("--plot", type=Path, metavar="FILE.png", help="measured and simulated velocity per axis "
+                   "with the polytope's envelope")
+    i.add_argument("--verbose", action="store_true", help="log everything")
+    i.set_defaults(run=_identify)
+
+
+# --- excite ------------------------------------------------------------------------------------------------
+async def _excite(args: argparse.Namespace) -> int:
+    from ._controller import SetpointLimits
+    from ._excite import ExcitationController, parse_axes
+    from ._flight import Flight, FlightConfig
+    from .cli import _print_summary, _Progress, _transport, load_vehicle
+
+    for name in ("rate", "stale_after", "connect_timeout"):
+        as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.rate > 250:
+        raise ValueError("--rate must be at most 250 Hz")
+    if args.fast and (args.url is not None or args.transport == "mavsdk"):
+        raise ValueError("--fast applies to the embedded mock vehicle with --transport pymavlink")
+    if args.tlog is not None and args.transport != "pymavlink":
+        raise ValueError("--tlog needs --transport pymavlink (it records the packets of that link)")
+    axes = parse_axes(args.axes)
+    limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
+    controller = ExcitationController(axes, signal=args.signal, amplitude=args.amplitude,
+                                      duration_s=args.duration, box_m=args.box, altitude_m=args.altitude,
+                                      dt=1.0 / args.rate, limits=limits, seed=args.seed)
+    config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
+                          connect_timeout_s=args.connect_timeout)
+    duration = float(controller.trajectory.duration_s)
+    progress = _Progress(1, duration, not args.quiet)
+    extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
+                             f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m"}
+    tlog = None
+    async with contextlib.AsyncExitStack() as stack:
+        url = args.url
+        if url is None:
+            from sitl_mock import Limits, MockConfig, MockVehicle
+
+            vehicle = load_vehicle(args.model, args.rate)
+            d = Limits()
+            accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
+                            max(d.vertical_m_s, limits.vertical_speed_m_s),
+                            max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
+            mock = await stack.enter_async_context(MockVehicle(MockConfig(
+                url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
+                speed="fast" if args.fast else "realtime", limits=accept,
+                # lockstep: wait for each setpoint (a self-step would apply the previous one, a delay the
+                # log cannot show), up to a quarter second
+                fast_idle_s=0.25 if args.fast else None)))
+            url = f"udpout://127.0.0.1:{mock.address[1]}"
+            extra["vehicle"] = f"embedded mock {vehicle.name} ({'lockstep' if args.fast else 'real time'}, " \
+                               f"alpha {args.alpha})"
+        transport = _transport(args.transport, url)
+        if args.tlog is not None:
+            from .logs import TlogWriter
+
+            tlog = TlogWriter(args.tlog)
+            transport.packet_sink = tlog  # type: ignore[attr-defined]
+        flight = Flight(transport, controller, config,  # type: ignore[arg-type]
+                        log_path=args.log, progress=progress)
+        try:
+            await flight.run()
+        finally:
+            progress.close()
+            if tlog is not None:
+                tlog.close()
+                extra["tlog"] = f"{args.tlog} ({tlog.packets} packets)"
+            _print_summary(flight.summary, as_json=args.json, extra=extra)
+    return 0 if flight.summary.completed else 1
+
+
+# --- identify ----------------------------------------------------------------------------------------------
+def _text(result: Any) -> str:
+    lines = []
+    for axis, r in result.axes.items():
+        lines.append(f"{axis}: order {r.order}, delay {r.delay_steps} step(s); gain {r.gain:.3f} "
+                     f"[{r.gain_range[0]:.3f}, {r.gain_range[1]:.3f}], "
+                     f"time constant {r.time_constant_s:.3f} s [{r.time_constant_range_s[0]:.3f}, "
+                     f"{r.time_constant_range_s[1]:.3f}]; "
+                     f"held-out simulation fit {r.fit_percent:.1f} %, {r.samples} samples")
+    p = result.polytope
+    lines.append(f"polytope: {p.kind}, V = {result.model.V}, coverage {100 * p.coverage:.0f} % of "
+                 f"{len(p.covered)} estimate(s), inflation {p.inflation:.3g}" +
+                 (f" ({p.reduction})" if p.reduction else ""))
+    lines.append(f"model: {result.model.n} states ({', '.join(result.layout.states)}), "
+                 f"{result.model.m} inputs")
+    lines.extend(f"note: {n}" for n in result.notes)
+    return "\n".join(lines) + "\n"
+
+
+def plot_identification(result: Any, png_path: str | Path) -> None:
+    """Measured and simulated velocity per axis, with the envelope of the polytope's vertices.
+
+    Needs the ``plot`` extra (matplotlib); uses the Agg backend.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rrlqr._layout import AXES
+    from rrlqr.identify import simulate
+
+    dt = result.model.dt
+    axes = list(result.axes)
+    fig, plots = plt.subplots(len(axes), 1, figsize=(11, 3.2 * len(axes)), squeeze=False)
+    bounds = np.cumsum([0] + [s.n_coefficients for s in result.structures])
+    for k, (axis, ax) in enumerate(zip(axes, plots[:, 0], strict=True)):
+        st = result.structures[k]
+        sl = slice(bounds[k], bounds[k + 1])
+        c = AXES.index(axis)
+        t0, first = 0.0, True
+        for segs in result.segments.values():
+            for seg in segs:
+                u, y = seg.setpoint[:, c], seg.rates[:, c]
+                t = t0 + dt * np.arange(len(u))
+                sims = np.array([simulate(v[sl], st.order, st.delay_steps, u, y[0])
+                                 for v in result.polytope.vertices])
+                nom = simulate(result.polytope.nominal[sl], st.order, st.delay_steps, u, y[0])
+                labels = ("polytope envelope", "measured", "simulated (nominal)", "setpoint") if first \
+                    else (None,) * 4
+                ax.fill_between(t, sims.min(axis=0), sims.max(axis=0), color="tab:orange", alpha=0.3, lw=0,
+                                label=labels[0])
+                ax.plot(t, u, color="0.6", lw=0.5, label=labels[3])
+                ax.plot(t, y, color="tab:blue", lw=0.9, label=labels[1])
+                ax.plot(t, nom, color="tab:red", lw=0.9, ls="--", label=labels[2])
+                t0, first = t[-1] + 1.0, False
+        r = result.axes[axis]
+        ax.set_title(f"{axis}: order {r.order}, delay {r.delay_steps}, gain {r.gain:.3f}, "
+                     f"tau {r.time_constant_s:.3f} s, held-out fit {r.fit_percent:.1f} %", fontsize=9)
+        ax.set_ylabel("m/s" if axis != "yaw_rate" else "rad/s")
+        ax.legend(fontsize=7, loc="upper right")
+    plots[-1, 0].set_xlabel("time in the airborne data (s, segments side by side)")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+async def _identify(args: argparse.Namespace) -> int:
+    from rrlqr.identify import identify
+
+    from ._excite import parse_axes
+    from .logs import read_log
+
+    as_positive_scalar("--rate", args.rate)
+    if not (math.isfinite(args.max_delay) and args.max_delay >= 0):
+        raise ValueError("--max-delay must be a non-negative number of seconds")
+    if args.vertices < 1:
+        raise ValueError("--vertices must be >= 1")
+    if args.windows < 1:
+        raise ValueError("--windows must be >= 1")
+    dt = 1.0 / args.rate
+    axes = parse_axes(args.axes) if args.axes else None
+    series = [read_log(p) for p in args.logs]
+    from tqdm import tqdm
+
+    with tqdm(total=len(axes) if axes else 4, desc="identify", unit="step", leave=False,
+              disable=None, file=sys.stderr) as bar:
+        def progress(msg: str) -> None:
+            bar.set_postfix_str(msg)
+            bar.update(1)
+
+        result = identify(series, dt=dt, axes=axes, max_order=args.max_order,
+                          max_delay_steps=round(args.max_delay / dt), windows=args.windows,
+                          kind=args.polytope, max_vertices=args.vertices, name=args.name, progress=progress)
+    for axis, why in result.refused.items():
+        print(f"offboard identify: refused axis {axis}: {why}", file=sys.stderr)
+    model_file = result.model_file(name=args.name)
+    if args.output is not None:
+        try:
+            args.output.write_text(json.dumps(model_file, indent=1) + "\n")
+        except OSError as exc:
+            raise ValueError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    if args.format == "json":
+        out = {"identification": model_file["identification"], "states": model_file["states"],
+               "inputs": model_file["inputs"], "dt": dt, "output": None if args.output is None else
+               str(args.output)}
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        sys.stdout.write(_text(result) + (f"model file: {args.output}\n" if args.output else ""))
+    if args.plot is not None:
+        plot_identification(result, args.plot)
+    return 0
