@@ -60,6 +60,9 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     e.add_argument("--quiet", action="store_true", help="no live progress line")
     e.add_argument("--verbose", action="store_true", help="log everything")
+    from sitl_mock import add_plant_arguments
+
+    add_plant_arguments(e)  # the embedded mock's plant
     e.set_defaults(run=_excite)
 
     i = sub.add_parser("identify", help="identify the velocity loop and its polytope from flight logs",
@@ -117,7 +120,7 @@ async def _excite(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import Limits, MockConfig, MockVehicle
+            from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
 
             vehicle = load_vehicle(args.model, args.rate)
             d = Limits()
@@ -129,10 +132,10 @@ async def _excite(args: argparse.Namespace) -> int:
                 speed="fast" if args.fast else "realtime", limits=accept,
                 # lockstep: wait for each setpoint (a self-step would apply the previous one, a delay the
                 # log cannot show), up to a quarter second
-                fast_idle_s=0.25 if args.fast else None)))
+                fast_idle_s=0.25 if args.fast else None, plant=plant_options_from_args(args))))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
-            extra["vehicle"] = f"embedded mock {vehicle.name} ({'lockstep' if args.fast else 'real time'}, " \
-                               f"alpha {args.alpha})"
+            extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
+                               f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
         transport = _transport(args.transport, url)
         if args.tlog is not None:
             from .logs import TlogWriter
