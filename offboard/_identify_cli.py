@@ -46,7 +46,7 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--rate", type=float, default=100.0, help="control and log rate, Hz (default 100)")
     e.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help="embedded mock: the vehicle model it flies (default px4)")
-    e.add_argument("--fast", action="store_true", help="embedded mock in lockstep (it waits up to 0.25 s "
+    e.add_argument("--fast", action="store_true", help="embedded mock in lockstep (it waits up to 0.1 s "
                    "for each setpoint, so that the log is exact)")
     e.add_argument("--alpha", default="random", help="embedded mock: random | fixed:a1,...,aV")
     e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
@@ -131,8 +131,8 @@ async def _excite(args: argparse.Namespace) -> int:
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
                 speed="fast" if args.fast else "realtime", limits=accept,
                 # lockstep: wait for each setpoint (a self-step would apply the previous one, a delay the
-                # log cannot show), up to a quarter second
-                fast_idle_s=0.25 if args.fast else None, plant=plant_options_from_args(args))))
+                # log cannot show), up to 0.1 s (less than the staleness limit)
+                fast_idle_s=0.1 if args.fast else None, plant=plant_options_from_args(args))))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
                                f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
