@@ -180,18 +180,26 @@ class TrackingController:
 
     # -- the reference ------------------------------------------------------------------------------------
     def _feedforward_table(self) -> np.ndarray:
-        """Feedforward setpoints ``(N, 4)`` on the grid (model axes inverted, held axes the ref velocity)."""
+        """Feedforward setpoints ``(N, 4)`` on the grid (model axes inverted, held axes the ref velocity).
+
+        The inversion runs along the nominal model's own simulation (from rest at the reference's start),
+        so that the state it predicts from is consistent with the inputs it chose: the recursion is then as
+        stable as the model's zeros (a trajectory's velocities with an inconsistent input history would
+        excite the model's poles instead).
+        """
         N = len(self._table)
         sp = np.zeros((N, 4))
         if N == 0:
             return sp
         sp[:] = self._table[:, :4]
-        H = self._H
+        H, vm = self._H, self.vehicle
+        F0, G0 = vm.model.F0, vm.model.G0
+        x = self.layout.form(np.repeat(self._table[:1], H + 1, axis=0), np.repeat(sp[:1], H, axis=0))
         for k in range(N):
-            idx = np.clip(np.arange(k - H, k + 1), 0, N - 1)
-            x_ref = self.layout.form(self._table[idx], sp[idx[:-1]] if H else np.zeros((0, 4)))
             fut = self._table[np.minimum(k + self._preview, N - 1), self._axes]
-            sp[k, self._axes] = self.vehicle.setpoint_from_input(self.vehicle.inverse_input(x_ref, fut))
+            u = vm.inverse_input(x, fut)
+            sp[k, self._axes] = vm.setpoint_from_input(u)
+            x = F0 @ x + G0 @ u
         return sp
 
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
@@ -278,7 +286,10 @@ class TrackingController:
         x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
         fut = self.reference_state(self.start_time_s + t + dt * self._preview)[np.arange(len(self._axes)),
                                                                               self._axes]
-        u = self.vehicle.inverse_input(x_ref, fut) + self.K @ x
+        # feedforward: the inversion itself without history states (exact at any time), else the table
+        u_ff = (self.vehicle.inverse_input(x_ref, fut) if H == 0 else
+                self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0]))
+        u = u_ff + self.K @ x
         sp = np.empty(4)
         sp[self._axes] = self.vehicle.setpoint_from_input(u)
         if len(self._held):

@@ -298,22 +298,34 @@ def _span_ratio(rng: tuple[float, float], values: list[float]) -> float | None:
     return None if span <= 0 else float((rng[1] - rng[0]) / span)
 
 
-def _windows(segments: list[Segment], windows: int) -> list[list[Segment]]:
-    """Cut a source's segments into ``windows`` pieces of about equal sample count."""
+def _windows(segments: list[Segment], column: int, windows: int, *, threshold: float,
+             tail_steps: int) -> list[tuple[list[np.ndarray], list[np.ndarray]]]:
+    """One source's data for one axis in ``windows`` windows of its excited stretch.
+
+    The excited stretch runs from the first to the last sample whose setpoint departs from its median by
+    more than ``threshold`` (plus ``tail_steps`` for the response to settle); it is cut into windows of equal
+    length, each a list of segment pieces. One window: all the data.
+    """
+    u_all = [s.setpoint[:, column] for s in segments]
+    y_all = [s.rates[:, column] for s in segments]
     if windows == 1:
-        return [segments]
-    total = sum(len(s.setpoint) for s in segments)
-    edges = np.linspace(0, total, windows + 1).round().astype(int)
-    pieces: list[list[Segment]] = [[] for _ in range(windows)]
-    offset = 0
-    for s in segments:
-        n = len(s.setpoint)
-        for w in range(windows):
-            lo, hi = max(edges[w] - offset, 0), min(edges[w + 1] - offset, n)
-            if hi - lo >= 2:
-                pieces[w].append(Segment(s.start_s + lo, s.setpoint[lo:hi], s.rates[lo:hi]))
-        offset += n
-    return [p for p in pieces if p]
+        return [(u_all, y_all)]
+    u_cat = np.concatenate(u_all)
+    active = np.flatnonzero(np.abs(u_cat - np.median(u_cat)) > threshold)
+    lo, hi = ((int(active[0]), min(int(active[-1]) + tail_steps, len(u_cat))) if len(active)
+              else (0, len(u_cat)))
+    edges = np.linspace(lo, hi, windows + 1).round().astype(int)
+    starts = np.cumsum([0] + [len(u) for u in u_all])
+    out = []
+    for w in range(windows):
+        us, ys = [], []
+        for k, (u, y) in enumerate(zip(u_all, y_all, strict=True)):
+            a, b = max(edges[w] - starts[k], 0), min(edges[w + 1] - starts[k], len(u))
+            if b - a >= 2:
+                us.append(u[a:b])
+                ys.append(y[a:b])
+        out.append((us, ys))
+    return out
 
 
 def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] | None = None,
@@ -336,7 +348,9 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
     max_delay_steps : int
         Largest delay tried, samples of ``dt``.
     windows : int
-        Estimates per log (consecutive windows of equal length).
+        Estimates per log: each axis's excited stretch of each log is cut into this many windows of equal
+        length (an axis excited after another, as ``offboard excite`` does, still gets them all); a window
+        that does not excite an axis contributes the estimate from all the data for it.
     kind : {"hull", "box"}
         Polytope construction (:func:`coefficient_polytope`).
     max_vertices : int
@@ -401,18 +415,18 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
         raise NotExcitedError("no axis is excited: " + "; ".join(refused.values()))
     structures = [AxisStructure(a, fits[a].order, fits[a].delay_steps) for a in fits]
     estimates = []
+    tail = round(2.0 / dt)
     for segs in per_source:
-        for piece in _windows(segs, int(windows)):
-            row = []
-            for st in structures:
-                c = AXES.index(st.axis)
-                u = [s.setpoint[:, c] for s in piece]
-                if np.std(np.concatenate(u)) < min_excitation:  # this window says nothing about the axis
-                    row.append(fits[st.axis].theta)
-                    continue
-                row.append(fit_structure(u, [s.rates[:, c] for s in piece], order=st.order,
-                                         delay_steps=st.delay_steps, dt=dt))
-            estimates.append(np.concatenate(row))
+        rows: list[list[np.ndarray]] = [[] for _ in range(int(windows))]
+        for st in structures:
+            c = AXES.index(st.axis)
+            for w, (u, y) in enumerate(_windows(segs, c, int(windows), threshold=min_excitation,
+                                                 tail_steps=tail)):
+                if not u or np.std(np.concatenate(u)) < min_excitation:
+                    rows[w].append(fits[st.axis].theta)  # this window says nothing about the axis
+                else:
+                    rows[w].append(fit_structure(u, y, order=st.order, delay_steps=st.delay_steps, dt=dt))
+        estimates.extend(np.concatenate(r) for r in rows)
     E = np.array(estimates)
     bounds = np.cumsum([0] + [s.n_coefficients for s in structures])
     slices = [slice(bounds[i], bounds[i + 1]) for i in range(len(structures))]
