@@ -111,14 +111,26 @@ def _stable(theta: np.ndarray, order: int) -> bool:
     return order == 1 or abs(b[1]) < abs(b[0])
 
 
+_PAST = 24  # samples of history kept before a block: bounds delay + order
+
+
 class _Segments:
     """Setpoint and velocity segments on one grid, each simulated from its own first sample.
 
     Held as padded ``(B, L)`` matrices so that one ``lfilter`` call simulates every segment.
     """
 
-    def __init__(self, u: tuple[np.ndarray, ...], y: tuple[np.ndarray, ...]) -> None:
+    def __init__(self, u: tuple[np.ndarray, ...], y: tuple[np.ndarray, ...],
+                 past: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None) -> None:
         self.u, self.y = u, y
+        # what came before each segment (setpoints and velocities, oldest first); none: at rest
+        P = _PAST
+        self.U_past = np.array([np.full(P, uu[0]) for uu in u])
+        self.Y_past = np.array([np.full(P, yy[0]) for yy in y])
+        for i, pp in enumerate(past or ()):
+            if pp is not None:
+                up, yp = pp
+                self.U_past[i, P - len(up):], self.Y_past[i, P - len(yp):] = up, yp
         L = max(len(v) for v in u)
         B = len(u)
         self.U = np.empty((B, L))
@@ -135,10 +147,22 @@ class _Segments:
         num = np.concatenate([np.zeros(delay), b])
         den = np.concatenate([[1.0], -a])
         k = max(len(num), len(den)) - 1
-        zy = signal.lfiltic(num, den, y=np.ones(order), x=np.zeros(max(len(num) - 1, 1)))[:k]
-        zu = signal.lfiltic(num, den, y=np.zeros(order), x=np.ones(max(len(num) - 1, 1)))[:k]
-        y0, u0 = self.Y[:, 0], self.U[:, 0]
-        zi = y0[:, None] * zy[None, :] + u0[:, None] * zu[None, :]
+        nx = max(len(num) - 1, 1)
+        if nx > _PAST or order > _PAST:  # pragma: no cover - delays are bounded by the caller
+            raise ValueError(f"delay {delay} is longer than the {_PAST} samples of history kept")
+        # lfiltic is linear in the past outputs and inputs: one basis vector per past sample
+        y0 = self.Y[:, 0]
+        past_y = np.column_stack([y0, self.Y_past[:, ::-1]])[:, :order]  # w_{-1} = y_0, w_{-2} = y_{-1}, ...
+        past_x = self.U_past[:, ::-1][:, :nx]  # u_{-1}, u_{-2}, ...
+        zi = np.zeros((len(y0), k))
+        for i in range(order):
+            e = np.zeros(order)
+            e[i] = 1.0
+            zi += past_y[:, i:i + 1] * signal.lfiltic(num, den, y=e, x=np.zeros(nx))[:k]
+        for j in range(nx):
+            e = np.zeros(nx)
+            e[j] = 1.0
+            zi += past_x[:, j:j + 1] * signal.lfiltic(num, den, y=np.zeros(order), x=e)[:k]
         w = signal.lfilter(num, den, self.U[:, :-1], axis=1, zi=zi)[0]
         return np.concatenate([y0[:, None], w], axis=1)
 
@@ -273,8 +297,12 @@ class AxisFit:
 
 
 def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
-                 block_steps: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Cut segments into blocks of ``block_steps`` samples (a short tail joins the last block)."""
+                 block_steps: int) -> list[Any]:
+    """Cut segments into blocks of ``block_steps`` samples (a short tail joins the last block).
+
+    Each block carries the samples before it (up to the history the simulation needs), so that a block
+    in the middle of a motion is simulated from the state it really starts in.
+    """
     blocks = []
     for u, y in zip(u_segments, y_segments, strict=True):
         for start in range(0, len(u), block_steps):
@@ -282,24 +310,26 @@ def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
             if len(u) - stop < block_steps // 2:
                 stop = len(u)
             if stop - start >= 2:
-                blocks.append((np.asarray(u[start:stop], float), np.asarray(y[start:stop], float)))
+                lo = max(0, start - _PAST)
+                past = (np.asarray(u[lo:start], float), np.asarray(y[lo:start], float)) if start else None
+                blocks.append((np.asarray(u[start:stop], float), np.asarray(y[start:stop], float), past))
             if stop == len(u):
                 break
     return blocks
 
 
-def _cross_validated(blocks: list[tuple[np.ndarray, np.ndarray]], folds: int, order: int, delay: int,
+def _cross_validated(blocks: list[Any], folds: int, order: int, delay: int,
                      start: np.ndarray) -> float:
     """Simulation fit (%) of every block by the model fitted (from ``start``) on the other folds' blocks."""
     y_all, y_hat = [], []
     for f in range(folds):
         train = [b for i, b in enumerate(blocks) if i % folds != f]
         test = [b for i, b in enumerate(blocks) if i % folds == f]
-        seg = _Segments(tuple(u for u, _ in train), tuple(y for _, y in train))
+        seg = _Segments(tuple(b[0] for b in train), tuple(b[1] for b in train), tuple(b[2] for b in train))
         theta = _refine(seg, start, order, delay)
-        for u, y in test:
-            y_all.append(y)
-            y_hat.append(simulate(theta, order, delay, u, y[0]))
+        held = _Segments(tuple(b[0] for b in test), tuple(b[1] for b in test), tuple(b[2] for b in test))
+        y_all.append(held.y_flat)
+        y_hat.append(held.simulate(theta, order, delay)[held.mask])
     return nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))
 
 
@@ -341,8 +371,8 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     """
     if max_order not in (1, 2):
         raise ValueError(f"max_order must be 1 or 2, got {max_order}")
-    if int(max_delay_steps) < 0:
-        raise ValueError(f"max_delay_steps must be >= 0, got {max_delay_steps}")
+    if not 0 <= int(max_delay_steps) <= _PAST - 3:
+        raise ValueError(f"max_delay_steps must be in [0, {_PAST - 3}], got {max_delay_steps}")
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a positive number, got {dt}")
     if len(u_segments) != len(y_segments) or not u_segments:

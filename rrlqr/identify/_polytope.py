@@ -67,7 +67,7 @@ class PolytopeFit:
     vertices : (V, P) ndarray
     kind : {"hull", "box"}
     covered : (S,) bool ndarray
-        Estimate ``s`` lies in the polytope.
+        Estimate ``s`` lies in the polytope (``"box"``: each axis's part in that axis's box).
     inflation : float
         Factor applied about the centroid by the reduction (1 when none was needed).
     reduction : str
@@ -161,6 +161,14 @@ def coefficient_polytope(estimates: np.ndarray, axis_slices: list[slice], *, kin
         vertices = center + inflation * (kept - center)
         reduction = (f"{len(kept)} of {len(np.unique(E, axis=0)) if kind == 'hull' else count} vertices kept "
                      f"(farthest points), inflated {inflation:.3g}x about the centroid")
-    covered = np.array([inside(e, vertices, tol=1e-7) for e in E]) if len(vertices) > 1 \
-        else np.array([bool(np.allclose(e, vertices[0])) for e in E])
+    def covers(points: np.ndarray, verts: np.ndarray) -> np.ndarray:
+        verts = np.unique(verts, axis=0)
+        if len(verts) == 1:
+            return np.array([bool(np.allclose(e, verts[0])) for e in points])
+        return np.array([inside(e, verts, tol=1e-7) for e in points])
+
+    if kind == "box" and not reduction:  # the box's promise is per axis (the axes share the vertex index)
+        covered = np.all([covers(E[:, sl], vertices[:, sl]) for sl in axis_slices], axis=0)
+    else:
+        covered = covers(E, vertices)
     return PolytopeFit(center, vertices, kind, covered, float(inflation), reduction)
