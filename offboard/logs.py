@@ -4,10 +4,11 @@ Every reader returns one record type, :class:`rrlqr.identify.FlightSeries` (time
 measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.identify` fits.
 
 * CSV (``offboard fly --log``, ``offboard excite --log``): columns by their names in
-  :data:`offboard.LOG_COLUMNS`; time is the vehicle's clock; airborne where the vehicle is in the air *and*
-  in OFFBOARD (elsewhere the autopilot ignores our setpoints). A row that re-sends the setpoint from an old
-  sample (no fresh telemetry in time: its latency is empty) has an estimated time and a stale measurement:
-  it is kept out, and the airborne data is split there into separate segments.
+  :data:`offboard.LOG_COLUMNS`; time is the vehicle's clock; airborne where the flight was tracking (phase
+  ``track``), the vehicle in the air and in OFFBOARD (elsewhere the autopilot ignores our setpoints; after
+  tracking the hold request may have taken effect before the heartbeat shows it). A row that re-sends the
+  setpoint from an old sample (no fresh telemetry in time: its latency is empty) has an estimated time and
+  a stale measurement: it is kept out, and the airborne data is split there into separate segments.
 * tlog (pymavlink's format: per packet an 8-byte big-endian time in microseconds since the Unix epoch, then
   the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
   SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
@@ -37,7 +38,7 @@ from rrlqr._baselines import MissingExtraError
 from rrlqr.identify import FlightSeries
 from rrlqr.vehicles import STATE_LABELS
 
-from ._flight import LOG_COLUMNS
+from ._flight import LOG_COLUMNS, Phase
 
 __all__ = ["MissingExtraError", "TlogWriter", "read_csv_log", "read_log", "read_tlog", "read_ulog"]
 
@@ -60,15 +61,16 @@ def read_csv_log(path: str | Path) -> FlightSeries:
         Unreadable file, or not one of our flight logs (a column is missing).
     """
     p = Path(path)
-    t_col, mode_col, landed_col, lat_col = (_column(c) for c in ("vehicle_time_s", "mode", "landed_state",
-                                                                   "latency_ms"))
+    t_col, mode_col, landed_col, lat_col, phase_col = (
+        _column(c) for c in ("vehicle_time_s", "mode", "landed_state", "latency_ms", "phase"))
     if len(_SP) != 4:  # pragma: no cover - schema guard
         raise RuntimeError(f"expected 4 setpoint columns in LOG_COLUMNS, found {_SP}")
     try:
         with p.open(newline="") as f:
             reader = csv.DictReader(f)
             header = reader.fieldnames or []
-            missing = [c for c in (t_col, mode_col, landed_col, lat_col, *_MEAS, *_SP) if c not in header]
+            missing = [c for c in (t_col, mode_col, landed_col, lat_col, phase_col, *_MEAS, *_SP)
+                       if c not in header]
             if missing:
                 raise ValueError(f"{p} is not a flight log of ours (no column {missing[0]!r})")
             rows = list(reader)
@@ -86,7 +88,9 @@ def read_csv_log(path: str | Path) -> FlightSeries:
     t = np.array([num(r, t_col) for r in rows])
     meas = np.array([[num(r, c) for c in _MEAS] for r in rows]).reshape(-1, 8)
     sp = np.array([[num(r, c) for c in _SP] for r in rows]).reshape(-1, 4)
-    air = np.array([r[mode_col] == "OFFBOARD" and r[landed_col] == "IN_AIR" for r in rows], dtype=bool)
+    track = Phase.TRACK.value
+    air = np.array([r[phase_col] == track and r[mode_col] == "OFFBOARD" and r[landed_col] == "IN_AIR"
+                    for r in rows], dtype=bool)
     fresh = np.array([math.isfinite(num(r, lat_col)) for r in rows], dtype=bool)
     keep = np.isfinite(t) & np.all(np.isfinite(meas), axis=1)
     if len(keep) > 1:  # a re-sent row ends the segment before it: the sample before it is not airborne data

@@ -395,6 +395,7 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
         per_source.append(segs)
         notes.append(note)
     all_segments = [seg for segs in per_source for seg in segs]
+    groups = [g for g, segs in enumerate(per_source) for _ in segs]
     fits: dict[str, AxisFit] = {}
     refused: dict[str, str] = {}
     for a in wanted:
@@ -403,7 +404,7 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
             fits[a] = fit_axis([s.setpoint[:, c] for s in all_segments],
                                [s.rates[:, c] for s in all_segments], dt=dt, max_order=max_order,
                                max_delay_steps=max_delay_steps, block_s=block_s,
-                               min_excitation=min_excitation, name=a)
+                               min_excitation=min_excitation, name=a, groups=groups)
         except NotExcitedError as exc:
             if explicit:
                 raise
@@ -416,10 +417,13 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
     structures = [AxisStructure(a, fits[a].order, fits[a].delay_steps) for a in fits]
     estimates = []
     tail = round(2.0 / dt)
-    for segs in per_source:
+    for g, segs in enumerate(per_source):
         rows: list[list[np.ndarray]] = [[] for _ in range(int(windows))]
         for st in structures:
             c = AXES.index(st.axis)
+            if windows == 1:
+                rows[0].append(fits[st.axis].group_thetas.get(g, fits[st.axis].theta))
+                continue
             for w, (u, y) in enumerate(_windows(segs, c, int(windows), threshold=min_excitation,
                                                  tail_steps=tail)):
                 if not u or np.std(np.concatenate(u)) < min_excitation:

@@ -18,13 +18,15 @@ into blocks of ``block_s`` seconds, the blocks are dealt into ``folds`` (up to 5
 (each block from its own measured initial velocity) by the candidate fitted on the other folds; the fit
 percent is over all blocks, every sample predicted by a model that did not see it. A more complex candidate
 wins only if it improves that fit by more than ``parsimony_percent``. The model returned is then fitted
-on all the data.
+on all the data. Segments from different vehicles (``groups``) are fitted separately, each with its own
+coefficients, and scored together: pooling different vehicles into one fit would favour structures that
+average them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -272,11 +274,13 @@ class AxisFit:
     fit_percent : float
         Simulation fit (NRMSE, %) on held-out data (cross-validated over blocks).
     train_fit_percent : float
-        Simulation fit of ``theta`` on all the data it was fitted to (each segment simulated whole), %.
+        Simulation fit of each group's coefficients on all its data (segments simulated whole), mean, %.
     samples : int
         Samples used (training and held out).
     candidates : tuple of (order, delay_steps, held-out fit %)
         Every structure tried.
+    group_thetas : dict of int to ndarray
+        The chosen structure's coefficients per group (``theta`` is their mean).
     """
 
     order: int
@@ -288,6 +292,7 @@ class AxisFit:
     train_fit_percent: float
     samples: int
     candidates: tuple[tuple[int, int, float], ...]
+    group_thetas: dict[int, np.ndarray] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary."""
@@ -319,8 +324,8 @@ def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
 
 
 def _cross_validated(blocks: list[Any], folds: int, order: int, delay: int,
-                     start: np.ndarray) -> float:
-    """Simulation fit (%) of every block by the model fitted (from ``start``) on the other folds' blocks."""
+                     start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every block (measured, simulated) by the model fitted (from ``start``) on the other folds' blocks."""
     y_all, y_hat = [], []
     for f in range(folds):
         train = [b for i, b in enumerate(blocks) if i % folds != f]
@@ -330,12 +335,13 @@ def _cross_validated(blocks: list[Any], folds: int, order: int, delay: int,
         held = _Segments(tuple(b[0] for b in test), tuple(b[1] for b in test), tuple(b[2] for b in test))
         y_all.append(held.y_flat)
         y_hat.append(held.simulate(theta, order, delay)[held.mask])
-    return nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))
+    return np.concatenate(y_all), np.concatenate(y_hat)
 
 
 def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: float, max_order: int = 2,
              max_delay_steps: int = 5, block_s: float = 2.0, parsimony_percent: float = 1.0,
-             min_excitation: float = 0.05, name: str = "axis") -> AxisFit:
+             min_excitation: float = 0.05, name: str = "axis",
+             groups: list[int] | None = None) -> AxisFit:
     """Choose order and delay for one axis by held-out simulation fit and return the chosen model.
 
     Parameters
@@ -357,6 +363,10 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
         Smallest standard deviation of the setpoint that counts as excitation (units of the axis).
     name : str
         Axis name for messages.
+    groups : list of int, optional
+        A label per segment: segments of one label come from one vehicle (log) and share parameters; each
+        group is fitted on its own and the held-out fit is over all groups (default: one group). A group
+        that does not excite the axis is left out.
 
     Returns
     -------
@@ -385,23 +395,39 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     if spread < min_excitation:
         raise NotExcitedError(f"axis {name} is not excited (setpoint standard deviation {spread:.3g} < "
                               f"{min_excitation:g}): nothing to identify")
+    labels = [0] * len(u_segments) if groups is None else [int(g) for g in groups]
+    if len(labels) != len(u_segments):
+        raise ValueError("groups must give one label per segment")
     block = max(4, round(block_s / dt))
-    blocks = split_blocks(list(u_segments), list(y_segments), block_steps=block)
-    if len(blocks) < 2:
-        raise ValueError(f"{name}: too little data to hold any out ({len(blocks)} block of {block_s:g} s): "
-                         "fly longer")
-    folds = min(5, len(blocks))
-    whole = _Segments(tuple(np.asarray(u, float) for u in u_segments),
-                      tuple(np.asarray(y, float) for y in y_segments))
+    members: dict[int, list[int]] = {}
+    for i, g in enumerate(labels):
+        members.setdefault(g, []).append(i)
+    parts = []  # per group (one vehicle / log): its segments, its blocks, its folds
+    for g, idx in members.items():
+        us = [np.asarray(u_segments[i], float) for i in idx]
+        ys = [np.asarray(y_segments[i], float) for i in idx]
+        if np.std(np.concatenate(us)) < min_excitation:
+            continue  # this log does not excite the axis: it says nothing about it
+        blocks = split_blocks(us, ys, block_steps=block)
+        if len(blocks) < 2:
+            continue
+        parts.append((g, _Segments(tuple(us), tuple(ys)), blocks, min(5, len(blocks))))
+    if not parts:
+        raise ValueError(f"{name}: too little data to hold any out (blocks of {block_s:g} s): fly longer")
     results, thetas = [], {}
     for order in range(1, max_order + 1):
         for delay in range(int(max_delay_steps) + 1):
-            first = thetas.get((1, delay))
-            if first is None:
-                first = _first_order(whole, delay, dt)
-            theta = first if order == 1 else _second_order(whole, delay, dt, first)
-            thetas[(order, delay)] = theta
-            results.append((order, delay, _cross_validated(blocks, folds, order, delay, theta)))
+            y_all, y_hat = [], []
+            for g, whole, blocks, folds in parts:
+                first = thetas.get((g, 1, delay))
+                if first is None:
+                    first = _first_order(whole, delay, dt)
+                theta = first if order == 1 else _second_order(whole, delay, dt, first)
+                thetas[(g, order, delay)] = theta
+                y, yh = _cross_validated(blocks, folds, order, delay, theta)
+                y_all.append(y)
+                y_hat.append(yh)
+            results.append((order, delay, nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))))
     # the simplest structure within the parsimony margin of the best held-out fit
     finite = [r for r in results if math.isfinite(r[2])]
     if not finite:
@@ -409,7 +435,9 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     best_fit = max(r[2] for r in finite)
     order, delay, fit = next(r for r in sorted(finite, key=lambda r: (r[0], r[1]))
                              if r[2] >= best_fit - parsimony_percent)
-    theta = thetas[(order, delay)]
+    group_thetas = {g: thetas[(g, order, delay)] for g, *_ in parts}
+    theta = np.mean(list(group_thetas.values()), axis=0)
+    in_sample = [whole.fit_percent(group_thetas[g], order, delay) for g, whole, *_ in parts]
     return AxisFit(order, delay, theta, static_gain(theta, order), time_constant_s(theta, order, dt),
-                   float(fit), float(whole.fit_percent(theta, order, delay)), whole.samples,
-                   tuple((o, d, float(f)) for o, d, f in results))
+                   float(fit), float(np.mean(in_sample)), sum(w.samples for _, w, *_ in parts),
+                   tuple((o, d, float(f)) for o, d, f in results), group_thetas)

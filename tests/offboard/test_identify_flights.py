@@ -1,0 +1,218 @@
+"""Excite, identify, design, fly: the real PX4 log, the mock with a known polytope, other layouts."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.cli import main
+from offboard.logs import read_csv_log, read_tlog
+from rrlqr.identify import AxisStructure, realize
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+ULOG = DATA / "sample_px4_events.ulg"
+DT = 0.01
+
+# The known polytope (not the built-in px4 one): per axis time constants and a box of multipliers and
+# gains; its nominal is the centroid of the four vertices in the model's coefficients (a, b).
+TAU_S = np.array([0.45, 0.35, 0.20, 0.30])
+TAU_MULT = (0.8, 1.25)
+GAINS = (0.85, 1.15)
+
+
+def _truth_file(path: Path) -> dict:
+    A, B = [], []
+    for m in TAU_MULT:
+        for k in GAINS:
+            a = np.exp(-DT / (TAU_S * m))
+            A.append(np.diag(a))
+            B.append(np.diag(k * (1 - a)))
+    A0, B0 = sum(A) / 4, sum(B) / 4
+    Z = np.zeros((4, 4))
+    F0 = np.block([[A0, Z], [DT * np.eye(4), np.eye(4)]])
+    G0 = np.vstack([B0, Z])
+    data = {"name": "truth", "dt": DT, "F0": F0.tolist(), "G0": G0.tolist(),
+            "F": [np.block([[a - A0, Z], [Z, Z]]).tolist() for a in A],
+            "G": [np.vstack([b - B0, Z]).tolist() for b in B],
+            "Q": (np.diag([1.0] * 4 + [40.0] * 4) * DT).tolist(), "R": (np.eye(4) * DT).tolist()}
+    path.write_text(json.dumps(data))
+    a0, b0 = np.diag(A0), np.diag(B0)
+    return {"gain": b0 / (1 - a0), "tau": -DT / np.log(a0)}
+
+
+def _run(capsys, argv):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_real_px4_log_vertical_identified_horizontal_refused(capsys, tmp_path):
+    model = tmp_path / "ulog.json"
+    code, out, err = _run(capsys, ["identify", str(ULOG), "--format", "json", "--output", str(model)])
+    assert code == 0, err
+    ident = json.loads(out)["identification"]
+    vd = ident["axes"]["vd"]
+    print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
+          f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
+          f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
+    # the data's README measured a first-order output-error fit: gain about 0.74, time constant about 0.17 s
+    assert vd["nominal"]["gain"] == pytest.approx(0.74, abs=0.03)
+    assert vd["nominal"]["time_constant_s"] == pytest.approx(0.17, abs=0.02)
+    assert vd["fit_percent"] > 40
+    assert set(ident["refused"]) == {"vn", "ve", "yaw_rate"}
+    refused = [line for line in err.splitlines() if "refused" in line]
+    assert len(refused) == 3 and all("not excited" in line for line in refused)
+    assert "resampled" in " ".join(ident["notes"])  # 10 Hz log: said so
+    # an explicit horizontal axis: one line naming it, exit 2
+    code, out, err = _run(capsys, ["identify", str(ULOG), "--axes", "north"])
+    assert code == 2 and "axis vn is not excited" in err and len(err.strip().splitlines()) == 1
+    # the model file is accepted by the design
+    from rrlqr.cli import main as rrlqr_main
+
+    assert rrlqr_main(["design", "--model", str(model), "--format", "json"]) == 0
+
+
+def test_missing_pyulog_is_a_one_line_error_with_exit_4(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyulog", None)
+    code, _, err = _run(capsys, ["identify", str(ULOG)])
+    assert code == 4 and "pip install" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_log_without_airborne_data_is_refused(capsys, tmp_path):
+    log = tmp_path / "ground.csv"
+    from offboard import LOG_COLUMNS
+
+    log.write_text(",".join(LOG_COLUMNS) + "\n")
+    code, _, err = _run(capsys, ["identify", str(log)])
+    assert code == 2 and "no airborne data" in err
+
+
+def _excite(capsys, model, alpha, log, *extra):
+    code, out, err = _run(capsys, ["excite", "--fast", "--model", str(model), "--alpha", alpha, "--duration",
+                                   "6", "--log", str(log), "--quiet", "--json", *extra])
+    assert code == 0, err
+    assert json.loads(out)["completed"]
+
+
+def test_mock_with_a_known_polytope_is_identified(capsys, tmp_path):
+    truth = _truth_file(tmp_path / "truth.json")
+    logs = []
+    for i in range(4):
+        alpha = ",".join("1" if j == i else "0" for j in range(4))
+        logs.append(tmp_path / f"vertex{i}.csv")
+        extra = ["--tlog", str(tmp_path / "vertex0.tlog")] if i == 0 else []
+        _excite(capsys, tmp_path / "truth.json", f"fixed:{alpha}", logs[-1], *extra)
+    model = tmp_path / "identified.json"
+    code, out, err = _run(capsys, ["identify", *map(str, logs), "--max-order", "2", "--max-delay", "0.02",
+                                   "--format", "json", "--output", str(model)])
+    assert code == 0, err
+    axes = json.loads(out)["identification"]["axes"]
+    report = [""]
+    for c, name in enumerate(("vn", "ve", "vd", "yaw_rate")):
+        r = axes[name]
+        g, tc = r["nominal"]["gain"], r["nominal"]["time_constant_s"]
+        glo, ghi = r["range"]["gain"]
+        tlo, thi = r["range"]["time_constant_s"]
+        true_t = (TAU_S[c] * TAU_MULT[0], TAU_S[c] * TAU_MULT[1])
+        report.append(f"{name}: order {r['order']} delay {r['delay_steps']}; gain {g:.4f} "
+                      f"(true {truth['gain'][c]:.4f}) [{glo:.4f}, {ghi:.4f}] "
+                      f"(true [{GAINS[0]}, {GAINS[1]}]); "
+                      f"tau {tc:.4f} s (true {truth['tau'][c]:.4f}) [{tlo:.4f}, {thi:.4f}] "
+                      f"(true [{true_t[0]:.4f}, {true_t[1]:.4f}])")
+        assert g == pytest.approx(truth["gain"][c], rel=0.05)
+        assert tc == pytest.approx(truth["tau"][c], rel=0.05)
+        assert glo == pytest.approx(GAINS[0], rel=0.10) and ghi == pytest.approx(GAINS[1], rel=0.10)
+        assert tlo == pytest.approx(true_t[0], rel=0.10) and thi == pytest.approx(true_t[1], rel=0.10)
+    # the tlog of the first flight tells the same story as its CSV log (vertex 0: tau * 0.8, gain 0.85)
+    tl, cs = read_tlog(tmp_path / "vertex0.tlog"), read_csv_log(logs[0])
+    assert tl.airborne.sum() > 0.9 * cs.airborne.sum()
+    code, out, err = _run(capsys, ["identify", str(tmp_path / "vertex0.tlog"), "--max-order", "1",
+                                   "--max-delay", "0", "--format", "json"])
+    assert code == 0, err
+    vn = json.loads(out)["identification"]["axes"]["vn"]["nominal"]
+    print("\n".join(report))
+    assert vn["gain"] == pytest.approx(GAINS[0], rel=0.02)
+    assert vn["time_constant_s"] == pytest.approx(TAU_S[0] * TAU_MULT[0], rel=0.02)
+
+
+def _layout_file(path: Path, structures, theta_nominal, theta_vertices, name):
+    model, layout, w = realize(structures, np.asarray(theta_nominal), np.asarray(theta_vertices), dt=DT,
+                               name=name)
+    path.write_text(json.dumps({"name": name, "dt": DT, "states": list(layout.states),
+                                "inputs": list(layout.inputs), "F0": model.F0.tolist(),
+                                "G0": model.G0.tolist(),
+                                "F": model.F.tolist(), "G": model.G.tolist(), "Q": w.Q.tolist(),
+                                "R": w.R.tolist()}))
+    return layout
+
+
+def _first(tau, k):
+    a = math.exp(-DT / tau)
+    return [a, k * (1 - a)]
+
+
+@pytest.mark.parametrize("kind", ["horizontal", "delay"])
+def test_other_layouts_fly_the_figure8_from_a_model_file(capsys, tmp_path, kind):
+    path = tmp_path / f"{kind}.json"
+    if kind == "horizontal":  # 4 states: vn, ve, north, east; down and yaw by position hold
+        st = [AxisStructure("vn", 1, 0), AxisStructure("ve", 1, 0)]
+        nominal = _first(0.4, 0.9) * 2
+        verts = [_first(t, k) * 2 for t in (0.3, 0.5) for k in (0.8, 1.0)]
+    else:  # every axis one sample late: 8 states and 4 setpoint history states
+        st = [AxisStructure(a, 1, 1) for a in ("vn", "ve", "vd", "yaw_rate")]
+        nominal = _first(0.3, 1.0) * 4
+        verts = [_first(t, k) * 4 for t in (0.25, 0.35) for k in (0.9, 1.1)]
+    layout = _layout_file(path, st, nominal, verts, kind)
+    assert layout.n == (4 if kind == "horizontal" else 12)
+    code, out, err = _run(capsys, ["fly", "--fast", "--model", str(path), "--quiet", "--json"])
+    assert code == 0, err
+    s = json.loads(out)
+    print(f"\n{kind} model ({layout.n} states): RMS {s['rms_position_error_m']:.4f} m, max "
+          f"{s['max_position_error_m']:.4f} m")
+    assert s["completed"] and s["rms_position_error_m"] < 0.05
+
+
+def test_a_state_the_controller_cannot_form_is_one_line_naming_it(capsys, tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"states": ["vn", "airspeed"], "inputs": ["sp_vn"], "F0": np.eye(2).tolist(),
+                                "G0": [[1.0], [0.0]], "F": [np.zeros((2, 2)).tolist()], "G": [[[0.0], [0.0]]],
+                                "Q": np.eye(2).tolist(), "R": [[1.0]], "dt": DT}))
+    code, _, err = _run(capsys, ["fly", "--fast", "--model", str(path)])
+    assert code == 2 and "'airspeed'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_excite_refuses_an_amplitude_near_the_limits(capsys):
+    code, _, err = _run(capsys, ["excite", "--fast", "--amplitude", "1.5", "--axes", "down"])
+    assert code == 2 and "--amplitude" in err
+
+
+def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
+    pytest.importorskip("rotorpy")
+    log = tmp_path / "excite.csv"
+    code, out, err = _run(capsys, ["excite", "--fast", "--plant", "multirotor", "--axes", "north,east,down",
+                                   "--duration", "20", "--log", str(log), "--quiet", "--json"])
+    assert code == 0, err
+    model = tmp_path / "multirotor.json"
+    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.1", "--format",
+                                   "json", "--output", str(model)])
+    assert code == 0, err
+    axes = json.loads(out)["identification"]["axes"]
+    results = {}
+    for spec in (str(model), "px4"):
+        code, out, err = _run(capsys, ["fly", "--fast", "--plant", "multirotor", "--model", spec, "--quiet",
+                                       "--json"])
+        assert code == 0, err
+        results[spec] = json.loads(out)
+    ident, guess = results[str(model)], results["px4"]
+    print("\nmultirotor, identified: " + "; ".join(
+        f"{a} order {r['order']} delay {r['delay_steps']} gain {r['nominal']['gain']:.3f} tau "
+        f"{r['nominal']['time_constant_s']:.3f} s fit {r['fit_percent']:.1f} %" for a, r in axes.items()))
+    print(f"identified model: RMS {ident['rms_position_error_m']:.4f} m, max "
+          f"{ident['max_position_error_m']:.4f} m; px4 guess: RMS {guess['rms_position_error_m']:.4f} m, max "
+          f"{guess['max_position_error_m']:.4f} m; "
+          f"ratio RMS {ident['rms_position_error_m'] / guess['rms_position_error_m']:.2f}, max "
+          f"{ident['max_position_error_m'] / guess['max_position_error_m']:.2f}")
+    assert ident["completed"] and guess["completed"]
