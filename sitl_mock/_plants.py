@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
-from rrlqr import as_positive_scalar
+from rrlqr import PolytopicModel, as_positive_scalar
 from rrlqr._layout import Layout
 from rrlqr.vehicles import VehicleModel
 
@@ -54,7 +54,18 @@ _GRAVITY_M_S2 = 9.80665
 
 
 def wrap_angle(angle: float) -> float:
-    """``angle`` wrapped to [-pi, pi], rad."""
+    """An angle wrapped to [-pi, pi].
+
+    Parameters
+    ----------
+    angle : float
+        rad.
+
+    Returns
+    -------
+    float
+        rad.
+    """
     return math.remainder(angle, 2.0 * math.pi)
 
 
@@ -185,17 +196,20 @@ class LinearPlant:
         Simplex points, one per step.
     limits : Limits
         Setpoint limits (velocity, yaw rate).
-    process_noise : (n,) ndarray
-        Per-state standard deviation of the noise added to the model state after each step.
     rng : numpy.random.Generator
         Generator of the process noise.
+    model : PolytopicModel or None
+        The model stepped, with m = 4 inputs in the vehicle's input convention (default
+        ``vehicle.model``). Its state may hold more than the vehicle layout (history states of an
+        identified model): then ``output`` says what is reported.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
         state is the vehicle layout (n = 8, identity), or for a model that names another layout
         (``vehicle.layout``), which is completed first: the axes it leaves out are added as the built-in
         ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output`` is the layout's.
-        With another ``output`` the reported state is ``output @ x``; ground contact then acts on the
-        reported state only through the velocity loop.
+        With an ``output`` the reported state is ``output @ x``, ground contact clamps the reported state
+        only, the internal velocity loop is the identity (the model's input is taken as the velocity
+        setpoint), and a diverged step keeps the last state.
     process_noise : (8,) or (n,) ndarray
         Per-state standard deviation of the noise added to the model state after each step; an (8,) one
         for a model with another layout applies to the states it reports (``output.T @ noise``).
@@ -204,14 +218,18 @@ class LinearPlant:
     kind = "linear"
 
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
-                 process_noise: np.ndarray, rng: np.random.Generator, output: Any = None) -> None:
-        if output is None and vehicle.layout != Layout.default():
+                 process_noise: np.ndarray, rng: np.random.Generator, model: PolytopicModel | None = None,
+                 output: Any = None) -> None:
+        if model is None and output is None and vehicle.layout != Layout.default():
             vehicle, output = vehicle.completed()
             noise = np.asarray(process_noise, dtype=float)
             if noise.shape == (8,):
                 process_noise = output.T @ noise
         self.vehicle = vehicle
-        self.model = vehicle.model
+        self.model = vehicle.model if model is None else model
+        if self.model.m != 4 or not math.isclose(self.model.dt, vehicle.dt, rel_tol=1e-9):
+            raise ValueError(f"the model must have m = 4 inputs and dt = {vehicle.dt:g} s, got "
+                             f"m = {self.model.m}, dt = {self.model.dt:g} s")
         self.dt = float(vehicle.dt)
         self.alpha_source = alpha
         self.limits = limits
@@ -462,8 +480,14 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
 
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
-    ``--thrust-scale`` and ``--wind`` to ``parser`` (read back with :func:`plant_options_from_args`)."""
+    """Add the plant options to a command line, in a group of their own.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        Gets ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
+        ``--thrust-scale`` and ``--wind``; read them back with :func:`plant_options_from_args`.
+    """
     g = parser.add_argument_group("plant (what the mock vehicle flies)")
     g.add_argument("--plant", choices=PLANTS, default="linear",
                    help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
@@ -480,7 +504,22 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
-    """:class:`PlantOptions` from arguments added by :func:`add_plant_arguments` (``ValueError`` if bad)."""
+    """The :class:`PlantOptions` of parsed arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From a parser set up by :func:`add_plant_arguments`.
+
+    Returns
+    -------
+    PlantOptions
+
+    Raises
+    ------
+    ValueError
+        A bad value (scale <= 0, wind form), or multirotor options with ``--plant linear``.
+    """
     return PlantOptions(kind=args.plant, airframe=args.airframe, mass_scale=args.mass_scale,
                         drag_scale=args.drag_scale, motor_tau_scale=args.motor_tau_scale,
                         thrust_scale=args.thrust_scale, wind=args.wind)

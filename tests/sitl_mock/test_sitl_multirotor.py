@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 
@@ -124,6 +125,22 @@ def test_each_airframe_hovers_at_2_m_within_5_cm_without_saturation(airframe: st
           f"hover thrust {sim.plant.hover_thrust:.3f}")
     assert err < 0.05
     assert sim.sim.saturated_steps == sat0 == 0  # not in the climb either
+
+
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_a_yaw_rate_step_is_tracked_without_saturation_or_losing_the_position(airframe: str) -> None:
+    sim = _Sim(airframe)
+    sim.hover_at(2.0)
+    sp = OffboardSetpoint(np.ones(3, dtype=bool), np.zeros(3), np.ones(3, dtype=bool),
+                          np.array([0.0, 0.0, -2.0]), None, 0.5)
+    sim.sim.offboard_setpoint(sp)
+    sim.sim._stream_start_s = sim.sim.time_s - 2.0  # a stream has been arriving for 2 s
+    sim.stream = sp
+    assert sim.sim.set_mode(FlightMode.OFFBOARD) == 0
+    states = sim.run(3.0)
+    np.testing.assert_allclose(states[150:, 3], 0.5, atol=0.01)  # from 1.5 s on
+    assert np.max(np.abs(states[:, 4:7] - [0.0, 0.0, -2.0])) < 0.05
+    assert sim.sim.saturated_steps == 0  # yaw gives way first, as in PX4's allocation
 
 
 def _step_metrics(t: np.ndarray, v: np.ndarray, final: float) -> tuple[float, float, float]:
@@ -254,6 +271,11 @@ def test_airframe_file_overrides_a_base(tmp_path) -> None:
     bad.write_text('{"mass": 1.0}')
     with pytest.raises(ValueError, match="lacks"):
         load_airframe(str(bad))
+    hexa = tmp_path / "hexa.json"
+    hexa.write_text(json.dumps({"base": "px4-sih", "num_rotors": 6, "rotor_directions": [1, -1] * 3,
+                                "rotor_pos": {f"r{i}": [0.1, 0.0, 0.0] for i in range(6)}}))
+    with pytest.raises(ValueError, match="4 rotors"):
+        load_airframe(str(hexa))
 
 
 def test_sitl_mock_without_the_sim_extra_says_so_and_exits_4(monkeypatch, capsys) -> None:
