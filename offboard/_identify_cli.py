@@ -52,6 +52,14 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
     e.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops the flight, s")
     e.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s")
+    e.add_argument("--min-altitude", type=float, default=0.5, metavar="M",
+                   help="abort below this height above the take-off point, m (default 0.5)")
+    e.add_argument("--abort-error", type=float, metavar="M", help="abort when the vehicle is this far from "
+                   "the hover point, m (default 1.5 times --box)")
+    e.add_argument("--saturation-timeout", type=float, default=1.0, metavar="S",
+                   help="abort when setpoints stay saturated this long, s (default 1)")
+    e.add_argument("--recovery-timeout", type=float, default=60.0, metavar="S",
+                   help="after an abort or an outage, keep trying hold, land, disarm this long, s")
     e.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
     e.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
     e.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
@@ -95,10 +103,14 @@ async def _excite(args: argparse.Namespace) -> int:
     from ._controller import SetpointLimits
     from ._excite import ExcitationController, parse_axes
     from ._flight import Flight, FlightConfig
+    from ._supervisor import AbortLimits
     from .cli import _print_summary, _Progress, _transport, load_vehicle
 
-    for name in ("rate", "stale_after", "connect_timeout"):
+    for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
+                 "recovery_timeout", "box"):
         as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
+    abort_error = 1.5 * args.box if args.abort_error is None else as_positive_scalar("--abort-error",
+                                                                                      args.abort_error)
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
     if args.fast and (args.url is not None or args.transport == "mavsdk"):
@@ -110,8 +122,13 @@ async def _excite(args: argparse.Namespace) -> int:
     controller = ExcitationController(axes, signal=args.signal, amplitude=args.amplitude,
                                       duration_s=args.duration, box_m=args.box, altitude_m=args.altitude,
                                       dt=1.0 / args.rate, limits=limits, seed=args.seed)
+    # offboard fly's abort rules; the error is the distance from the hover point, which an excitation
+    # moves by design: the divergence test counts only beyond the box
+    abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=abort_error,
+                        saturation_timeout_s=args.saturation_timeout, divergence_floor_m=args.box)
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
-                          connect_timeout_s=args.connect_timeout)
+                          connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
+                          abort=abort)
     duration = float(controller.trajectory.duration_s)
     progress = _Progress(1, duration, not args.quiet)
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
