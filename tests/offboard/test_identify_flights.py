@@ -193,7 +193,7 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
     pytest.importorskip("rotorpy")
     log = tmp_path / "excite.csv"
     code, out, err = _run(capsys, ["excite", "--fast", "--plant", "multirotor", "--axes", "north,east,down",
-                                   "--duration", "20", "--log", str(log), "--quiet", "--json"])
+                                   "--duration", "12", "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
     model = tmp_path / "multirotor.json"
     code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.1", "--format",
