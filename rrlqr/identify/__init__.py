@@ -283,6 +283,14 @@ class Identification:
                                                                     [e[1] for e in r.estimates])}
                                  for a, r in self.axes.items()}}}
 
+    def vehicle(self, *, name: str | None = None) -> Any:
+        """The identified model as a :class:`rrlqr.vehicles.VehicleModel` (setpoints in m/s, closed form,
+        ``mu = 1``), what ``offboard fly --model`` builds from the model file."""
+        from ..vehicles import VehicleModel
+
+        return VehicleModel(name or self.model.name, self.model, self.weights, "closed", 1.0, None, "m/s",
+                            np.ones(self.layout.m), "identified from " + ", ".join(self.sources), self.layout)
+
     def model_file(self, *, name: str | None = None) -> dict[str, Any]:
         """A model file (JSON-ready mapping) that ``rrlqr design`` and ``offboard fly --model`` read."""
         m = self.model

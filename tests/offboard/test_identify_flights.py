@@ -43,7 +43,14 @@ def _truth_file(path: Path) -> dict:
     return {"gain": b0 / (1 - a0), "tau": -DT / np.log(a0)}
 
 
+# Lockstep flights on a loaded machine: staleness is wall-clock time, so give it room (the flights' figures
+# are in simulated time and do not depend on it).
+_ROOM = ["--stale-after", "1.0"]
+
+
 def _run(capsys, argv):
+    if argv[0] in ("fly", "excite") and "--fast" in argv:
+        argv = [*argv, *_ROOM]
     code = main(argv)
     out = capsys.readouterr()
     return code, out.out, out.err

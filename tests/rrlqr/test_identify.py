@@ -158,7 +158,10 @@ def test_identify_builds_the_polytope_of_several_sources(tmp_path):
     assert mf.states == Layout.default().states
     section = json.loads(path.read_text())["identification"]["axes"]["vn"]
     assert set(section) >= {"order", "delay_steps", "nominal", "range", "fit_percent", "samples"}
-    assert vehicle_from_file(path).layout.n == 8
+    from_file, direct = vehicle_from_file(path), res.vehicle()
+    assert from_file.layout == direct.layout
+    np.testing.assert_array_equal(from_file.model.F0, direct.model.F0)
+    np.testing.assert_array_equal(from_file.model.G, direct.model.G)
 
 
 def test_axes_not_asked_for_explicitly_are_refused_when_not_excited():
