@@ -8,7 +8,9 @@ measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.
   ``track``), the vehicle in the air and in OFFBOARD (elsewhere the autopilot ignores our setpoints; after
   tracking the hold request may have taken effect before the heartbeat shows it). A row that re-sends the
   setpoint from an old sample (no fresh telemetry in time: its latency is empty) has an estimated time and
-  a stale measurement: it is kept out, and the airborne data is split there into separate segments.
+  a stale measurement: it is kept out, and the airborne data is split there into separate segments; so is
+  a sample whose setpoint went out more than one period after it (the vehicle flew the previous setpoint
+  meanwhile).
 * tlog (pymavlink's format: per packet an 8-byte big-endian time in microseconds since the Unix epoch, then
   the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
   SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
@@ -91,12 +93,18 @@ def read_csv_log(path: str | Path) -> FlightSeries:
     track = Phase.TRACK.value
     air = np.array([r[phase_col] == track and r[mode_col] == "OFFBOARD" and r[landed_col] == "IN_AIR"
                     for r in rows], dtype=bool)
-    fresh = np.array([math.isfinite(num(r, lat_col)) for r in rows], dtype=bool)
+    latency_ms = np.array([num(r, lat_col) for r in rows])
+    fresh = np.isfinite(latency_ms)
     keep = np.isfinite(t) & np.all(np.isfinite(meas), axis=1)
     if len(keep) > 1:  # a re-sent row ends the segment before it: the sample before it is not airborne data
         resent = keep & ~fresh & np.all(np.isfinite(sp), axis=1) & air
         keep &= ~resent
         air &= ~np.r_[resent[1:], False]
+        # a setpoint sent more than one period after its sample reached the vehicle late (it flew the
+        # previous one meanwhile): that sample ends a segment
+        tk = t[keep]
+        period_ms = 1e3 * float(np.median(np.diff(tk))) if len(tk) > 1 else math.inf
+        air &= ~(fresh & (latency_ms > period_ms))
     t, meas, sp, air = t[keep], meas[keep], sp[keep], air[keep]
     # one row per vehicle time (an event row or a re-send may repeat it): keep the last
     if len(t):

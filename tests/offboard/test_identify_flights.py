@@ -113,7 +113,8 @@ def test_mock_with_a_known_polytope_is_identified(capsys, tmp_path):
         extra = ["--tlog", str(tmp_path / "vertex0.tlog")] if i == 0 else []
         _excite(capsys, tmp_path / "truth.json", f"fixed:{alpha}", logs[-1], *extra)
     model = tmp_path / "identified.json"
-    code, out, err = _run(capsys, ["identify", *map(str, logs), "--max-order", "2", "--max-delay", "0.02",
+    # the structure is known here (order and delay selection: tests/rrlqr/test_identify.py)
+    code, out, err = _run(capsys, ["identify", *map(str, logs), "--max-order", "1", "--max-delay", "0",
                                    "--format", "json", "--output", str(model)])
     assert code == 0, err
     axes = json.loads(out)["identification"]["axes"]
@@ -203,7 +204,7 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
                                    "--duration", "12", "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
     model = tmp_path / "multirotor.json"
-    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.1", "--format",
+    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05", "--format",
                                    "json", "--output", str(model)])
     assert code == 0, err
     axes = json.loads(out)["identification"]["axes"]
