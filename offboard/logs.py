@@ -15,7 +15,8 @@ measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.
   the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
   SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
   before it) or, when there is none, POSITION_TARGET_LOCAL_NED (the autopilot's echo) the setpoint,
-  ATTITUDE the yaw and yaw rate, HEARTBEAT and EXTENDED_SYS_STATE the airborne flag (OFFBOARD and in air).
+  ATTITUDE the yaw and yaw rate, HEARTBEAT and EXTENDED_SYS_STATE the airborne flag (OFFBOARD and in air);
+  a sample answered later than one period (by the log's own clock) ends a segment, as in the CSV.
 * ULog (PX4's own log, through ``pyulog``, the ``logs`` extra): ``vehicle_local_position`` the measurement,
   ``vehicle_local_position_setpoint`` (the velocity controller's own setpoint; NaN where an axis is not
   velocity controlled) or else ``trajectory_setpoint`` (what offboard writes) the setpoint, held between
@@ -147,7 +148,7 @@ class TlogWriter:
             self._file = None
 
 
-def _tlog_messages(data: bytes) -> list[Any]:
+def _tlog_messages(data: bytes) -> list[tuple[int, Any]]:
     from pymavlink.dialects.v20 import common as mavlink2
 
     mav = mavlink2.MAVLink(None)
@@ -156,6 +157,7 @@ def _tlog_messages(data: bytes) -> list[Any]:
     i = 0
     while i + 9 < len(data):
         start = i + 8
+        stamp = struct.unpack(">Q", data[i:start])[0]
         magic = data[start]
         if magic == 0xFD:
             length = 12 + data[start + 1] + (13 if data[start + 2] & 0x01 else 0)
@@ -168,7 +170,7 @@ def _tlog_messages(data: bytes) -> list[Any]:
             msgs = mav.parse_buffer(data[start:start + length]) or []
         except Exception:  # a corrupt packet is skipped, as MAVExplorer does
             msgs = []
-        out.extend(m for m in msgs if m.get_type() != "BAD_DATA")
+        out.extend((stamp, m) for m in msgs if m.get_type() != "BAD_DATA")
         i = start + length
     return out
 
@@ -189,14 +191,18 @@ def read_tlog(path: str | Path) -> FlightSeries:
     except OSError as exc:
         raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
     msgs = _tlog_messages(data)
-    sent = any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs)
+    sent = any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for _, m in msgs)
+    boot_ms = np.array([m.time_boot_ms for _, m in msgs if m.get_type() == "LOCAL_POSITION_NED"], dtype=float)
+    steps = np.diff(boot_ms)
+    period_us = 1e3 * float(np.median(steps[steps > 0])) if np.any(steps > 0) else math.inf
     sp_kind = "SET_POSITION_TARGET_LOCAL_NED" if sent else "POSITION_TARGET_LOCAL_NED"
     rows: list[list[float]] = []
     sp = [math.nan] * 4
     yaw = (math.nan, math.nan)
     offboard, in_air = False, False
     t_pos = math.nan
-    for m in msgs:
+    stamp_pos = 0
+    for stamp, m in msgs:
         kind = m.get_type()
         if kind == "HEARTBEAT" and m.type != 6:  # not a ground station's (MAV_TYPE_GCS)
             mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
@@ -212,17 +218,21 @@ def read_tlog(path: str | Path) -> FlightSeries:
             sp.append(math.nan if mask & 2048 else float(m.yaw_rate))
             if rows and (sent or m.time_boot_ms / 1e3 <= t_pos):
                 rows[-1][11:15] = sp  # in force from the latest measurement on
+                if sent and stamp - stamp_pos > period_us:
+                    rows[-1][10] = 1.0  # sent more than a period after its sample: it came late
         elif kind == "LOCAL_POSITION_NED":
             t_pos = m.time_boot_ms / 1e3
             if rows and t_pos <= rows[-1][0]:
                 continue
+            stamp_pos = stamp
             rows.append([t_pos, m.vx, m.vy, m.vz, m.x, m.y, m.z, yaw[0], yaw[1], float(offboard and in_air),
                          0.0, *sp])
     if len(rows) < 2:
         raise ValueError(f"{p}: no LOCAL_POSITION_NED stream in the telemetry log")
     a = np.array(rows)
     setpoint = a[:, 11:15]
-    air = (a[:, 9] > 0) & np.all(np.isfinite(setpoint), axis=1) & np.all(np.isfinite(a[:, 7:9]), axis=1)
+    air = ((a[:, 9] > 0) & (a[:, 10] == 0) & np.all(np.isfinite(setpoint), axis=1)
+           & np.all(np.isfinite(a[:, 7:9]), axis=1))
     rate = 1.0 / float(np.median(np.diff(a[:, 0])))
     return FlightSeries(a[:, 0], setpoint, a[:, 1:4], a[:, 4:7], a[:, 7], air, a[:, 8], source=p.name,
                         note=f"{p.name}: tlog, LOCAL_POSITION_NED at {rate:.3g} Hz, setpoint from {sp_kind}")

@@ -62,9 +62,10 @@ def test_real_px4_log_vertical_identified_horizontal_refused(capsys, tmp_path):
     assert code == 0, err
     ident = json.loads(out)["identification"]
     vd = ident["axes"]["vd"]
-    print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
-          f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
-          f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
+    with capsys.disabled():
+        print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
+              f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
+              f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
     # the data's README measured a first-order output-error fit: gain about 0.74, time constant about 0.17 s
     assert vd["nominal"]["gain"] == pytest.approx(0.74, abs=0.03)
     assert vd["nominal"]["time_constant_s"] == pytest.approx(0.17, abs=0.02)
