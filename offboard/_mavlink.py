@@ -87,6 +87,8 @@ class PymavlinkTransport(Transport):
                          "telemetry_duplicates": 0, "telemetry_reordered": 0}
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
         self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
+        #: Called with the bytes of every MAVLink packet sent and received (for a telemetry log).
+        self.packet_sink: Any = None
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -154,6 +156,8 @@ class PymavlinkTransport(Transport):
         self._mav.seq = (self._mav.seq + 1) % 256
         if self._link.send(buf, self._remote if self._datagram else None):
             self.counters["tx_messages"] += 1
+            if self.packet_sink is not None:
+                self.packet_sink(buf)
 
     async def _heartbeat_loop(self) -> None:
         while True:
@@ -174,6 +178,8 @@ class PymavlinkTransport(Transport):
                 self.counters["rx_malformed"] += 1
                 continue
             self.counters["rx_messages"] += 1
+            if self.packet_sink is not None:
+                self.packet_sink(bytes(m.get_msgbuf()))
             if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
                 self._status.last_message_s = asyncio.get_running_loop().time()
             handler = getattr(self, f"_on_{kind.lower()}", None)

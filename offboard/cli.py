@@ -30,7 +30,15 @@ import numpy as np
 from rrlqr import check_gain_for_model, design, load_gain, load_model_file, spectral_radius
 from rrlqr.cli import OneLineParser
 from rrlqr.validation import as_positive_scalar
-from rrlqr.vehicles import STATE_LABELS, VEHICLES, VehicleModel, get_vehicle, px4
+from rrlqr.vehicles import (
+    DEFAULT_STATES,
+    STATE_LABELS,
+    VEHICLES,
+    VehicleModel,
+    get_vehicle,
+    px4,
+    vehicle_from_file,
+)
 from sitl_mock import add_plant_arguments
 from trajectories import Figure8, Hover
 
@@ -45,8 +53,9 @@ __all__ = ["build_parser", "load_vehicle", "main"]
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
 
-    A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
-    m/s, and ``dt = 1 / rate_hz`` (s); design settings it leaves out take the defaults of
+    A model file (:func:`rrlqr.vehicles.vehicle_from_file`) has the built-in layout of
+    :data:`rrlqr.vehicles.STATE_LABELS` or names its states and inputs; setpoints in m/s;
+    ``dt = 1 / rate_hz`` (s); design settings it leaves out take the defaults of
     :meth:`rrlqr.ModelFile.design_settings` (the same rule as ``rrlqr design``).
 
     Parameters
@@ -69,9 +78,8 @@ def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None]:
         vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
     else:
         mf = load_model_file(spec)
-        form, mu, beta, note = mf.design_settings()
-        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mu, beta, "m/s", np.ones(4),
-                               f"model file {spec}")
+        note = mf.design_settings()[3]
+        vehicle = vehicle_from_file(spec, model_file=mf)
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
@@ -130,19 +138,28 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _gain_lines(K: np.ndarray) -> list[str]:
-    """The gain as text: one row per setpoint axis, one column per tracking-error state."""
-    head = "  gain K (u = u_ff + K x; x = measured - reference, columns " + ", ".join(STATE_LABELS) + "):"
-    axes = ("north m/s", "east m/s", "down m/s", "yaw rad/s")
-    rows = [f"    {axis:>9s}: " + " ".join(f"{v + 0.0:9.4f}" for v in row)
-            for axis, row in zip(axes, K, strict=True)]
+def _gain_lines(K: np.ndarray, states: Sequence[str], inputs: Sequence[str]) -> list[str]:
+    """The gain as text: one row per input (setpoint axis), one column per tracking-error state."""
+    head = "  gain K (u = u_ff + K x; x = measured - reference, columns " + ", ".join(states) + "):"
+    width = max(len(name) for name in inputs)
+    rows = [f"    {name:>{width}s}: " + " ".join(f"{v + 0.0:9.4f}" for v in row)
+            for name, row in zip(inputs, K, strict=True)]
     return [head, *rows]
 
 
-def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray) -> None:
-    """The summary of what happened: parts of the flight that never took place are left out."""
+def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray | None = None,
+                   vehicle: VehicleModel | None = None) -> None:
+    """The summary of what happened: parts of the flight that never took place are left out.
+
+    With ``K`` (and the ``vehicle`` whose layout names its columns and rows) the gain flown is shown too.
+    """
+    builtin = vehicle is None or tuple(vehicle.layout.states) == DEFAULT_STATES
+    states: Sequence[str] = STATE_LABELS if builtin else vehicle.layout.states  # with units when built in
+    inputs: Sequence[str] = ("north m/s", "east m/s", "down m/s", "yaw rad/s") if builtin \
+        else vehicle.layout.inputs
     if as_json:
-        gain = {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(STATE_LABELS)}
+        gain = {} if K is None else {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(states),
+                                     "K_inputs": list(inputs)}
         sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
         return
     reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
@@ -171,7 +188,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
                      f"{'armed' if s.armed_at_end else 'disarmed'}")
     for k, v in extra.items():
         lines.append(f"  {k}: {v}")
-    lines.extend(_gain_lines(K))
+    if K is not None:
+        lines.extend(_gain_lines(K, states, inputs))
     sys.stdout.write("\n".join(lines) + "\n")
 
 
@@ -260,7 +278,7 @@ async def _fly(args: argparse.Namespace) -> int:
                     extra["plot"] = f"written to {Path(args.plot).resolve()}"
                 except (OSError, ValueError) as exc:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
-            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K)
+            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
     if plot_error is not None:
@@ -370,6 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
     add_plant_arguments(f)  # the embedded mock's plant
+    f.set_defaults(run=_fly)
+    from ._identify_cli import add_subcommands  # offboard excite, offboard identify
+
+    add_subcommands(sub)
     return parser
 
 
@@ -418,7 +440,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        _check(args)
+        if args.command == "fly":
+            _check(args)
         return asyncio.run(_main(args))
     except tuple(kind for kind, _, _ in _FAILURES) as exc:
         label, code = next((label, code) for kind, label, code in _FAILURES if isinstance(exc, kind))
@@ -451,7 +474,7 @@ async def _main(args: argparse.Namespace) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(s, stop, s)
     try:
-        return await _fly(args)
+        return int(await args.run(args))
     except asyncio.CancelledError:
         raise KeyboardInterrupt from None
 

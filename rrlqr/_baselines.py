@@ -68,6 +68,7 @@ import numpy as np
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, nominal_lqr
 from ._validation import as_matrix, as_positive_scalar
+from .validation import MissingExtraError
 
 __all__ = [
     "BaselineResult",
@@ -89,10 +90,6 @@ Solver = Literal["auto", "CLARABEL", "SCS"]
 _SOLVERS = ("auto", "CLARABEL", "SCS")
 #: Per-solver feasibility threshold on the margin ``t`` (SCS is a first-order method, less accurate).
 _EPS_SCS = 1e-6
-
-
-class MissingExtraError(ImportError):
-    """cvxpy (the ``lmi`` extra) is not installed."""
 
 
 def _cvxpy() -> Any:

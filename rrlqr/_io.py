@@ -14,8 +14,9 @@ Model file (JSON or TOML), matrices as lists of rows::
     form = "closed"
     dt = 0.01
     name = "my-model"
-    states = ["x1", ...]   # optional names of the n states, units as a suffix ("north_m"); default x1..xn
-    inputs = ["u1", ...]   # optional names of the m inputs; default u1..um
+    states = ["vn", ...]   # optional: names of the n states (the vehicle tools need the vocabulary of
+    inputs = ["sp_vn", ...]  # rrlqr._layout unless the model is the built-in 8-state, 4-input layout)
+    identification = {...}   # optional, written by ``offboard identify`` (ignored by the design)
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
@@ -62,8 +63,13 @@ class ModelFile:
     mu: float | None
     beta: float | None
     form: str | None
-    states: tuple[str, ...] = ()
-    inputs: tuple[str, ...] = ()
+    states: tuple[str, ...] | None = None
+    inputs: tuple[str, ...] | None = None
+
+    def labels(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """Names of the states and inputs: the file's, else ``x1..xn`` and ``u1..um``."""
+        return (self.states or tuple(f"x{i + 1}" for i in range(self.model.n)),
+                self.inputs or tuple(f"u{i + 1}" for i in range(self.model.m)))
 
     def design_settings(self) -> tuple[str, float, float | None, str | None]:
         """The design settings of the file, with the documented defaults for what it leaves out.
@@ -128,15 +134,17 @@ def parse_model(data: dict[str, Any], *, name: str = "model") -> ModelFile:
         raise ValueError(f"form must be 'block' or 'closed', got {form!r}")
     mu = data.get("mu")
     beta = data.get("beta")
-    states = _labels(data, "states", n, "x")
-    inputs = _labels(data, "inputs", m, "u")
+    states = _labels(data, "states", n)
+    inputs = _labels(data, "inputs", m)
     return ModelFile(model, weights, None if mu is None else float(mu), None if beta is None else float(beta),
                      form, states, inputs)
 
 
-def _labels(data: dict[str, Any], key: str, count: int, prefix: str) -> tuple[str, ...]:
+def _labels(data: dict[str, Any], key: str, count: int,
+            prefix: str | None = None) -> tuple[str, ...] | None:
+    """The names under ``key`` (``count`` non-empty strings); absent: ``prefix1..``, or None without one."""
     if key not in data:
-        return tuple(f"{prefix}{i + 1}" for i in range(count))
+        return None if prefix is None else tuple(f"{prefix}{i + 1}" for i in range(count))
     value = data[key]
     if not isinstance(value, list) or len(value) != count or not all(isinstance(v, str) and v for v in value):
         raise ValueError(f"{key} must be a list of {count} names, got {value!r}")

@@ -159,7 +159,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
     else:
         mf = load_model_file(args.model)
         model, weights, label = mf.model, mf.weights, mf.model.name
-        states, inputs = mf.states, mf.inputs
+        states, inputs = mf.labels()
         form, mu, beta, note = mf.design_settings()
         beta = mf.beta
         if note is not None and args.mu is None:

@@ -20,7 +20,15 @@ from collections.abc import Iterable
 
 from ._validation import as_matrix, as_positive_scalar, as_vertex_stack
 
-__all__ = ["as_matrix", "as_positive_scalar", "as_vertex_stack", "closest", "unknown_choice"]
+__all__ = ["MissingExtraError", "as_matrix", "as_positive_scalar", "as_vertex_stack", "closest",
+           "unknown_choice"]
+
+
+class MissingExtraError(ImportError):
+    """An optional extra (``lmi``, ``sim``, ``logs``, ...) that the requested work needs is not installed.
+
+    The message names the extra and how to install it; the command-line tools exit with code 4.
+    """
 
 
 def closest(name: str, choices: Iterable[str]) -> str | None:

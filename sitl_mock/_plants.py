@@ -31,8 +31,8 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 import numpy as np
 
 from rrlqr import PolytopicModel
-from rrlqr.validation import as_positive_scalar
-from rrlqr.vehicles import VehicleModel
+from rrlqr.validation import MissingExtraError, as_positive_scalar
+from rrlqr.vehicles import Layout, VehicleModel
 
 from ._alpha import AlphaSource
 
@@ -196,8 +196,6 @@ class LinearPlant:
         Simplex points, one per step.
     limits : Limits
         Setpoint limits (velocity, yaw rate).
-    process_noise : (n,) ndarray
-        Per-state standard deviation of the noise added to the model state after each step.
     rng : numpy.random.Generator
         Generator of the process noise.
     model : PolytopicModel or None
@@ -206,9 +204,15 @@ class LinearPlant:
         identified model): then ``output`` says what is reported.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
-        state is the vehicle layout (n = 8, identity). With an ``output`` the reported state is ``output @
-        x``, ground contact clamps the reported state only, the internal velocity loop is the identity
-        (the model's input is taken as the velocity setpoint), and a diverged step keeps the last state.
+        state is the vehicle layout (n = 8, identity), or for a model that names another layout
+        (``vehicle.layout``), which is completed first: the axes it leaves out are added as the built-in
+        ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output`` is the layout's.
+        With an ``output`` the reported state is ``output @ x``, ground contact clamps the reported state
+        only, the internal velocity loop is the identity (the model's input is taken as the velocity
+        setpoint), and a diverged step keeps the last state.
+    process_noise : (8,) or (n,) ndarray
+        Per-state standard deviation of the noise added to the model state after each step; an (8,) one
+        for a model with another layout applies to the states it reports (``output.T @ noise``).
     """
 
     kind = "linear"
@@ -216,6 +220,11 @@ class LinearPlant:
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
                  process_noise: np.ndarray, rng: np.random.Generator, model: PolytopicModel | None = None,
                  output: Any = None) -> None:
+        if model is None and output is None and vehicle.layout != Layout.default():
+            vehicle, output = vehicle.completed()
+            noise = np.asarray(process_noise, dtype=float)
+            if noise.shape == (8,):
+                process_noise = output.T @ noise
         self.vehicle = vehicle
         self.model = vehicle.model if model is None else model
         if self.model.m != 4 or not math.isclose(self.model.dt, vehicle.dt, rel_tol=1e-9):
@@ -360,10 +369,6 @@ PLANTS = ("linear", "multirotor")
 #: Built-in airframes of the multirotor plant (rotorpy's parameter sets).
 AIRFRAMES = ("px4-sih", "hummingbird", "crazyflie")
 _SIM_HINT = "install the 'sim' extra (pip install 'rrlqr[sim]')"
-
-
-class MissingExtraError(ImportError):
-    """An optional extra needed for the requested plant is not installed (the CLIs exit with code 4)."""
 
 
 @dataclass(frozen=True)
