@@ -5,7 +5,16 @@ The controller (:class:`TrackingController`) is pure: measured state in, velocit
 controller and the CSV log, under one asyncio TaskGroup with a supervisor and bounded shutdown.
 """
 
-from ._controller import ControlOutput, SetpointLimits, TrackingController, VelocitySetpointNed, wrap_angle
+from ._controller import (
+    ControlOutput,
+    PositionTargetNed,
+    PositionTrackingController,
+    ReferenceVelocityController,
+    SetpointLimits,
+    TrackingController,
+    VelocitySetpointNed,
+    wrap_angle,
+)
 from ._flight import LOG_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
 from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
@@ -21,7 +30,10 @@ __all__ = [
     "LinkError",
     "MavsdkTransport",
     "Phase",
+    "PositionTargetNed",
+    "PositionTrackingController",
     "PymavlinkTransport",
+    "ReferenceVelocityController",
     "SetpointLimits",
     "Telemetry",
     "TrackingController",

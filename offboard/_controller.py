@@ -23,7 +23,8 @@ from rrlqr import as_positive_scalar
 from rrlqr.vehicles import VehicleModel, trajectory_states
 from trajectories import Trajectory
 
-__all__ = ["ControlOutput", "SetpointLimits", "TrackingController", "VelocitySetpointNed", "wrap_angle"]
+__all__ = ["ControlOutput", "PositionTargetNed", "PositionTrackingController", "ReferenceVelocityController",
+           "SetpointLimits", "TrackingController", "VelocitySetpointNed", "wrap_angle"]
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
@@ -53,6 +54,46 @@ class VelocitySetpointNed:
         """True when every field is finite."""
         return all(math.isfinite(v) for v in (self.north_m_s, self.east_m_s, self.down_m_s,
                                                self.yaw_rate_rad_s))
+
+
+@dataclass(frozen=True)
+class PositionTargetNed:
+    """A position setpoint with velocity and acceleration feed-forward and an absolute yaw, local NED.
+
+    What SET_POSITION_TARGET_LOCAL_NED carries when the autopilot's own position controller is to track a
+    trajectory (PX4: position, velocity and acceleration used, yaw absolute, yaw rate ignored). The velocity
+    fields carry the same names as :class:`VelocitySetpointNed` (they are the feed-forward velocity), so a
+    flight log writes either kind the same way.
+
+    Attributes
+    ----------
+    north_m, east_m, down_m : float
+        Position, m.
+    north_m_s, east_m_s, down_m_s : float
+        Velocity feed-forward, m/s.
+    north_m_s2, east_m_s2, down_m_s2 : float
+        Acceleration feed-forward, m/s^2.
+    yaw_rad : float
+        Heading, rad (clockwise from north).
+    yaw_rate_rad_s : float
+        The reference's yaw rate, rad/s (logged; not sent, the yaw is absolute).
+    """
+
+    north_m: float
+    east_m: float
+    down_m: float
+    north_m_s: float
+    east_m_s: float
+    down_m_s: float
+    north_m_s2: float
+    east_m_s2: float
+    down_m_s2: float
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+    def is_finite(self) -> bool:
+        """True when every field is finite."""
+        return all(math.isfinite(v) for v in self.__dict__.values())
 
 
 @dataclass(frozen=True)
@@ -88,7 +129,7 @@ class ControlOutput:
 
     Attributes
     ----------
-    setpoint : VelocitySetpointNed
+    setpoint : VelocitySetpointNed or PositionTargetNed
         What to send (limited, finite).
     reference : (8,) ndarray
         ``s_ref(t)``.
@@ -100,7 +141,7 @@ class ControlOutput:
         True when a limit changed the setpoint.
     """
 
-    setpoint: VelocitySetpointNed
+    setpoint: VelocitySetpointNed | PositionTargetNed
     reference: np.ndarray
     error: np.ndarray
     u: np.ndarray
@@ -216,3 +257,83 @@ class TrackingController:
             sp = np.zeros(4)
         limited, saturated = self.limits.apply(sp)
         return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated)
+
+
+class ReferenceVelocityController(TrackingController):
+    """Open loop: the reference's own velocity and yaw rate as the setpoint, no feedback.
+
+    The simplest thing a user could stream; the baseline that shows what feedback buys. Same parameters as
+    :class:`TrackingController` without the gain.
+    """
+
+    def __init__(self, vehicle: VehicleModel, trajectory: Trajectory, *, limits: SetpointLimits | None = None,
+                 origin_ned_m: np.ndarray | None = None) -> None:
+        super().__init__(vehicle, np.zeros((4, 8)), trajectory, limits=limits, origin_ned_m=origin_ned_m)
+
+    def feedforward_peaks(self) -> tuple[float, float, float]:
+        """Largest setpoint over the trajectory: horizontal speed, |vertical|, |yaw rate|."""
+        if len(self._table) == 0:
+            return 0.0, 0.0, 0.0
+        sp = self._table[:, :4]
+        return (float(np.hypot(sp[:, 0], sp[:, 1]).max()), float(np.abs(sp[:, 2]).max()),
+                float(np.abs(sp[:, 3]).max()))
+
+    def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
+        """The reference velocity at ``t_s`` (s), whatever the measured state ``s (8,)`` (finite, else
+        ``ValueError``)."""
+        s = np.asarray(measured, dtype=float)
+        if s.shape != (8,) or not np.all(np.isfinite(s)):
+            raise ValueError("measured state must be 8 finite numbers")
+        ref = self.reference_state(t_s)
+        x = s - ref
+        x[7] = float(wrap_angle(x[7]))
+        u = self.vehicle.input_from_setpoint(ref[:4])
+        limited, saturated = self.limits.apply(ref[:4])
+        return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated)
+
+
+class PositionTrackingController(TrackingController):
+    """The autopilot tracks: stream the reference's position, velocity, acceleration and yaw.
+
+    This is what a PX4 user does without a model: SET_POSITION_TARGET_LOCAL_NED with position, velocity and
+    acceleration, and PX4's position controller (a P loop on position, MPC_XY_P / MPC_Z_P, feeding its
+    velocity PID with the velocity and acceleration as feed-forward) closes the loop on the vehicle. No gain
+    is needed; ``vehicle`` only sets the control period. The velocity feed-forward is limited like any
+    velocity setpoint (``saturated`` then), the position is not.
+    """
+
+    def __init__(self, vehicle: VehicleModel, trajectory: Trajectory, *, limits: SetpointLimits | None = None,
+                 origin_ned_m: np.ndarray | None = None) -> None:
+        super().__init__(vehicle, np.zeros((4, 8)), trajectory, limits=limits, origin_ned_m=origin_ned_m)
+        t = np.arange(len(self._table)) * self._dt
+        self._acc_table = (np.asarray(trajectory.sample(t).acceleration_m_s2, dtype=float) if len(t)
+                           else np.zeros((0, 3)))
+
+    feedforward_peaks = ReferenceVelocityController.feedforward_peaks
+
+    def _acceleration(self, t_s: float) -> np.ndarray:
+        t = float(t_s) - self.start_time_s
+        k = round(t / self._dt)
+        if abs(t - k * self._dt) <= 1e-9 and 0 <= k < len(self._acc_table):
+            return self._acc_table[k]
+        return np.asarray(self.trajectory.sample(t).acceleration_m_s2, dtype=float)
+
+    def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
+        """The position target for controller time ``t_s`` (s); ``measured (8,)`` is only checked and logged.
+
+        Raises
+        ------
+        ValueError
+            If ``measured`` is not 8 finite numbers.
+        """
+        s = np.asarray(measured, dtype=float)
+        if s.shape != (8,) or not np.all(np.isfinite(s)):
+            raise ValueError("measured state must be 8 finite numbers")
+        ref = self.reference_state(t_s)
+        x = s - ref
+        x[7] = float(wrap_angle(x[7]))
+        vel, saturated = self.limits.apply(ref[:4])
+        acc = self._acceleration(t_s)
+        target = PositionTargetNed(float(ref[4]), float(ref[5]), float(ref[6]), *map(float, vel[:3]),
+                                   *map(float, acc), float(wrap_angle(ref[7])), float(vel[3]))
+        return ControlOutput(target, ref, x, self.vehicle.input_from_setpoint(vel), saturated)

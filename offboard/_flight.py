@@ -35,7 +35,7 @@ import numpy as np
 
 from rrlqr import as_positive_scalar
 
-from ._controller import TrackingController, VelocitySetpointNed
+from ._controller import PositionTargetNed, TrackingController, VelocitySetpointNed
 from ._transport import Telemetry, Transport
 
 __all__ = ["LOG_COLUMNS", "Flight", "FlightAborted", "FlightConfig", "FlightSummary", "Phase"]
@@ -258,7 +258,10 @@ class Flight:
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
             measured = tel.state()
             out = self.controller.update(self.controller.start_time_s + t_ref, measured)
-            await tr.send_velocity(out.setpoint)
+            if isinstance(out.setpoint, PositionTargetNed):
+                await tr.send_position_target(out.setpoint)
+            else:
+                await tr.send_velocity(out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:

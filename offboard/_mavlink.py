@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl_mock import FlightMode, mode_from_px4
 
-from ._controller import VelocitySetpointNed
+from ._controller import PositionTargetNed, VelocitySetpointNed
 from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
 
 __all__ = ["PymavlinkTransport"]
@@ -32,6 +32,8 @@ _LANDED = {k: e.name.removeprefix("MAV_LANDED_STATE_") for k, e in mavlink2.enum
 _RESULTS = {k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink2.enums["MAV_RESULT"].items()}
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use velocity and yaw rate, ignore position, acceleration, yaw.
 VELOCITY_YAW_RATE_MASK = 0x05C7
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: use position, velocity, acceleration and yaw; ignore yaw rate.
+POSITION_VELOCITY_ACCELERATION_YAW_MASK = 0x0800
 
 
 class _Endpoint(asyncio.DatagramProtocol):
@@ -307,3 +309,12 @@ class PymavlinkTransport:
             boot_ms, *self._target, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_YAW_RATE_MASK,
             0.0, 0.0, 0.0, setpoint.north_m_s, setpoint.east_m_s, setpoint.down_m_s, 0.0, 0.0, 0.0,
             0.0, setpoint.yaw_rate_rad_s))
+
+    async def send_position_target(self, target: PositionTargetNed) -> None:
+        if not target.is_finite():
+            raise ValueError("refusing to send a non-finite setpoint")
+        boot_ms = int(asyncio.get_running_loop().time() * 1000) & 0xFFFFFFFF
+        self._send(self._mav.set_position_target_local_ned_encode(
+            boot_ms, *self._target, mavlink2.MAV_FRAME_LOCAL_NED, POSITION_VELOCITY_ACCELERATION_YAW_MASK,
+            target.north_m, target.east_m, target.down_m, target.north_m_s, target.east_m_s, target.down_m_s,
+            target.north_m_s2, target.east_m_s2, target.down_m_s2, target.yaw_rad, 0.0))

@@ -36,12 +36,18 @@ from typing import Any, TypeVar
 from mavsdk import LogLevel, log_subscribe, log_unsubscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError, MavsdkError
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityBodyYawspeed
+from mavsdk.asyncio.plugins.offboard import (
+    AccelerationNed,
+    OffboardAsync,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 from rrlqr import as_positive_scalar
 
-from ._controller import VelocitySetpointNed, wrap_angle
+from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
 from ._transport import CommandError, LinkError, Telemetry, VehicleStatus, parse_url
 
 __all__ = ["MavsdkTransport", "body_from_ned", "forward_native_log", "px4_mode_name"]
@@ -488,6 +494,30 @@ class MavsdkTransport:
         body = VelocityBodyYawspeed(forward, right, setpoint.down_m_s, math.degrees(setpoint.yaw_rate_rad_s))
         await self._command("send_velocity", lambda: offboard.set_velocity_body(body))
         self._last_sent = setpoint
+
+    async def send_position_target(self, target: PositionTargetNed) -> None:
+        """Send one position target with velocity and acceleration feed-forward and absolute yaw.
+
+        Sent as MAVSDK ``set_position_velocity_acceleration_ned`` (MAV_FRAME_LOCAL_NED; yaw in degrees).
+
+        Raises
+        ------
+        ValueError
+            If any field of ``target`` is not finite (nothing is sent).
+        CommandError
+            If MAVSDK refuses the setpoint or does not take it within ``command_timeout_s``.
+        """
+        if not isinstance(target, PositionTargetNed):
+            raise ValueError(f"target must be a PositionTargetNed, got {type(target).__name__}")
+        if not target.is_finite():
+            raise ValueError(f"target must be finite, got {target}")
+        offboard = self._plugin(self._offboard)
+        yaw_deg = math.degrees(target.yaw_rad)
+        pos = PositionNedYaw(target.north_m, target.east_m, target.down_m, yaw_deg)
+        vel = VelocityNedYaw(target.north_m_s, target.east_m_s, target.down_m_s, yaw_deg)
+        acc = AccelerationNed(target.north_m_s2, target.east_m_s2, target.down_m_s2)
+        await self._command("send_position_target",
+                            lambda: offboard.set_position_velocity_acceleration_ned(pos, vel, acc))
 
     # --- internals ----------------------------------------------------------------------------------
     def _require_open(self) -> None:

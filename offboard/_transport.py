@@ -16,7 +16,7 @@ import numpy as np
 
 from sitl_mock import parse_url as parse_endpoint
 
-from ._controller import VelocitySetpointNed
+from ._controller import PositionTargetNed, VelocitySetpointNed
 
 __all__ = ["CommandError", "LinkError", "Telemetry", "Transport", "VehicleStatus", "parse_url"]
 
@@ -135,6 +135,14 @@ class Transport(Protocol):
 
     async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
         """Send one velocity setpoint (local NED, m/s, and yaw rate, rad/s). Never sends NaN."""
+        ...
+
+    async def send_position_target(self, target: PositionTargetNed) -> None:
+        """Send one position setpoint with velocity and acceleration feed-forward and absolute yaw.
+
+        Local NED (m, m/s, m/s^2, rad); the autopilot's position controller tracks it (PX4 in OFFBOARD).
+        Never sends NaN (``ValueError``).
+        """
         ...
 
 

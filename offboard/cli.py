@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest
+from rrlqr._baselines import MissingExtraError
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
 from trajectories import Figure8, Hover
@@ -226,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
+    from ._cli_campaign import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)
     return parser
 
 
@@ -251,6 +255,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
+    (MissingExtraError, "error", 4),
 )
 
 
@@ -260,6 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(args, "run", None) is not None:  # a subcommand with its own runner (campaign)
+            return args.run(args)
         _check(args)
         return asyncio.run(_main(args))
     except tuple(kind for kind, _, _ in _FAILURES) as exc:

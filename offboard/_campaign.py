@@ -1,0 +1,862 @@
+"""A flight campaign: one trajectory, a family of vehicles, several controllers, statistics.
+
+The question it answers: over all the vehicles I will fly, does the robust gain track better and more safely
+than what I would use otherwise? The pieces:
+
+* **The family** (:class:`Family`): how the vehicles differ. On the ``linear`` plant (the mock flying the
+  uncertain model itself, where the true polytope is known: the control experiment) a vehicle is an alpha
+  sequence: frozen at a point of the simplex, or switching between points at random times, plus velocity
+  process noise. Vehicle ``i`` of a campaign with seed ``s`` is drawn from ``SeedSequence([s, i])`` alone, so
+  a larger campaign contains the smaller one.
+* **The controllers** (:data:`CONTROLLERS`): ``rrlqr-closed`` and ``rrlqr-block`` (the robust regulator's two
+  forms), ``lqr`` (the nominal model's LQR), ``lmi`` (the extended LMI of de Oliveira, Bernussou and Geromel
+  on the same polytope), all four as velocity setpoints ``u = u_ff + K x``; ``px4`` (position, velocity and
+  acceleration setpoints: the autopilot's position loop tracks; on the linear plant that loop is the mock's
+  position P loop, ``v = v_ff + 1.0 (p_ref - p)``, documented in :mod:`sitl_mock._vehicle`); ``feedforward``
+  (the reference velocity, no feedback). Gains are designed once, before the flights, and travel inside the
+  flight specs.
+* **A flight** (:func:`run_flight`) is a pure task: a :class:`FlightSpec` in (vehicle, controller, gain,
+  trajectory, seeds), a :class:`FlightRecord` out. It runs the same :class:`~offboard.Flight`,
+  :class:`~offboard.PymavlinkTransport` and :class:`sitl_mock.MockVehicle` code as ``offboard fly --fast``,
+  on a :class:`~offboard._simnet.SimulatedLoop` (simulated clock, in-memory loopback UDP carrying the real
+  MAVLink bytes), so the same spec gives the same record, bit for bit, in any process: which executor runs
+  it does not matter. ``link="udp"`` flies the same spec over real loopback UDP in lockstep instead (the
+  check that the simulated link changes nothing that matters).
+* **Executors**: a local process pool (:func:`run_local`) or a Dask cluster (:func:`run_dask`).
+* **Statistics** (:func:`summarize`): per controller, the median, 95th percentile and worst case of each
+  metric over the scored flights, the outcomes, and the checks the campaign is meant to answer.
+
+Per flight, over the tracking phase (from OFFBOARD to the end of the trajectory and its hold): RMS and
+maximum 3-D position error (m), RMS 3-D velocity error (m/s), setpoint effort (RMS of the norm of the
+velocity setpoint sent, m/s; for ``px4`` the velocity feed-forward, the position loop's correction being
+inside the vehicle), fraction of setpoints changed by the limits, the outcome (``completed``; ``aborted`` with
+its cause; ``crashed``: the vehicle touched the ground while tracking, or its physics diverged), and the wall
+time of the flight (s; the only field that differs between two runs of one spec).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import json
+import math
+import os
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from rrlqr import design, nominal_lqr
+from rrlqr.vehicles import VehicleModel, px4
+from trajectories import Figure8
+
+from ._controller import (
+    PositionTrackingController,
+    ReferenceVelocityController,
+    SetpointLimits,
+    TrackingController,
+)
+from ._flight import Flight, FlightAborted, FlightConfig
+from ._simnet import run_simulated
+from ._transport import CommandError, LinkError
+
+__all__ = [
+    "CONTROLLERS", "METRICS", "CampaignResult", "Family", "FlightRecord", "FlightSpec", "Gains",
+    "TrajectorySpec", "design_gains", "load_family", "make_specs", "run_dask", "run_flight", "run_local",
+    "summarize",
+]
+
+Plant = Literal["linear", "multirotor"]
+#: Controllers a campaign can fly, in table order.
+CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi", "px4", "feedforward")
+#: Metrics of a flight that get statistics, with their units.
+METRICS = {"rms_position_m": "m", "max_position_m": "m", "rms_velocity_m_s": "m/s",
+           "effort_m_s": "m/s", "saturated_fraction": "1"}
+_GAIN_CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi")
+_CRASH_HEIGHT_M = 0.02
+_SETTLED_M = 0.02
+
+
+# -------------------------------------------------------------------------------------------------------
+# The family
+# -------------------------------------------------------------------------------------------------------
+def _range(name: str, value: Any, *, low: float = 0.0) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"family: {name} must be [low, high], got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
+        raise ValueError(f"family: {name} must be finite with {low:g} <= low <= high, got {value!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """The figure-8 every flight of a campaign follows (NED, around the take-off point).
+
+    Attributes
+    ----------
+    period_s : float
+        Seconds per lap.
+    size_x_m, size_y_m : float
+        Half-widths along north and east, m.
+    altitude_m : float
+        Height above the take-off point, m.
+    laps : int
+    """
+
+    period_s: float = 12.0
+    size_x_m: float = 2.0
+    size_y_m: float = 1.0
+    altitude_m: float = 2.0
+    laps: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("period_s", "size_x_m", "size_y_m", "altitude_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"family: trajectory.{name} must be a positive number, got {v!r}")
+        if not isinstance(self.laps, int) or self.laps < 1:
+            raise ValueError(f"family: trajectory.laps must be an integer >= 1, got {self.laps!r}")
+
+    def build(self) -> Figure8:
+        """The :class:`trajectories.Figure8`."""
+        return Figure8(period_s=self.period_s, amplitude_x_m=self.size_x_m, amplitude_y_m=self.size_y_m,
+                       altitude_m=self.altitude_m, laps=self.laps)
+
+
+@dataclass(frozen=True)
+class Family:
+    """How the vehicles of a campaign differ, and how the gains are designed.
+
+    Attributes
+    ----------
+    alpha : {"frozen", "switching", "mixed"}
+        Linear plant: alpha frozen at one simplex point per vehicle, switching between points, or each
+        vehicle one or the other with probability 1/2.
+    dirichlet : float
+        Concentration of the simplex points drawn (1: uniform; below 1: near the vertices, where the worst
+        cases are).
+    switch_interval_s : (low, high)
+        Linear plant, switching alpha: time between switches, uniform in this range, s.
+    process_noise_m_s : (low, high)
+        Linear plant: per-step standard deviation of the velocity process noise, uniform per vehicle, m/s.
+    trajectory : TrajectorySpec
+    mu_closed, mu_block, beta : float
+        Design settings of ``rrlqr-closed`` (Theorem 1's mu_bar) and ``rrlqr-block`` (Lemma 3's mu, beta).
+    max_speed_m_s, max_vertical_speed_m_s, max_yaw_rate_rad_s : float
+        Setpoint limits of every controller.
+    rate_hz : float
+        Control and telemetry rate, Hz.
+    """
+
+    alpha: Literal["frozen", "switching", "mixed"] = "mixed"
+    dirichlet: float = 0.5
+    switch_interval_s: tuple[float, float] = (0.5, 3.0)
+    process_noise_m_s: tuple[float, float] = (0.0, 0.01)
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    mu_closed: float = 1.0
+    mu_block: float = 1.0
+    beta: float = 1.2
+    max_speed_m_s: float = 5.0
+    max_vertical_speed_m_s: float = 2.0
+    max_yaw_rate_rad_s: float = 1.5
+    rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        if self.alpha not in ("frozen", "switching", "mixed"):
+            raise ValueError(f"family: alpha must be frozen, switching or mixed, got {self.alpha!r}")
+        object.__setattr__(self, "switch_interval_s", _range("switch_interval_s", self.switch_interval_s,
+                                                             low=1e-3))
+        object.__setattr__(self, "process_noise_m_s", _range("process_noise_m_s", self.process_noise_m_s))
+        for name in ("dirichlet", "mu_closed", "mu_block", "max_speed_m_s", "max_vertical_speed_m_s",
+                     "max_yaw_rate_rad_s", "rate_hz"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"family: {name} must be a positive number, got {v!r}")
+        if not (isinstance(self.beta, int | float) and self.beta > 1):
+            raise ValueError(f"family: beta must be > 1, got {self.beta!r}")
+        if self.rate_hz > 250:
+            raise ValueError("family: rate_hz must be at most 250")
+
+    def limits(self) -> SetpointLimits:
+        """The setpoint limits of every controller."""
+        return SetpointLimits(self.max_speed_m_s, self.max_vertical_speed_m_s, self.max_yaw_rate_rad_s)
+
+    def design_model(self) -> VehicleModel:
+        """The polytope the gains are designed for (linear plant: the true one, the built-in ``px4``)."""
+        return px4(dt=1.0 / self.rate_hz)
+
+
+def load_family(path: str | Path | None) -> Family:
+    """A :class:`Family` from a JSON or TOML file (keys as its attributes; ``[trajectory]`` a table), or the
+    defaults for ``None``.
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, unknown key, or a value out of range.
+    """
+    if path is None:
+        return Family()
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read the family file {p}: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"the family file {p} is not valid {p.suffix.lstrip('.').upper() or 'JSON'}: "
+                         f"{exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"the family file {p} must hold a table at the top level")
+    known = {f.name for f in fields(Family)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"the family file {p} has unknown key {unknown[0]!r} "
+                         f"(known: {', '.join(sorted(known))})")
+    data = dict(data)
+    if "trajectory" in data:
+        tr = data["trajectory"]
+        tknown = {f.name for f in fields(TrajectorySpec)}
+        if not isinstance(tr, dict) or set(tr) - tknown:
+            raise ValueError(f"the family file {p}: trajectory must be a table with keys "
+                             f"{', '.join(sorted(tknown))}")
+        data["trajectory"] = TrajectorySpec(**tr)
+    for key in ("switch_interval_s", "process_noise_m_s"):
+        if key in data:
+            data[key] = tuple(data[key]) if isinstance(data[key], list) else data[key]
+    return Family(**data)
+
+
+# -------------------------------------------------------------------------------------------------------
+# Vehicles, gains, flight specs
+# -------------------------------------------------------------------------------------------------------
+def vehicle_seed(campaign_seed: int, index: int) -> int:
+    """The mock's seed for vehicle ``index`` of a campaign (an integer in [0, 2^32))."""
+    return int(np.random.SeedSequence([campaign_seed, index, 0]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class LinearVehicle:
+    """One vehicle of the linear plant: how alpha moves, and the process noise.
+
+    Attributes
+    ----------
+    index : int
+    kind : {"frozen", "switching"}
+    times_s : tuple of float
+        Breakpoints of the piecewise-constant alpha, s (one entry, 0, when frozen).
+    alphas : tuple of tuples
+        Simplex point (V weights) from each breakpoint on.
+    process_noise_m_s : float
+        Per-step standard deviation of the velocity process noise, m/s.
+    """
+
+    index: int
+    kind: str
+    times_s: tuple[float, ...]
+    alphas: tuple[tuple[float, ...], ...]
+    process_noise_m_s: float
+
+    def describe(self) -> str:
+        """One line: frozen alpha or the number of switches, and the noise."""
+        if self.kind == "frozen":
+            a = ",".join(f"{v:.2f}" for v in self.alphas[0])
+            return f"frozen alpha [{a}], noise {self.process_noise_m_s:.4f} m/s"
+        return f"switching alpha ({len(self.times_s) - 1} switches), noise {self.process_noise_m_s:.4f} m/s"
+
+
+def sample_vehicle(family: Family, campaign_seed: int, index: int, *, V: int,
+                   horizon_s: float) -> LinearVehicle:
+    """Vehicle ``index`` of the family, drawn from ``SeedSequence([campaign_seed, index, 1])`` alone.
+
+    Parameters
+    ----------
+    family : Family
+    campaign_seed, index : int
+    V : int
+        Number of vertices of the plant's polytope.
+    horizon_s : float
+        Longest flight, s (switching alpha is drawn that far).
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([campaign_seed, index, 1]))
+    kind = family.alpha if family.alpha != "mixed" else ("frozen" if rng.random() < 0.5 else "switching")
+    noise = float(rng.uniform(*family.process_noise_m_s))
+
+    def point() -> tuple[float, ...]:
+        return tuple(float(v) for v in rng.dirichlet(np.full(V, family.dirichlet)))
+
+    times, alphas = [0.0], [point()]
+    if kind == "switching":
+        lo, hi = family.switch_interval_s
+        while times[-1] < horizon_s:
+            times.append(times[-1] + float(rng.uniform(lo, hi)))
+            alphas.append(point())
+    return LinearVehicle(index, kind, tuple(times), tuple(alphas), noise)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The gains of a campaign, designed once on the design polytope: controller name -> (4, 8) gain.
+
+    ``detail`` says how each was designed (one line per controller).
+    """
+
+    K: dict[str, tuple[tuple[float, ...], ...]]
+    detail: dict[str, str]
+
+
+def design_gains(family: Family, controllers: Sequence[str]) -> Gains:
+    """Design the gains the controllers need on ``family.design_model()``.
+
+    Raises
+    ------
+    rrlqr._baselines.MissingExtraError
+        ``lmi`` without the ``lmi`` extra (cvxpy).
+    ValueError
+        A design that fails (LMI infeasible, ...).
+    """
+    vehicle = family.design_model()
+    K: dict[str, tuple[tuple[float, ...], ...]] = {}
+    detail: dict[str, str] = {}
+    for name in controllers:
+        if name == "rrlqr-closed":
+            r = design(vehicle.model, vehicle.weights, form="closed", mu=family.mu_closed, method="doubling")
+            gain, note = r.K, f"closed form, mu_bar {family.mu_closed:g}, residual {r.residual:.1e}"
+        elif name == "rrlqr-block":
+            r = design(vehicle.model, vehicle.weights, form="block", mu=family.mu_block, beta=family.beta,
+                       method="doubling")
+            gain, note = r.K, f"block form, mu {family.mu_block:g}, beta {family.beta:g}"
+        elif name == "lqr":
+            gain, note = nominal_lqr(vehicle.model, vehicle.weights), "nominal model, same Q and R"
+        elif name == "lmi":
+            from rrlqr._baselines import extended_lmi
+
+            res = extended_lmi(vehicle.model)
+            if res.status != "optimal" or res.K is None:
+                raise ValueError(f"the extended LMI design failed on the design polytope: {res.detail}")
+            gain, note = res.K, f"extended LMI (stabilizing, vertex Lyapunov matrices), {res.detail}"
+        else:
+            continue
+        K[name] = tuple(tuple(float(v) for v in row) for row in np.asarray(gain))
+        detail[name] = note
+    return Gains(K, detail)
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """Everything one flight needs (picklable; the task of an executor).
+
+    Attributes
+    ----------
+    index : int
+        Position of the flight in the campaign.
+    controller : str
+        One of :data:`CONTROLLERS`.
+    vehicle : LinearVehicle
+    seed : int
+        The mock's seed (process noise).
+    family : Family
+    K : tuple of tuples or None
+        ``(4, 8)`` gain for the gain controllers.
+    link : {"simulated", "udp"}
+        Simulated clock and in-memory MAVLink (default) or real loopback UDP with the lockstep mock.
+    plant : {"linear"}
+    """
+
+    index: int
+    controller: str
+    vehicle: LinearVehicle
+    seed: int
+    family: Family
+    K: tuple[tuple[float, ...], ...] | None = None
+    link: Literal["simulated", "udp"] = "simulated"
+    plant: str = "linear"
+
+
+def make_specs(family: Family, gains: Gains, controllers: Sequence[str], *, flights: int,
+               design_fraction: float,
+               seed: int, link: Literal["simulated", "udp"] = "simulated") -> tuple[list[FlightSpec], int]:
+    """The flight specs of a campaign: every held-out vehicle with every controller.
+
+    Vehicles ``0 .. n_design - 1`` (``n_design = round(design_fraction * flights)``) are the design share;
+    the others are held out and flown. On the linear plant the gains come from the known polytope, so the
+    design share is not flown.
+
+    Returns
+    -------
+    specs : list of FlightSpec
+        Ordered by vehicle, then controller.
+    n_design : int
+    """
+    controllers = list(controllers)
+    n_design = round(design_fraction * flights)
+    V = family.design_model().model.V
+    horizon = family.trajectory.laps * family.trajectory.period_s + 60.0
+    specs: list[FlightSpec] = []
+    for i in range(n_design, flights):
+        vehicle = sample_vehicle(family, seed, i, V=V, horizon_s=horizon)
+        for c in controllers:
+            specs.append(FlightSpec(len(specs), c, vehicle, vehicle_seed(seed, i), family, gains.K.get(c),
+                                    link))
+    return specs, n_design
+
+
+# -------------------------------------------------------------------------------------------------------
+# One flight
+# -------------------------------------------------------------------------------------------------------
+@dataclass
+class FlightRecord:
+    """The result of one flight (module documentation for the metrics).
+
+    Attributes
+    ----------
+    index, vehicle : int
+    controller : str
+    vehicle_detail : str
+    outcome : {"completed", "aborted", "crashed"}
+    cause : str
+        Why the flight ended ("trajectory flown" when completed).
+    rms_position_m, max_position_m : float
+        m (NaN when no tracking happened).
+    rms_velocity_m_s, effort_m_s : float
+        m/s.
+    saturated_fraction : float
+    tracking_s : float
+        Vehicle time spent tracking, s.
+    wall_s : float
+        Wall time of the flight, s.
+    """
+
+    index: int
+    vehicle: int
+    controller: str
+    vehicle_detail: str
+    outcome: str
+    cause: str
+    rms_position_m: float
+    max_position_m: float
+    rms_velocity_m_s: float
+    effort_m_s: float
+    saturated_fraction: float
+    tracking_s: float
+    wall_s: float
+
+    def comparable(self) -> dict[str, Any]:
+        """Every field but the wall time (what two runs of one spec must agree on exactly)."""
+        d = asdict(self)
+        d.pop("wall_s")
+        return d
+
+
+def _controller(spec: FlightSpec, vehicle: VehicleModel) -> TrackingController:
+    fam = spec.family
+    traj, limits = fam.trajectory.build(), fam.limits()
+    if spec.controller in _GAIN_CONTROLLERS:
+        if spec.K is None:
+            raise ValueError(f"controller {spec.controller} needs a gain")
+        return TrackingController(vehicle, np.asarray(spec.K), traj, limits=limits)
+    if spec.controller == "px4":
+        return PositionTrackingController(vehicle, traj, limits=limits)
+    if spec.controller == "feedforward":
+        return ReferenceVelocityController(vehicle, traj, limits=limits)
+    raise ValueError(f"unknown controller {spec.controller!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+def _mock_config(spec: FlightSpec, vehicle: VehicleModel, limits: SetpointLimits) -> Any:
+    from sitl_mock import Limits, MockConfig, ScriptedAlpha
+
+    v = spec.vehicle
+    d = Limits()
+    accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
+                    max(d.vertical_m_s, limits.vertical_speed_m_s),
+                    max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
+    return MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=spec.family.rate_hz, seed=spec.seed,
+                      alpha=ScriptedAlpha(v.times_s, v.alphas), speed="fast", limits=accept,
+                      process_noise_std=v.process_noise_m_s, history_len=0)
+
+
+async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]:
+    """Fly one spec; return (outcome, cause, tracking_s, touched_ground_while_tracking)."""
+    from sitl_mock import MockVehicle
+
+    from ._mavlink import PymavlinkTransport
+
+    vehicle = spec.family.design_model()
+    controller = _controller(spec, vehicle)
+    controller.check_limits()
+    # tracking starts from a settled hover (within 2 cm of the take-off height), so that the start
+    # transient does not depend on how soon the take-off is noticed
+    config = FlightConfig(rate_hz=spec.family.rate_hz, takeoff_tolerance_m=_SETTLED_M)
+    async with MockVehicle(_mock_config(spec, vehicle, controller.limits)) as mock:
+        flight = Flight(PymavlinkTransport(f"udpout://127.0.0.1:{mock.address[1]}"), controller, config,
+                        log_path=log_path)
+        try:
+            summary = await flight.run()
+            outcome, cause = "completed", summary.reason
+        except (FlightAborted, CommandError, LinkError) as exc:
+            outcome, cause = "aborted", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        diverged = mock.counters["physics_nonfinite"] > 0
+    return outcome, cause, flight.summary.tracking_s, diverged
+
+
+def _metrics(log_path: Path) -> dict[str, float]:
+    from ._report import read_log
+
+    d = read_log(log_path)
+    track = d["phase"] == "track"
+    nan = float("nan")
+    if not np.any(track):
+        return dict.fromkeys(METRICS, nan) | {"lowest_down_m": nan}
+    ep = np.sqrt(sum((d[f"meas_{a}"] - d[f"ref_{a}"]) ** 2 for a in ("north", "east", "down")))[track]
+    ev = np.sqrt(sum((d[f"meas_{a}"] - d[f"ref_{a}"]) ** 2 for a in ("vn", "ve", "vd")))[track]
+    sp = np.sqrt(sum(d[f"sp_{a}"] ** 2 for a in ("vn", "ve", "vd")))[track]
+    return {"rms_position_m": float(np.sqrt(np.mean(ep ** 2))), "max_position_m": float(ep.max()),
+            "rms_velocity_m_s": float(np.sqrt(np.mean(ev ** 2))),
+            "effort_m_s": float(np.sqrt(np.mean(sp ** 2))),
+            "saturated_fraction": float(np.mean(d["saturated"][track])),
+            "lowest_down_m": float(np.max(d["meas_down"][track]))}
+
+
+def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> FlightRecord:
+    """Fly one :class:`FlightSpec` and measure it (a pure task: the same spec gives the same record).
+
+    Parameters
+    ----------
+    spec : FlightSpec
+    log_path : path, optional
+        Keep the flight log (CSV, :data:`offboard.LOG_COLUMNS`) there; by default it is a temporary file.
+
+    Returns
+    -------
+    FlightRecord
+        Aborted and crashed flights are records too, never exceptions.
+
+    Raises
+    ------
+    ValueError
+        A spec that cannot be flown (unknown controller, missing gain, a trajectory beyond the limits).
+    """
+    t0 = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        if log_path is None:
+            tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="campaign-"))
+            path = Path(tmp) / "flight.csv"
+        else:
+            path = Path(log_path)
+        coro = _fly(spec, path)
+        # a datagram each way in 0.4 of a period: the lockstep round trip fits in one period, and the
+        # simulated loop clock runs at 0.8 of vehicle time (so the flight's waits and timeouts keep their
+        # meaning)
+        latency = 0.4 / spec.family.rate_hz
+        outcome, cause, tracking_s, diverged = (run_simulated(coro, latency_s=latency)
+                                                if spec.link == "simulated" else asyncio.run(coro))
+        m = _metrics(path)
+    # the log's down is measured from the local origin, where the vehicle took off (the ground)
+    ground = m.pop("lowest_down_m") >= -_CRASH_HEIGHT_M
+    if diverged or ground:
+        outcome = "crashed"
+        cause = "physics diverged" if diverged else "touched the ground while tracking"
+    return FlightRecord(spec.index, spec.vehicle.index, spec.controller, spec.vehicle.describe(), outcome,
+                        cause, m["rms_position_m"], m["max_position_m"], m["rms_velocity_m_s"],
+                        m["effort_m_s"], m["saturated_fraction"], float(tracking_s), time.perf_counter() - t0)
+
+
+# -------------------------------------------------------------------------------------------------------
+# Executors
+# -------------------------------------------------------------------------------------------------------
+Progress = Callable[[FlightRecord], None]
+
+
+def run_local(specs: Sequence[FlightSpec], *, workers: int,
+              progress: Progress | None = None) -> list[FlightRecord]:
+    """Fly the specs on a local process pool of ``workers`` processes; records in spec order."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    out: dict[int, FlightRecord] = {}
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(run_flight, s) for s in specs]
+        for fut in cf.as_completed(futures):
+            rec = fut.result()
+            out[rec.index] = rec
+            if progress is not None:
+                progress(rec)
+    return [out[s.index] for s in specs]
+
+
+def missing_dask_hint() -> str:
+    """The one-line install hint for the ``cluster`` extra."""
+    return "Dask needs the 'cluster' extra: pip install 'rrlqr[cluster]'"
+
+
+def run_dask(specs: Sequence[FlightSpec], *, address: str, progress: Progress | None = None,
+             timeout_s: float = 30.0) -> list[FlightRecord]:
+    """Fly the specs on the Dask cluster whose scheduler is at ``address`` (``tcp://HOST:PORT``).
+
+    Raises
+    ------
+    rrlqr._baselines.MissingExtraError
+        ``distributed`` is not installed.
+    OSError
+        No scheduler at ``address`` within ``timeout_s``.
+    """
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        from rrlqr._baselines import MissingExtraError
+
+        raise MissingExtraError(missing_dask_hint()) from None
+    out: dict[int, FlightRecord] = {}
+    with Client(address, timeout=timeout_s) as client:
+        futures = client.map(run_flight, list(specs), key=[f"flight-{s.index}-{s.controller}" for s in specs],
+                             pure=False)
+        for fut in as_completed(futures):
+            rec = fut.result()
+            out[rec.index] = rec
+            if progress is not None:
+                progress(rec)
+        client.cancel(futures)
+    return [out[s.index] for s in specs]
+
+
+def default_workers() -> int:
+    """The number of cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+# -------------------------------------------------------------------------------------------------------
+# Statistics and output
+# -------------------------------------------------------------------------------------------------------
+@dataclass
+class CampaignResult:
+    """A campaign's records with its settings and gains (what the outputs are made from)."""
+
+    plant: str
+    seed: int
+    flights: int
+    n_design: int
+    controllers: list[str]
+    family: Family
+    gains: Gains
+    records: list[FlightRecord]
+    wall_s: float = 0.0
+    executor: str = ""
+
+
+def _stats(values: Iterable[float]) -> dict[str, float | None]:
+    a = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    if a.size == 0:
+        return {"median": None, "p95": None, "worst": None}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "worst": float(a.max())}
+
+
+def summarize(result: CampaignResult) -> dict[str, Any]:
+    """Per controller: flights, outcomes, median / p95 / worst of every metric; and the campaign's checks.
+
+    The checks (the hopes the campaign tests): the robust regulator's worst-case RMS position error at most
+    half that of ``px4``, no worse than ``lqr``'s, and no crash, for each ``rrlqr-*`` flown. A value is
+    ``None`` when a controller it needs was not flown.
+    """
+    per: dict[str, Any] = {}
+    for c in result.controllers:
+        recs = [r for r in result.records if r.controller == c]
+        outcomes = {k: sum(r.outcome == k for r in recs) for k in ("completed", "aborted", "crashed")}
+        per[c] = {"flights": len(recs), "outcomes": outcomes,
+                  "metrics": {m: _stats(getattr(r, m) for r in recs) for m in METRICS},
+                  "wall_s": _stats(r.wall_s for r in recs)}
+    checks: dict[str, Any] = {}
+    for c in ("rrlqr-closed", "rrlqr-block"):
+        if c not in per:
+            continue
+        worst = per[c]["metrics"]["rms_position_m"]["worst"]
+        entry: dict[str, Any] = {"worst_rms_m": worst, "crashes": per[c]["outcomes"]["crashed"],
+                                 "no_crash": per[c]["outcomes"]["crashed"] == 0}
+        for other, bound, key in (("px4", 0.5, "at_most_half_of_px4"), ("lqr", 1.0, "no_worse_than_lqr")):
+            ow = per.get(other, {}).get("metrics", {}).get("rms_position_m", {}).get("worst")
+            ratio = None if worst is None or ow in (None, 0.0) else worst / ow
+            entry[f"ratio_to_{other}"] = ratio
+            entry[key] = None if ratio is None else bool(ratio <= bound)
+        checks[c] = entry
+    return {"controllers": per, "checks": checks}
+
+
+def to_json(result: CampaignResult) -> dict[str, Any]:
+    """The campaign as one JSON-friendly object (settings, gains, summary, every flight)."""
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return clean({
+        "plant": result.plant, "seed": result.seed, "flights": result.flights,
+        "design_vehicles": result.n_design,
+        "held_out_vehicles": result.flights - result.n_design, "controllers": result.controllers,
+        "executor": result.executor, "wall_s": result.wall_s, "family": asdict(result.family),
+        "gains": {"K": result.gains.K, "detail": result.gains.detail},
+        "summary": summarize(result), "records": [asdict(r) for r in result.records]})
+
+
+def to_text(result: CampaignResult) -> str:
+    """The table: one row per controller, median / p95 / worst of each metric, outcomes; then the checks."""
+    s = summarize(result)
+    held = result.flights - result.n_design
+    lines = [f"campaign: {result.plant} plant, {held} held-out vehicles x {len(result.controllers)} "
+             f"controllers = {len(result.records)} flights (seed {result.seed}, {result.executor}, "
+             f"{result.wall_s:.1f} s)"]
+    head = (f"{'controller':<13} {'ok':>4} {'abrt':>4} {'crash':>5}  "
+            + "  ".join(f"{label:^23}" for label in ("RMS pos (m)", "max pos (m)", "RMS vel (m/s)",
+                                                       "effort (m/s)", "saturated")))
+    sub = " " * 31 + "  ".join(f"{'med':>7} {'p95':>7} {'worst':>7}" for _ in range(5))
+    lines += [head, sub]
+
+    def f(v: float | None) -> str:
+        return f"{v:7.4f}" if v is not None else f"{'-':>7}"
+
+    for c, e in s["controllers"].items():
+        o = e["outcomes"]
+        cells = "  ".join(" ".join(f(e["metrics"][m][k]) for k in ("median", "p95", "worst"))
+                          for m in METRICS)
+        lines.append(f"{c:<13} {o['completed']:>4} {o['aborted']:>4} {o['crashed']:>5}  {cells}")
+    for c, e in s["checks"].items():
+        parts = [f"worst RMS {f(e['worst_rms_m']).strip()} m"]
+        for other, key, want in (("px4", "at_most_half_of_px4", "<= 0.5"),
+                                 ("lqr", "no_worse_than_lqr", "<= 1")):
+            r = e[f"ratio_to_{other}"]
+            if r is not None:
+                parts.append(f"/ {other} {r:.3f} ({want}: {'yes' if e[key] else 'NO'})")
+        parts.append(f"crashes {e['crashes']} ({'yes' if e['no_crash'] else 'NO'})")
+        lines.append(f"check {c}: " + ", ".join(parts))
+    causes: dict[str, int] = {}
+    for r in result.records:
+        if r.outcome != "completed":
+            key = f"{r.controller} {r.outcome}: {r.cause}"
+            causes[key] = causes.get(key, 0) + 1
+    for k, n in sorted(causes.items()):
+        lines.append(f"  {n} x {k}")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(result: CampaignResult, path: str | Path) -> None:
+    """Every flight, one row (the fields of :class:`FlightRecord`).
+
+    Raises
+    ------
+    ValueError
+        The file cannot be written.
+    """
+    names = [f.name for f in fields(FlightRecord)]
+    try:
+        with Path(path).open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(names)
+            for r in result.records:
+                w.writerow([getattr(r, n) for n in names])
+    except OSError as exc:
+        raise ValueError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def worst_flights(result: CampaignResult, specs: Sequence[FlightSpec]) -> dict[str, FlightSpec]:
+    """The spec of the flight with the largest RMS position error, per controller (crashes first)."""
+    out: dict[str, FlightSpec] = {}
+    for c in result.controllers:
+        recs = [r for r in result.records if r.controller == c]
+        if not recs:
+            continue
+
+        def badness(r: FlightRecord) -> tuple[int, float]:
+            rms = r.rms_position_m if math.isfinite(r.rms_position_m) else math.inf
+            return ({"crashed": 2, "aborted": 1}.get(r.outcome, 0), rms)
+
+        out[c] = specs[max(recs, key=badness).index]
+    return out
+
+
+def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory: str | Path) -> list[Path]:
+    """Two PNGs in ``directory``: the RMS distribution per controller, and the worst flight of each.
+
+    The worst flights are flown again (deterministic: the same flights) with their logs kept. Needs the
+    ``plot`` extra (matplotlib).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._report import read_log
+
+    out_dir = Path(directory)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the plot directory {out_dir}: {exc.strerror or exc}") from None
+    cs = [c for c in result.controllers if any(r.controller == c for r in result.records)]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.4 * len(cs) + 2), 4.8))
+    data = [[r.rms_position_m for r in result.records
+             if r.controller == c and math.isfinite(r.rms_position_m)] for c in cs]
+    ax.boxplot([d if d else [np.nan] for d in data], whis=(0, 100), widths=0.5)
+    ax.set_xticks(range(1, len(cs) + 1), cs)
+    rng = np.random.default_rng(0)
+    for i, d in enumerate(data, start=1):
+        ax.plot(i + rng.uniform(-0.15, 0.15, len(d)), d, ".", alpha=0.45, ms=4)
+    ax.set_yscale("log")
+    ax.set_ylabel("RMS position error (m)")
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    held = result.flights - result.n_design
+    ax.set_title(f"{result.plant} plant: {held} held-out vehicles per controller (whiskers: min to worst)")
+    fig.tight_layout()
+    files = [out_dir / "rms_distribution.png"]
+    fig.savefig(files[0], dpi=110)
+    plt.close(fig)
+
+    worst = worst_flights(result, specs)
+    n = len(worst)
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 4.2 * rows), squeeze=False)
+    with tempfile.TemporaryDirectory(prefix="campaign-worst-") as tmp:
+        for k, (c, spec) in enumerate(worst.items()):
+            ax = axes[k // cols][k % cols]
+            path = Path(tmp) / f"{c}.csv"
+            rec = run_flight(spec, log_path=path)
+            d = read_log(path)
+            track = d["phase"] == "track"
+            ax.plot(d["ref_east"][track], d["ref_north"][track], "k--", lw=1.2, label="reference")
+            ax.plot(d["meas_east"][track], d["meas_north"][track], lw=1.0, label="flown (tracking)")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_xlabel("east (m)")
+            ax.set_ylabel("north (m)")
+            ax.set_title(f"{c}: vehicle {rec.vehicle}, {rec.outcome}\nRMS {rec.rms_position_m:.3f} m, "
+                         f"max {rec.max_position_m:.3f} m", fontsize=9)
+            ax.legend(loc="best", fontsize=7)
+        for k in range(n, rows * cols):
+            axes[k // cols][k % cols].set_visible(False)
+    fig.suptitle(f"{result.plant} plant: the worst flight of each controller (largest RMS)")
+    fig.tight_layout()
+    files.append(out_dir / "worst_flights.png")
+    fig.savefig(files[1], dpi=110)
+    plt.close(fig)
+    return files

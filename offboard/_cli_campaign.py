@@ -1,0 +1,152 @@
+"""``offboard campaign``: fly a vehicle family with several controllers and compare them.
+
+Exit codes: 0 the campaign ran (whatever its flights did: outcomes are results); 2 bad input (one line on
+stderr); 4 a missing optional extra (``cluster`` for ``--dask``, ``lmi`` for the ``lmi`` controller,
+``plot`` for ``--plot``) or no Dask scheduler at the address.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ._campaign import (
+    CONTROLLERS,
+    CampaignResult,
+    design_gains,
+    load_family,
+    make_specs,
+    plot_campaign,
+    run_dask,
+    run_local,
+    to_json,
+    to_text,
+    write_csv,
+)
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``campaign`` on the ``offboard`` subparsers ``sub``; returns its parser."""
+    from ._campaign import default_workers
+
+    p = sub.add_parser(
+        "campaign", help="fly a vehicle family with several controllers and compare them",
+        description="Fly the figure-8 on every held-out vehicle of a family with every controller (the same "
+        "Flight code as 'offboard fly', on a simulated clock and link) and print per-controller median, 95th "
+        "percentile and worst case of the tracking metrics.")
+    p.add_argument("--plant", choices=("linear", "multirotor"), default="linear",
+                   help="linear: the mock flies the uncertain model (true polytope known); multirotor: the "
+                   "nonlinear rigid body (default linear)")
+    p.add_argument("--flights", type=int, default=40, help="vehicles in the family (default 40)")
+    p.add_argument("--design-fraction", type=float, default=0.5,
+                   help="share of the vehicles used to design the gains; the rest is held out and scored "
+                   "(default 0.5)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS),
+                   help=f"comma-separated, from {','.join(CONTROLLERS)} (default all)")
+    p.add_argument("--family", type=Path, metavar="FILE", help="family file (JSON or TOML)")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None,
+                    help=f"local worker processes (default the number of cores, here {default_workers()})")
+    ex.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://SCHEDULER:8786")
+    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--csv", type=Path, metavar="FILE", help="every flight, one row")
+    p.add_argument("--plot", type=Path, metavar="DIR", help="RMS distribution and the worst flight of each")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", action="store_true", help="log everything (debug)")
+    p.set_defaults(run=run)
+    return p
+
+
+def _controllers(text: str) -> list[str]:
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    if not names:
+        raise ValueError("--controllers needs at least one controller")
+    for c in names:
+        if c not in CONTROLLERS:
+            raise ValueError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+    if len(set(names)) != len(names):
+        raise ValueError("--controllers names a controller twice")
+    return names
+
+
+def _check(args: argparse.Namespace) -> list[str]:
+    if args.flights < 1:
+        raise ValueError(f"--flights must be >= 1, got {args.flights}")
+    if not 0.0 <= args.design_fraction < 1.0:
+        raise ValueError(f"--design-fraction must be in [0, 1), got {args.design_fraction}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.plant == "multirotor":
+        raise ValueError("--plant multirotor: this build of the mock has no multirotor plant")
+    if round(args.design_fraction * args.flights) >= args.flights:
+        raise ValueError("--design-fraction leaves no held-out vehicle to score")
+    return _controllers(args.controllers)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the campaign described by the parsed ``args``; returns the exit code (raises on bad input)."""
+    from rrlqr._baselines import MissingExtraError
+
+    from ._campaign import default_workers
+
+    controllers = _check(args)
+    if args.dask is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            from ._campaign import missing_dask_hint
+
+            raise MissingExtraError(missing_dask_hint()) from None
+    if args.plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise MissingExtraError("plotting needs matplotlib: install the 'plot' extra "
+                                    "(pip install 'rrlqr[plot]')") from None
+    family = load_family(args.family)
+    gains = design_gains(family, controllers)
+    specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
+                                 design_fraction=args.design_fraction, seed=args.seed)
+    from rrlqr.cli import progress_bar
+
+    bar = None if args.quiet else progress_bar(len(specs), "flights")
+
+    def progress(rec: Any) -> None:
+        if bar is not None:
+            bar.update(1)
+
+    t0 = time.perf_counter()
+    try:
+        if args.dask is not None:
+            try:
+                records = run_dask(specs, address=args.dask, progress=progress)
+            except OSError as exc:
+                raise MissingExtraError(f"no Dask scheduler at {args.dask}: {exc}") from None
+            executor = f"dask {args.dask}"
+        else:
+            workers = args.workers or default_workers()
+            records = run_local(specs, workers=workers, progress=progress)
+            executor = f"{workers} local worker{'s' if workers > 1 else ''}"
+    finally:
+        if bar is not None:
+            bar.close()
+    result = CampaignResult(args.plant, args.seed, args.flights, n_design, controllers, family, gains,
+                            records, time.perf_counter() - t0, executor)
+    if args.csv is not None:
+        write_csv(result, args.csv)
+    if args.plot is not None:
+        plot_campaign(result, specs, args.plot)
+    if args.format == "json":
+        sys.stdout.write(json.dumps(to_json(result)) + "\n")
+    else:
+        sys.stdout.write(to_text(result))
+    return 0

@@ -1,0 +1,227 @@
+"""The flight campaign: pure flights, the simulated link against real UDP, executors, the command line."""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import dataclasses
+import json
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from offboard import PositionTargetNed, PositionTrackingController, ReferenceVelocityController
+from offboard._campaign import (
+    CONTROLLERS,
+    Family,
+    FlightSpec,
+    LinearVehicle,
+    TrajectorySpec,
+    design_gains,
+    load_family,
+    make_specs,
+    run_dask,
+    run_flight,
+    run_local,
+    sample_vehicle,
+)
+from offboard._simnet import SimulatedLoop, SimulationDeadlock, run_simulated
+from offboard.cli import main
+from rrlqr.vehicles import px4, trajectory_states
+from trajectories import Figure8
+
+FAST = ("rrlqr-closed", "rrlqr-block", "lqr", "px4")
+
+
+#: A short 8 (10 s of tracking, 1 m up) keeps each flight near half a second of computation.
+SHORT = TrajectorySpec(period_s=6.0, size_x_m=1.0, size_y_m=0.5, altitude_m=1.0)
+
+
+@pytest.fixture(scope="module")
+def family() -> Family:
+    return Family(trajectory=SHORT)
+
+
+@pytest.fixture(scope="module")
+def gains(family):
+    return design_gains(family, FAST)
+
+
+def frozen(index: int = 0) -> LinearVehicle:
+    return LinearVehicle(index, "frozen", (0.0,), ((0.0, 1.0, 0.0, 0.0),), 0.0)
+
+
+# --- the simulated loop ----------------------------------------------------------------------------------
+def test_simulated_clock_jumps_and_datagrams_arrive_in_order_after_the_latency():
+    got: list[tuple[float, bytes, tuple]] = []
+
+    class Sink(asyncio.DatagramProtocol):
+        def datagram_received(self, data, addr):
+            got.append((asyncio.get_running_loop().time(), data, addr))
+
+    async def main_():
+        loop = asyncio.get_running_loop()
+        rx, _ = await loop.create_datagram_endpoint(Sink, local_addr=("127.0.0.1", 0))
+        tx, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol, local_addr=("127.0.0.1", 0))
+        dest = rx.get_extra_info("sockname")
+        t0 = loop.time()
+        await asyncio.sleep(3600.0)  # an hour of simulated time
+        slept = loop.time() - t0
+        for k in range(3):
+            tx.sendto(bytes([k]), dest)
+        tx.sendto(b"lost", ("127.0.0.1", 1))  # nobody bound there: dropped, as UDP would
+        await asyncio.sleep(1e-3)
+        with pytest.raises(OSError):
+            await loop.create_datagram_endpoint(asyncio.DatagramProtocol, local_addr=("10.1.2.3", 0))
+        with pytest.raises(OSError):
+            await loop.create_datagram_endpoint(asyncio.DatagramProtocol, local_addr=dest)
+        return slept, t0, tx.get_extra_info("sockname"), loop.datagrams
+
+    import time
+    wall = time.perf_counter()
+    slept, t0, src, counts = run_simulated(main_(), latency_s=1e-4)
+    assert time.perf_counter() - wall < 5.0
+    assert slept == pytest.approx(3600.0)
+    assert [d for _, d, _ in got] == [b"\x00", b"\x01", b"\x02"]
+    assert all(a == src for _, _, a in got)
+    assert all(t == pytest.approx(t0 + 3600.0 + 1e-4) for t, _, _ in got)
+    assert counts == {"delivered": 3, "dropped": 1}
+
+
+def test_simulated_loop_refuses_to_wait_forever():
+    async def forever():
+        await asyncio.get_running_loop().create_future()
+
+    with pytest.raises(SimulationDeadlock):
+        run_simulated(forever())
+    loop = SimulatedLoop()
+    with pytest.raises(RuntimeError, match="no threads"):
+        loop.run_in_executor(None, print)
+    loop.close()
+
+
+# --- the two controllers without a gain --------------------------------------------------------------------
+def test_position_and_reference_velocity_controllers():
+    v = px4()
+    traj = Figure8(period_s=12.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0)
+    pos = PositionTrackingController(v, traj)
+    pos.origin_ned_m = np.array([1.0, -2.0, 0.0])
+    s = trajectory_states(traj, 3.0)
+    out = pos.update(3.0, s + 0.1)
+    t = out.setpoint
+    assert isinstance(t, PositionTargetNed) and t.is_finite()
+    smp = traj.sample(3.0)
+    np.testing.assert_allclose([t.north_m, t.east_m, t.down_m], smp.position_m + pos.origin_ned_m)
+    np.testing.assert_allclose([t.north_m_s, t.east_m_s, t.down_m_s], smp.velocity_m_s)
+    np.testing.assert_allclose([t.north_m_s2, t.east_m_s2, t.down_m_s2], smp.acceleration_m_s2, atol=1e-12)
+    np.testing.assert_allclose(out.error[4:7], 0.1 - pos.origin_ned_m)
+    ff = ReferenceVelocityController(v, traj)
+    o2 = ff.update(3.0, s + 5.0)  # no feedback: the state does not matter
+    np.testing.assert_allclose(o2.setpoint.as_array(), s[:4])
+    with pytest.raises(ValueError):
+        pos.update(3.0, np.full(8, np.nan))
+
+
+# --- flights ------------------------------------------------------------------------------------------------
+def test_a_flight_is_a_pure_function_of_its_spec_and_udp_gives_the_same_metrics(family, gains):
+    for controller in ("rrlqr-closed", "px4"):
+        spec = FlightSpec(0, controller, frozen(), 7, family, gains.K.get(controller))
+        a, b = run_flight(spec), run_flight(spec)
+        assert a.comparable() == b.comparable()
+        assert a.outcome == "completed", a.cause
+        assert a.tracking_s == pytest.approx(family.trajectory.build().duration_s + 1.0, abs=0.05)
+        udp = run_flight(dataclasses.replace(spec, link="udp"))
+        assert udp.outcome == "completed", udp.cause
+        for m in ("rms_position_m", "max_position_m", "rms_velocity_m_s", "effort_m_s"):
+            assert getattr(udp, m) == pytest.approx(getattr(a, m), rel=0.03), m
+    # the position loop lags the 8 by decimetres; the robust gain tracks it within a few cm
+    assert a.rms_position_m > 0.1
+
+
+def test_a_destabilizing_gain_is_scored_as_a_crash(family):
+    K = np.zeros((4, 8))
+    K[2, 6] = 3.0  # positive feedback on the height error: it dives into the ground
+    spec = FlightSpec(0, "lqr", frozen(), 1, family, tuple(map(tuple, K)))
+    rec = run_flight(spec)
+    assert rec.outcome == "crashed"
+    assert "ground" in rec.cause
+
+
+def test_vehicles_depend_on_their_index_only(family):
+    a = sample_vehicle(family, 5, 3, V=4, horizon_s=40.0)
+    b = sample_vehicle(family, 5, 3, V=4, horizon_s=40.0)
+    c = sample_vehicle(family, 5, 4, V=4, horizon_s=40.0)
+    assert a == b and a != c
+    for alpha in a.alphas:
+        assert min(alpha) >= 0 and math.isclose(sum(alpha), 1.0)
+    assert a.times_s[0] == 0.0 and (a.kind == "frozen" or a.times_s[-1] >= 40.0)
+
+
+def test_dask_and_the_local_pool_agree_flight_by_flight(family, gains):
+    distributed = pytest.importorskip("distributed")
+    specs, n_design = make_specs(family, gains, FAST, flights=10, design_fraction=0.5, seed=11)
+    assert len(specs) == 20 and n_design == 5
+    local = run_local(specs, workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        remote = run_dask(specs, address=cluster.scheduler_address)
+    assert [r.comparable() for r in local] == [r.comparable() for r in remote]
+    assert all(r.outcome == "completed" for r in local)
+    assert len({r.vehicle for r in local}) == 5
+
+
+# --- the command line ---------------------------------------------------------------------------------------
+def test_campaign_cli_table_json_csv_and_plots(tmp_path, capsys):
+    csv_path, plots, fam = tmp_path / "flights.csv", tmp_path / "plots", tmp_path / "family.json"
+    fam.write_text(json.dumps({"trajectory": dataclasses.asdict(SHORT)}))
+    argv = ["campaign", "--flights", "2", "--controllers", "rrlqr-closed,px4", "--workers", "1",
+            "--seed", "2", "--quiet", "--family", str(fam)]
+    assert main([*argv, "--csv", str(csv_path), "--plot", str(plots)]) == 0
+    text = capsys.readouterr().out
+    assert "rrlqr-closed" in text and "check rrlqr-closed" in text
+    rows = list(csv.DictReader(csv_path.open()))
+    assert [r["controller"] for r in rows] == ["rrlqr-closed", "px4"]
+    assert {p.name for p in plots.iterdir()} == {"rms_distribution.png", "worst_flights.png"}
+    assert main([*argv, "--format", "json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["held_out_vehicles"] == 1
+    assert [r["rms_position_m"] for r in payload["records"]] == [float(r["rms_position_m"]) for r in rows]
+    check = payload["summary"]["checks"]["rrlqr-closed"]
+    rms = [float(r["rms_position_m"]) for r in rows]
+    assert check["ratio_to_px4"] == pytest.approx(rms[0] / rms[1])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--flights", "0"], "--flights must be >= 1"),
+    (["--controllers", "rrlqr,px4"], "unknown controller 'rrlqr'"),
+    (["--design-fraction", "1.5"], "--design-fraction must be in [0, 1)"),
+    (["--workers", "0"], "--workers must be >= 1"),
+    (["--family", "/nonexistent/family.toml"], "cannot read the family file"),
+])
+def test_campaign_cli_bad_input_is_one_line_and_exit_2(argv, message, capsys):
+    assert main(["campaign", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
+
+
+def test_campaign_cli_without_dask_is_exit_4_with_a_hint(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    assert main(["campaign", "--dask", "tcp://127.0.0.1:1", "--quiet"]) == 4
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'rrlqr[cluster]'" in err
+
+
+def test_family_file(tmp_path):
+    p = tmp_path / "family.toml"
+    p.write_text('alpha = "frozen"\ndirichlet = 0.2\n[trajectory]\nperiod_s = 15.0\n')
+    fam = load_family(p)
+    assert fam.alpha == "frozen" and fam.trajectory.period_s == 15.0
+    p.write_text('mass = 2.0\n')
+    with pytest.raises(ValueError, match="unknown key 'mass'"):
+        load_family(p)
+    p.write_text('process_noise_m_s = [0.1, 0.0]\n')
+    with pytest.raises(ValueError, match="process_noise_m_s"):
+        load_family(p)
+    assert set(FAST) <= set(CONTROLLERS)
