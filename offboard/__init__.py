@@ -15,12 +15,15 @@ from ._controller import (
     VelocitySetpointNed,
     wrap_angle,
 )
-from ._flight import LOG_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
+from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
+from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = [
     "LOG_COLUMNS",
+    "LOG_TEXT_COLUMNS",
+    "AbortLimits",
     "CommandError",
     "ControlOutput",
     "Flight",
@@ -37,6 +40,7 @@ __all__ = [
     "SetpointLimits",
     "Telemetry",
     "TrackingController",
+    "TrackingMonitor",
     "Transport",
     "VehicleStatus",
     "VelocitySetpointNed",

@@ -30,8 +30,9 @@ Per flight, over the tracking phase (from OFFBOARD to the end of the trajectory 
 maximum 3-D position error (m), RMS 3-D velocity error (m/s), setpoint effort (RMS of the norm of the
 velocity setpoint sent, m/s; for ``px4`` the velocity feed-forward, the position loop's correction being
 inside the vehicle), fraction of setpoints changed by the limits, the outcome (``completed``; ``aborted`` with
-its cause; ``crashed``: the vehicle touched the ground while tracking, or its physics diverged), and the wall
-time of the flight (s; the only field that differs between two runs of one spec).
+its cause, by the flight's supervisor or a refused command; ``crashed``: the vehicle touched the ground while
+tracking or holding, or its physics diverged), and the wall time of the flight (s; the only field that
+differs between two runs of one spec).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ from ._controller import (
 )
 from ._flight import Flight, FlightAborted, FlightConfig
 from ._simnet import run_simulated
+from ._supervisor import AbortLimits
 from ._transport import CommandError, LinkError
 
 __all__ = [
@@ -154,6 +156,8 @@ class Family:
         Setpoint limits of every controller.
     rate_hz : float
         Control and telemetry rate, Hz.
+    min_altitude_m, abort_error_m, saturation_timeout_s, divergence_floor_m : float
+        The flight supervisor's limits (:class:`offboard.AbortLimits`; defaults those of ``offboard fly``).
     """
 
     alpha: Literal["frozen", "switching", "mixed"] = "mixed"
@@ -168,6 +172,10 @@ class Family:
     max_vertical_speed_m_s: float = 2.0
     max_yaw_rate_rad_s: float = 1.5
     rate_hz: float = 100.0
+    min_altitude_m: float = AbortLimits.min_altitude_m
+    abort_error_m: float = AbortLimits.abort_error_m
+    saturation_timeout_s: float = AbortLimits.saturation_timeout_s
+    divergence_floor_m: float = AbortLimits.divergence_floor_m
 
     def __post_init__(self) -> None:
         if self.alpha not in ("frozen", "switching", "mixed"):
@@ -176,7 +184,8 @@ class Family:
                                                              low=1e-3))
         object.__setattr__(self, "process_noise_m_s", _range("process_noise_m_s", self.process_noise_m_s))
         for name in ("dirichlet", "mu_closed", "mu_block", "max_speed_m_s", "max_vertical_speed_m_s",
-                     "max_yaw_rate_rad_s", "rate_hz"):
+                     "max_yaw_rate_rad_s", "rate_hz", "min_altitude_m", "abort_error_m",
+                     "saturation_timeout_s", "divergence_floor_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"family: {name} must be a positive number, got {v!r}")
@@ -188,6 +197,12 @@ class Family:
     def limits(self) -> SetpointLimits:
         """The setpoint limits of every controller."""
         return SetpointLimits(self.max_speed_m_s, self.max_vertical_speed_m_s, self.max_yaw_rate_rad_s)
+
+    def abort_limits(self) -> AbortLimits:
+        """The supervisor's limits of every flight."""
+        return AbortLimits(min_altitude_m=self.min_altitude_m, abort_error_m=self.abort_error_m,
+                           saturation_timeout_s=self.saturation_timeout_s,
+                           divergence_floor_m=self.divergence_floor_m)
 
     def design_model(self) -> VehicleModel:
         """The polytope the gains are designed for (linear plant: the true one, the built-in ``px4``)."""
@@ -485,7 +500,7 @@ def _mock_config(spec: FlightSpec, vehicle: VehicleModel, limits: SetpointLimits
 
 
 async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]:
-    """Fly one spec; return (outcome, cause, tracking_s, touched_ground_while_tracking)."""
+    """Fly one spec; return (outcome, cause, tracking_s, physics_diverged)."""
     from sitl_mock import MockVehicle
 
     from ._mavlink import PymavlinkTransport
@@ -495,7 +510,8 @@ async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]
     controller.check_limits()
     # tracking starts from a settled hover (within 2 cm of the take-off height), so that the start
     # transient does not depend on how soon the take-off is noticed
-    config = FlightConfig(rate_hz=spec.family.rate_hz, takeoff_tolerance_m=_SETTLED_M)
+    config = FlightConfig(rate_hz=spec.family.rate_hz, takeoff_tolerance_m=_SETTLED_M,
+                          abort=spec.family.abort_limits())
     async with MockVehicle(_mock_config(spec, vehicle, controller.limits)) as mock:
         flight = Flight(PymavlinkTransport(f"udpout://127.0.0.1:{mock.address[1]}"), controller, config,
                         log_path=log_path)
@@ -503,7 +519,8 @@ async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]
             summary = await flight.run()
             outcome, cause = "completed", summary.reason
         except (FlightAborted, CommandError, LinkError) as exc:
-            outcome, cause = "aborted", str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            text = flight.summary.reason or str(exc) or type(exc).__name__
+            outcome, cause = "aborted", text.splitlines()[0]
         diverged = mock.counters["physics_nonfinite"] > 0
     return outcome, cause, flight.summary.tracking_s, diverged
 
@@ -512,18 +529,44 @@ def _metrics(log_path: Path) -> dict[str, float]:
     from ._report import read_log
 
     d = read_log(log_path)
-    track = d["phase"] == "track"
+    rows = np.isfinite(d["sp_vn_m_s"]) & np.isfinite(d["meas_north_m"])  # rows of a control period
+    track = (d["phase"] == "track") & rows
+    # heights from the take-off point: the log's positions are the vehicle's local NED (origin at home)
+    airborne_check = np.isin(d["phase"], ("track", "hold")) & np.isfinite(d["meas_down_m"])
+    lowest = float(np.max(d["meas_down_m"][airborne_check])) if np.any(airborne_check) else -math.inf
     nan = float("nan")
     if not np.any(track):
-        return dict.fromkeys(METRICS, nan) | {"lowest_down_m": nan}
-    ep = np.sqrt(sum((d[f"meas_{a}"] - d[f"ref_{a}"]) ** 2 for a in ("north", "east", "down")))[track]
-    ev = np.sqrt(sum((d[f"meas_{a}"] - d[f"ref_{a}"]) ** 2 for a in ("vn", "ve", "vd")))[track]
-    sp = np.sqrt(sum(d[f"sp_{a}"] ** 2 for a in ("vn", "ve", "vd")))[track]
+        return dict.fromkeys(METRICS, nan) | {"lowest_down_m": lowest}
+    ep = np.sqrt(sum((d[f"meas_{a}_m"] - d[f"ref_{a}_m"]) ** 2 for a in ("north", "east", "down")))[track]
+    ev = np.sqrt(sum((d[f"meas_{a}_m_s"] - d[f"ref_{a}_m_s"]) ** 2 for a in ("vn", "ve", "vd")))[track]
+    sp = np.sqrt(sum(d[f"sp_{a}_m_s"] ** 2 for a in ("vn", "ve", "vd")))[track]
     return {"rms_position_m": float(np.sqrt(np.mean(ep ** 2))), "max_position_m": float(ep.max()),
             "rms_velocity_m_s": float(np.sqrt(np.mean(ev ** 2))),
             "effort_m_s": float(np.sqrt(np.mean(sp ** 2))),
-            "saturated_fraction": float(np.mean(d["saturated"][track])),
-            "lowest_down_m": float(np.max(d["meas_down"][track]))}
+            "saturated_fraction": float(np.mean(d["saturated"][track])), "lowest_down_m": lowest}
+
+
+def classify(outcome: str, cause: str, *, lowest_down_m: float, diverged: bool) -> tuple[str, str]:
+    """The outcome of a flight: ``crashed`` overrides what the flight reported.
+
+    Parameters
+    ----------
+    outcome, cause : str
+        What the flight reported (``completed`` or ``aborted``, and why).
+    lowest_down_m : float
+        Largest measured ``down`` (m, local NED from the take-off point) while tracking or holding.
+    diverged : bool
+        The plant's physics went non-finite.
+
+    Returns
+    -------
+    (outcome, cause)
+    """
+    if diverged:
+        return "crashed", "physics diverged"
+    if lowest_down_m >= -_CRASH_HEIGHT_M:
+        return "crashed", "touched the ground while tracking or holding"
+    return outcome, cause
 
 
 def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> FlightRecord:
@@ -560,11 +603,7 @@ def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> Fligh
         outcome, cause, tracking_s, diverged = (run_simulated(coro, latency_s=latency)
                                                 if spec.link == "simulated" else asyncio.run(coro))
         m = _metrics(path)
-    # the log's down is measured from the local origin, where the vehicle took off (the ground)
-    ground = m.pop("lowest_down_m") >= -_CRASH_HEIGHT_M
-    if diverged or ground:
-        outcome = "crashed"
-        cause = "physics diverged" if diverged else "touched the ground while tracking"
+    outcome, cause = classify(outcome, cause, lowest_down_m=m.pop("lowest_down_m"), diverged=diverged)
     return FlightRecord(spec.index, spec.vehicle.index, spec.controller, spec.vehicle.describe(), outcome,
                         cause, m["rms_position_m"], m["max_position_m"], m["rms_velocity_m_s"],
                         m["effort_m_s"], m["saturated_fraction"], float(tracking_s), time.perf_counter() - t0)
@@ -844,8 +883,8 @@ def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory
             rec = run_flight(spec, log_path=path)
             d = read_log(path)
             track = d["phase"] == "track"
-            ax.plot(d["ref_east"][track], d["ref_north"][track], "k--", lw=1.2, label="reference")
-            ax.plot(d["meas_east"][track], d["meas_north"][track], lw=1.0, label="flown (tracking)")
+            ax.plot(d["ref_east_m"][track], d["ref_north_m"][track], "k--", lw=1.2, label="reference")
+            ax.plot(d["meas_east_m"][track], d["meas_north_m"][track], lw=1.0, label="flown (tracking)")
             ax.set_aspect("equal", adjustable="datalim")
             ax.set_xlabel("east (m)")
             ax.set_ylabel("north (m)")

@@ -95,6 +95,11 @@ class PositionTargetNed:
         """True when every field is finite."""
         return all(math.isfinite(v) for v in self.__dict__.values())
 
+    def as_array(self) -> np.ndarray:
+        """``(4,)`` array of the velocity feed-forward (north, east, down m/s) and the yaw rate (rad/s), the
+        fields a flight log keeps of any setpoint."""
+        return np.array([self.north_m_s, self.east_m_s, self.down_m_s, self.yaw_rate_rad_s])
+
 
 @dataclass(frozen=True)
 class SetpointLimits:
