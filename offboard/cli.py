@@ -30,6 +30,7 @@ from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_
 from rrlqr._baselines import MissingExtraError
 from rrlqr.cli import OneLineParser
 from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from sitl_mock import add_plant_arguments
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
@@ -169,7 +170,7 @@ async def _fly(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import Limits, MockConfig, MockVehicle
+            from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
 
             d = Limits()  # the vehicle accepts at least what the controller may send
             accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
@@ -179,7 +180,8 @@ async def _fly(args: argparse.Namespace) -> int:
             mock = await stack.enter_async_context(MockVehicle(MockConfig(
                 url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
                 speed="fast" if args.fast else "realtime", limits=accept,
-                fast_idle_s=0.4 / args.rate if args.fast else None)))
+                fast_idle_s=0.4 / args.rate if args.fast else None,
+                plant=plant_options_from_args(args))))
             url = f"udpout://127.0.0.1:{mock.address[1]}"
             clock = "fast lockstep" if args.fast else "real time"
             extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
@@ -291,6 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ._cli_campaign import add_parser as add_campaign_parser
 
     add_campaign_parser(sub)
+    add_plant_arguments(f)  # the embedded mock's plant
     return parser
 
 
@@ -321,6 +324,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
     (MissingExtraError, "error", 4),
+    (ImportError, "missing extra", 4),
 )
 
 

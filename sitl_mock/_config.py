@@ -14,6 +14,7 @@ from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
 from ._links import Endpoint, Link, parse_url
+from ._plants import PlantOptions
 
 __all__ = ["Endpoint", "Limits", "MockConfig", "parse_url"]
 
@@ -122,6 +123,10 @@ class MockConfig:
         HOME_POSITION; altitude AMSL.
     system_id : int
         MAVLink system id (component id is always 1, the autopilot).
+    plant : PlantOptions or {"linear", "multirotor"}
+        What flies (:mod:`sitl_mock._plants`): the uncertain model itself (``"linear"``, default) or a
+        rigid-body multirotor behind a PX4-style controller, with its airframe, scalings and wind; a name
+        stands for ``PlantOptions(kind=name)``. Read back as a :class:`PlantOptions`.
     """
 
     url: str | None = None
@@ -145,8 +150,13 @@ class MockConfig:
     history_len: int = 10_000
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     system_id: int = 1
+    plant: PlantOptions | str = "linear"
 
     def __post_init__(self) -> None:
+        if isinstance(self.plant, str):
+            object.__setattr__(self, "plant", PlantOptions(kind=self.plant))  # type: ignore[arg-type]
+        elif not isinstance(self.plant, PlantOptions):
+            raise ValueError(f"plant must be 'linear', 'multirotor' or a PlantOptions, got {self.plant!r}")
         if isinstance(self.links, str | Link):
             raise ValueError("links must be a sequence of URLs or links, not a single one")
         links = tuple(self.links)
