@@ -60,7 +60,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, metavar="DIR", help="RMS distribution and the worst flight of each")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--verbose", action="store_true", help="log everything (debug)")
-    p.set_defaults(run=run)
+    p.set_defaults(run_sync=run)
     return p
 
 

@@ -88,6 +88,8 @@ class PymavlinkTransport:
         self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0,
                          "telemetry_duplicates": 0, "telemetry_reordered": 0}
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
+        #: Called with the bytes of every MAVLink packet sent and received (for a telemetry log).
+        self.packet_sink: Any = None
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -153,6 +155,8 @@ class PymavlinkTransport:
         self._mav.seq = (self._mav.seq + 1) % 256
         if self._link.send(buf, self._remote if self._datagram else None):
             self.counters["tx_messages"] += 1
+        if self.packet_sink is not None:
+            self.packet_sink(buf)
 
     async def _heartbeat_loop(self) -> None:
         while True:
@@ -175,6 +179,8 @@ class PymavlinkTransport:
             self.counters["rx_messages"] += 1
             if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
                 self._status.last_message_s = asyncio.get_running_loop().time()
+            if self.packet_sink is not None:
+                self.packet_sink(bytes(m.get_msgbuf()))
             handler = getattr(self, f"_on_{kind.lower()}", None)
             if handler is not None:
                 handler(m, addr)

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import as_positive_scalar, design, load_gain, load_model_file, model_digest, spectral_radius
+from rrlqr import as_positive_scalar, design, load_gain, model_digest, spectral_radius
 from rrlqr._baselines import MissingExtraError
 from rrlqr.cli import OneLineParser
-from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4
+from rrlqr.vehicles import VEHICLES, VehicleModel, get_vehicle, px4, vehicle_from_file
 from sitl_mock import add_plant_arguments
 from trajectories import Figure8, Hover
 
@@ -44,19 +44,13 @@ __all__ = ["build_parser", "load_vehicle", "main"]
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
 
-    A model file must have n = 8, m = 4 in the layout of :data:`rrlqr.vehicles.STATE_LABELS`, setpoints in
-    m/s, and ``dt = 1 / rate_hz``.
+    A model file (:func:`rrlqr.vehicles.vehicle_from_file`) has the built-in layout of
+    :data:`rrlqr.vehicles.STATE_LABELS` or names its states and inputs; setpoints in m/s;
+    ``dt = 1 / rate_hz``.
     """
     if spec == "px4":
         return px4(dt=1.0 / rate_hz)
-    if spec in VEHICLES:
-        vehicle = get_vehicle(spec)
-    else:
-        mf = load_model_file(spec)
-        form = mf.form or "closed"
-        vehicle = VehicleModel(mf.model.name, mf.model, mf.weights, form, mf.mu if mf.mu is not None else 1.0,
-                               (mf.beta or 1.2) if form == "block" else None, "m/s", np.ones(4),
-                               f"model file {spec}")
+    vehicle = get_vehicle(spec) if spec in VEHICLES else vehicle_from_file(spec)
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
@@ -69,8 +63,9 @@ def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, 
                    method="doubling")
         return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
     g = load_gain(args.gain)
-    if g.K.shape != (4, 8):
-        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected (4, 8)")
+    shape = (vehicle.layout.m, vehicle.layout.n)
+    if g.K.shape != shape:
+        raise ValueError(f"gain in {args.gain} has shape {g.K.shape}, expected {shape}")
     if g.model_sha256 is not None and g.model_sha256 != model_digest(vehicle.model):
         raise ValueError(f"gain in {args.gain} was designed for another model ({g.model!r}), "
                          f"not for {vehicle.name!r} at {1 / vehicle.dt:g} Hz")
@@ -294,6 +289,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_campaign_parser(sub)
     add_plant_arguments(f)  # the embedded mock's plant
+    f.set_defaults(run=_fly)
+    from ._identify_cli import add_subcommands  # offboard excite, offboard identify
+
+    add_subcommands(sub)
     return parser
 
 
@@ -334,9 +333,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        if getattr(args, "run", None) is not None:  # a subcommand with its own runner (campaign)
-            return args.run(args)
-        _check(args)
+        if getattr(args, "run_sync", None) is not None:  # a subcommand that runs its own loops (campaign)
+            return args.run_sync(args)
+        if args.command == "fly":
+            _check(args)
         return asyncio.run(_main(args))
     except tuple(kind for kind, _, _ in _FAILURES) as exc:
         label, code = next((label, code) for kind, label, code in _FAILURES if isinstance(exc, kind))
@@ -369,7 +369,7 @@ async def _main(args: argparse.Namespace) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(s, stop, s)
     try:
-        return await _fly(args)
+        return int(await args.run(args))
     except asyncio.CancelledError:
         raise KeyboardInterrupt from None
 

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 import numpy as np
 
 from rrlqr import PolytopicModel, as_positive_scalar
+from rrlqr._layout import Layout
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
@@ -205,9 +206,15 @@ class LinearPlant:
         identified model): then ``output`` says what is reported.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
-        state is the vehicle layout (n = 8, identity). With an ``output`` the reported state is ``output @
-        x``, ground contact clamps the reported state only, the internal velocity loop is the identity
-        (the model's input is taken as the velocity setpoint), and a diverged step keeps the last state.
+        state is the vehicle layout (n = 8, identity), or for a vehicle that names another layout
+        (``vehicle.layout``, with no ``model``), which is completed first: the axes it leaves out are added
+        as the built-in ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output``
+        is the layout's. With an ``output`` the reported state is ``output @ x``, ground contact clamps the
+        reported state only, the internal velocity loop is the identity (the model's input is taken as the
+        velocity setpoint), and a diverged step keeps the last state.
+    process_noise : (8,) or (n,) ndarray
+        Per-state standard deviation of the noise added to the model state after each step; an (8,) one
+        for a model with another layout applies to the states it reports (``output.T @ noise``).
     """
 
     kind = "linear"
@@ -215,6 +222,11 @@ class LinearPlant:
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
                  process_noise: np.ndarray, rng: np.random.Generator, model: PolytopicModel | None = None,
                  output: Any = None) -> None:
+        if model is None and output is None and vehicle.layout != Layout.default():
+            vehicle, output = vehicle.completed()
+            noise = np.asarray(process_noise, dtype=float)
+            if noise.shape == (8,):
+                process_noise = output.T @ noise
         self.vehicle = vehicle
         self.model = vehicle.model if model is None else model
         if self.model.m != 4 or not math.isclose(self.model.dt, vehicle.dt, rel_tol=1e-9):
