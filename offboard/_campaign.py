@@ -40,6 +40,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -158,6 +159,24 @@ class Family:
         Control and telemetry rate, Hz.
     min_altitude_m, abort_error_m, saturation_timeout_s, divergence_floor_m : float
         The flight supervisor's limits (:class:`offboard.AbortLimits`; defaults those of ``offboard fly``).
+    airframe : str
+        Multirotor plant: the airframe every vehicle is scaled from (``px4-sih``, ``hummingbird``,
+        ``crazyflie`` or a rotorpy parameter file).
+    mass_scale, drag_scale, motor_tau_scale, thrust_scale : (low, high)
+        Multirotor plant: the factors on the true mass (payload, battery), drag, motor time constant and
+        thrust coefficient (battery sag, propellers), uniform per vehicle; the plant's controller keeps the
+        nominal airframe.
+    wind_mean_m_s : (low, high)
+        Multirotor plant: mean speed of the Dryden wind toward north, uniform per vehicle, m/s.
+    excite_signal : {"prbs", "chirp", "steps"}
+    excite_amplitude : float
+        m/s (rad/s on yaw).
+    excite_duration_s : float
+        Per axis, s. The design share's excitation flights (``offboard excite``).
+    identify_max_order : {1, 2}
+    identify_polytope : {"hull", "box"}
+    identify_max_vertices : int
+        Identification settings (``offboard identify``).
     """
 
     alpha: Literal["frozen", "switching", "mixed"] = "mixed"
@@ -176,6 +195,18 @@ class Family:
     abort_error_m: float = AbortLimits.abort_error_m
     saturation_timeout_s: float = AbortLimits.saturation_timeout_s
     divergence_floor_m: float = AbortLimits.divergence_floor_m
+    airframe: str = "px4-sih"
+    mass_scale: tuple[float, float] = (0.8, 1.3)
+    drag_scale: tuple[float, float] = (0.5, 2.0)
+    motor_tau_scale: tuple[float, float] = (0.7, 1.5)
+    thrust_scale: tuple[float, float] = (0.9, 1.1)
+    wind_mean_m_s: tuple[float, float] = (0.0, 4.0)
+    excite_signal: str = "prbs"
+    excite_amplitude: float = 0.5
+    excite_duration_s: float = 6.0
+    identify_max_order: int = 2
+    identify_polytope: str = "hull"
+    identify_max_vertices: int = 16
 
     def __post_init__(self) -> None:
         if self.alpha not in ("frozen", "switching", "mixed"):
@@ -183,9 +214,25 @@ class Family:
         object.__setattr__(self, "switch_interval_s", _range("switch_interval_s", self.switch_interval_s,
                                                              low=1e-3))
         object.__setattr__(self, "process_noise_m_s", _range("process_noise_m_s", self.process_noise_m_s))
+        for name in ("mass_scale", "drag_scale", "motor_tau_scale", "thrust_scale"):
+            lo, hi = _range(name, getattr(self, name))
+            if lo <= 0:
+                raise ValueError(f"family: {name} must be > 0, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        object.__setattr__(self, "wind_mean_m_s", _range("wind_mean_m_s", self.wind_mean_m_s))
+        if self.excite_signal not in ("prbs", "chirp", "steps"):
+            raise ValueError(f"family: excite_signal must be prbs, chirp or steps, got "
+                             f"{self.excite_signal!r}")
+        if self.identify_max_order not in (1, 2):
+            raise ValueError(f"family: identify_max_order must be 1 or 2, got {self.identify_max_order!r}")
+        if self.identify_polytope not in ("hull", "box"):
+            raise ValueError(f"family: identify_polytope must be hull or box, got {self.identify_polytope!r}")
+        if not isinstance(self.identify_max_vertices, int) or self.identify_max_vertices < 2:
+            raise ValueError("family: identify_max_vertices must be an integer >= 2")
         for name in ("dirichlet", "mu_closed", "mu_block", "max_speed_m_s", "max_vertical_speed_m_s",
                      "max_yaw_rate_rad_s", "rate_hz", "min_altitude_m", "abort_error_m",
-                     "saturation_timeout_s", "divergence_floor_m"):
+                     "saturation_timeout_s", "divergence_floor_m", "excite_amplitude",
+                     "excite_duration_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"family: {name} must be a positive number, got {v!r}")
@@ -205,7 +252,7 @@ class Family:
                            divergence_floor_m=self.divergence_floor_m)
 
     def design_model(self) -> VehicleModel:
-        """The polytope the gains are designed for (linear plant: the true one, the built-in ``px4``)."""
+        """The linear plant's true polytope (the built-in ``px4`` model), which its gains are designed for."""
         return px4(dt=1.0 / self.rate_hz)
 
 
@@ -245,7 +292,8 @@ def load_family(path: str | Path | None) -> Family:
             raise ValueError(f"the family file {p}: trajectory must be a table with keys "
                              f"{', '.join(sorted(tknown))}")
         data["trajectory"] = TrajectorySpec(**tr)
-    for key in ("switch_interval_s", "process_noise_m_s"):
+    for key in ("switch_interval_s", "process_noise_m_s", "mass_scale", "drag_scale", "motor_tau_scale",
+                "thrust_scale", "wind_mean_m_s"):
         if key in data:
             data[key] = tuple(data[key]) if isinstance(data[key], list) else data[key]
     return Family(**data)
@@ -319,6 +367,51 @@ def sample_vehicle(family: Family, campaign_seed: int, index: int, *, V: int,
 
 
 @dataclass(frozen=True)
+class MultirotorVehicle:
+    """One vehicle of the multirotor plant: the airframe's scalings and the wind.
+
+    Attributes
+    ----------
+    index : int
+    airframe : str
+    mass_scale, drag_scale, motor_tau_scale, thrust_scale : float
+    wind_mean_m_s : float
+        Mean Dryden wind toward north, m/s (0: no wind).
+    """
+
+    index: int
+    airframe: str
+    mass_scale: float
+    drag_scale: float
+    motor_tau_scale: float
+    thrust_scale: float
+    wind_mean_m_s: float
+
+    def plant(self) -> Any:
+        """The mock's :class:`sitl_mock.PlantOptions` for this vehicle."""
+        from sitl_mock import PlantOptions
+
+        wind = f"dryden:{self.wind_mean_m_s:.6g}" if self.wind_mean_m_s > 0 else "none"
+        return PlantOptions(kind="multirotor", airframe=self.airframe, mass_scale=self.mass_scale,
+                            drag_scale=self.drag_scale, motor_tau_scale=self.motor_tau_scale,
+                            thrust_scale=self.thrust_scale, wind=wind)
+
+    def describe(self) -> str:
+        """One line: the scalings and the wind."""
+        return (f"{self.airframe} mass x{self.mass_scale:.2f} drag x{self.drag_scale:.2f} "
+                f"motor tau x{self.motor_tau_scale:.2f} thrust x{self.thrust_scale:.2f}, "
+                f"Dryden wind {self.wind_mean_m_s:.2f} m/s")
+
+
+def sample_multirotor(family: Family, campaign_seed: int, index: int) -> MultirotorVehicle:
+    """Multirotor vehicle ``index``, drawn from ``SeedSequence([campaign_seed, index, 1])`` alone."""
+    rng = np.random.default_rng(np.random.SeedSequence([campaign_seed, index, 1]))
+    draw = [float(rng.uniform(*getattr(family, k))) for k in ("mass_scale", "drag_scale", "motor_tau_scale",
+                                                              "thrust_scale", "wind_mean_m_s")]
+    return MultirotorVehicle(index, family.airframe, *draw)
+
+
+@dataclass(frozen=True)
 class Gains:
     """The gains of a campaign, designed once on the design polytope: controller name -> (4, 8) gain.
 
@@ -329,8 +422,11 @@ class Gains:
     detail: dict[str, str]
 
 
-def design_gains(family: Family, controllers: Sequence[str]) -> Gains:
-    """Design the gains the controllers need on ``family.design_model()``.
+def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleModel | None = None) -> Gains:
+    """Design the gains the controllers need on ``vehicle`` (default ``family.design_model()``).
+
+    The robust designs and the LMI use the vehicle's polytope, the LQR its nominal model; all use its
+    weights (``Q``, ``R``).
 
     Raises
     ------
@@ -339,7 +435,7 @@ def design_gains(family: Family, controllers: Sequence[str]) -> Gains:
     ValueError
         A design that fails (LMI infeasible, ...).
     """
-    vehicle = family.design_model()
+    vehicle = family.design_model() if vehicle is None else vehicle
     K: dict[str, tuple[tuple[float, ...], ...]] = {}
     detail: dict[str, str] = {}
     for name in controllers:
@@ -376,35 +472,57 @@ class FlightSpec:
         Position of the flight in the campaign.
     controller : str
         One of :data:`CONTROLLERS`.
-    vehicle : LinearVehicle
+    vehicle : LinearVehicle or MultirotorVehicle
+        The vehicle of the family (which also says the plant).
     seed : int
-        The mock's seed (process noise).
+        The mock's seed (process noise, wind).
     family : Family
     K : tuple of tuples or None
-        ``(4, 8)`` gain for the gain controllers.
+        ``(m, n)`` gain for the gain controllers.
     link : {"simulated", "udp"}
         Simulated clock and in-memory MAVLink (default) or real loopback UDP with the lockstep mock.
-    plant : {"linear"}
+    design_vehicle : VehicleModel or None
+        The model the gain was designed for (its layout forms the state, its nominal gives the
+        feed-forward); ``None``: ``family.design_model()``.
     """
 
     index: int
     controller: str
-    vehicle: LinearVehicle
+    vehicle: LinearVehicle | MultirotorVehicle
     seed: int
     family: Family
     K: tuple[tuple[float, ...], ...] | None = None
     link: Literal["simulated", "udp"] = "simulated"
-    plant: str = "linear"
+    design_vehicle: VehicleModel | None = None
+
+    @property
+    def plant(self) -> str:
+        """``"linear"`` or ``"multirotor"``."""
+        return "multirotor" if isinstance(self.vehicle, MultirotorVehicle) else "linear"
+
+
+def family_vehicle(family: Family, plant: str, seed: int, index: int) -> LinearVehicle | MultirotorVehicle:
+    """Vehicle ``index`` of the family on ``plant`` (``"linear"`` or ``"multirotor"``)."""
+    if plant == "multirotor":
+        return sample_multirotor(family, seed, index)
+    horizon = family.trajectory.laps * family.trajectory.period_s + 60.0
+    return sample_vehicle(family, seed, index, V=family.design_model().model.V, horizon_s=horizon)
+
+
+def split(flights: int, design_fraction: float) -> int:
+    """Number of design vehicles: ``round(design_fraction * flights)``; vehicles ``0 .. n - 1``."""
+    return round(design_fraction * flights)
 
 
 def make_specs(family: Family, gains: Gains, controllers: Sequence[str], *, flights: int,
-               design_fraction: float,
-               seed: int, link: Literal["simulated", "udp"] = "simulated") -> tuple[list[FlightSpec], int]:
+               design_fraction: float, seed: int, plant: str = "linear",
+               link: Literal["simulated", "udp"] = "simulated",
+               design_vehicle: VehicleModel | None = None) -> tuple[list[FlightSpec], int]:
     """The flight specs of a campaign: every held-out vehicle with every controller.
 
-    Vehicles ``0 .. n_design - 1`` (``n_design = round(design_fraction * flights)``) are the design share;
-    the others are held out and flown. On the linear plant the gains come from the known polytope, so the
-    design share is not flown.
+    Vehicles ``0 .. n_design - 1`` (:func:`split`) are the design share; the others are held out and flown
+    with every controller. On the linear plant the gains come from the known polytope and the design share
+    is not flown; on the multirotor plant it is flown with :func:`run_excite` and identified.
 
     Returns
     -------
@@ -413,16 +531,39 @@ def make_specs(family: Family, gains: Gains, controllers: Sequence[str], *, flig
     n_design : int
     """
     controllers = list(controllers)
-    n_design = round(design_fraction * flights)
-    V = family.design_model().model.V
-    horizon = family.trajectory.laps * family.trajectory.period_s + 60.0
+    n_design = split(flights, design_fraction)
     specs: list[FlightSpec] = []
     for i in range(n_design, flights):
-        vehicle = sample_vehicle(family, seed, i, V=V, horizon_s=horizon)
+        vehicle = family_vehicle(family, plant, seed, i)
         for c in controllers:
             specs.append(FlightSpec(len(specs), c, vehicle, vehicle_seed(seed, i), family, gains.K.get(c),
-                                    link))
+                                    link, design_vehicle if c in _GAIN_CONTROLLERS else None))
     return specs, n_design
+
+
+@dataclass(frozen=True)
+class ExciteSpec:
+    """One excitation flight of the design share (picklable): a vehicle, its seed, the family.
+
+    Attributes
+    ----------
+    index : int
+    vehicle : LinearVehicle or MultirotorVehicle
+    seed : int
+    family : Family
+    """
+
+    index: int
+    vehicle: LinearVehicle | MultirotorVehicle
+    seed: int
+    family: Family
+
+
+def make_excite_specs(family: Family, *, flights: int, design_fraction: float, seed: int,
+                      plant: str) -> list[ExciteSpec]:
+    """The excitation flights of the design share (vehicles ``0 .. n_design - 1``)."""
+    return [ExciteSpec(i, family_vehicle(family, plant, seed, i), vehicle_seed(seed, i), family)
+            for i in range(split(flights, design_fraction))]
 
 
 # -------------------------------------------------------------------------------------------------------
@@ -472,47 +613,52 @@ class FlightRecord:
         return d
 
 
-def _controller(spec: FlightSpec, vehicle: VehicleModel) -> TrackingController:
+def _controller(spec: FlightSpec) -> TrackingController:
     fam = spec.family
     traj, limits = fam.trajectory.build(), fam.limits()
     if spec.controller in _GAIN_CONTROLLERS:
         if spec.K is None:
             raise ValueError(f"controller {spec.controller} needs a gain")
+        vehicle = spec.design_vehicle if spec.design_vehicle is not None else fam.design_model()
         return TrackingController(vehicle, np.asarray(spec.K), traj, limits=limits)
     if spec.controller == "px4":
-        return PositionTrackingController(vehicle, traj, limits=limits)
+        return PositionTrackingController(fam.design_model(), traj, limits=limits)
     if spec.controller == "feedforward":
-        return ReferenceVelocityController(vehicle, traj, limits=limits)
+        return ReferenceVelocityController(fam.design_model(), traj, limits=limits)
     raise ValueError(f"unknown controller {spec.controller!r}; choose from {', '.join(CONTROLLERS)}")
 
 
-def _mock_config(spec: FlightSpec, vehicle: VehicleModel, limits: SetpointLimits) -> Any:
+def _mock_config(vehicle: LinearVehicle | MultirotorVehicle, seed: int, family: Family,
+                 limits: SetpointLimits) -> Any:
+    """The mock of one flight: the linear plant flies the true polytope with the vehicle's alpha sequence,
+    the multirotor plant the vehicle's scaled airframe in its wind."""
     from sitl_mock import Limits, MockConfig, ScriptedAlpha
 
-    v = spec.vehicle
     d = Limits()
     accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
                     max(d.vertical_m_s, limits.vertical_speed_m_s),
                     max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
-    return MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=spec.family.rate_hz, seed=spec.seed,
-                      alpha=ScriptedAlpha(v.times_s, v.alphas), speed="fast", limits=accept,
-                      process_noise_std=v.process_noise_m_s, history_len=0)
+    common = {"url": "udpin://127.0.0.1:0", "model": family.design_model(), "rate_hz": family.rate_hz,
+              "seed": seed, "speed": "fast", "limits": accept, "history_len": 0}
+    if isinstance(vehicle, MultirotorVehicle):
+        return MockConfig(**common, alpha="fixed", plant=vehicle.plant())
+    return MockConfig(**common, alpha=ScriptedAlpha(vehicle.times_s, vehicle.alphas),
+                      process_noise_std=vehicle.process_noise_m_s)
 
 
-async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]:
-    """Fly one spec; return (outcome, cause, tracking_s, physics_diverged)."""
+async def _fly_controller(controller: Any, vehicle: LinearVehicle | MultirotorVehicle, seed: int,
+                          family: Family, log_path: Path,
+                          abort: AbortLimits | None = None) -> tuple[str, str, float, bool]:
+    """Fly ``controller`` on ``vehicle``; return (outcome, cause, tracking_s, physics_diverged)."""
     from sitl_mock import MockVehicle
 
     from ._mavlink import PymavlinkTransport
 
-    vehicle = spec.family.design_model()
-    controller = _controller(spec, vehicle)
-    controller.check_limits()
     # tracking starts from a settled hover (within 2 cm of the take-off height), so that the start
     # transient does not depend on how soon the take-off is noticed
-    config = FlightConfig(rate_hz=spec.family.rate_hz, takeoff_tolerance_m=_SETTLED_M,
-                          abort=spec.family.abort_limits())
-    async with MockVehicle(_mock_config(spec, vehicle, controller.limits)) as mock:
+    config = FlightConfig(rate_hz=family.rate_hz, takeoff_tolerance_m=_SETTLED_M,
+                          abort=family.abort_limits() if abort is None else abort)
+    async with MockVehicle(_mock_config(vehicle, seed, family, controller.limits)) as mock:
         flight = Flight(PymavlinkTransport(f"udpout://127.0.0.1:{mock.address[1]}"), controller, config,
                         log_path=log_path)
         try:
@@ -523,6 +669,12 @@ async def _fly(spec: FlightSpec, log_path: Path) -> tuple[str, str, float, bool]
             outcome, cause = "aborted", text.splitlines()[0]
         diverged = mock.counters["physics_nonfinite"] > 0
     return outcome, cause, flight.summary.tracking_s, diverged
+
+
+def _run_on(link: str, rate_hz: float, coro: Any) -> Any:
+    # a datagram each way in 0.4 of a period: the lockstep round trip fits in one period, and the simulated
+    # loop clock runs at 0.8 of vehicle time (so the flight's waits and timeouts keep their meaning)
+    return run_simulated(coro, latency_s=0.4 / rate_hz) if link == "simulated" else asyncio.run(coro)
 
 
 def _metrics(log_path: Path) -> dict[str, float]:
@@ -595,13 +747,10 @@ def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> Fligh
             path = Path(tmp) / "flight.csv"
         else:
             path = Path(log_path)
-        coro = _fly(spec, path)
-        # a datagram each way in 0.4 of a period: the lockstep round trip fits in one period, and the
-        # simulated loop clock runs at 0.8 of vehicle time (so the flight's waits and timeouts keep their
-        # meaning)
-        latency = 0.4 / spec.family.rate_hz
-        outcome, cause, tracking_s, diverged = (run_simulated(coro, latency_s=latency)
-                                                if spec.link == "simulated" else asyncio.run(coro))
+        controller = _controller(spec)
+        controller.check_limits()
+        coro = _fly_controller(controller, spec.vehicle, spec.seed, spec.family, path)
+        outcome, cause, tracking_s, diverged = _run_on(spec.link, spec.family.rate_hz, coro)
         m = _metrics(path)
     outcome, cause = classify(outcome, cause, lowest_down_m=m.pop("lowest_down_m"), diverged=diverged)
     return FlightRecord(spec.index, spec.vehicle.index, spec.controller, spec.vehicle.describe(), outcome,
@@ -609,24 +758,120 @@ def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> Fligh
                         m["effort_m_s"], m["saturated_fraction"], float(tracking_s), time.perf_counter() - t0)
 
 
+@dataclass
+class ExciteRecord:
+    """The result of one excitation flight: its outcome and the log, read back for identification.
+
+    Attributes
+    ----------
+    index : int
+    outcome : {"completed", "aborted", "crashed"}
+    cause : str
+    series : rrlqr.identify.FlightSeries
+    wall_s : float
+    """
+
+    index: int
+    outcome: str
+    cause: str
+    series: Any
+    wall_s: float
+
+
+#: Axes the design share excites and identifies. Not the yaw rate: on the multirotor plant a yaw-rate
+#: excitation drove the yaw rate the wrong way and the vehicle lost height (measured: setpoint -0.5 rad/s,
+#: yaw rate +1.1 rad/s, falling at 3 m/s one second later); the figure-8 keeps the heading, and the
+#: controllers hold the yaw of an identified model without a yaw axis.
+EXCITE_AXES = ("vn", "ve", "vd")
+_EXCITE_BOX_M = 2.0
+
+
+def run_excite(spec: ExciteSpec) -> ExciteRecord:
+    """Fly the excitation of ``offboard excite`` on one design vehicle and read its log back (pure task).
+
+    Raises
+    ------
+    ValueError
+        Settings the excitation refuses (an amplitude beyond half a limit).
+    """
+    from ._excite import ExcitationController
+    from .logs import read_csv_log
+
+    t0 = time.perf_counter()
+    fam = spec.family
+    controller = ExcitationController(list(EXCITE_AXES), signal=fam.excite_signal,  # type: ignore[arg-type]
+                                      amplitude=fam.excite_amplitude, duration_s=fam.excite_duration_s,
+                                      box_m=_EXCITE_BOX_M,
+                                      altitude_m=fam.trajectory.altitude_m + _EXCITE_BOX_M,
+                                      dt=1.0 / fam.rate_hz,
+                                      limits=fam.limits(), seed=spec.seed % 65536)
+    with tempfile.TemporaryDirectory(prefix="campaign-excite-") as tmp:
+        path = Path(tmp) / "excite.csv"
+        # the excitation moves the vehicle around the hover point on purpose: the error bound and the
+        # divergence test watch the box (twice its half-width), not a trajectory; the altitude floor stays
+        abort = dataclasses.replace(fam.abort_limits(), abort_error_m=2.0 * _EXCITE_BOX_M,
+                                    divergence_floor_m=_EXCITE_BOX_M)
+        coro = _fly_controller(controller, spec.vehicle, spec.seed, fam, path, abort)
+        outcome, cause, _, diverged = _run_on("simulated", fam.rate_hz, coro)
+        series = read_csv_log(path)
+    outcome, cause = classify(outcome, cause, lowest_down_m=-math.inf, diverged=diverged)
+    return ExciteRecord(spec.index, outcome, cause, series, time.perf_counter() - t0)
+
+
+def identify_family(records: Sequence[ExciteRecord], family: Family) -> tuple[VehicleModel, dict[str, Any]]:
+    """Identify the velocity loop and its polytope from the design share's excitation logs.
+
+    One estimate per excitation flight (:func:`rrlqr.identify.identify`); the vertices cover the estimates.
+
+    Returns
+    -------
+    vehicle : VehicleModel
+        The identified polytope with its layout (history states when a delay or a second order was
+        chosen) and weights, designed with the family's closed-form settings.
+    section : dict
+        The ``identification`` section of the model file (per-axis order, delay, nominal, ranges, fit).
+
+    Raises
+    ------
+    ValueError
+        No completed excitation flight, or the identification fails.
+    """
+    from rrlqr.identify import identify
+
+    series = [r.series for r in records if r.outcome == "completed"]
+    if not series:
+        raise ValueError("no excitation flight of the design share completed: nothing to identify")
+    dt = 1.0 / family.rate_hz
+    ident = identify(series, dt=dt, axes=list(EXCITE_AXES), max_order=family.identify_max_order,
+                     kind=family.identify_polytope, max_vertices=family.identify_max_vertices,
+                     name="identified-family")
+    vehicle = VehicleModel("identified-family", ident.model, ident.weights, "closed", family.mu_closed, None,
+                           "m/s", np.ones(ident.layout.m), f"identified from {len(series)} excitation "
+                           "flights of the design share", ident.layout)
+    return vehicle, ident.section()
+
+
 # -------------------------------------------------------------------------------------------------------
 # Executors
 # -------------------------------------------------------------------------------------------------------
-Progress = Callable[[FlightRecord], None]
+Progress = Callable[[Any], None]
 
 
-def run_local(specs: Sequence[FlightSpec], *, workers: int,
-              progress: Progress | None = None) -> list[FlightRecord]:
-    """Fly the specs on a local process pool of ``workers`` processes; records in spec order."""
+def run_local(specs: Sequence[Any], *, workers: int, progress: Progress | None = None,
+              task: Callable[[Any], Any] = run_flight) -> list[Any]:
+    """Fly the specs on a local process pool of ``workers`` processes; records in spec order.
+
+    ``task`` is :func:`run_flight` (``FlightSpec`` -> ``FlightRecord``) or :func:`run_excite`.
+    """
     import concurrent.futures as cf
     import multiprocessing
 
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
-    out: dict[int, FlightRecord] = {}
+    out: dict[int, Any] = {}
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(run_flight, s) for s in specs]
+        futures = [pool.submit(task, s) for s in specs]
         for fut in cf.as_completed(futures):
             rec = fut.result()
             out[rec.index] = rec
@@ -640,9 +885,11 @@ def missing_dask_hint() -> str:
     return "Dask needs the 'cluster' extra: pip install 'rrlqr[cluster]'"
 
 
-def run_dask(specs: Sequence[FlightSpec], *, address: str, progress: Progress | None = None,
-             timeout_s: float = 30.0) -> list[FlightRecord]:
+def run_dask(specs: Sequence[Any], *, address: str, progress: Progress | None = None, timeout_s: float = 30.0,
+             task: Callable[[Any], Any] = run_flight) -> list[Any]:
     """Fly the specs on the Dask cluster whose scheduler is at ``address`` (``tcp://HOST:PORT``).
+
+    ``task`` as for :func:`run_local`; records in spec order.
 
     Raises
     ------
@@ -657,10 +904,11 @@ def run_dask(specs: Sequence[FlightSpec], *, address: str, progress: Progress | 
         from rrlqr._baselines import MissingExtraError
 
         raise MissingExtraError(missing_dask_hint()) from None
-    out: dict[int, FlightRecord] = {}
+    out: dict[int, Any] = {}
+    kind = getattr(task, "__name__", "task")
     with Client(address, timeout=timeout_s) as client:
-        futures = client.map(run_flight, list(specs), key=[f"flight-{s.index}-{s.controller}" for s in specs],
-                             pure=False)
+        futures = client.map(task, list(specs), key=[f"{kind}-{s.index}-{getattr(s, 'controller', '')}"
+                                                     for s in specs], pure=False)
         for fut in as_completed(futures):
             rec = fut.result()
             out[rec.index] = rec
@@ -695,6 +943,8 @@ class CampaignResult:
     records: list[FlightRecord]
     wall_s: float = 0.0
     executor: str = ""
+    design_flights: list[ExciteRecord] = field(default_factory=list)
+    identification: dict[str, Any] | None = None
 
 
 def _stats(values: Iterable[float]) -> dict[str, float | None]:
@@ -751,6 +1001,9 @@ def to_json(result: CampaignResult) -> dict[str, Any]:
         "held_out_vehicles": result.flights - result.n_design, "controllers": result.controllers,
         "executor": result.executor, "wall_s": result.wall_s, "family": asdict(result.family),
         "gains": {"K": result.gains.K, "detail": result.gains.detail},
+        "design_flights": [{"vehicle": r.index, "outcome": r.outcome, "cause": r.cause, "wall_s": r.wall_s}
+                           for r in result.design_flights],
+        "identification": result.identification,
         "summary": summarize(result), "records": [asdict(r) for r in result.records]})
 
 
@@ -761,6 +1014,21 @@ def to_text(result: CampaignResult) -> str:
     lines = [f"campaign: {result.plant} plant, {held} held-out vehicles x {len(result.controllers)} "
              f"controllers = {len(result.records)} flights (seed {result.seed}, {result.executor}, "
              f"{result.wall_s:.1f} s)"]
+    if result.design_flights:
+        ok = sum(r.outcome == "completed" for r in result.design_flights)
+        lines.append(f"design share: {len(result.design_flights)} excitation flights ({ok} completed), "
+                     "identified:")
+    if result.identification is not None:
+        for axis, a in result.identification["axes"].items():
+            g, tc = a["range"]["gain"], a["range"]["time_constant_s"]
+            lines.append(f"  {axis:<9} order {a['order']}, delay {a['delay_steps']} steps, gain "
+                         f"{a['nominal']['gain']:.3f} [{g[0]:.3f}, {g[1]:.3f}], time constant "
+                         f"{a['nominal']['time_constant_s']:.3f} s [{tc[0]:.3f}, {tc[1]:.3f}], fit "
+                         f"{a['fit_percent']:.1f} %")
+        poly = result.identification["polytope"]
+        lines.append(f"  polytope: {poly['kind']}, V = {poly['vertices']}, coverage {poly['coverage']}")
+    for c, note in result.gains.detail.items():
+        lines.append(f"gain {c}: {note}")
     head = (f"{'controller':<13} {'ok':>4} {'abrt':>4} {'crash':>5}  "
             + "  ".join(f"{label:^23}" for label in ("RMS pos (m)", "max pos (m)", "RMS vel (m/s)",
                                                        "effort (m/s)", "saturated")))

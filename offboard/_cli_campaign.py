@@ -18,10 +18,14 @@ from ._campaign import (
     CONTROLLERS,
     CampaignResult,
     design_gains,
+    identify_family,
     load_family,
+    make_excite_specs,
     make_specs,
     plot_campaign,
     run_dask,
+    run_excite,
+    run_flight,
     run_local,
     to_json,
     to_text,
@@ -85,8 +89,6 @@ def _check(args: argparse.Namespace) -> list[str]:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
-    if args.plant == "multirotor":
-        raise ValueError("--plant multirotor: this build of the mock has no multirotor plant")
     if round(args.design_fraction * args.flights) >= args.flights:
         raise ValueError("--design-fraction leaves no held-out vehicle to score")
     return _controllers(args.controllers)
@@ -113,34 +115,51 @@ def run(args: argparse.Namespace) -> int:
             raise MissingExtraError("plotting needs matplotlib: install the 'plot' extra "
                                     "(pip install 'rrlqr[plot]')") from None
     family = load_family(args.family)
-    gains = design_gains(family, controllers)
-    specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
-                                 design_fraction=args.design_fraction, seed=args.seed)
     from rrlqr.cli import progress_bar
 
-    bar = None if args.quiet else progress_bar(len(specs), "flights")
+    workers = args.workers or default_workers()
+    executor = f"dask {args.dask}" if args.dask is not None else \
+        f"{workers} local worker{'s' if workers > 1 else ''}"
 
-    def progress(rec: Any) -> None:
-        if bar is not None:
-            bar.update(1)
+    def execute(specs: list[Any], task: Any, what: str) -> list[Any]:
+        bar = None if args.quiet else progress_bar(len(specs), what)
+
+        def progress(rec: Any) -> None:
+            if bar is not None:
+                bar.update(1)
+
+        try:
+            if args.dask is not None:
+                try:
+                    return run_dask(specs, address=args.dask, progress=progress, task=task)
+                except OSError as exc:
+                    raise MissingExtraError(f"no Dask scheduler at {args.dask}: {exc}") from None
+            return run_local(specs, workers=workers, progress=progress, task=task)
+        finally:
+            if bar is not None:
+                bar.close()
 
     t0 = time.perf_counter()
-    try:
-        if args.dask is not None:
-            try:
-                records = run_dask(specs, address=args.dask, progress=progress)
-            except OSError as exc:
-                raise MissingExtraError(f"no Dask scheduler at {args.dask}: {exc}") from None
-            executor = f"dask {args.dask}"
-        else:
-            workers = args.workers or default_workers()
-            records = run_local(specs, workers=workers, progress=progress)
-            executor = f"{workers} local worker{'s' if workers > 1 else ''}"
-    finally:
-        if bar is not None:
-            bar.close()
+    design_flights: list[Any] = []
+    identification = None
+    design_vehicle = None
+    if args.plant == "multirotor":
+        try:
+            import rotorpy  # noqa: F401 - the 'sim' extra, checked before anything is flown
+        except ImportError:
+            raise MissingExtraError("--plant multirotor needs rotorpy: install the 'sim' extra "
+                                    "(pip install 'rrlqr[sim]')") from None
+        excite = make_excite_specs(family, flights=args.flights, design_fraction=args.design_fraction,
+                                   seed=args.seed, plant=args.plant)
+        design_flights = execute(excite, run_excite, "design flights")
+        design_vehicle, identification = identify_family(design_flights, family)
+    gains = design_gains(family, controllers, design_vehicle)
+    specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
+                                 design_fraction=args.design_fraction, seed=args.seed, plant=args.plant,
+                                 design_vehicle=design_vehicle)
+    records = execute(specs, run_flight, "flights")
     result = CampaignResult(args.plant, args.seed, args.flights, n_design, controllers, family, gains,
-                            records, time.perf_counter() - t0, executor)
+                            records, time.perf_counter() - t0, executor, design_flights, identification)
     if args.csv is not None:
         write_csv(result, args.csv)
     if args.plot is not None:

@@ -21,11 +21,15 @@ from offboard._campaign import (
     TrajectorySpec,
     classify,
     design_gains,
+    identify_family,
     load_family,
+    make_excite_specs,
     make_specs,
     run_dask,
+    run_excite,
     run_flight,
     run_local,
+    sample_multirotor,
     sample_vehicle,
 )
 from offboard._simnet import SimulatedLoop, SimulationDeadlock, run_simulated
@@ -178,6 +182,28 @@ def test_dask_and_the_local_pool_agree_flight_by_flight(family, gains):
     assert [r.comparable() for r in local] == [r.comparable() for r in remote]
     assert sum(r.outcome == "completed" for r in local) >= 15
     assert len({r.vehicle for r in local}) == 5
+
+
+@pytest.mark.slow
+def test_multirotor_design_share_is_excited_identified_and_the_rest_flown():
+    pytest.importorskip("rotorpy")
+    fam = Family(trajectory=SHORT, excite_duration_s=3.0)
+    (excite,) = make_excite_specs(fam, flights=2, design_fraction=0.5, seed=3, plant="multirotor")
+    assert excite.vehicle == sample_multirotor(fam, 3, 0)
+    rec = run_excite(excite)
+    assert rec.outcome == "completed", rec.cause
+    vehicle, section = identify_family([rec], fam)
+    assert set(section["axes"]) == {"vn", "ve", "vd"}
+    for axis in section["axes"].values():  # a velocity loop: gain near 1, time constant of tenths of a second
+        assert 0.5 < axis["nominal"]["gain"] < 2.0 and 0.02 < axis["nominal"]["time_constant_s"] < 2.0
+        assert axis["fit_percent"] > 50
+    gains = design_gains(fam, ["rrlqr-closed"], vehicle)
+    (spec,), n_design = make_specs(fam, gains, ["rrlqr-closed"], flights=2, design_fraction=0.5, seed=3,
+                                   plant="multirotor", design_vehicle=vehicle)
+    assert n_design == 1 and spec.vehicle.index == 1 and spec.design_vehicle is vehicle
+    flown = run_flight(spec)
+    assert flown.outcome == "completed", flown.cause
+    assert "wind" in flown.vehicle_detail and flown.rms_position_m < 0.5
 
 
 # --- the command line ---------------------------------------------------------------------------------------
