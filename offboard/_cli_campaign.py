@@ -91,6 +91,9 @@ def _check(args: argparse.Namespace) -> list[str]:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if round(args.design_fraction * args.flights) >= args.flights:
         raise ValueError("--design-fraction leaves no held-out vehicle to score")
+    if args.plant == "multirotor" and round(args.design_fraction * args.flights) < 1:
+        raise ValueError("--plant multirotor identifies its gains from the design share: --design-fraction "
+                         "must leave at least one design vehicle")
     return _controllers(args.controllers)
 
 

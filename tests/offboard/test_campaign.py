@@ -233,6 +233,8 @@ def test_campaign_cli_table_json_csv_and_plots(tmp_path, capsys):
     (["--design-fraction", "1.5"], "--design-fraction must be in [0, 1)"),
     (["--workers", "0"], "--workers must be >= 1"),
     (["--family", "/nonexistent/family.toml"], "cannot read the family file"),
+    (["--plant", "multirotor", "--design-fraction", "0"], "at least one design vehicle"),
+    (["--flights", "2", "--design-fraction", "0.9"], "no held-out vehicle"),
 ])
 def test_campaign_cli_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(["campaign", *argv]) == 2
