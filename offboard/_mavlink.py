@@ -54,7 +54,7 @@ class PymavlinkTransport:
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
     command_timeout_s : float
-        Total time to wait for a COMMAND_ACK; the command is re-sent 3 times within it.
+        Total time to wait for a COMMAND_ACK; the command is sent up to 5 times within it.
     """
 
     name = "pymavlink"
@@ -90,6 +90,7 @@ class PymavlinkTransport:
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
         #: Called with the bytes of every MAVLink packet sent and received (for a telemetry log).
         self.packet_sink: Any = None
+        self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------------------------------------
@@ -252,7 +253,7 @@ class PymavlinkTransport:
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
-        attempts = 3
+        attempts = 5  # within command_timeout_s: a lossy link gets several chances
         try:
             for confirmation in range(attempts):
                 self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
@@ -296,11 +297,11 @@ class PymavlinkTransport:
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            for _ in range(3):
+            for _ in range(5):
                 self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
                                                       mavlink2.MAV_PARAM_TYPE_REAL32))
                 try:
-                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 3)
+                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 5)
                     break
                 except TimeoutError:
                     continue
@@ -319,7 +320,9 @@ class PymavlinkTransport:
 
     async def takeoff(self, altitude_m: float) -> None:
         """Climb to ``altitude_m`` above home (PX4: MIS_TAKEOFF_ALT, then NAV_TAKEOFF with NaN altitude)."""
-        await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+        if self._takeoff_alt_m != altitude_m:  # a retry under loss re-sends only what is not yet confirmed
+            await self.set_param("MIS_TAKEOFF_ALT", altitude_m)
+            self._takeoff_alt_m = altitude_m
         nan = float("nan")
         await self._command("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, nan, 0, 0, nan, nan, nan, nan)
 
