@@ -44,6 +44,28 @@ async def _fly(transport, mock: MockVehicle):
     return summary
 
 
+@pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://192.168.1.20:14580", "tcpout://127.0.0.1:5760",
+                                 "tcpin://0.0.0.0:5760", "serial:///dev/ttyUSB0:57600",
+                                 "serial_flowcontrol:///dev/ttyACM0:921600", "serial:///dev/ttyAMA0"])
+def test_both_transports_take_every_url_form(url: str) -> None:
+    from offboard._mavsdk import MavsdkTransport
+    from offboard._transport import parse_url
+
+    assert PymavlinkTransport(url).url == url and MavsdkTransport(url).url == url  # nothing opened yet
+    scheme, where, number = parse_url(url)
+    assert url.startswith(scheme) and where in url and number > 0  # port, or baud rate (57600 by default)
+
+
+@pytest.mark.parametrize("url", ["tcpout://0.0.0.0:5760", "tcp://127.0.0.1:5760", "serial://ttyUSB0:57600",
+                                 "serial:///dev/ttyUSB0:abc"])
+def test_both_transports_refuse_other_forms(url: str) -> None:
+    from offboard._mavsdk import MavsdkTransport
+
+    for kind in (PymavlinkTransport, MavsdkTransport):
+        with pytest.raises(ValueError):
+            kind(url)
+
+
 async def test_in_process_link_pair_flies_the_8() -> None:
     """No socket: the pilot's transport and the vehicle exchange MAVLink bytes through a link pair."""
     vehicle_end, pilot_end = link_pair()
@@ -63,14 +85,16 @@ def _readline(proc: subprocess.Popen, timeout: float) -> str:
 
 
 def test_offboard_over_tcp_flies_the_8_against_sitl_mock() -> None:
-    """Two processes: ``sitl-mock --url tcpin://...`` (lockstep) and ``offboard fly --url tcpout://...``."""
+    """Two processes: ``sitl-mock --url tcpin://... --url udpin://...`` (lockstep) and ``offboard fly --url
+    tcpout://...``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--url", "tcpin://127.0.0.1:0", "--speed",
-                             "fast", "--rate", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--url", "tcpin://127.0.0.1:0", "--url",
+                             "udpin://127.0.0.1:0", "--speed", "fast", "--rate", "100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        line = _readline(mock, 15.0)
-        assert "listening on 127.0.0.1:" in line and "ground station: tcpout://127.0.0.1:" in line, line
+        line = _readline(mock, 15.0)  # one line, both links (a second one for a ground station, unused here)
+        assert line.count("listening on 127.0.0.1:") == 2, line
+        assert "ground station: tcpout://127.0.0.1:" in line and "ground station: udpout://127.0.0.1:" in line
         url = line.split("ground station: ")[1].split(";")[0]
         fly = subprocess.run([sys.executable, "-m", "offboard", "fly", "--url", url, "--quiet", "--json"],
                              capture_output=True, text=True, env=env, timeout=120)

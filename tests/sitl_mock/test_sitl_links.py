@@ -96,6 +96,87 @@ async def test_tcp_links_reframe_and_reconnect() -> None:
         await server.close()
 
 
+async def test_udpin_link_belongs_to_its_first_peer_until_it_falls_silent() -> None:
+    from sitl_mock._links import UdpLink
+
+    link = create_link("udpin://127.0.0.1:0", takeover_after_s=0.2)
+    assert isinstance(link, UdpLink)
+    events: list[tuple[str, bool]] = []
+    seen: list[str] = []
+    await link.open(lambda d, ch: seen.append(ch.label),
+                    on_channel=lambda ch, up: events.append((ch.label, up)))
+    loop = asyncio.get_running_loop()
+    port = link.local_address[1]
+    got: dict[str, list[bytes]] = {"a": [], "b": []}
+
+    class Peer(asyncio.DatagramProtocol):
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def datagram_received(self, data: bytes, addr) -> None:
+            got[self.name].append(data)
+
+    ta, _ = await loop.create_datagram_endpoint(lambda: Peer("a"), remote_addr=("127.0.0.1", port))
+    tb, _ = await loop.create_datagram_endpoint(lambda: Peer("b"), remote_addr=("127.0.0.1", port))
+    try:
+        a_label = f"udp 127.0.0.1:{ta.get_extra_info('sockname')[1]}"
+        b_label = f"udp 127.0.0.1:{tb.get_extra_info('sockname')[1]}"
+        ta.sendto(b"a1")
+        await asyncio.sleep(0.02)
+        tb.sendto(b"b1")  # within the takeover time: b is answered, a keeps the link
+        await asyncio.sleep(0.02)
+        assert [ch.label for ch in link.channels] == [a_label]
+        link.send(b"telemetry")
+        await asyncio.sleep(0.02)
+        assert got == {"a": [b"telemetry"], "b": []}
+        await asyncio.sleep(0.3)  # a falls silent
+        tb.sendto(b"b2")
+        await asyncio.sleep(0.02)
+        assert [ch.label for ch in link.channels] == [b_label]
+        assert events == [(a_label, True), (a_label, False), (b_label, True)]
+        assert seen == [a_label, b_label, b_label]
+    finally:
+        ta.close()
+        tb.close()
+        await link.close()
+
+
+async def test_serial_link_reframes_and_survives_a_hang_up() -> None:
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = create_link(f"serial://{os.ttyname(slave)}:115200")
+    got: list[bytes] = []
+    events: list[bool] = []
+    await link.open(lambda d, ch: got.append(d), on_channel=lambda ch, up: events.append(up))
+    try:
+        frames = _frames(10)
+        blob = b"".join(frames)
+        for i in range(0, len(blob), 9):
+            os.write(master, blob[i:i + 9])
+            await asyncio.sleep(0.001)
+        async with asyncio.timeout(5.0):
+            while len(got) < len(frames):
+                await asyncio.sleep(0.01)
+        assert got == frames
+        assert link.send(frames[0])
+        await asyncio.sleep(0.02)
+        assert os.read(master, 4096) == frames[0]
+        os.close(master)  # the other end goes away: the port is dropped, the link waits to reopen it
+        master = -1
+        async with asyncio.timeout(5.0):
+            while len(events) < 2:
+                await asyncio.sleep(0.01)
+        assert events[:2] == [True, False]  # then it retries every 0.5 s (a USB radio plugged back in)
+    finally:
+        await link.close()
+        os.close(slave)
+        if master >= 0:
+            os.close(master)
+
+
 async def _rate(gcs: Gcs, kind: str, seconds: float) -> float:
     n0 = gcs.received.get(kind, 0)
     await asyncio.sleep(seconds)
