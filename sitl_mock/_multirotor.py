@@ -40,10 +40,11 @@ saturation with MPC_THR_XY_MARG -> anti-windup (tracking, ``2 / P``, horizontall
 the vertical thrust saturates) -> attitude setpoint from the thrust direction and the yaw setpoint
 (integrated yaw rate, or MC_YAW_P toward an absolute yaw) -> attitude tracking with yaw-rate feed-forward,
 ``w_dot = -kp e_R - kd (w - w_d)`` (rotorpy's geometric law at the attitude level, PX4's MC_ROLL_P as the
-ratio ``kp / kd``), moments -> rotorpy's allocation -> rotor speed commands, clipped at the rotor limits
-(counted as saturation). The controller knows the *nominal* airframe (hover thrust, allocation); the
-``*_scale`` options change the true one only, so a heavier or weaker vehicle is what PX4's integrators, not
-the model, must absorb.
+ratio ``kp / kd``; on yaw a quarter of that ``kd`` and MC_YAW_P), moments -> rotorpy's allocation, the
+yaw moment reduced first when a rotor would leave its range (as PX4's control allocation gives up yaw
+first) -> rotor speed commands, clipped at the rotor limits (counted as saturation). The controller knows
+the *nominal* airframe (hover thrust, allocation); the ``*_scale`` options change the true one only, so a
+heavier or weaker vehicle is what PX4's integrators, not the model, must absorb.
 
 Wind (``--wind``): ``none``; ``constant:N,E,D`` (m/s, rotorpy's ``ConstantWind``); ``dryden:MEAN`` a mean
 wind of MEAN m/s toward north with Dryden turbulence (MIL-F-8785C low-altitude forms at 2 m: length scales
@@ -63,14 +64,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported only for this plant)
+from rotorpy.wind.default_winds import ConstantWind
 
 from ._plants import AIRFRAMES, PlantSetpoint, StepResult, parse_wind, wrap_angle
-
-try:
-    from rotorpy.vehicles.multirotor import Multirotor
-    from rotorpy.wind.default_winds import ConstantWind
-except ImportError as exc:  # the 'sim' extra
-    raise ImportError(str(exc)) from exc
 
 __all__ = ["AIRFRAMES", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
 
@@ -193,6 +190,8 @@ def load_airframe(spec: str, *, mass_scale: float = 1.0, drag_scale: float = 1.0
     if int(params["num_rotors"]) != len(params["rotor_pos"]) or \
             len(params["rotor_directions"]) != len(params["rotor_pos"]):
         raise ValueError(f"airframe {spec}: num_rotors, rotor_pos and rotor_directions disagree")
+    if int(params["num_rotors"]) != 4:
+        raise ValueError(f"airframe {spec}: rotorpy's allocation needs 4 rotors, got {params['num_rotors']}")
     true = dict(params)
     true["mass"] = params["mass"] * mass_scale
     for key in ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z"):
@@ -376,18 +375,6 @@ class _RigidBody:
         return out, r_full
 
 
-def _euler_ned(R: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (ZYX, rad) of a NED-from-FRD rotation matrix."""
-    pitch = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
-
-
-def _D_rot(R: np.ndarray) -> np.ndarray:
-    """A rotation between rotorpy's frames and NED/FRD: ``D R D`` with ``D = diag(1, -1, -1)``."""
-    d = np.array([1.0, -1.0, -1.0])
-    return R * d[:, None] * d[None, :]
-
-
 class MultirotorPlant:
     """rotorpy's rigid-body multirotor behind PX4's multicopter cascade (see the module documentation).
 
@@ -438,6 +425,10 @@ class MultirotorPlant:
         self.thr_max = p["MPC_THR_MAX"]
         self.kp_att = float(airframe.nominal.get("kp_att", 3000.0))
         self.kd_att = float(airframe.nominal.get("kd_att", 360.0))
+        # Yaw: a rate loop a quarter as fast as roll and pitch (a quadrotor's yaw authority, from rotor drag
+        # torque, is a small fraction of its roll authority), PX4's MC_YAW_P as the angle gain.
+        self.kd_yaw = 0.25 * self.kd_att
+        self.kp_yaw = p["MC_YAW_P"] * self.kd_yaw
         self._gain_pos = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
         self._gain_vel_p = np.array([p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"]])
         self._gain_vel_i = np.array([p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]])
@@ -573,7 +564,7 @@ class MultirotorPlant:
         kp, kd = self.kp_att, self.kd_att
         ax = -kp * ex - kd * (wx - wdx)
         ay = -kp * ey - kd * (wy - wdy)
-        az = -kp * ez - kd * (wz - wdz)
+        az = -self.kp_yaw * ez - self.kd_yaw * (wz - wdz)
         J = self._I_nom_t
         hx = J[0] * wx + J[1] * wy + J[2] * wz
         hy = J[3] * wx + J[4] * wy + J[5] * wz
@@ -583,9 +574,20 @@ class MultirotorPlant:
               J[3] * ax + J[4] * ay + J[5] * az + wz * hx - wx * hz,
               J[6] * ax + J[7] * ay + J[8] * az + wx * hy - wy * hx)
         lo, hi, k = self.body.w_min, self.body.w_max, self._k_eta_nom
+        f_lo, f_hi = k * lo * lo, k * hi * hi
+        base = [row[0] * tm[0] + row[1] * tm[1] + row[2] * tm[2] for row in self._alloc]
+        yaw = [row[3] * tm[3] for row in self._alloc]
+        # Yaw gives way first when a rotor would leave its range (as PX4's sequential desaturation does):
+        # the largest share of the yaw moment that keeps every rotor inside, if any does.
+        share = 1.0
+        for f0, fy in zip(base, yaw, strict=True):
+            if fy > 0.0 and f0 + fy > f_hi:
+                share = min(share, max(0.0, (f_hi - f0) / fy))
+            elif fy < 0.0 and f0 + fy < f_lo:
+                share = min(share, max(0.0, (f_lo - f0) / fy))
         out, sat = [], False
-        for row in self._alloc:
-            f = row[0] * tm[0] + row[1] * tm[1] + row[2] * tm[2] + row[3] * tm[3]
+        for f0, fy in zip(base, yaw, strict=True):
+            f = f0 + share * fy
             c = math.copysign(math.sqrt(abs(f) / k), f)
             if c < lo or c > hi:
                 sat = True
@@ -615,7 +617,8 @@ class MultirotorPlant:
         old_v = self.state[0:3].copy()
         if self._dryden is not None:
             self.wind_ned = self._dryden.update()
-        wind_rp = tuple(float(c) for c in _ned(self.wind_ned))
+        wn = self.wind_ned
+        wind_rp = (float(wn[0]), -float(wn[1]), -float(wn[2]))
         saturated = False
         if setpoint is None:
             self._reset_controller()
@@ -632,7 +635,7 @@ class MultirotorPlant:
                 self._yaw_sp = wrap_angle(float(self.state[7]) + math.copysign(_YAW_SP_LEAD_RAD, lead))
             R_d = self._attitude_setpoint(thr)
             thrust_n = float(np.linalg.norm(thr)) * self._thrust_max_n
-            self.applied = np.r_[vel_sp, rate]
+            self.applied = np.array([vel_sp[0], vel_sp[1], vel_sp[2], rate])
             self.thrust_sp = thr
         h = self.dt / self.substeps
         s, rotor = self._s, self._rotor
@@ -648,7 +651,7 @@ class MultirotorPlant:
                 s = self._s
         self._rotor = rotor
         self.u = np.asarray(rotor_cmd) / self.body.w_max
-        diverged = not all(math.isfinite(c) for c in self._s) or max(abs(c) for c in self._s) > _STATE_BOUND
+        diverged = not all(map(math.isfinite, self._s)) or max(map(abs, self._s)) > _STATE_BOUND
         if diverged:
             self._s = [self._s[0], self._s[1], 0.0, 0.0, 0.0, 0.0] + [0.0] * 3 + [1.0] + [0.0] * 3
             if not all(math.isfinite(c) for c in self._s):
@@ -675,20 +678,19 @@ class MultirotorPlant:
 
     def _publish(self, old_v: np.ndarray) -> None:
         s = self._s
-        R = _D_rot(np.array(_R_from_q(*s[6:10])).reshape(3, 3))
-        roll, pitch, yaw = _euler_ned(R)
-        w_frd = _ned(np.array(s[10:13]))
-        # yaw rate: d(yaw)/dt from the body rates (ZYX kinematics)
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp = math.cos(pitch)
-        yaw_rate = (sr * w_frd[1] + cr * w_frd[2]) / cp if abs(cp) > 1e-6 else w_frd[2]
-        v = _ned(np.array(s[3:6]))
-        p = _ned(np.array(s[0:3]))
-        self.state = np.array([v[0], v[1], v[2], yaw_rate, p[0], p[1], p[2], yaw])
-        self.accel_ned = (v - old_v) / self.dt
+        R = _R_from_q(s[6], s[7], s[8], s[9])
+        # NED/FRD attitude is D R D (D = diag(1, -1, -1)); ZYX Euler angles of it
+        roll = math.atan2(R[7], R[8])
+        pitch = math.asin(max(-1.0, min(1.0, R[6])))
+        yaw = math.atan2(-R[3], R[0])
+        p_rate, q_rate, r_rate = s[10], -s[11], -s[12]  # FLU -> FRD
+        cr, sr, cp = math.cos(roll), math.sin(roll), math.cos(pitch)
+        yaw_rate = (sr * q_rate + cr * r_rate) / cp if abs(cp) > 1e-6 else r_rate  # ZYX kinematics
+        self.state = np.array([s[3], -s[4], -s[5], yaw_rate, s[0], -s[1], -s[2], yaw])
+        self.accel_ned = (self.state[0:3] - old_v) / self.dt
         self._vel_dot += self._veld_alpha * (self.accel_ned - self._vel_dot)
         self.attitude_rad = (roll, pitch, yaw)
-        self.body_rates = (float(w_frd[0]), float(w_frd[1]), float(w_frd[2]))
+        self.body_rates = (p_rate, q_rate, r_rate)
 
     # --- what the state machine and the telemetry read --------------------------------------------------
     def tilt_rad(self, yaw_rad: float) -> tuple[float, float]:
