@@ -178,10 +178,10 @@ class PymavlinkTransport:
                 self.counters["rx_malformed"] += 1
                 continue
             self.counters["rx_messages"] += 1
-            if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
-                self._status.last_message_s = asyncio.get_running_loop().time()
             if self.packet_sink is not None:
                 self.packet_sink(bytes(m.get_msgbuf()))
+            if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
+                self._status.last_message_s = asyncio.get_running_loop().time()
             handler = getattr(self, f"_on_{kind.lower()}", None)
             if handler is not None:
                 handler(m, addr)

@@ -196,8 +196,6 @@ class LinearPlant:
         Simplex points, one per step.
     limits : Limits
         Setpoint limits (velocity, yaw rate).
-    process_noise : (n,) ndarray
-        Per-state standard deviation of the noise added to the model state after each step.
     rng : numpy.random.Generator
         Generator of the process noise.
     model : PolytopicModel or None
@@ -206,12 +204,12 @@ class LinearPlant:
         identified model): then ``output`` says what is reported.
     output : (8, n) array_like or None
         Maps the model state to the vehicle layout, ``s = output @ x``; None (default) for a model whose
-        state is the vehicle layout (n = 8, identity), or for a vehicle that names another layout
-        (``vehicle.layout``, with no ``model``), which is completed first: the axes it leaves out are added
-        as the built-in ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output``
-        is the layout's. With an ``output`` the reported state is ``output @ x``, ground contact clamps the
-        reported state only, the internal velocity loop is the identity (the model's input is taken as the
-        velocity setpoint), and a diverged step keeps the last state.
+        state is the vehicle layout (n = 8, identity), or for a model that names another layout
+        (``vehicle.layout``), which is completed first: the axes it leaves out are added as the built-in
+        ``px4`` nominal loop (:meth:`rrlqr.vehicles.VehicleModel.completed`) and ``output`` is the layout's.
+        With an ``output`` the reported state is ``output @ x``, ground contact clamps the reported state
+        only, the internal velocity loop is the identity (the model's input is taken as the velocity
+        setpoint), and a diverged step keeps the last state.
     process_noise : (8,) or (n,) ndarray
         Per-state standard deviation of the noise added to the model state after each step; an (8,) one
         for a model with another layout applies to the states it reports (``output.T @ noise``).

@@ -18,13 +18,15 @@ into blocks of ``block_s`` seconds, the blocks are dealt into ``folds`` (up to 5
 (each block from its own measured initial velocity) by the candidate fitted on the other folds; the fit
 percent is over all blocks, every sample predicted by a model that did not see it. A more complex candidate
 wins only if it improves that fit by more than ``parsimony_percent``. The model returned is then fitted
-on all the data.
+on all the data. Segments from different vehicles (``groups``) are fitted separately, each with its own
+coefficients, and scored together: pooling different vehicles into one fit would favour structures that
+average them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -111,14 +113,26 @@ def _stable(theta: np.ndarray, order: int) -> bool:
     return order == 1 or abs(b[1]) < abs(b[0])
 
 
+_PAST = 24  # samples of history kept before a block: bounds delay + order
+
+
 class _Segments:
     """Setpoint and velocity segments on one grid, each simulated from its own first sample.
 
     Held as padded ``(B, L)`` matrices so that one ``lfilter`` call simulates every segment.
     """
 
-    def __init__(self, u: tuple[np.ndarray, ...], y: tuple[np.ndarray, ...]) -> None:
+    def __init__(self, u: tuple[np.ndarray, ...], y: tuple[np.ndarray, ...],
+                 past: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None) -> None:
         self.u, self.y = u, y
+        # what came before each segment (setpoints and velocities, oldest first); none: at rest
+        P = _PAST
+        self.U_past = np.array([np.full(P, uu[0]) for uu in u])
+        self.Y_past = np.array([np.full(P, yy[0]) for yy in y])
+        for i, pp in enumerate(past or ()):
+            if pp is not None:
+                up, yp = pp
+                self.U_past[i, P - len(up):], self.Y_past[i, P - len(yp):] = up, yp
         L = max(len(v) for v in u)
         B = len(u)
         self.U = np.empty((B, L))
@@ -135,10 +149,22 @@ class _Segments:
         num = np.concatenate([np.zeros(delay), b])
         den = np.concatenate([[1.0], -a])
         k = max(len(num), len(den)) - 1
-        zy = signal.lfiltic(num, den, y=np.ones(order), x=np.zeros(max(len(num) - 1, 1)))[:k]
-        zu = signal.lfiltic(num, den, y=np.zeros(order), x=np.ones(max(len(num) - 1, 1)))[:k]
-        y0, u0 = self.Y[:, 0], self.U[:, 0]
-        zi = y0[:, None] * zy[None, :] + u0[:, None] * zu[None, :]
+        nx = max(len(num) - 1, 1)
+        if nx > _PAST or order > _PAST:  # pragma: no cover - delays are bounded by the caller
+            raise ValueError(f"delay {delay} is longer than the {_PAST} samples of history kept")
+        # lfiltic is linear in the past outputs and inputs: one basis vector per past sample
+        y0 = self.Y[:, 0]
+        past_y = np.column_stack([y0, self.Y_past[:, ::-1]])[:, :order]  # w_{-1} = y_0, w_{-2} = y_{-1}, ...
+        past_x = self.U_past[:, ::-1][:, :nx]  # u_{-1}, u_{-2}, ...
+        zi = np.zeros((len(y0), k))
+        for i in range(order):
+            e = np.zeros(order)
+            e[i] = 1.0
+            zi += past_y[:, i:i + 1] * signal.lfiltic(num, den, y=e, x=np.zeros(nx))[:k]
+        for j in range(nx):
+            e = np.zeros(nx)
+            e[j] = 1.0
+            zi += past_x[:, j:j + 1] * signal.lfiltic(num, den, y=np.zeros(order), x=e)[:k]
         w = signal.lfilter(num, den, self.U[:, :-1], axis=1, zi=zi)[0]
         return np.concatenate([y0[:, None], w], axis=1)
 
@@ -248,11 +274,13 @@ class AxisFit:
     fit_percent : float
         Simulation fit (NRMSE, %) on held-out data (cross-validated over blocks).
     train_fit_percent : float
-        Simulation fit of ``theta`` on all the data it was fitted to (each segment simulated whole), %.
+        Simulation fit of each group's coefficients on all its data (segments simulated whole), mean, %.
     samples : int
         Samples used (training and held out).
     candidates : tuple of (order, delay_steps, held-out fit %)
         Every structure tried.
+    group_thetas : dict of int to ndarray
+        The chosen structure's coefficients per group (``theta`` is their mean).
     """
 
     order: int
@@ -264,6 +292,7 @@ class AxisFit:
     train_fit_percent: float
     samples: int
     candidates: tuple[tuple[int, int, float], ...]
+    group_thetas: dict[int, np.ndarray] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary."""
@@ -273,8 +302,12 @@ class AxisFit:
 
 
 def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
-                 block_steps: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Cut segments into blocks of ``block_steps`` samples (a short tail joins the last block)."""
+                 block_steps: int) -> list[Any]:
+    """Cut segments into blocks of ``block_steps`` samples (a short tail joins the last block).
+
+    Each block carries the samples before it (up to the history the simulation needs), so that a block
+    in the middle of a motion is simulated from the state it really starts in.
+    """
     blocks = []
     for u, y in zip(u_segments, y_segments, strict=True):
         for start in range(0, len(u), block_steps):
@@ -282,30 +315,33 @@ def split_blocks(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *,
             if len(u) - stop < block_steps // 2:
                 stop = len(u)
             if stop - start >= 2:
-                blocks.append((np.asarray(u[start:stop], float), np.asarray(y[start:stop], float)))
+                lo = max(0, start - _PAST)
+                past = (np.asarray(u[lo:start], float), np.asarray(y[lo:start], float)) if start else None
+                blocks.append((np.asarray(u[start:stop], float), np.asarray(y[start:stop], float), past))
             if stop == len(u):
                 break
     return blocks
 
 
-def _cross_validated(blocks: list[tuple[np.ndarray, np.ndarray]], folds: int, order: int, delay: int,
-                     start: np.ndarray) -> float:
-    """Simulation fit (%) of every block by the model fitted (from ``start``) on the other folds' blocks."""
+def _cross_validated(blocks: list[Any], folds: int, order: int, delay: int,
+                     start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every block (measured, simulated) by the model fitted (from ``start``) on the other folds' blocks."""
     y_all, y_hat = [], []
     for f in range(folds):
         train = [b for i, b in enumerate(blocks) if i % folds != f]
         test = [b for i, b in enumerate(blocks) if i % folds == f]
-        seg = _Segments(tuple(u for u, _ in train), tuple(y for _, y in train))
+        seg = _Segments(tuple(b[0] for b in train), tuple(b[1] for b in train), tuple(b[2] for b in train))
         theta = _refine(seg, start, order, delay)
-        for u, y in test:
-            y_all.append(y)
-            y_hat.append(simulate(theta, order, delay, u, y[0]))
-    return nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))
+        held = _Segments(tuple(b[0] for b in test), tuple(b[1] for b in test), tuple(b[2] for b in test))
+        y_all.append(held.y_flat)
+        y_hat.append(held.simulate(theta, order, delay)[held.mask])
+    return np.concatenate(y_all), np.concatenate(y_hat)
 
 
 def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: float, max_order: int = 2,
              max_delay_steps: int = 5, block_s: float = 2.0, parsimony_percent: float = 1.0,
-             min_excitation: float = 0.05, name: str = "axis") -> AxisFit:
+             min_excitation: float = 0.05, name: str = "axis",
+             groups: list[int] | None = None) -> AxisFit:
     """Choose order and delay for one axis by held-out simulation fit and return the chosen model.
 
     Parameters
@@ -327,6 +363,10 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
         Smallest standard deviation of the setpoint that counts as excitation (units of the axis).
     name : str
         Axis name for messages.
+    groups : list of int, optional
+        A label per segment: segments of one label come from one vehicle (log) and share parameters; each
+        group is fitted on its own and the held-out fit is over all groups (default: one group). A group
+        that does not excite the axis is left out.
 
     Returns
     -------
@@ -341,8 +381,8 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     """
     if max_order not in (1, 2):
         raise ValueError(f"max_order must be 1 or 2, got {max_order}")
-    if int(max_delay_steps) < 0:
-        raise ValueError(f"max_delay_steps must be >= 0, got {max_delay_steps}")
+    if not 0 <= int(max_delay_steps) <= _PAST - 3:
+        raise ValueError(f"max_delay_steps must be in [0, {_PAST - 3}], got {max_delay_steps}")
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a positive number, got {dt}")
     if len(u_segments) != len(y_segments) or not u_segments:
@@ -355,23 +395,39 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     if spread < min_excitation:
         raise NotExcitedError(f"axis {name} is not excited (setpoint standard deviation {spread:.3g} < "
                               f"{min_excitation:g}): nothing to identify")
+    labels = [0] * len(u_segments) if groups is None else [int(g) for g in groups]
+    if len(labels) != len(u_segments):
+        raise ValueError("groups must give one label per segment")
     block = max(4, round(block_s / dt))
-    blocks = split_blocks(list(u_segments), list(y_segments), block_steps=block)
-    if len(blocks) < 2:
-        raise ValueError(f"{name}: too little data to hold any out ({len(blocks)} block of {block_s:g} s): "
-                         "fly longer")
-    folds = min(5, len(blocks))
-    whole = _Segments(tuple(np.asarray(u, float) for u in u_segments),
-                      tuple(np.asarray(y, float) for y in y_segments))
+    members: dict[int, list[int]] = {}
+    for i, g in enumerate(labels):
+        members.setdefault(g, []).append(i)
+    parts = []  # per group (one vehicle / log): its segments, its blocks, its folds
+    for g, idx in members.items():
+        us = [np.asarray(u_segments[i], float) for i in idx]
+        ys = [np.asarray(y_segments[i], float) for i in idx]
+        if np.std(np.concatenate(us)) < min_excitation:
+            continue  # this log does not excite the axis: it says nothing about it
+        blocks = split_blocks(us, ys, block_steps=block)
+        if len(blocks) < 2:
+            continue
+        parts.append((g, _Segments(tuple(us), tuple(ys)), blocks, min(5, len(blocks))))
+    if not parts:
+        raise ValueError(f"{name}: too little data to hold any out (blocks of {block_s:g} s): fly longer")
     results, thetas = [], {}
     for order in range(1, max_order + 1):
         for delay in range(int(max_delay_steps) + 1):
-            first = thetas.get((1, delay))
-            if first is None:
-                first = _first_order(whole, delay, dt)
-            theta = first if order == 1 else _second_order(whole, delay, dt, first)
-            thetas[(order, delay)] = theta
-            results.append((order, delay, _cross_validated(blocks, folds, order, delay, theta)))
+            y_all, y_hat = [], []
+            for g, whole, blocks, folds in parts:
+                first = thetas.get((g, 1, delay))
+                if first is None:
+                    first = _first_order(whole, delay, dt)
+                theta = first if order == 1 else _second_order(whole, delay, dt, first)
+                thetas[(g, order, delay)] = theta
+                y, yh = _cross_validated(blocks, folds, order, delay, theta)
+                y_all.append(y)
+                y_hat.append(yh)
+            results.append((order, delay, nrmse_fit_percent(np.concatenate(y_all), np.concatenate(y_hat))))
     # the simplest structure within the parsimony margin of the best held-out fit
     finite = [r for r in results if math.isfinite(r[2])]
     if not finite:
@@ -379,7 +435,9 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     best_fit = max(r[2] for r in finite)
     order, delay, fit = next(r for r in sorted(finite, key=lambda r: (r[0], r[1]))
                              if r[2] >= best_fit - parsimony_percent)
-    theta = thetas[(order, delay)]
+    group_thetas = {g: thetas[(g, order, delay)] for g, *_ in parts}
+    theta = np.mean(list(group_thetas.values()), axis=0)
+    in_sample = [whole.fit_percent(group_thetas[g], order, delay) for g, whole, *_ in parts]
     return AxisFit(order, delay, theta, static_gain(theta, order), time_constant_s(theta, order, dt),
-                   float(fit), float(whole.fit_percent(theta, order, delay)), whole.samples,
-                   tuple((o, d, float(f)) for o, d, f in results))
+                   float(fit), float(np.mean(in_sample)), sum(w.samples for _, w, *_ in parts),
+                   tuple((o, d, float(f)) for o, d, f in results), group_thetas)
