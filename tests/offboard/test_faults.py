@@ -229,7 +229,9 @@ async def test_a_second_client_disarming_the_vehicle_is_never_a_success(tmp_path
 async def test_a_ten_second_black_out_ends_landed_and_disarmed(kind, tmp_path):
     """The mock keeps its default offboard-loss failsafe (Hold) and has no data-link-loss failsafe: the
     vehicle hovers in Hold through the outage and lands through offboard's recovery once the link is back."""
-    async with MockVehicle(mock_config(kind)) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+    # the mock's data-link-loss failsafe (COM_DL_LOSS_T 10 s, then Land) is switched off for this scenario
+    async with MockVehicle(mock_config(kind, datalink_loss_action="none")) as mock, \
+            LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
         flight, exc = await fly_with_trigger(kind, mock, TrackingController(VEHICLE, K, F8), 1.0,
                                              lambda: proxy.blackout(10.0), tmp_path, port=proxy.port)
         truth = await wait_landed(mock)
