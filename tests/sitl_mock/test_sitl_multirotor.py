@@ -38,6 +38,7 @@ class _Sim:
         vm = get_vehicle("px4")
         limits = Limits()
         self.params = Params(offboard_loss_timeout_s=1.0, failsafe="hold", limits=limits)
+        self.params.set("NAV_DLL_ACT", 0.0)  # no ground station talks to it: no data-link-loss failsafe
         alpha = FixedAlpha(np.full(vm.model.V, 1.0 / vm.model.V))
         self.plant = make_plant(opts, vm, alpha, limits=limits, process_noise=np.zeros(8),
                                 rng=np.random.default_rng(0), wind_rng=np.random.default_rng(7))
@@ -307,7 +308,8 @@ async def test_telemetry_reports_the_rigid_bodys_attitude_and_rates(gcs) -> None
     from sitl_mock import MockVehicle as Vehicle
 
     cfg = MockConfig(url=f"udpout://127.0.0.1:{gcs.address[1]}", speed="fast", rate_hz=100.0,
-                     plant=PlantOptions(kind="multirotor", wind="constant:0,5,0"), fast_idle_s=0.001)
+                     plant=PlantOptions(kind="multirotor", wind="constant:0,5,0"), fast_idle_s=0.001,
+                     datalink_loss_action="none")  # this client sends commands only, no heartbeat
     async with Vehicle(cfg) as vehicle:
         await gcs.wait_for("HEARTBEAT", timeout=3.0)
         assert await gcs.command(400, 1.0) == 0
