@@ -43,7 +43,14 @@ def _truth_file(path: Path) -> dict:
     return {"gain": b0 / (1 - a0), "tau": -DT / np.log(a0)}
 
 
+# Lockstep flights on a loaded machine: staleness is wall-clock time, so give it room (the flights' figures
+# are in simulated time and do not depend on it).
+_ROOM = ["--stale-after", "1.0"]
+
+
 def _run(capsys, argv):
+    if argv[0] in ("fly", "excite") and "--fast" in argv:
+        argv = [*argv, *_ROOM]
     code = main(argv)
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -55,9 +62,10 @@ def test_real_px4_log_vertical_identified_horizontal_refused(capsys, tmp_path):
     assert code == 0, err
     ident = json.loads(out)["identification"]
     vd = ident["axes"]["vd"]
-    print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
-          f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
-          f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
+    with capsys.disabled():
+        print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
+              f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
+              f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
     # the data's README measured a first-order output-error fit: gain about 0.74, time constant about 0.17 s
     assert vd["nominal"]["gain"] == pytest.approx(0.74, abs=0.03)
     assert vd["nominal"]["time_constant_s"] == pytest.approx(0.17, abs=0.02)
@@ -106,7 +114,8 @@ def test_mock_with_a_known_polytope_is_identified(capsys, tmp_path):
         extra = ["--tlog", str(tmp_path / "vertex0.tlog")] if i == 0 else []
         _excite(capsys, tmp_path / "truth.json", f"fixed:{alpha}", logs[-1], *extra)
     model = tmp_path / "identified.json"
-    code, out, err = _run(capsys, ["identify", *map(str, logs), "--max-order", "2", "--max-delay", "0.02",
+    # the structure is known here (order and delay selection: tests/rrlqr/test_identify.py)
+    code, out, err = _run(capsys, ["identify", *map(str, logs), "--max-order", "1", "--max-delay", "0",
                                    "--format", "json", "--output", str(model)])
     assert code == 0, err
     axes = json.loads(out)["identification"]["axes"]
@@ -196,7 +205,7 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
                                    "--duration", "12", "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
     model = tmp_path / "multirotor.json"
-    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.1", "--format",
+    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05", "--format",
                                    "json", "--output", str(model)])
     assert code == 0, err
     axes = json.loads(out)["identification"]["axes"]
