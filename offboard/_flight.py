@@ -45,7 +45,7 @@ import numpy as np
 from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
-from ._controller import ControlOutput, TrackingController, VelocitySetpointNed
+from ._controller import ControlOutput, PositionTargetNed, TrackingController, VelocitySetpointNed
 from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport
 
@@ -341,7 +341,8 @@ class Flight:
 
     def _row(self, *, event: str = "", vehicle_s: float = math.nan, t_ref: float = math.nan,
              ref: np.ndarray | None = None, meas: np.ndarray | None = None,
-             setpoint: VelocitySetpointNed | None = None, saturated: bool = False, error_m: float = math.nan,
+             setpoint: VelocitySetpointNed | PositionTargetNed | None = None, saturated: bool = False,
+             error_m: float = math.nan,
              latency_ms: float = math.nan) -> None:
         """Write one log row (:data:`LOG_COLUMNS`); missing values are ``nan``."""
         if self._writer is None:
@@ -522,7 +523,10 @@ class Flight:
                     self._end_tracking(cause)
                     await tr.send_velocity(VelocitySetpointNed.zero())
                     raise FlightAborted(cause)
-            await tr.send_velocity(out.setpoint)
+            if isinstance(out.setpoint, PositionTargetNed):
+                await tr.send_position_target(out.setpoint)
+            else:
+                await tr.send_velocity(out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:

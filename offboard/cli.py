@@ -29,7 +29,7 @@ import numpy as np
 
 from rrlqr import check_gain_for_model, design, load_gain, load_model_file, spectral_radius
 from rrlqr.cli import OneLineParser
-from rrlqr.validation import as_positive_scalar
+from rrlqr.validation import MissingExtraError, as_positive_scalar
 from rrlqr.vehicles import (
     DEFAULT_STATES,
     STATE_LABELS,
@@ -387,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
+    from ._cli_campaign import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)
     add_plant_arguments(f)  # the embedded mock's plant
     f.set_defaults(run=_fly)
     from ._identify_cli import add_subcommands  # offboard excite, offboard identify
@@ -430,6 +433,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (LinkError, "no link", 4),
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
+    (MissingExtraError, "error", 4),
     (ImportError, "missing extra", 4),
 )
 
@@ -440,6 +444,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(args, "run_sync", None) is not None:  # a subcommand that runs its own loops (campaign)
+            return args.run_sync(args)
         if args.command == "fly":
             _check(args)
         return asyncio.run(_main(args))

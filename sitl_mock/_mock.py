@@ -277,8 +277,9 @@ class MockVehicle:
     def counters(self) -> dict[str, int]:
         """What was received, rejected and sent (a copy).
 
-        Also ``steps``, ``failsafes``, ``physics_nonfinite`` and ``actuator_saturated`` (steps with a rotor
-        at its speed limit; always 0 for the linear plant) from the simulation.
+        Also ``steps``, ``failsafes`` (offboard and data-link loss), ``datalink_failsafes``,
+        ``physics_nonfinite`` and ``actuator_saturated`` (steps with a rotor at its speed limit; always 0 for
+        the linear plant) from the simulation.
         """
         out = dict(self._counters)
         out["datalink_failsafes"] = len(self._sim.datalink_losses)  # of the failsafes, data-link losses
