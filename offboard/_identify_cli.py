@@ -103,7 +103,7 @@ async def _excite(args: argparse.Namespace) -> int:
     from ._excite import ExcitationController, parse_axes
     from ._flight import Flight, FlightConfig
     from ._supervisor import AbortLimits
-    from .cli import _print_summary, _Progress, _transport, load_vehicle
+    from .cli import _print_summary, _Progress, _transport, load_vehicle, start_embedded_mock
 
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
                  "recovery_timeout", "box"):
@@ -136,18 +136,8 @@ async def _excite(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
-
             vehicle = load_vehicle(args.model, args.rate)
-            d = Limits()
-            accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
-                            max(d.vertical_m_s, limits.vertical_speed_m_s),
-                            max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
-            mock = await stack.enter_async_context(MockVehicle(MockConfig(
-                url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime", limits=accept,
-                plant=plant_options_from_args(args))))
-            url = f"udpout://127.0.0.1:{mock.address[1]}"
+            url = await start_embedded_mock(stack, args, vehicle, limits)
             extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
                                f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
         transport = _transport(args.transport, url)

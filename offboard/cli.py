@@ -214,6 +214,26 @@ class MissingPlotExtra(RuntimeError):
     """``--plot`` without matplotlib (exit code 4)."""
 
 
+async def start_embedded_mock(stack: contextlib.AsyncExitStack, args: argparse.Namespace,
+                              vehicle: VehicleModel, limits: SetpointLimits) -> str:
+    """Start the mock vehicle in this process (``--plant``, ``--alpha``, ``--seed``, ``--fast`` of ``args``).
+
+    It accepts at least the setpoints the controller may send (``limits``); in lockstep, once setpoints stop
+    (after tracking), it steps on its own in real time. Stopped when ``stack`` closes. Returns the URL that
+    reaches it.
+    """
+    from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
+
+    d = Limits()
+    accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
+                    max(d.vertical_m_s, limits.vertical_speed_m_s),
+                    max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
+    mock = await stack.enter_async_context(MockVehicle(MockConfig(
+        url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
+        speed="fast" if args.fast else "realtime", limits=accept, plant=plant_options_from_args(args))))
+    return f"udpout://127.0.0.1:{mock.address[1]}"
+
+
 async def _fly(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _check_plot_target(args.plot)
@@ -244,20 +264,10 @@ async def _fly(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
-
-            d = Limits()  # the vehicle accepts at least what the controller may send
-            accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
-                            max(d.vertical_m_s, limits.vertical_speed_m_s),
-                            max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
-            # lockstep: once setpoints stop (after tracking) the vehicle steps on its own, in real time
-            mock = await stack.enter_async_context(MockVehicle(MockConfig(
-                url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-                speed="fast" if args.fast else "realtime", limits=accept,
-                plant=plant_options_from_args(args))))
-            url = f"udpout://127.0.0.1:{mock.address[1]}"
+            url = await start_embedded_mock(stack, args, vehicle, limits)
             clock = "fast lockstep" if args.fast else "real time"
-            extra["vehicle"] = f"embedded mock ({clock}, alpha {args.alpha})"
+            extra["vehicle"] = (f"embedded mock {vehicle.name} on the {args.plant} plant ({clock}, "
+                                f"alpha {args.alpha})")
         else:
             _preflight(args, vehicle, K, gain_note, traj, limits, abort)
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
