@@ -18,11 +18,14 @@ from sitl_mock import MockConfig, MockVehicle
 from trajectories import Figure8
 
 
-async def fly(speed: str, seconds: float, transport: str) -> tuple[dict, float, float]:
+async def fly(speed: str, seconds: float, transport: str, *, plant=None,
+              seed: int = 0) -> tuple[dict, float, float]:
+    """One lap of the 8 (``seconds`` long) with the built-in px4 gains: summary, wall s, simulated s."""
     vehicle = px4()
     K = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, method="doubling").K
     traj = Figure8(period_s=seconds, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
-    cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random", speed=speed)
+    cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random", speed=speed,
+                     seed=seed, plant="linear" if plant is None else plant)
     async with MockVehicle(cfg) as mock:
         flight = Flight(_transport(transport, f"udpout://127.0.0.1:{mock.address[1]}"),
                         TrackingController(vehicle, K, traj), FlightConfig(rate_hz=100.0))

@@ -20,23 +20,18 @@ import math
 import time
 
 import numpy as np
+from offboard_loop import fly  # the flight of benchmarks/offboard_loop.py (run from this folder)
 
-from offboard import Flight, FlightConfig, TrackingController
-from offboard.cli import _transport
-from rrlqr import design
-from rrlqr.vehicles import get_vehicle, px4
+from rrlqr.vehicles import get_vehicle
 from sitl_mock import (
     AIRFRAMES,
     FixedAlpha,
     FlightMode,
     Limits,
-    MockConfig,
-    MockVehicle,
     PlantOptions,
     make_plant,
 )
 from sitl_mock._vehicle import OffboardSetpoint, Params, SimVehicle
-from trajectories import Figure8
 
 DT = 0.01
 
@@ -121,19 +116,8 @@ def step_figures(airframe: str) -> str:
 
 
 async def fly_8(plant: PlantOptions) -> tuple[dict, float, float]:
-    vehicle = px4()
-    K = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, method="doubling").K
-    traj = Figure8(period_s=12.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
-    cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random", speed="fast",
-                     seed=3, plant=plant)
-    async with MockVehicle(cfg) as mock:
-        flight = Flight(_transport("pymavlink", f"udpout://127.0.0.1:{mock.address[1]}"),
-                        TrackingController(vehicle, K, traj), FlightConfig(rate_hz=100.0))
-        t0, sim0 = time.perf_counter(), mock.truth().time_s
-        summary = await flight.run()
-        wall = time.perf_counter() - t0
-        sim = mock.truth().time_s - sim0
-    return summary.as_dict(), wall, sim
+    """The 8 in lockstep on ``plant`` (the offboard-loop benchmark's flight): summary, wall s, simulated s."""
+    return await fly("fast", 12.0, "pymavlink", plant=plant, seed=3)
 
 
 def main() -> None:
