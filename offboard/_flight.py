@@ -521,7 +521,8 @@ class Flight:
                 if cause is not None:
                     self._errors.append(out.position_error_m)
                     self._end_tracking(cause)
-                    await tr.send_velocity(VelocitySetpointNed.zero())
+                    with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
+                        await tr.send_velocity(VelocitySetpointNed.zero())
                     raise FlightAborted(cause)
             if isinstance(out.setpoint, PositionTargetNed):
                 await tr.send_position_target(out.setpoint)
@@ -832,7 +833,10 @@ class Flight:
                     silent_logged, back_after_silence = True, False
                 # keep trying what the last known state calls for, with backoff
                 if st.armed and st.mode not in ("AUTO.LAND", *PILOT_MODES):
-                    if st.mode != "AUTO.LOITER" and hold_since is None:
+                    # as when live: Hold at most twice (it cannot be confirmed while silent), then Land, so
+                    # that a vehicle that still hears us comes down instead of hovering
+                    if st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
+                        hold_tries += 1
                         await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER")
                     else:
                         await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND")

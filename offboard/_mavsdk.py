@@ -492,13 +492,7 @@ class MavsdkTransport(Transport):
         CommandError
             If MAVSDK refuses the setpoint or does not take it within ``command_timeout_s``.
         """
-        if not isinstance(setpoint, VelocitySetpointNed):
-            raise ValueError(f"setpoint must be a VelocitySetpointNed, got {type(setpoint).__name__}")
-        if not setpoint.is_finite():
-            raise ValueError(f"setpoint must be finite, got {setpoint}")
-        offboard = self._plugin(self._offboard)
-        if self._offboard_stopped:
-            raise LinkError("setpoints were stopped (stop_setpoints): none is sent any more")
+        offboard = self._sendable("setpoint", setpoint, VelocitySetpointNed)
         if setpoint.north_m_s == 0.0 and setpoint.east_m_s == 0.0:
             forward, right = 0.0, 0.0
         elif math.isfinite(self._yaw_rad):
@@ -508,6 +502,17 @@ class MavsdkTransport(Transport):
         body = VelocityBodyYawspeed(forward, right, setpoint.down_m_s, math.degrees(setpoint.yaw_rate_rad_s))
         await self._command("send_velocity", lambda: offboard.set_velocity_body(body))
         self._last_sent = setpoint
+
+    def _sendable(self, what: str, value: Any, kind: type) -> Any:
+        """The offboard plugin, once ``value`` is a finite ``kind`` and setpoints were not stopped."""
+        if not isinstance(value, kind):
+            raise ValueError(f"{what} must be a {kind.__name__}, got {type(value).__name__}")
+        if not value.is_finite():
+            raise ValueError(f"{what} must be finite, got {value}")
+        offboard = self._plugin(self._offboard)
+        if self._offboard_stopped:
+            raise LinkError("setpoints were stopped (stop_setpoints): none is sent any more")
+        return offboard
 
     async def send_position_target(self, target: PositionTargetNed) -> None:
         """Send one position target with velocity and acceleration feed-forward and absolute yaw.
@@ -523,13 +528,7 @@ class MavsdkTransport(Transport):
         CommandError
             If MAVSDK refuses the setpoint or does not take it within ``command_timeout_s``.
         """
-        if not isinstance(target, PositionTargetNed):
-            raise ValueError(f"target must be a PositionTargetNed, got {type(target).__name__}")
-        if not target.is_finite():
-            raise ValueError(f"target must be finite, got {target}")
-        offboard = self._plugin(self._offboard)
-        if self._offboard_stopped:
-            raise LinkError("setpoints were stopped (stop_setpoints): none is sent any more")
+        offboard = self._sendable("target", target, PositionTargetNed)
         yaw_deg = math.degrees(target.yaw_rad)
         pos = PositionNedYaw(target.north_m, target.east_m, target.down_m, yaw_deg)
         vel = VelocityNedYaw(target.north_m_s, target.east_m_s, target.down_m_s, yaw_deg)

@@ -19,13 +19,12 @@ from typing import Any, NoReturn
 import numpy as np
 
 from . import examples
-from ._baselines import MissingExtraError
 from ._io import DEFAULT_BETA, DEFAULT_MU, load_gain, load_model_file, model_digest
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
-from .validation import closest
+from .validation import MissingExtraError, closest
 
 __all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "main", "name_options",
            "progress_bar", "resolve_settings"]

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from rrlqr.cli import OneLineParser, name_options
 from rrlqr.validation import as_positive_scalar
 
-from ._config import MockConfig
+from ._config import MAX_RATE_HZ, MockConfig
 from ._mock import MockVehicle
 from ._plants import MissingExtraError, add_plant_arguments, plant_options_from_args
 
@@ -84,8 +84,8 @@ _OPTIONS = {"rate_hz": "--rate", "offboard_loss_timeout_s": "--offboard-loss-tim
 def _check(args: argparse.Namespace) -> None:
     """The numeric options, checked under their own names before the configuration is built."""
     rate = as_positive_scalar("--rate", args.rate)
-    if rate > 250:
-        raise ValueError(f"--rate must be at most 250 Hz, got {rate:g}")
+    if rate > MAX_RATE_HZ:
+        raise ValueError(f"--rate must be at most {MAX_RATE_HZ:g} Hz, got {rate:g}")
     as_positive_scalar("--offboard-loss-timeout", args.offboard_loss_timeout)
     as_positive_scalar("--datalink-loss-timeout", args.datalink_loss_timeout)
     for name in ("process_noise", "measurement_noise"):
