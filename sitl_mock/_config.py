@@ -54,6 +54,20 @@ class Limits:
         for name in ("horizontal_m_s", "vertical_m_s", "yaw_rate_rad_s", "position_m"):
             as_positive_scalar(f"limits.{name}", getattr(self, name))
 
+    def clamp(self, sp: np.ndarray) -> np.ndarray:
+        """A copy of the velocity setpoint ``sp`` (4,) (vn, ve, vd m/s, yaw rate rad/s) within the limits.
+
+        The horizontal speed is scaled down to its limit (direction kept); the vertical speed and the yaw
+        rate are clipped.
+        """
+        sp = np.array(sp, dtype=float)
+        h = math.hypot(sp[0], sp[1])
+        if h > self.horizontal_m_s:
+            sp[:2] *= self.horizontal_m_s / h
+        sp[2] = min(max(sp[2], -self.vertical_m_s), self.vertical_m_s)
+        sp[3] = min(max(sp[3], -self.yaw_rate_rad_s), self.yaw_rate_rad_s)
+        return sp
+
 
 def _noise(name: str, value: float | tuple[float, ...] | np.ndarray) -> np.ndarray:
     a = np.asarray(value, dtype=float)

@@ -271,16 +271,6 @@ class LinearPlant:
             ff[i], kv[i] = c / b, max(0.0, (a - 1.0 + c) / b)
         return ff, kv
 
-    def _clamp(self, sp: np.ndarray) -> np.ndarray:
-        sp = np.array(sp, dtype=float)
-        lim = self.limits
-        h = math.hypot(sp[0], sp[1])
-        if h > lim.horizontal_m_s:
-            sp[:2] *= lim.horizontal_m_s / h
-        sp[2] = min(max(sp[2], -lim.vertical_m_s), lim.vertical_m_s)
-        sp[3] = min(max(sp[3], -lim.yaw_rate_rad_s), lim.yaw_rate_rad_s)
-        return sp
-
     def command(self, setpoint: PlantSetpoint | None) -> np.ndarray:
         """The velocity setpoint (4,) (vn, ve, vd m/s, yaw rate rad/s) the model gets for ``setpoint``."""
         s = self.state
@@ -297,7 +287,7 @@ class LinearPlant:
             v_cmd[3] = _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
         if math.isfinite(sp.max_up_m_s):
             v_cmd[2] = max(v_cmd[2], -sp.max_up_m_s)
-        v_cmd = self._clamp(v_cmd)
+        v_cmd = self.limits.clamp(v_cmd)
         return np.where(sp.direct, v_cmd, self._ff * v_cmd - self._kv * s[0:4])
 
     def step(self, setpoint: PlantSetpoint | None, dt: float, *, armed: bool) -> StepResult:
@@ -317,7 +307,7 @@ class LinearPlant:
         """
         if not math.isclose(dt, self.dt, rel_tol=1e-9, abs_tol=0.0):
             raise ValueError(f"the linear plant steps at its model's dt = {self.dt:g} s, not {dt:g} s")
-        sp = self._clamp(self.command(setpoint))
+        sp = self.limits.clamp(self.command(setpoint))
         u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
         if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
