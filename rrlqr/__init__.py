@@ -12,7 +12,10 @@ Public surface
   :func:`closed_step`, :func:`riccati_map`, :func:`nominal_lqr`; results :class:`RegulatorResult`,
   :class:`HorizonResult`; :class:`ConvergenceError`.
 * Analysis: :func:`spectral_radius`, :func:`polytope_eigenvalues`, :func:`simplex_samples`,
-  :func:`robustness_margin` (:class:`MarginResult`).
+  :func:`robustness_margin` (:class:`MarginResult`); the margins of one gain over the polytope (gain, delay,
+  sensitivity peaks) :func:`stability_margins` (:class:`StabilityMargins`), the rule every tool applies
+  before a gain flies :func:`require_margins` (:class:`MarginRequirements`, :data:`DEFAULT_REQUIREMENTS`,
+  :class:`UnsafeGainError`) and :func:`position_gains`.
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
   :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
   :data:`DEFAULT_MU`, :data:`DEFAULT_BETA`, :data:`DEFAULT_FORM` for model files that leave them out.
@@ -35,6 +38,15 @@ from ._io import (
     load_gain,
     load_model_file,
     model_digest,
+)
+from ._margins import (
+    DEFAULT_REQUIREMENTS,
+    MarginRequirements,
+    StabilityMargins,
+    UnsafeGainError,
+    position_gains,
+    require_margins,
+    stability_margins,
 )
 from ._model import PolytopicModel, TimeVaryingModel, Weights
 from ._riccati import (
@@ -60,14 +72,18 @@ __all__ = [
     "DEFAULT_BETA",
     "DEFAULT_FORM",
     "DEFAULT_MU",
+    "DEFAULT_REQUIREMENTS",
     "ConvergenceError",
     "GainFile",
     "HorizonResult",
+    "MarginRequirements",
     "MarginResult",
     "ModelFile",
     "PolytopicModel",
     "RegulatorResult",
+    "StabilityMargins",
     "TimeVaryingModel",
+    "UnsafeGainError",
     "Weights",
     "baselines",
     "block_step",
@@ -82,10 +98,13 @@ __all__ = [
     "montecarlo",
     "nominal_lqr",
     "polytope_eigenvalues",
+    "position_gains",
+    "require_margins",
     "riccati_map",
     "robustness_margin",
     "simplex_samples",
     "spectral_radius",
+    "stability_margins",
     "validation",
     "vehicles",
 ]
