@@ -15,7 +15,8 @@ Public surface
   :func:`robustness_margin` (:class:`MarginResult`); the margins of one gain over the polytope (gain, delay,
   sensitivity peaks) :func:`stability_margins` (:class:`StabilityMargins`), the rule every tool applies
   before a gain flies :func:`require_margins` (:class:`MarginRequirements`, :data:`DEFAULT_REQUIREMENTS`,
-  :class:`UnsafeGainError`) and :func:`position_gains`.
+  :class:`UnsafeGainError`), :func:`position_gains` and :func:`feedback_warnings` (a position
+  feedback much weaker than the nominal LQR's).
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
   :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
   :data:`DEFAULT_MU`, :data:`DEFAULT_BETA`, :data:`DEFAULT_FORM` for model files that leave them out.
@@ -44,6 +45,7 @@ from ._margins import (
     MarginRequirements,
     StabilityMargins,
     UnsafeGainError,
+    feedback_warnings,
     position_gains,
     require_margins,
     stability_margins,
@@ -91,6 +93,7 @@ __all__ = [
     "closed_step",
     "design",
     "examples",
+    "feedback_warnings",
     "finite_horizon",
     "load_gain",
     "load_model_file",

@@ -42,7 +42,7 @@ from ._stability import simplex_samples
 from ._validation import as_matrix
 
 __all__ = ["DEFAULT_REQUIREMENTS", "MarginRequirements", "StabilityMargins", "UnsafeGainError",
-           "position_gains", "require_margins", "stability_margins"]
+           "feedback_warnings", "position_gains", "require_margins", "stability_margins"]
 
 
 class UnsafeGainError(ValueError):
@@ -352,4 +352,50 @@ def position_gains(K: Any, states: Sequence[str], inputs: Sequence[str]) -> dict
         pos = POSITION_OF.get(axis)
         if pos in states:
             out[axis] = float(-K[i, list(states).index(pos)])
+    return out
+
+
+def feedback_warnings(model: PolytopicModel, weights: Any, K: Any, states: Sequence[str],
+                      inputs: Sequence[str], *, mu: float | None = None, ratio: float = 0.5) -> list[str]:
+    """Warnings about a gain whose position feedback is much weaker than the nominal LQR's.
+
+    With an uncertain input gain, a large penalty ``mu`` against ``Q`` makes every vertex predict the same
+    next state, which ties ``u`` to the present velocity and removes the position feedback; nothing else
+    would say so (the closed loop stays Schur stable, the feed-forward carries the flight).
+
+    Parameters
+    ----------
+    model : PolytopicModel
+    weights : Weights
+        The weights the gain was designed with (the LQR is designed on the nominal model with them).
+    K : (m, n) array_like
+    states, inputs : sequences of str
+        Layout names (:func:`position_gains`).
+    mu : float, optional
+        The design's penalty, named in the message.
+    ratio : float
+        Warn when an axis's position gain is below ``ratio`` times the LQR's.
+
+    Returns
+    -------
+    list of str
+        One line per weak axis (empty when none).
+    """
+    from ._riccati import ConvergenceError, nominal_lqr
+
+    try:
+        K_lqr = nominal_lqr(model, weights)
+    except ConvergenceError:
+        return []
+    mine = position_gains(K, states, inputs)
+    ref = position_gains(K_lqr, states, inputs)
+    out = []
+    for axis, g in mine.items():
+        r = ref.get(axis, 0.0)
+        if r > 0 and g < ratio * r:
+            why = (f"the penalty mu = {mu:g} is large against Q" if mu is not None and mu > 1.0
+                   else "the design trades the position feedback for robustness")
+            out.append(f"position feedback on {axis} is {g:.2f} 1/s against the nominal LQR's {r:.2f} 1/s "
+                       f"with the same weights: {why} (with an uncertain input gain a large mu ties u to the "
+                       "present velocity); lower mu or choose the knobs with rrlqr tune")
     return out

@@ -129,3 +129,15 @@ def test_px4_default_design_meets_the_default_requirements():
     assert set(g) == {"vn", "ve", "vd", "yaw_rate"}
     assert all(val > 0 for val in g.values())
     assert m.as_dict()["delay_margin_s"] == pytest.approx(m.delay_margin_steps * 0.01)
+
+
+def test_a_large_mu_against_q_is_warned_and_a_small_one_is_not():
+    from rrlqr import feedback_warnings
+
+    v = vehicles.px4()
+    lay = v.layout
+    K_big = design(v.model, v.weights, form="closed", mu=1e10, method="doubling").K
+    K_small = design(v.model, v.weights, form="closed", mu=0.01, method="doubling").K
+    warned = feedback_warnings(v.model, v.weights, K_big, lay.states, lay.inputs, mu=1e10)
+    assert len(warned) >= 2 and "mu = 1e+10 is large against Q" in warned[0]
+    assert feedback_warnings(v.model, v.weights, K_small, lay.states, lay.inputs, mu=0.01) == []
