@@ -413,13 +413,17 @@ def sample_multirotor(family: Family, campaign_seed: int, index: int) -> Multiro
 
 @dataclass(frozen=True)
 class Gains:
-    """The gains of a campaign, designed once on the design polytope: controller name -> (4, 8) gain.
+    """The gains of a campaign, designed once on the design polytope: controller name -> (m, n) gain.
 
-    ``detail`` says how each was designed (one line per controller).
+    ``detail`` says how each was designed (one line per controller); ``position_gains`` the position
+    feedback of each on the north axis (1/s, :func:`rrlqr.position_gains`); ``tuned`` whether the knobs were
+    chosen by the tuner.
     """
 
     K: dict[str, tuple[tuple[float, ...], ...]]
     detail: dict[str, str]
+    position_gains: dict[str, float] = field(default_factory=dict)
+    tuned: bool = False
 
 
 def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleModel | None = None) -> Gains:
@@ -459,7 +463,19 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
             continue
         K[name] = tuple(tuple(float(v) for v in row) for row in np.asarray(gain))
         detail[name] = note
-    return Gains(K, detail)
+    return Gains(K, detail, _north_gains(K, vehicle))
+
+
+def _north_gains(K: dict[str, Any], vehicle: VehicleModel) -> dict[str, float]:
+    from rrlqr import position_gains
+
+    lay = vehicle.layout
+    out = {}
+    for name, gain in K.items():
+        g = position_gains(np.asarray(gain), lay.states, lay.inputs)
+        if "vn" in g:
+            out[name] = g["vn"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -954,12 +970,27 @@ def _stats(values: Iterable[float]) -> dict[str, float | None]:
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "worst": float(a.max())}
 
 
-def summarize(result: CampaignResult) -> dict[str, Any]:
-    """Per controller: flights, outcomes, median / p95 / worst of every metric; and the campaign's checks.
+#: Relative tolerance of the ratio checks: two gains that coincide fly the same flights, and a ratio of
+#: 1.0 (to the digits printed) must not read as "worse".
+RATIO_TOLERANCE = 1e-3
+#: The campaign's hopes: (other controller, bound on the ratio of worst-case RMS, key, what it tests).
+HOPES = (
+    ("px4", 0.5, "at_most_half_of_px4",
+     "the robust gain tracks at least twice as well as the autopilot's own position loop, worst case"),
+    ("lqr", 1.0, "no_worse_than_lqr",
+     "robustness costs nothing against the nominal LQR (designed ignoring the uncertainty), worst case"),
+)
 
-    The checks (the hopes the campaign tests): the robust regulator's worst-case RMS position error at most
-    half that of ``px4``, no worse than ``lqr``'s, and no crash, for each ``rrlqr-*`` flown. A value is
-    ``None`` when a controller it needs was not flown.
+
+def summarize(result: CampaignResult) -> dict[str, Any]:
+    """Per controller: flights, outcomes, median / p95 / worst of every metric; the best controller per
+    metric; and the campaign's checks.
+
+    The checks (the hopes the campaign tests, :data:`HOPES`): the robust regulator's worst-case RMS position
+    error at most half that of ``px4``, no worse than ``lqr``'s (ratios within :data:`RATIO_TOLERANCE` of
+    the bound hold), and no crash, for each ``rrlqr-*`` flown. A value is ``None`` when a controller it needs
+    was not flown. ``best`` names, per metric, the controller with the smallest worst case (ties: the
+    smaller median, then table order) and the one with the most completed flights.
     """
     per: dict[str, Any] = {}
     for c in result.controllers:
@@ -968,6 +999,17 @@ def summarize(result: CampaignResult) -> dict[str, Any]:
         per[c] = {"flights": len(recs), "outcomes": outcomes,
                   "metrics": {m: _stats(getattr(r, m) for r in recs) for m in METRICS},
                   "wall_s": _stats(r.wall_s for r in recs)}
+    best: dict[str, Any] = {}
+    for m in METRICS:
+        ranked = [(e["metrics"][m]["worst"], e["metrics"][m]["median"], i, c)
+                  for i, (c, e) in enumerate(per.items()) if e["metrics"][m]["worst"] is not None]
+        if ranked:
+            w, _, _, c = min(ranked)
+            best[m] = {"controller": c, "worst": w}
+    if per:
+        c = max(per, key=lambda k: (per[k]["outcomes"]["completed"] - per[k]["outcomes"]["crashed"],
+                                    -list(per).index(k)))
+        best["completed"] = {"controller": c, "completed": per[c]["outcomes"]["completed"]}
     checks: dict[str, Any] = {}
     for c in ("rrlqr-closed", "rrlqr-block"):
         if c not in per:
@@ -975,13 +1017,14 @@ def summarize(result: CampaignResult) -> dict[str, Any]:
         worst = per[c]["metrics"]["rms_position_m"]["worst"]
         entry: dict[str, Any] = {"worst_rms_m": worst, "crashes": per[c]["outcomes"]["crashed"],
                                  "no_crash": per[c]["outcomes"]["crashed"] == 0}
-        for other, bound, key in (("px4", 0.5, "at_most_half_of_px4"), ("lqr", 1.0, "no_worse_than_lqr")):
+        for other, bound, key, _ in HOPES:
             ow = per.get(other, {}).get("metrics", {}).get("rms_position_m", {}).get("worst")
             ratio = None if worst is None or ow in (None, 0.0) else worst / ow
             entry[f"ratio_to_{other}"] = ratio
-            entry[key] = None if ratio is None else bool(ratio <= bound)
+            entry[f"worst_rms_{other}_m"] = ow
+            entry[key] = None if ratio is None else bool(ratio <= bound * (1.0 + RATIO_TOLERANCE))
         checks[c] = entry
-    return {"controllers": per, "checks": checks}
+    return {"controllers": per, "best": best, "checks": checks}
 
 
 def to_json(result: CampaignResult) -> dict[str, Any]:
@@ -1007,8 +1050,37 @@ def to_json(result: CampaignResult) -> dict[str, Any]:
         "summary": summarize(result), "records": [asdict(r) for r in result.records]})
 
 
+#: The text table's columns: (metric, statistics shown, heading).
+_TABLE = (("rms_position_m", ("median", "p95", "worst"), "RMS pos (m)"),
+          ("max_position_m", ("p95", "worst"), "max pos (m)"),
+          ("rms_velocity_m_s", ("worst",), "RMS vel"),
+          ("effort_m_s", ("median",), "effort"),
+          ("saturated_fraction", ("worst",), "satur."))
+_STAT_LABEL = {"median": "med", "p95": "p95", "worst": "worst"}
+
+
+def _why(result: CampaignResult, c: str, other: str, holds: bool) -> str:
+    """Why a ratio check holds or fails, from the gains' position feedback (when both are gains)."""
+    pg = result.gains.position_gains
+    mine, theirs = pg.get(c), pg.get(other)
+    if other == "px4":
+        return ("the autopilot's position loop (P gain 1.0 1/s on the linear plant, PX4's MPC_XY_P on the "
+                "multirotor) lags the reference in the turns" if holds else
+                "the robust gain does not buy enough tracking over the autopilot's own loop here")
+    if mine is None or theirs is None:
+        return ""
+    if holds:
+        return (f"position feedback {mine:.2f} 1/s against {theirs:.2f} 1/s: each tuned for the worst case "
+                "of the design polytope" if result.gains.tuned else
+                f"position feedback {mine:.2f} 1/s against {theirs:.2f} 1/s")
+    return (f"position feedback {mine:.2f} 1/s against {theirs:.2f} 1/s: the robust design gives up feedback "
+            "for a polytope the nominal gain tolerates anyway" + ("" if result.gains.tuned else
+                                                                  " (untuned knobs: --tune)"))
+
+
 def to_text(result: CampaignResult) -> str:
-    """The table: one row per controller, median / p95 / worst of each metric, outcomes; then the checks."""
+    """The table: one row per controller, the main statistics of each metric, outcomes; the best controller
+    per metric; then the checks, each with what it tests and why it holds or fails."""
     s = summarize(result)
     held = result.flights - result.n_design
     lines = [f"campaign: {result.plant} plant, {held} held-out vehicles x {len(result.controllers)} "
@@ -1026,13 +1098,16 @@ def to_text(result: CampaignResult) -> str:
                          f"{a['nominal']['time_constant_s']:.3f} s [{tc[0]:.3f}, {tc[1]:.3f}], fit "
                          f"{a['fit_percent']:.1f} %")
         poly = result.identification["polytope"]
-        lines.append(f"  polytope: {poly['kind']}, V = {poly['vertices']}, coverage {poly['coverage']}")
+        covers = poly.get("covers")
+        lines.append(f"  polytope: {poly['kind']}, V = {poly['vertices']}, coverage {poly['coverage']}"
+                     + (f"; {covers}" if covers else ""))
     for c, note in result.gains.detail.items():
-        lines.append(f"gain {c}: {note}")
-    head = (f"{'controller':<13} {'ok':>4} {'abrt':>4} {'crash':>5}  "
-            + "  ".join(f"{label:^23}" for label in ("RMS pos (m)", "max pos (m)", "RMS vel (m/s)",
-                                                       "effort (m/s)", "saturated")))
-    sub = " " * 31 + "  ".join(f"{'med':>7} {'p95':>7} {'worst':>7}" for _ in range(5))
+        pg = result.gains.position_gains.get(c)
+        lines.append(f"gain {c}: {note}" + (f"; position feedback {pg:.2f} 1/s" if pg is not None else ""))
+    groups = [(head, stats) for _, stats, head in _TABLE]
+    head = f"{'controller':<13} {'ok':>4} {'abrt':>4} {'crash':>5} " + " ".join(
+        f"{h:^{7 * len(st) + len(st) - 1}}" for h, st in groups)
+    sub = " " * 29 + " ".join(" ".join(f"{_STAT_LABEL[k]:>7}" for k in st) for _, st in groups)
     lines += [head, sub]
 
     def f(v: float | None) -> str:
@@ -1040,18 +1115,28 @@ def to_text(result: CampaignResult) -> str:
 
     for c, e in s["controllers"].items():
         o = e["outcomes"]
-        cells = "  ".join(" ".join(f(e["metrics"][m][k]) for k in ("median", "p95", "worst"))
-                          for m in METRICS)
-        lines.append(f"{c:<13} {o['completed']:>4} {o['aborted']:>4} {o['crashed']:>5}  {cells}")
+        cells = " ".join(" ".join(f(e["metrics"][m][k]) for k in st) for m, st, _ in _TABLE)
+        lines.append(f"{c:<13} {o['completed']:>4} {o['aborted']:>4} {o['crashed']:>5} {cells}")
+    best = s["best"]
+    if best:
+        parts = [f"{_TABLE_NAMES[m]} {b['controller']} ({b['worst']:.4f}"
+                 + (f" {METRICS[m]})" if METRICS[m] != "1" else ")") for m, b in best.items() if m in METRICS]
+        if "completed" in best:
+            parts.append(f"most completed {best['completed']['controller']} "
+                         f"({best['completed']['completed']} of {held})")
+        lines.append("best (smallest worst case): " + ", ".join(parts))
     for c, e in s["checks"].items():
-        parts = [f"worst RMS {f(e['worst_rms_m']).strip()} m"]
-        for other, key, want in (("px4", "at_most_half_of_px4", "<= 0.5"),
-                                 ("lqr", "no_worse_than_lqr", "<= 1")):
+        for other, bound, key, what in HOPES:
             r = e[f"ratio_to_{other}"]
-            if r is not None:
-                parts.append(f"/ {other} {r:.3f} ({want}: {'yes' if e[key] else 'NO'})")
-        parts.append(f"crashes {e['crashes']} ({'yes' if e['no_crash'] else 'NO'})")
-        lines.append(f"check {c}: " + ", ".join(parts))
+            if r is None:
+                continue
+            verdict = "holds" if e[key] else "FAILS"
+            why = _why(result, c, other, bool(e[key]))
+            lines.append(f"check {c} vs {other}: worst RMS {e['worst_rms_m']:.4f} m is {r:.3f} x {other}'s "
+                         f"{e[f'worst_rms_{other}_m']:.4f} m (hope <= {bound:g}: {what}): {verdict}"
+                         + (f"; {why}" if why else ""))
+        lines.append(f"check {c} no crash: {e['crashes']} crash(es) in {held} flights: "
+                     f"{'holds' if e['no_crash'] else 'FAILS'}")
     causes: dict[str, int] = {}
     for r in result.records:
         if r.outcome != "completed":
@@ -1060,6 +1145,10 @@ def to_text(result: CampaignResult) -> str:
     for k, n in sorted(causes.items()):
         lines.append(f"  {n} x {k}")
     return "\n".join(lines) + "\n"
+
+
+_TABLE_NAMES = {"rms_position_m": "RMS position", "max_position_m": "max position",
+                "rms_velocity_m_s": "RMS velocity", "effort_m_s": "effort", "saturated_fraction": "saturated"}
 
 
 def write_csv(result: CampaignResult, path: str | Path) -> None:
@@ -1143,10 +1232,14 @@ def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory
     n = len(worst)
     cols = min(3, n)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 4.2 * rows), squeeze=False)
+    # per controller two panels: the path from above, and the position error against time (an along-track
+    # lag is invisible in the path)
+    fig, axes = plt.subplots(2 * rows, cols, figsize=(5.0 * cols, 6.4 * rows), squeeze=False,
+                             gridspec_kw={"height_ratios": [2.2, 1.0] * rows})
     with tempfile.TemporaryDirectory(prefix="campaign-worst-") as tmp:
         for k, (c, spec) in enumerate(worst.items()):
-            ax = axes[k // cols][k % cols]
+            ax = axes[2 * (k // cols)][k % cols]
+            ax_e = axes[2 * (k // cols) + 1][k % cols]
             path = Path(tmp) / f"{c}.csv"
             rec = run_flight(spec, log_path=path)
             d = read_log(path)
@@ -1159,8 +1252,15 @@ def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory
             ax.set_title(f"{c}: vehicle {rec.vehicle}, {rec.outcome}\nRMS {rec.rms_position_m:.3f} m, "
                          f"max {rec.max_position_m:.3f} m", fontsize=9)
             ax.legend(loc="best", fontsize=7)
+            t = d["time_s"][track]
+            t = t - t[0] if len(t) else t
+            ax_e.plot(t, d["position_error_m"][track], lw=1.0)
+            ax_e.set_xlabel("time on the trajectory (s)")
+            ax_e.set_ylabel("position error (m)")
+            ax_e.grid(True, alpha=0.3)
         for k in range(n, rows * cols):
-            axes[k // cols][k % cols].set_visible(False)
+            axes[2 * (k // cols)][k % cols].set_visible(False)
+            axes[2 * (k // cols) + 1][k % cols].set_visible(False)
     fig.suptitle(f"{result.plant} plant: the worst flight of each controller (largest RMS)")
     fig.tight_layout()
     files.append(out_dir / "worst_flights.png")

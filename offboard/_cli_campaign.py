@@ -48,13 +48,17 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="linear: the mock flies the uncertain model (true polytope known); multirotor: the "
                    "nonlinear rigid body (default linear)")
     p.add_argument("--flights", type=int, default=40, help="vehicles in the family (default 40)")
-    p.add_argument("--design-fraction", type=float, default=0.5,
-                   help="share of the vehicles used to design the gains; the rest is held out and scored "
-                   "(default 0.5)")
+    p.add_argument("--design-fraction", type=float, default=0.1,
+                   help="share of the vehicles used to design the gains (flown and identified on the "
+                   "multirotor plant); the rest is held out and scored (default 0.1)")
     p.add_argument("--controllers", default=",".join(CONTROLLERS),
                    help=f"comma-separated, from {','.join(CONTROLLERS)} (default all)")
     p.add_argument("--family", type=Path, metavar="FILE", help="family file (JSON or TOML)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    p.add_argument("--vertex-cap", type=int, default=None, metavar="V",
+                   help="largest number of vertices of the identified polytope (multirotor plant; an outer "
+                   "approximation keeps any number of estimates covered; default the family's "
+                   "identify_max_vertices, 16)")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, default=None,
                     help=f"local worker processes (default the number of cores, here {default_workers()})")
@@ -89,6 +93,8 @@ def _check(args: argparse.Namespace) -> list[str]:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.vertex_cap is not None and args.vertex_cap < 2:
+        raise ValueError(f"--vertex-cap must be >= 2, got {args.vertex_cap}")
     if round(args.design_fraction * args.flights) >= args.flights:
         raise ValueError("--design-fraction leaves no held-out vehicle to score")
     if args.plant == "multirotor" and round(args.design_fraction * args.flights) < 1:
@@ -118,6 +124,10 @@ def run(args: argparse.Namespace) -> int:
             raise MissingExtraError("plotting needs matplotlib: install the 'plot' extra "
                                     "(pip install 'rrlqr[plot]')") from None
     family = load_family(args.family)
+    if args.vertex_cap is not None:
+        import dataclasses
+
+        family = dataclasses.replace(family, identify_max_vertices=args.vertex_cap)
     from rrlqr.cli import progress_bar
 
     workers = args.workers or default_workers()

@@ -213,7 +213,8 @@ def test_multirotor_design_share_is_excited_identified_and_the_rest_flown():
 def test_campaign_cli_table_json_csv_and_plots(tmp_path, capsys):
     csv_path, plots, fam = tmp_path / "flights.csv", tmp_path / "plots", tmp_path / "family.json"
     fam.write_text(json.dumps({"trajectory": dataclasses.asdict(SHORT)}))
-    argv = ["campaign", "--flights", "2", "--controllers", "rrlqr-closed,px4", "--workers", "1",
+    argv = ["campaign", "--flights", "2", "--design-fraction", "0.5", "--controllers", "rrlqr-closed,px4",
+            "--workers", "1",
             "--seed", "2", "--quiet", "--family", str(fam)]
     assert main([*argv, "--csv", str(csv_path), "--plot", str(plots)]) == 0
     text = capsys.readouterr().out
