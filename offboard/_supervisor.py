@@ -10,9 +10,12 @@ Checks, in the order they are made:
 * **error bound**: the position error beyond ``abort_error_m``;
 * **divergence**: the position error growing without bound. Over the last ``divergence_window_s`` of
   vehicle time the error, sampled at ``divergence_points`` equally spaced instants, must rise at every
-  instant and end at least ``divergence_growth`` times where it began, and above ``divergence_floor_m``
-  (so that the small, noisy errors of good tracking never trigger it). An unstable closed loop grows
-  geometrically, and passes that test well before it reaches the error bound;
+  instant, end at least ``divergence_growth`` times where it began, and above ``divergence_floor_m``
+  (so that the small, noisy errors of good tracking never trigger it); and the growth must not slow down:
+  the factor over the window's second half at least the ``divergence_sustain`` power of the factor over its
+  first half. An unstable closed loop grows geometrically (both halves alike), and passes that test well
+  before it reaches the error bound; a loop that lags in a turn builds its error up and levels it off (its
+  second half grows far less), and is left to the error bound;
 * **saturation**: setpoints changed by the limits for longer than ``saturation_timeout_s`` without a break.
 """
 
@@ -48,6 +51,10 @@ class AbortLimits:
         Factor by which the error must grow over the window (> 1).
     divergence_floor_m : float
         Error below which no divergence is declared, m.
+    divergence_sustain : float
+        In (0, 1]: the error's growth factor over the second half of the window must be at least the
+        first half's raised to this power (1: geometric growth exactly; 0.7 lets a noisy unstable loop
+        through while a lag that levels off is not taken for divergence).
     """
 
     min_altitude_m: float = 0.5
@@ -57,6 +64,7 @@ class AbortLimits:
     divergence_points: int = 5
     divergence_growth: float = 2.0
     divergence_floor_m: float = 0.25
+    divergence_sustain: float = 0.7
 
     def __post_init__(self) -> None:
         for name in ("min_altitude_m", "abort_error_m", "saturation_timeout_s", "divergence_window_s",
@@ -66,6 +74,8 @@ class AbortLimits:
             raise ValueError(f"divergence_points must be an integer >= 3, got {self.divergence_points!r}")
         if not (math.isfinite(self.divergence_growth) and self.divergence_growth > 1.0):
             raise ValueError(f"divergence_growth must be > 1, got {self.divergence_growth!r}")
+        if not (math.isfinite(self.divergence_sustain) and 0.0 < self.divergence_sustain <= 1.0):
+            raise ValueError(f"divergence_sustain must be in (0, 1], got {self.divergence_sustain!r}")
 
 
 class TrackingMonitor:
@@ -119,7 +129,7 @@ class TrackingMonitor:
         if self._diverging(t_s):
             t0, e0 = hist[0]
             return (f"position error diverging: {e0:.2f} m to {e:.2f} m in {t_s - t0:.2f} s, "
-                    "growing at every check")
+                    "growing at every check without slowing")
         if saturated:
             if self._saturated_since is None:
                 self._saturated_since = t_s
@@ -147,4 +157,8 @@ class TrackingMonitor:
             while j + 1 < len(items) and items[j + 1][0] <= mark + 1e-12:
                 j += 1
             values.append(items[j][1])
-        return all(b > a for a, b in itertools.pairwise(values))
+        if not all(b > a for a, b in itertools.pairwise(values)):
+            return False
+        mid = values[(n - 1) // 2] if n % 2 else 0.5 * (values[n // 2 - 1] + values[n // 2])
+        first, second = math.log(mid / values[0]), math.log(values[-1] / mid)
+        return second >= lim.divergence_sustain * first

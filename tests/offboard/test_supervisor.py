@@ -74,9 +74,43 @@ def test_a_step_that_stops_growing_is_not_divergence():
     assert cause is None, (k, cause)
 
 
+def test_a_lag_that_builds_up_in_a_turn_and_levels_off_is_not_divergence():
+    # the campaign's false aborts: a lagging P loop's error rising from 0.11 to 0.25 m within 0.4 s in a
+    # turn (first-order approach to 0.3 m), bounded well below the 1 m error bound
+    t = np.arange(300) * DT
+    e = 0.3 - 0.19 * np.exp(-t / 0.25)
+    lim = AbortLimits()
+    assert e[40] > 0.25 and e[40] >= lim.divergence_growth * e[0] * 0.95  # what the old test aborted on
+    k, cause = feed(TrackingMonitor(lim), np.r_[np.full(30, 0.11), e])
+    assert cause is None, (k, cause)
+
+
+def test_geometric_growth_with_ripple_is_still_caught():
+    # an unstable loop whose error oscillates while it grows (a flipped gain through the velocity loop)
+    t = np.arange(400) * DT
+    e = 0.05 * np.exp(t / 0.45) * (1.0 + 0.15 * np.sin(2 * math.pi * t / 0.37))
+    k, cause = feed(TrackingMonitor(AbortLimits()), e)
+    assert cause is not None and "diverging" in cause
+    assert e[k] < 0.6
+
+
+def test_the_sustain_rule_holds_at_its_power():
+    # five samples 0.1 s apart fill the 0.4 s window exactly: first half x3, second half 3 ** p
+    def cause(p: float) -> str | None:
+        mon = TrackingMonitor(AbortLimits())
+        out = None
+        for k, e in enumerate((0.1, 0.17, 0.3, 0.3 * 3 ** (p / 2), 0.3 * 3 ** p)):
+            out = mon.update(0.1 * k, e, False, 2.0)
+        return out
+
+    assert cause(0.71) is not None and "diverging" in cause(0.71)
+    assert cause(0.69) is None
+
+
 @pytest.mark.parametrize(("field", "value"), [
     ("abort_error_m", 0.0), ("min_altitude_m", -1.0), ("saturation_timeout_s", math.nan),
-    ("divergence_points", 2), ("divergence_growth", 1.0),
+    ("divergence_points", 2), ("divergence_growth", 1.0), ("divergence_sustain", 0.0),
+    ("divergence_sustain", 1.5),
 ])
 def test_bad_limits_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
