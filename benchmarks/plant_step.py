@@ -7,11 +7,13 @@ Prints
 * the cost of one 10 ms step of the state machine and its plant, for the linear plant and the multirotor
   (each airframe, still air and ``dryden:3``), beside rotorpy's own ``Multirotor.step`` (scipy's adaptive
   RK45) for the same rigid body (target: multirotor physics at most 0.3 ms per step);
-* per airframe: hover error at 2 m over 10 s, and the 1 m/s north velocity step (90 % rise, overshoot, 5 %
-  settling, and a crude first-order fit: the time constant to 63 % and the gain, against the built-in
-  ``px4`` model's polytope, tau 0.30 s x 0.6..1.6 and gain 0.8..1.2 on the north axis);
-* the figure-8 with the built-in ``px4`` gains in lockstep on both plants, with and without ``dryden:3``:
-  RMS and largest position error, and simulated seconds per wall second.
+* per airframe and autopilot style (``px4``, ``pid``): hover error at 2 m over 10 s, and the 1 m/s north
+  velocity step (90 % rise, overshoot and when, 5 % settling, and a crude first-order fit: the time constant
+  to 63 % and the gain, against the built-in ``px4`` model's polytope, tau 0.30 s x 0.6..1.6 and gain
+  0.8..1.2 on the north axis);
+* the figure-8 with the built-in ``px4`` gains in lockstep on both plants, with and without ``dryden:3``, and
+  on px4-sih behind the ``pid`` style: RMS and largest position error, and simulated seconds per wall
+  second.
 """
 
 import argparse
@@ -25,6 +27,7 @@ from offboard_loop import fly  # the flight of benchmarks/offboard_loop.py (run 
 from rrlqr.vehicles import get_vehicle
 from sitl_mock import (
     AIRFRAMES,
+    AUTOPILOTS,
     FixedAlpha,
     FlightMode,
     Limits,
@@ -84,8 +87,8 @@ def rotorpy_step_ms(airframe: str, steps: int) -> float:
     return (time.perf_counter() - t0) / steps * 1e3
 
 
-def step_figures(airframe: str) -> str:
-    sim = sim_vehicle(PlantOptions(kind="multirotor", airframe=airframe))
+def step_figures(airframe: str, autopilot: str) -> str:
+    sim = sim_vehicle(PlantOptions(kind="multirotor", airframe=airframe, autopilot=autopilot))
     hover(sim)
     err = []
     for _ in range(1000):
@@ -109,8 +112,9 @@ def step_figures(airframe: str) -> str:
     gain = float(np.mean(v_a[t > 10.0]))
     tau = t[np.argmax(v_a >= (1 - math.exp(-1)) * gain)]
     inside = 0.18 <= tau <= 0.48 and 0.8 <= gain <= 1.2
-    return (f"{airframe:12s} hover max error {100 * max(err):.2f} cm, saturated steps "
-            f"{sim.saturated_steps}; 1 m/s step: 90 % rise {rise:.2f} s, overshoot {100 * overshoot:.1f} %, "
+    return (f"{airframe:12s} {autopilot:4s} hover max error {100 * max(err):.2f} cm, saturated steps "
+            f"{sim.saturated_steps}; 1 m/s step: 90 % rise {rise:.2f} s, overshoot {100 * overshoot:.1f} % "
+            f"at {t[np.argmax(v_a)]:.2f} s, "
             f"5 % settling {settle:.2f} s; fit tau {tau:.2f} s, gain {gain:.3f}: "
             f"{'inside' if inside else 'outside'} the px4 polytope")
 
@@ -133,9 +137,10 @@ def main() -> None:
         ref = rotorpy_step_ms(af, max(args.steps // 10, 50))
         print(f"  multirotor {af:12s}            {still:.4f} (dryden:3 {gusty:.4f}); rotorpy's "
               f"Multirotor.step alone {ref:.3f}")
-    print("multirotor figures (PX4 default gains):")
+    print("multirotor figures (px4: PX4 default gains; pid: the pid style's):")
     for af in AIRFRAMES:
-        print("  " + step_figures(af))
+        for style in AUTOPILOTS:
+            print("  " + step_figures(af, style))
     if args.no_flights:
         return
     print("figure-8 (12 s lap, built-in px4 gains), lockstep, pymavlink:")
@@ -144,6 +149,7 @@ def main() -> None:
         for wind in ("none", "dryden:3"):
             cases.append((f"multirotor {af}, wind {wind}", PlantOptions(kind="multirotor", airframe=af,
                                                                        wind=wind)))
+    cases.append(("multirotor px4-sih, pid autopilot", PlantOptions(kind="multirotor", autopilot="pid")))
     for name, plant in cases:
         s, wall, sim = asyncio.run(fly_8(plant))
         print(f"  {name:36s} RMS {s['rms_position_error_m']:.4f} m, max {s['max_position_error_m']:.4f} m, "

@@ -31,6 +31,7 @@ from ._mock import MockVehicle, run_in_thread
 from ._modes import FlightMode, LandedState, mode_from_px4
 from ._plants import (
     AIRFRAMES,
+    AUTOPILOTS,
     PLANTS,
     LinearPlant,
     MissingExtraError,
@@ -53,6 +54,7 @@ from ._vehicle import (
 
 __all__ = [
     "AIRFRAMES",
+    "AUTOPILOTS",
     "PLANTS",
     "AlphaSource",
     "Channel",

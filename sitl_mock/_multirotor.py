@@ -1,4 +1,4 @@
-"""The multirotor plant: rotorpy's rigid-body quadrotor behind a PX4-style multicopter controller.
+"""The multirotor plant: rotorpy's rigid-body quadrotor behind a PX4-style or a plain PID controller.
 
 Physics (extra ``sim``): the equations of :class:`rotorpy.vehicles.multirotor.Multirotor` with its
 parameter sets (rotor thrust ``k_eta w^2``, yaw moments ``k_m w^2``, first-order motors ``tau_m``, parasitic
@@ -46,6 +46,44 @@ first) -> rotor speed commands, clipped at the rotor limits (counted as saturati
 the *nominal* airframe (hover thrust, allocation); the ``*_scale`` options change the true one only, so a
 heavier or weaker vehicle is what PX4's integrators, not the model, must absorb.
 
+Autopilot style ``pid`` (``--autopilot pid``; the default ``px4`` is the cascade above): an autopilot of
+another make, as independently written quadrotor simulators have it. The same position P loop, velocity
+setpoint limits, yaw, attitude loop, allocation and rigid body, but in front of the attitude loop
+
+* per horizontal axis (north, east) a velocity PID on the error with the derivative acting on the *error*
+  (low-passed at ``D_LP``), so that every setpoint step kicks the commanded tilt to its limit; its output,
+  an acceleration ``a`` plus the acceleration feed-forward, gives the thrust direction along
+  ``(a_n, a_e, -g)`` (tilt ``atan(|a| / g)``), limited to 0.4 rad as a whole (the direction kept);
+* vertically a PID on the climb-rate error, derivative on the error too, whose output is the specific
+  thrust (m/s^2, up) and whose integrator carries the weight: no hover thrust feed-forward and no
+  ``1 / cos(tilt)`` compensation (the fast vertical loop makes up for the tilt). The gains are in
+  acceleration units and the nominal thrust-to-weight ratio turns the output into collective thrust (a
+  gain schedule, not a feed-forward: at zero error and an empty integrator the thrust is the least one);
+* anti-windup by conditional integration: horizontally no integration further into the tilt limit,
+  vertically none further into either thrust limit, and the vertical integrator kept between the specific
+  thrusts of those limits. Disarmed (no setpoint) the controller is reset, the vertical integrator to the
+  least thrust (motors idling on the ground): on take-off the P term lifts the vehicle off at once and the
+  integrator fills up to the weight during the climb.
+
+=====================  ==============  ================================================================
+gain (``PID_GAINS``)   value           use
+=====================  ==============  ================================================================
+XY_P, XY_I, XY_D       1.4, 0.65, 0.2  horizontal velocity PID: (m/s^2)/(m/s), 1/s^2, dimensionless
+Z_P, Z_I, Z_D          25, 25, 0.1     vertical velocity PID, the same units, on the specific thrust
+D_LP                   5.0             low-pass cut-off of the error derivative, Hz
+TILT_MAX               0.4             tilt limit, rad
+=====================  ==============  ================================================================
+
+The horizontal gains were chosen so that on ``px4-sih`` a 1 m/s north step (from a hover at 2 m, at the
+plant interface) shows what such a simulator showed (90 % rise 1.12 s, 16.5 % over at 2.7 s, gain 1):
+measured 90 % rise 1.11 s, peak 17.0 % over at 2.69 s, 63 % at 0.65 s, static gain 1.000, the commanded tilt
+at 0.4 rad in the first period (the attitude loop smooths the kick: the body tilts 0.20 rad at most; the
+rotors saturate for the first 0.1 s). The ``px4`` style on the same step: 90 % rise 1.07 s, peak 10.0 % over
+at 2.73 s (PX4's velocity integrator), tilt command 0.18 rad at most. A 1 m/s climb step: 63 % at 0.11 s,
+90 % at 0.15 s, 13 % over at 0.21 s for ``pid``, against 0.25 s, 0.41 s and 9 % at 1.03 s for ``px4``;
+px4-sih's 50 ms motor time constant keeps the vertical loop from being much faster.
+``tests/sitl_mock/test_sitl_multirotor.py`` prints these figures (``pytest -s``).
+
 Wind (``--wind``): ``none``; ``constant:N,E,D`` (m/s, rotorpy's ``ConstantWind``); ``dryden:MEAN`` a mean
 wind of MEAN m/s toward north with Dryden turbulence (MIL-F-8785C low-altitude forms at 2 m: length scales
 ``L_w = h``, ``L_u = L_v = h / (0.177 + 0.000823 h)^1.2`` with h in feet, intensities ``sigma_w = 0.1 W``,
@@ -67,9 +105,9 @@ import numpy as np
 from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported only for this plant)
 from rotorpy.wind.default_winds import ConstantWind
 
-from ._plants import AIRFRAMES, PlantSetpoint, StepResult, parse_wind, wrap_angle
+from ._plants import AIRFRAMES, AUTOPILOTS, PlantSetpoint, StepResult, check_autopilot, parse_wind, wrap_angle
 
-__all__ = ["AIRFRAMES", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
+__all__ = ["AIRFRAMES", "AUTOPILOTS", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
 
 #: PX4 defaults (PX4 parameter reference, v1.14; see the module documentation).
 PX4_DEFAULTS: dict[str, float] = {
@@ -87,6 +125,14 @@ _YAW_SP_LEAD_RAD = 0.5  # how far the yaw setpoint may run ahead of the yaw
 _STATE_BOUND = 1e6
 _ATTITUDE_PERIOD_S = 0.01  # longest attitude-loop period
 _ACC_FF_MAX = 2.0 * 9.80665  # acceleration feed-forward beyond 2 g per axis is clipped, m/s^2
+
+#: Gains of the ``pid`` autopilot style (see the module documentation). Accelerations in m/s^2, velocities
+#: in m/s: P in 1/s, I in 1/s^2, D dimensionless; the vertical ones act on the specific thrust.
+PID_GAINS: dict[str, float] = {
+    "XY_P": 1.4, "XY_I": 0.65, "XY_D": 0.2, "Z_P": 25.0, "Z_I": 25.0, "Z_D": 0.1,
+    "D_LP": 5.0,  # low-pass cut-off of the error derivative, Hz
+    "TILT_MAX": 0.4,  # tilt limit, rad
+}
 
 _REQUIRED = ("mass", "Ixx", "Iyy", "Izz", "num_rotors", "rotor_pos", "rotor_directions", "k_eta", "k_m",
              "tau_m", "rotor_speed_min", "rotor_speed_max")
@@ -377,7 +423,7 @@ class _RigidBody:
 
 
 class MultirotorPlant:
-    """rotorpy's rigid-body multirotor behind PX4's multicopter cascade (see the module documentation).
+    """rotorpy's rigid-body multirotor behind PX4's cascade or the ``pid`` style (see the module docs).
 
     Parameters
     ----------
@@ -396,6 +442,9 @@ class MultirotorPlant:
     attitude_substeps : int
         Attitude-loop evaluations per period (each with its own RK4 step); at least enough for a 100 Hz
         attitude loop.
+    autopilot : {"px4", "pid"}
+        The velocity loops in front of the attitude loop: PX4's (default) or the ``pid`` style (see the
+        module documentation).
 
     Attributes
     ----------
@@ -407,7 +456,8 @@ class MultirotorPlant:
 
     def __init__(self, airframe: Airframe, *, dt: float, limits: Any, wind: str = "none",
                  rng: np.random.Generator | None = None, aero: bool = True,
-                 attitude_substeps: int = 1) -> None:
+                 attitude_substeps: int = 1, autopilot: str = "px4") -> None:
+        self.autopilot = check_autopilot(autopilot)
         self.airframe = airframe
         self.dt = float(dt)
         self.limits = limits
@@ -436,6 +486,11 @@ class MultirotorPlant:
         self._gain_vel_d = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
         self._tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
         self._veld_alpha = 1.0 - math.exp(-2.0 * math.pi * p["MPC_VELD_LP"] * self.dt)
+        g = PID_GAINS
+        self._pid_alpha = 1.0 - math.exp(-2.0 * math.pi * g["D_LP"] * self.dt)
+        # the vertical loop's output, the specific thrust (m/s^2, up), between what the thrust limits give
+        self._pid_acc_min = self.thr_min * _ONE_G / self.hover_thrust
+        self._pid_acc_max = self.thr_max * _ONE_G / self.hover_thrust
         if not isinstance(attitude_substeps, int) or attitude_substeps < 1:
             raise ValueError(f"attitude_substeps must be an integer >= 1, got {attitude_substeps!r}")
         # the attitude loop runs at 100 Hz or faster whatever the control period
@@ -469,6 +524,10 @@ class MultirotorPlant:
     def _reset_controller(self) -> None:
         self._vel_int = [0.0, 0.0, 0.0]
         self._vel_dot = [0.0, 0.0, 0.0]
+        # pid style: the vertical integrator starts at the least thrust (idle on the ground); no error yet
+        self._pid_int = [0.0, 0.0, self._pid_acc_min]
+        self._pid_err: list[float] | None = None
+        self._pid_der = [0.0, 0.0, 0.0]
         self._yaw_sp = float(self.state[7])
 
     def _velocity_setpoint(self, sp: PlantSetpoint) -> tuple[np.ndarray, float]:
@@ -528,6 +587,36 @@ class MultirotorPlant:
             vi[i] += ki[i] * err[i] * self.dt
         vi[2] = max(min(vi[2], _ONE_G), -_ONE_G)
         return tx, ty, tz
+
+    def _thrust_vector_pid(self, vel_sp: np.ndarray, acc_ff: np.ndarray) -> tuple[float, float, float]:
+        """The ``pid`` style: velocity PIDs with the derivative on the error -> tilt (limited) and collective
+        thrust from the vertical PID alone, no hover feed-forward; conditional integration."""
+        g, st = PID_GAINS, self.state
+        err = [float(vel_sp[i]) - float(st[i]) for i in range(3)]
+        prev = self._pid_err if self._pid_err is not None else err
+        der, integ, a = self._pid_der, self._pid_int, self._pid_alpha
+        for i in range(3):
+            der[i] += a * ((err[i] - prev[i]) / self.dt - der[i])
+        self._pid_err = err
+        acc = [float(acc_ff[i]) + g["XY_P"] * err[i] + integ[i] + g["XY_D"] * der[i] for i in range(2)]
+        # specific thrust, up: the integrator carries the weight
+        spec = -float(acc_ff[2]) - g["Z_P"] * err[2] + integ[2] - g["Z_D"] * der[2]
+        bx, by, bz = -acc[0], -acc[1], _ONE_G
+        n = math.sqrt(bx * bx + by * by + bz * bz)
+        bx, by, bz = bx / n, by / n, bz / n
+        limited = math.acos(max(-1.0, min(1.0, bz))) > g["TILT_MAX"]
+        if limited:
+            hz = math.hypot(bx, by)
+            s_, c_ = math.sin(g["TILT_MAX"]), math.cos(g["TILT_MAX"])
+            bx, by, bz = bx / hz * s_, by / hz * s_, c_
+        collective = min(max(spec * (self.hover_thrust / _ONE_G), self.thr_min), self.thr_max)
+        for i in range(2):  # no integration further into the tilt limit
+            if not (limited and err[i] * acc[i] > 0.0):
+                integ[i] += g["XY_I"] * err[i] * self.dt
+        up = -err[2]
+        if not ((collective >= self.thr_max and up > 0.0) or (collective <= self.thr_min and up < 0.0)):
+            integ[2] = min(max(integ[2] + g["Z_I"] * up * self.dt, self._pid_acc_min), self._pid_acc_max)
+        return -bx * collective, -by * collective, -bz * collective  # along -b (NED, up is negative)
 
     def _attitude_setpoint(self, thr: tuple[float, float, float]) -> tuple[float, ...]:
         """Desired attitude in rotorpy's frames (row-major 3x3) from the thrust vector ``thr`` (NED) and the
@@ -631,7 +720,8 @@ class MultirotorPlant:
         else:
             vel_sp, rate = self._velocity_setpoint(setpoint)
             acc_ff = np.clip(np.asarray(setpoint.acceleration_m_s2, dtype=float), -_ACC_FF_MAX, _ACC_FF_MAX)
-            thr = self._thrust_vector(vel_sp, acc_ff)
+            thr = (self._thrust_vector(vel_sp, acc_ff) if self.autopilot == "px4"
+                   else self._thrust_vector_pid(vel_sp, acc_ff))
             self._yaw_sp = wrap_angle(self._yaw_sp + rate * self.dt)
             lead = wrap_angle(self._yaw_sp - float(self.state[7]))
             if abs(lead) > _YAW_SP_LEAD_RAD:

@@ -14,7 +14,8 @@ Plants:
   ``s_{k+1} = F(alpha_k) s_k + G(alpha_k) u_k`` stepped by :meth:`rrlqr.PolytopicModel.step`. The model's
   state need not be the 8-state vehicle layout: an ``output`` matrix maps it to the reported state.
 * :class:`sitl_mock._multirotor.MultirotorPlant` (``"multirotor"``, extra ``sim``): a rigid-body quadrotor
-  behind a PX4-style cascade; see that module.
+  behind a PX4-style cascade (``autopilot="px4"``) or a plainer PID style with derivative kick and no hover
+  thrust feed-forward (``autopilot="pid"``); see that module.
 
 Both are built by :func:`make_plant` from :class:`PlantOptions`; :func:`add_plant_arguments` and
 :func:`plant_options_from_args` give the command lines (``sitl-mock``, ``offboard fly``) the same options.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
@@ -31,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 import numpy as np
 
 from rrlqr import PolytopicModel
-from rrlqr.validation import MissingExtraError, as_positive_scalar
+from rrlqr.validation import MissingExtraError, as_positive_scalar, unknown_choice
 from rrlqr.vehicles import Layout, VehicleModel
 
 from ._alpha import AlphaSource
@@ -40,8 +42,9 @@ if TYPE_CHECKING:
     from ._config import Limits
 
 __all__ = [
-    "AIRFRAMES", "PLANTS", "LinearPlant", "MissingExtraError", "Plant", "PlantOptions", "PlantSetpoint",
-    "StepResult", "add_plant_arguments", "make_plant", "parse_wind", "plant_options_from_args", "wrap_angle",
+    "AIRFRAMES", "AUTOPILOTS", "PLANTS", "LinearPlant", "MissingExtraError", "Plant", "PlantOptions",
+    "PlantSetpoint", "StepResult", "add_plant_arguments", "check_autopilot", "make_plant", "parse_wind",
+    "plant_options_from_args", "wrap_angle",
 ]
 
 # Position P loop of the linear plant's internal modes, and its velocity loop's slowest time constant.
@@ -358,12 +361,14 @@ PlantKind = Literal["linear", "multirotor"]
 PLANTS = ("linear", "multirotor")
 #: Built-in airframes of the multirotor plant (rotorpy's parameter sets).
 AIRFRAMES = ("px4-sih", "hummingbird", "crazyflie")
+#: Autopilot styles of the multirotor plant (:mod:`sitl_mock._multirotor`).
+AUTOPILOTS = ("px4", "pid")
 _SIM_HINT = "install the 'sim' extra (pip install 'rrlqr[sim]')"
 
 
 @dataclass(frozen=True)
 class PlantOptions:
-    """Which plant the mock flies, and the multirotor's airframe, scalings and wind.
+    """Which plant the mock flies, and the multirotor's airframe, scalings, wind and autopilot style.
 
     Attributes
     ----------
@@ -380,6 +385,9 @@ class PlantOptions:
         north with Dryden turbulence), seeded by the mock's seed.
     attitude_substeps : int
         Attitude-loop evaluations (and RK4 steps) per control period.
+    autopilot : {"px4", "pid"}
+        The multirotor's velocity loops: ``px4`` (default), PX4's cascade with hover thrust feed-forward, or
+        ``pid``, PID loops with the derivative on the error and the weight carried by the vertical integrator.
     """
 
     kind: PlantKind = "linear"
@@ -390,10 +398,12 @@ class PlantOptions:
     thrust_scale: float = 1.0
     wind: str = "none"
     attitude_substeps: int = 1
+    autopilot: str = "px4"
 
     def __post_init__(self) -> None:
         if self.kind not in PLANTS:
             raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {self.kind!r}")
+        check_autopilot(self.autopilot)
         for name in ("mass_scale", "drag_scale", "motor_tau_scale", "thrust_scale"):
             object.__setattr__(self, name, as_positive_scalar(name.replace("_", "-"), getattr(self, name)))
         if not isinstance(self.airframe, str | Path) or not str(self.airframe):
@@ -404,7 +414,23 @@ class PlantOptions:
             raise ValueError(f"attitude_substeps must be an integer in 1..20, got {self.attitude_substeps!r}")
         defaults = {f.name: f.default for f in fields(self)}
         if self.kind == "linear" and any(getattr(self, k) != v for k, v in defaults.items() if k != "kind"):
-            raise ValueError("airframe, scalings and wind apply to the multirotor plant (plant 'multirotor')")
+            raise ValueError("airframe, scalings, wind and autopilot apply to the multirotor plant "
+                             "(plant 'multirotor')")
+
+
+def check_autopilot(name: str) -> str:
+    """``name`` if it is one of :data:`AUTOPILOTS`.
+
+    Raises
+    ------
+    ValueError
+        Anything else, with the closest style suggested.
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {name!r}")
+    if name not in AUTOPILOTS:
+        raise unknown_choice("autopilot", name, AUTOPILOTS)
+    return name
 
 
 def parse_wind(spec: str) -> tuple[str, tuple[float, ...]]:
@@ -462,7 +488,16 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
     airframe = load_airframe(options.airframe, mass_scale=options.mass_scale, drag_scale=options.drag_scale,
                              motor_tau_scale=options.motor_tau_scale, thrust_scale=options.thrust_scale)
     return MultirotorPlant(airframe, dt=vehicle.dt, limits=limits, wind=options.wind, rng=wind_rng,
-                           attitude_substeps=options.attitude_substeps)
+                           attitude_substeps=options.attitude_substeps, autopilot=options.autopilot)
+
+
+def _choice(kind: str, choices: tuple[str, ...]) -> Callable[[str], str]:
+    """An argparse ``type`` accepting one of ``choices`` and suggesting the closest on a typo."""
+    def check(text: str) -> str:
+        if text not in choices:
+            raise argparse.ArgumentTypeError(str(unknown_choice(kind, text, choices)))
+        return text
+    return check
 
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
@@ -472,10 +507,11 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     ----------
     parser : argparse.ArgumentParser
         Gets ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
-        ``--thrust-scale`` and ``--wind``; read them back with :func:`plant_options_from_args`.
+        ``--thrust-scale``, ``--wind`` and ``--autopilot``; read them back with
+        :func:`plant_options_from_args`.
     """
     g = parser.add_argument_group("plant (what the mock vehicle flies)")
-    g.add_argument("--plant", choices=PLANTS, default="linear",
+    g.add_argument("--plant", choices=PLANTS, default="linear", type=_choice("plant", PLANTS),
                    help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
                         "behind a PX4-style controller (extra 'sim')")
     g.add_argument("--airframe", default="px4-sih", metavar="NAME|FILE",
@@ -487,6 +523,9 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"multirotor: true {what} = nominal times X (dimensionless, default 1)")
     g.add_argument("--wind", default="none", metavar="SPEC",
                    help="multirotor: none | constant:N,E,D (m/s) | dryden:MEAN_M_S (seeded by --seed)")
+    g.add_argument("--autopilot", choices=AUTOPILOTS, default="px4", type=_choice("autopilot", AUTOPILOTS),
+                   help="multirotor velocity loops: px4 (PX4's cascade, hover thrust feed-forward) or pid "
+                        "(derivative on the error, the vertical integrator carries the weight)")
 
 
 def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
@@ -508,4 +547,4 @@ def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
     """
     return PlantOptions(kind=args.plant, airframe=args.airframe, mass_scale=args.mass_scale,
                         drag_scale=args.drag_scale, motor_tau_scale=args.motor_tau_scale,
-                        thrust_scale=args.thrust_scale, wind=args.wind)
+                        thrust_scale=args.thrust_scale, wind=args.wind, autopilot=args.autopilot)

@@ -8,6 +8,7 @@ Usage::
               [--log FILE] [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
               [--plant linear|multirotor] [--airframe px4-sih|hummingbird|crazyflie|FILE] [--mass-scale X]
               [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X] [--wind none|constant:N,E,D|dryden:M]
+              [--autopilot px4|pid]
 
 ``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
 computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
@@ -30,7 +31,7 @@ from rrlqr.validation import as_positive_scalar
 
 from ._config import MAX_RATE_HZ, MockConfig
 from ._mock import MockVehicle
-from ._plants import MissingExtraError, add_plant_arguments, plant_options_from_args
+from ._plants import MissingExtraError, PlantOptions, add_plant_arguments, plant_options_from_args
 
 __all__ = ["main"]
 
@@ -125,8 +126,9 @@ async def _run(cfg: MockConfig) -> None:
                         f"{link.endpoint.host}:{link.endpoint.port}")
                  for link, local, client in zip(vehicle.links, vehicle.addresses, vehicle.client_urls,
                                                 strict=True)]
-        what = (f"{vehicle.vehicle_model.name} model" if cfg.plant.kind == "linear"  # type: ignore[union-attr]
-                else f"multirotor {cfg.plant.airframe}, wind {cfg.plant.wind}")  # type: ignore[union-attr]
+        plant: PlantOptions = cfg.plant  # type: ignore[assignment]  # MockConfig makes it one
+        what = (f"{vehicle.vehicle_model.name} model" if plant.kind == "linear"
+                else f"multirotor {plant.airframe}, wind {plant.wind}, {plant.autopilot} autopilot")
         print(f"sitl-mock: {what}, {'; '.join(parts)}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
         await _serve(vehicle)
 

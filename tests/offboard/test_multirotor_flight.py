@@ -20,15 +20,15 @@ async def run_cli(*argv):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("wind", ["none", "dryden:3"])
-async def test_the_8_on_the_multirotor_with_the_px4_gains_flies_and_lands(wind):
+@pytest.mark.parametrize(("wind", "autopilot"), [("none", "px4"), ("dryden:3", "px4"), ("none", "pid")])
+async def test_the_8_on_the_multirotor_with_the_px4_gains_flies_and_lands(wind, autopilot):
     code, out, err = await run_cli("fly", "--fast", "--json", "--quiet", "--plant", "multirotor",
-                                   "--wind", wind, "--seed", "3")
+                                   "--wind", wind, "--autopilot", autopilot, "--seed", "3")
     assert code == 0, err
     s = json.loads(out)
     # No threshold on the error: how well gains designed for the first-order polytope fly a rigid body
-    # behind PX4's cascade is the finding, printed here.
-    print(f"multirotor px4-sih, wind {wind}: RMS {s['rms_position_error_m']:.4f} m, "
+    # behind PX4's cascade, or behind the pid style's kicking loops, is the finding, printed here.
+    print(f"multirotor px4-sih, {autopilot} autopilot, wind {wind}: RMS {s['rms_position_error_m']:.4f} m, "
           f"max {s['max_position_error_m']:.4f} m over {s['tracking_s']:.1f} s")
     assert s["completed"] and s["final_landed_state"] == "ON_GROUND" and not s["armed_at_end"]
     assert s["rms_position_error_m"] > 0.0
@@ -39,11 +39,23 @@ async def test_the_8_on_the_multirotor_with_the_px4_gains_flies_and_lands(wind):
     (["--plant", "multirotor", "--mass-scale", "0"], "mass-scale"),
     (["--plant", "multirotor", "--airframe", "zeppelin"], "airframe"),
     (["--wind", "dryden:3"], "multirotor"),
+    (["--autopilot", "pid"], "multirotor"),
 ])
 def test_bad_plant_options_are_one_line_and_exit_code_2(argv, needle, capsys):
     assert main(["fly", "--fast", "--quiet", *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
+
+
+@pytest.mark.parametrize("command", ["fly", "excite"])
+def test_a_mistyped_autopilot_gets_a_suggestion_and_exit_code_2(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--fast", "--quiet", "--plant", "multirotor", "--autopilot", "pdi"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and "did you mean 'pid'?" in err, err
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    assert "(default: px4)" in " ".join(capsys.readouterr().out.split())
 
 
 def test_a_missing_sim_extra_is_one_line_with_a_hint_and_exit_code_4(monkeypatch, capsys):

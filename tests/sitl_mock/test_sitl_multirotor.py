@@ -1,4 +1,5 @@
-"""The multirotor plant: rotorpy's rigid body, PX4's cascade, the state machine on top; no network here."""
+"""The multirotor plant: rotorpy's rigid body, PX4's cascade or the pid style, the state machine on top; no
+network here."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from rotorpy.vehicles.multirotor import Multirotor
 from rrlqr.vehicles import get_vehicle
 from sitl_mock import (
     AIRFRAMES,
+    AUTOPILOTS,
     FixedAlpha,
     FlightMode,
     Limits,
@@ -23,8 +25,8 @@ from sitl_mock import (
     MockVehicle,
     PlantOptions,
 )
-from sitl_mock._multirotor import DrydenWind, MultirotorPlant, _RigidBody, load_airframe
-from sitl_mock._plants import make_plant
+from sitl_mock._multirotor import PID_GAINS, DrydenWind, MultirotorPlant, _RigidBody, load_airframe
+from sitl_mock._plants import PlantSetpoint, make_plant
 from sitl_mock._vehicle import OffboardSetpoint, Params, SimVehicle
 
 DT = 0.01
@@ -325,3 +327,139 @@ async def test_telemetry_reports_the_rigid_bodys_attitude_and_rates(gcs) -> None
     assert att.roll == pytest.approx(-expected, rel=0.05) and abs(att.pitch) < 1e-3
     assert att.roll == pytest.approx(roll, abs=1e-4) and att.yaw == pytest.approx(yaw, abs=1e-4)
     assert abs(att.rollspeed) < 1e-2 and abs(att.pitchspeed) < 1e-2
+
+
+# --- the pid autopilot style ------------------------------------------------------------------------------
+def _hovering_plant(autopilot: str, **scales) -> MultirotorPlant:
+    """A px4-sih plant flown at the plant interface from the ground to a hold at 2 m (8 s)."""
+    plant = MultirotorPlant(load_airframe("px4-sih", **scales), dt=DT, limits=Limits(), autopilot=autopilot)
+    hold = PlantSetpoint.hold(np.array([0.0, 0.0, -2.0]), 0.0)
+    for _ in range(800):
+        plant.step(hold, DT, armed=True)
+    return plant
+
+
+def _fly_velocity(plant: MultirotorPlant, v_ned: tuple[float, float, float],
+                  seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A velocity setpoint on every axis for ``seconds``: times (s), states (steps, 8), the commanded tilt
+    (from the thrust vector) and the body's tilt, rad (steps,)."""
+    sp = PlantSetpoint(np.full(3, math.nan), np.asarray(v_ned, dtype=float), np.zeros(3), math.nan, 0.0,
+                       np.ones(4, dtype=bool))
+    states, commanded, body = [], [], []
+    for _ in range(round(seconds / DT)):
+        plant.step(sp, DT, armed=True)
+        states.append(plant.state.copy())
+        tx, ty, tz = plant.thrust_sp
+        commanded.append(math.atan2(math.hypot(tx, ty), -tz))
+        roll, pitch, _ = plant.attitude_rad
+        body.append(math.acos(math.cos(roll) * math.cos(pitch)))  # angle of the body z axis to the vertical
+    t = np.arange(1, len(states) + 1) * DT
+    return t, np.array(states), np.array(commanded), np.array(body)
+
+
+def test_the_pid_style_overshoots_a_north_step_and_reaches_it() -> None:
+    """Both styles' 1 m/s north step on px4-sih: the pid style overshoots (derivative kick, PI on the error),
+    both end on the setpoint (static gain 1)."""
+    figures = {}
+    for style in AUTOPILOTS:
+        t, states, commanded, body = _fly_velocity(_hovering_plant(style), (1.0, 0.0, 0.0), 15.0)
+        v = states[:, 0]
+        rise, overshoot, settle = _step_metrics(t, v, 1.0)
+        gain = float(np.mean(v[t > 12.0]))
+        tau = float(t[np.argmax(v >= 1.0 - math.exp(-1.0))])
+        figures[style] = (rise, overshoot, gain)
+        print(f"{style} style, px4-sih 1 m/s north step: 90 % rise {rise:.2f} s, peak "
+              f"{100 * overshoot:.1f} % over at {t[np.argmax(v)]:.2f} s, 63 % at {tau:.2f} s, 5 % settling "
+              f"{settle:.2f} s, static gain {gain:.4f}; tilt at most {commanded.max():.3f} rad commanded, "
+              f"{body.max():.3f} rad flown")
+        assert abs(gain - 1.0) < 0.03
+        assert np.max(np.abs(states[:, 1])) < 0.01  # no cross-coupling into east
+    rise, overshoot, _ = figures["pid"]
+    assert overshoot >= 0.08 and 0.8 <= rise <= 1.5
+    assert figures["px4"][1] < overshoot - 0.03  # PX4's derivative on the measurement kicks less
+
+
+def test_the_pid_style_kicks_the_tilt_to_its_limit_on_every_setpoint_step_and_never_beyond() -> None:
+    limit = PID_GAINS["TILT_MAX"]
+    plant = _hovering_plant("pid")
+    peak = {}
+    for v_ned in ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, -1.0, 0.0), (5.0, 0.0, 0.0), (0.0, 0.0, 0.0)):
+        _, states, commanded, body = _fly_velocity(plant, v_ned, 6.0)
+        assert commanded[0] == pytest.approx(limit, abs=1e-12)  # the derivative kick, in the first period
+        assert commanded.max() <= limit + 1e-12
+        assert body.max() <= 1.02 * limit  # the attitude loop follows, overshooting a long saturation by <2 %
+        assert np.max(np.abs(states[:, 6] + 2.0)) < 0.1  # the fast vertical loop holds the height meanwhile
+        peak.setdefault(v_ned[0], states[:, 0].max() / v_ned[0] - 1.0 if v_ned[0] else 0.0)
+    # 5 m/s: the tilt limit holds for over a second; the integrators, held meanwhile, do not overshoot more
+    # than on the unsaturated 1 m/s step (with free integration the 5 m/s step overshoots 22 %)
+    assert 0.0 < peak[5.0] < peak[1.0]
+    _, _, commanded, _ = _fly_velocity(_hovering_plant("px4"), (1.0, 0.0, 0.0), 2.0)
+    assert commanded.max() < 0.5 * limit  # PX4's style: no kick
+
+
+def test_the_pid_styles_vertical_loop_is_much_faster_than_its_horizontal_one() -> None:
+    tau = {}
+    for style in AUTOPILOTS:
+        for axis, v in ((0, 1.0), (2, -1.0)):  # 1 m/s north, 1 m/s up
+            v_ned = [0.0, 0.0, 0.0]
+            v_ned[axis] = v
+            t, states, _, _ = _fly_velocity(_hovering_plant(style), tuple(v_ned), 3.0)
+            x = states[:, axis] / v
+            tau[style, axis] = float(t[np.argmax(x >= 1.0 - math.exp(-1.0))])
+            print(f"{style} style, 1 m/s {'north' if axis == 0 else 'climb'} step: 63 % at "
+                  f"{tau[style, axis]:.2f} s, 90 % at {t[np.argmax(x >= 0.9)]:.2f} s, peak "
+                  f"{100 * (x.max() - 1.0):.1f} % over at {t[np.argmax(x)]:.2f} s")
+    assert 4.0 * tau["pid", 2] < tau["pid", 0]
+    assert tau["pid", 2] < tau["px4", 2]
+
+
+@pytest.mark.parametrize("mass_scale", [1.0, 1.2])
+def test_the_pid_style_hovers_at_2_m_on_its_vertical_integrator(mass_scale: float) -> None:
+    """No hover feed-forward: in a steady hover the vertical integrator is the weight (m/s^2 of the nominal
+    airframe's thrust), that of a 20 % heavier vehicle too."""
+    sim = _Sim("px4-sih", autopilot="pid", mass_scale=mass_scale)
+    sim.hover_at(2.0)
+    states = sim.run(10.0)
+    err = np.max(np.linalg.norm(states[:, 4:7] - [0.0, 0.0, -2.0], axis=1))
+    print(f"pid style, mass x{mass_scale}: hover at 2 m for 10 s, max position error {100 * err:.2f} cm")
+    assert err < 0.05 and sim.sim.saturated_steps == 0
+    assert sim.plant._pid_int[2] == pytest.approx(9.80665 * mass_scale, rel=0.01)
+
+
+@pytest.mark.parametrize("airframe", AIRFRAMES)
+def test_the_pid_style_takes_off_lands_and_disarms(airframe: str) -> None:
+    sim = _Sim(airframe, autopilot="pid")
+    sim.hover_at(1.5)
+    assert np.max(np.abs(sim.run(2.0)[:, 4:7] - [0.0, 0.0, -1.5])) < 0.05
+    assert sim.sim.land() == 0
+    sim.run(8.0)
+    assert not sim.sim.armed and sim.sim.landed_state == "ON_GROUND" and sim.plant.on_ground()
+
+
+def test_the_autopilot_option_is_checked_and_px4_by_default() -> None:
+    assert PlantOptions().autopilot == "px4" and PlantOptions(kind="multirotor").autopilot == "px4"
+    assert MultirotorPlant(load_airframe("px4-sih"), dt=DT, limits=Limits()).autopilot == "px4"
+    with pytest.raises(ValueError, match="did you mean 'pid'"):
+        PlantOptions(kind="multirotor", autopilot="pdi")
+    with pytest.raises(ValueError, match="multirotor"):
+        PlantOptions(kind="linear", autopilot="pid")
+    with pytest.raises(ValueError, match="autopilot must be one of px4, pid"):
+        PlantOptions(kind="multirotor", autopilot=None)
+    with pytest.raises(ValueError, match="unknown autopilot"):
+        MultirotorPlant(load_airframe("px4-sih"), dt=DT, limits=Limits(), autopilot="ardupilot")
+
+
+def test_sitl_mock_autopilot_option_shows_its_default_and_suggests_on_a_typo(capsys) -> None:
+    from sitl_mock.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert exc.value.code == 0 and "--autopilot {px4,pid}" in text and "weight) (default: px4)" in text
+    for argv, needle in ((["--autopilot", "pdi"], "did you mean 'pid'?"),
+                         (["--plant", "multirotr"], "did you mean 'multirotor'?"),
+                         (["--autopilot", "pid"], "multirotor")):
+        with pytest.raises(SystemExit) as exc:
+            main(["--url", "udpin://127.0.0.1:0", *argv])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and err.count("\n") == 1 and needle in err, err
