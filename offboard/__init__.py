@@ -2,7 +2,9 @@
 
 The controller (:class:`TrackingController`) is pure: measured state in, velocity setpoint out. The flight
 (:class:`Flight`) moves data between a :class:`Transport` (pymavlink's codec by default, or MAVSDK 4.x), the
-controller and the CSV log, under one asyncio TaskGroup with a supervisor and bounded shutdown.
+controller and the CSV log, under one asyncio TaskGroup with a supervisor and bounded shutdown. Before a
+gain flies, :func:`check_gain` (:class:`GainCheck`) refuses one that is not Schur stable over the polytope
+or is below the required margins, the rule of ``offboard fly`` and ``offboard excite``.
 """
 
 from ._controller import (
@@ -16,6 +18,7 @@ from ._controller import (
     wrap_angle,
 )
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
+from ._gaincheck import GainCheck, check_gain, declares_uncertainty
 from ._mavlink import PymavlinkTransport
 from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
@@ -30,6 +33,7 @@ __all__ = [
     "FlightAborted",
     "FlightConfig",
     "FlightSummary",
+    "GainCheck",
     "LinkError",
     "MavsdkTransport",
     "Phase",
@@ -44,6 +48,8 @@ __all__ = [
     "Transport",
     "VehicleStatus",
     "VelocitySetpointNed",
+    "check_gain",
+    "declares_uncertainty",
     "parse_url",
     "wrap_angle",
 ]

@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from rrlqr.vehicles import AXES
+from rrlqr.vehicles import AXES, POSITION_OF, Layout
 from trajectories import Hover
 
 from ._controller import ControlOutput, SetpointLimits, VelocitySetpointNed, wrap_angle
@@ -169,6 +169,38 @@ class ExcitationController:
         self.trajectory = Hover(position_m=(0.0, 0.0, -altitude_m), duration_s=total)
         self.origin_ned_m = np.zeros(3)
         self.start_time_s = 0.0
+
+    def hold_gains(self, layout: Layout) -> dict[str, np.ndarray]:
+        """The linear feedbacks the excitation switches between, as gains ``u = K x`` in ``layout``.
+
+        ``x = s - s_hover`` (the layout's states); only position states are fed back (``-k`` on each input
+        axis whose position is in the layout): every axis at ``k_hold`` (between the slots), then for each
+        excited axis ``k_box`` inside half the box and ``k_box + k_hold`` beyond it (the others at
+        ``k_hold``). The excitation signal itself is open loop.
+
+        Returns
+        -------
+        dict of str to (m, n) ndarray
+            Gain per regime, named (``"hover"``, ``"vn excited"``, ``"vn beyond half the box"``, ...).
+        """
+        def gain(active: str | None, k_active: float) -> np.ndarray:
+            K = np.zeros((layout.m, layout.n))
+            for i, axis in enumerate(layout.axes):
+                pos = POSITION_OF[axis]
+                if pos in layout.states:
+                    K[i, layout.states.index(pos)] = -(k_active if axis == active else _K_HOLD)
+            return K
+
+        out = {f"hover, {_K_HOLD:g} 1/s": gain(None, _K_HOLD)}
+        for axis in self.axes:
+            out[f"{axis} excited, {_K_BOX:g} 1/s"] = gain(axis, _K_BOX)
+            out[f"{axis} beyond half the box, {_K_BOX + _K_HOLD:g} 1/s"] = gain(axis, _K_BOX + _K_HOLD)
+        return out
+
+    def hold_text(self) -> str:
+        """The position hold in words (the feedback :meth:`hold_gains` describes)."""
+        return (f"{_K_HOLD:g} 1/s on every position; the excited axis {_K_BOX:g} 1/s within "
+                f"{0.5 * self.box_m:g} m of the hover point, {_K_BOX + _K_HOLD:g} 1/s beyond")
 
     def reference_state(self, t_s: float) -> np.ndarray:
         """The hover state (8,) (origin added): zero velocities, the hover point, yaw 0."""

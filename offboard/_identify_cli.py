@@ -45,7 +45,8 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--altitude", type=float, default=2.0, help="hover height above the take-off point, m")
     e.add_argument("--rate", type=float, default=100.0, help="control and log rate, Hz (default 100)")
     e.add_argument("--model", default="px4", metavar="NAME|FILE",
-                   help="embedded mock: the vehicle model it flies (default px4)")
+                   help="vehicle model: the embedded mock flies it, and the excitation's position hold is "
+                   "checked on it before arming (default px4)")
     e.add_argument("--fast", action="store_true", help="embedded mock in lockstep")
     e.add_argument("--alpha", default="random", help="embedded mock: random | fixed:a1,...,aV")
     e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
@@ -62,6 +63,9 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
     e.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
     e.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
+    from .cli import add_gain_check_arguments
+
+    add_gain_check_arguments(e)
     e.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log at the control rate")
     e.add_argument("--tlog", type=Path, metavar="FILE.tlog", help="MAVLink telemetry log (pymavlink)")
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -103,7 +107,15 @@ async def _excite(args: argparse.Namespace) -> int:
     from ._excite import ExcitationController, parse_axes
     from ._flight import Flight, FlightConfig
     from ._supervisor import AbortLimits
-    from .cli import _print_summary, _Progress, _transport, load_vehicle, start_embedded_mock
+    from .cli import (
+        _load_vehicle,
+        _print_summary,
+        _Progress,
+        _transport,
+        gain_check,
+        show_preflight,
+        start_embedded_mock,
+    )
 
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
                  "recovery_timeout", "box"):
@@ -128,18 +140,27 @@ async def _excite(args: argparse.Namespace) -> int:
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
                           abort=abort)
+    vehicle, _, covers = _load_vehicle(args.model, args.rate)
+    # the feedback this flight flies is the position hold: checked as a gain is, on a coarser sampling of
+    # the simplex (vertices, edge midpoints, centroid and 21 samples) for its 1 + 2 * axes regimes
+    check = gain_check(args, vehicle, controller.hold_gains(vehicle.layout),
+                       what="the excitation's position hold", covers=covers, points=21)
     duration = float(controller.trajectory.duration_s)
     progress = _Progress(1, duration, not args.quiet)
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
-                             f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m"}
+                             f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m",
+                             "position hold": controller.hold_text()}
     tlog = None
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            vehicle = load_vehicle(args.model, args.rate)
             url = await start_embedded_mock(stack, args, vehicle, limits)
             extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
                                f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
+        else:
+            show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}"], check, limits, abort,
+                           [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
+                            f"{args.altitude:g} m above the take-off point"])
         transport = _transport(args.transport, url)
         if args.tlog is not None:
             from .logs import TlogWriter
@@ -155,7 +176,9 @@ async def _excite(args: argparse.Namespace) -> int:
             if tlog is not None:
                 tlog.close()
                 extra["tlog"] = f"{args.tlog} ({tlog.packets} packets)"
-            _print_summary(flight.summary, as_json=args.json, extra=extra)
+            if getattr(args, "preflight", None):
+                extra["preflight"] = args.preflight
+            _print_summary(flight.summary, as_json=args.json, extra=extra, check=check)
     return 0 if flight.summary.completed else 1
 
 

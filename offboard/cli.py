@@ -2,11 +2,16 @@
 
 Without ``--url`` the mock vehicle (:mod:`sitl_mock`) is started in this process and flown over loopback UDP.
 
+Before anything is sent, the gain must be Schur stable over the model's polytope and reach the margins of
+:data:`rrlqr.DEFAULT_REQUIREMENTS` (``--gain-margin``, ``--delay-margin``; :func:`offboard.check_gain`), else
+the flight is refused (exit 2); ``--allow-unsafe-gain`` lets it through for fault testing, and says so.
+
 Exit codes: 0 the whole trajectory was flown and the vehicle confirmed it landed and disarmed; 1 flight
 aborted (a tracking check, stale telemetry, a failsafe, a vehicle that did not confirm landing; the line says
-the cause and what the vehicle confirmed afterwards); 2 bad input; 3 a command was refused or not confirmed
-(arming or offboard denied); 4 no link to the vehicle, or the link went silent and never came back (the line
-gives the last known state); 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm were tried).
+the cause and what the vehicle confirmed afterwards); 2 bad input or an unsafe gain; 3 a command was refused
+or not confirmed (arming or offboard denied); 4 no link to the vehicle, or the link went silent and never
+came back (the line gives the last known state); 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm
+were tried).
 """
 
 from __future__ import annotations
@@ -27,9 +32,18 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import check_gain_for_model, design, load_gain, load_model_file, spectral_radius
+from rrlqr import (
+    DEFAULT_REQUIREMENTS,
+    MarginRequirements,
+    UnsafeGainError,
+    Weights,
+    check_gain_for_model,
+    design,
+    load_gain,
+)
+from rrlqr._io import _read_mapping, parse_model
 from rrlqr.cli import OneLineParser
-from rrlqr.validation import MissingExtraError, as_positive_scalar
+from rrlqr.validation import MissingExtraError, as_matrix, as_positive_scalar
 from rrlqr.vehicles import (
     DEFAULT_STATES,
     STATE_LABELS,
@@ -44,6 +58,7 @@ from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
 from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
+from ._gaincheck import GainCheck, check_gain
 from ._supervisor import AbortLimits
 from ._transport import CommandError, LinkError, Transport, parse_url
 
@@ -68,32 +83,115 @@ def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     return _load_vehicle(spec, rate_hz)[0]
 
 
-def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None]:
-    """:func:`load_vehicle` and the note on the defaults a model file left to the design (or ``None``)."""
-    note = None
+def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None, str | None]:
+    """:func:`load_vehicle`, the note on the defaults a model file left to the design (or ``None``) and
+    what the file's polytope covers (:func:`_polytope_covers`, or ``None``)."""
+    note = covers = None
     if spec == "px4":
-        return px4(dt=1.0 / rate_hz), None
+        return px4(dt=1.0 / rate_hz), None, None
     looks_like_file = Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file()
     if spec in VEHICLES or not looks_like_file:
         vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
     else:
-        mf = load_model_file(spec)
+        data = _read_mapping(spec)
+        mf = parse_model(data, name=Path(spec).stem)
         note = mf.design_settings()[3]
         vehicle = vehicle_from_file(spec, model_file=mf)
+        covers = _polytope_covers(data)
     if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
         raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
                          f"fly it at --rate {1 / vehicle.dt:g}")
-    return vehicle, note
+    return vehicle, note, covers
 
 
-def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str]:
+def _polytope_covers(data: dict[str, Any]) -> str | None:
+    """What a model file's ``identification.polytope`` says it covers (``covers``, ``confidence``), if any."""
+    ident = data.get("identification")
+    poly = ident.get("polytope") if isinstance(ident, dict) else None
+    if not isinstance(poly, dict):
+        return None
+    parts = []
+    if isinstance(poly.get("covers"), str) and poly["covers"].strip():
+        parts.append(poly["covers"].strip())
+    conf = poly.get("confidence")
+    if isinstance(conf, str) and conf.strip():
+        parts.append(f"confidence {conf.strip()}")
+    elif isinstance(conf, (int, float)) and not isinstance(conf, bool):
+        parts.append(f"confidence {conf:g}")
+    return "; ".join(parts) or None
+
+
+def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str, Weights | None,
+                                                                     float | None]:
+    """The gain, where it comes from, and the weights and ``mu`` it was designed with (``None``: unknown)."""
     if args.gain is None:
         r = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, beta=vehicle.beta,
                    method="doubling")
-        return r.K, f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
+        note = f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
+        return r.K, note, vehicle.weights, vehicle.mu
     g = load_gain(args.gain)
     check_gain_for_model(g, vehicle.model, source=f"--gain {args.gain}")
-    return g.K, f"from {args.gain}"
+    return g.K, f"from {args.gain}", _gain_file_weights(args.gain, vehicle), g.mu
+
+
+def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
+    """The weights a gain file says it was designed with (``Q`` and ``R``, at the top level or under
+    ``weights``), or ``None`` when it does not say."""
+    data = _read_mapping(path)
+    section = data.get("weights") if isinstance(data.get("weights"), dict) else data
+    if "Q" not in section or "R" not in section:
+        return None
+    n, m = vehicle.model.n, vehicle.model.m
+    try:
+        return Weights(as_matrix("Q", section["Q"], shape=(n, n)), as_matrix("R", section["R"], shape=(m, m)),
+                       np.eye(n))
+    except ValueError as exc:
+        raise ValueError(f"--gain {path}: {exc}") from None
+
+
+def add_gain_check_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--gain-margin``, ``--delay-margin``, ``--allow-unsafe-gain`` (``offboard fly`` and ``excite``)."""
+    d = DEFAULT_REQUIREMENTS
+    parser.add_argument("--gain-margin", type=float, default=d.gain_margin, metavar="G",
+                        help="refuse, before arming, a gain that is not Schur stable over the polytope for "
+                        f"every input-gain factor in [1/G, G] (default {d.gain_margin:g})")
+    parser.add_argument("--delay-margin", type=int, default=d.delay_margin_steps, metavar="N",
+                        help="refuse, before arming, a gain that is not stable with N extra control periods "
+                        f"of delay (default {d.delay_margin_steps})")
+    parser.add_argument("--allow-unsafe-gain", action="store_true",
+                        help="FAULT TESTING ONLY: fly a gain that fails these checks, an unstable one "
+                        "included (said on stderr and in the summary)")
+
+
+def gain_check(args: argparse.Namespace, vehicle: VehicleModel, K: Any, *, what: str, weights: Any = None,
+               mu: float | None = None, covers: str | None = None, points: int = 201,
+               notes: Sequence[str] = ()) -> GainCheck:
+    """:func:`offboard.check_gain` with the command line's requirements; then ``notes`` and the warnings
+    go to stderr (``offboard: note: ...``, ``offboard: warning: ...``).
+
+    Raises :class:`rrlqr.UnsafeGainError` (exit 2, the one line on stderr) with the options that change the
+    outcome. Call it before anything is opened or sent.
+    """
+    if not (math.isfinite(args.gain_margin) and args.gain_margin >= 1.0):
+        raise ValueError(f"--gain-margin must be a factor >= 1, got {args.gain_margin:g}")
+    if args.delay_margin < 0:
+        raise ValueError(f"--delay-margin must be a whole number of periods >= 0, got {args.delay_margin}")
+    req = MarginRequirements(args.gain_margin, args.delay_margin, DEFAULT_REQUIREMENTS.sensitivity_peak)
+    try:
+        check = check_gain(vehicle, K, requirements=req, weights=weights, mu=mu, what=what,
+                           allow_unsafe=args.allow_unsafe_gain, covers=covers, points=points)
+    except UnsafeGainError as exc:
+        raise UnsafeGainError(f"{exc}; refused before arming (required margins: --gain-margin, "
+                              "--delay-margin; --allow-unsafe-gain flies it anyway, for fault testing only)"
+                              ) from None
+    for line in notes:
+        print(f"offboard: note: {line}", file=sys.stderr)
+    for line in check.warnings:
+        print(f"offboard: warning: {line}", file=sys.stderr)
+    if check.overridden:
+        print(f"offboard: warning: SAFETY CHECK OVERRIDDEN (--allow-unsafe-gain): {what} fails: "
+              + "; ".join(check.failures), file=sys.stderr)
+    return check
 
 
 def _trajectory(args: argparse.Namespace) -> Any:
@@ -148,10 +246,12 @@ def _gain_lines(K: np.ndarray, states: Sequence[str], inputs: Sequence[str]) -> 
 
 
 def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray | None = None,
-                   vehicle: VehicleModel | None = None) -> None:
+                   vehicle: VehicleModel | None = None, check: GainCheck | None = None) -> None:
     """The summary of what happened: parts of the flight that never took place are left out.
 
-    With ``K`` (and the ``vehicle`` whose layout names its columns and rows) the gain flown is shown too.
+    With ``K`` (and the ``vehicle`` whose layout names its columns and rows) the gain flown is shown too;
+    with ``check`` its margins, its polytope and whether the safety check passed or was overridden (in JSON:
+    ``margins``, an object, and ``safety_check``).
     """
     builtin = vehicle is None or tuple(vehicle.layout.states) == DEFAULT_STATES
     states: Sequence[str] = STATE_LABELS if builtin else vehicle.layout.states  # with units when built in
@@ -160,6 +260,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
     if as_json:
         gain = {} if K is None else {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(states),
                                      "K_inputs": list(inputs)}
+        if check is not None:
+            gain.update(margins=check.as_dict(), safety_check=check.safety_text())
         sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
         return
     reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
@@ -188,6 +290,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
                      f"{'armed' if s.armed_at_end else 'disarmed'}")
     for k, v in extra.items():
         lines.append(f"  {k}: {v}")
+    if check is not None:
+        lines.extend(f"  {line}" for line in check.lines())
     if K is not None:
         lines.extend(_gain_lines(K, states, inputs))
     sys.stdout.write("\n".join(lines) + "\n")
@@ -237,15 +341,16 @@ async def start_embedded_mock(stack: contextlib.AsyncExitStack, args: argparse.N
 async def _fly(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _check_plot_target(args.plot)
-    vehicle, model_note = _load_vehicle(args.model, args.rate)
-    K, gain_note = _gain(args, vehicle)
-    if model_note is not None and args.gain is None:
-        print(f"offboard: note: {model_note}", file=sys.stderr)
-        gain_note += f"; {model_note}"
+    vehicle, model_note, covers = _load_vehicle(args.model, args.rate)
+    K, gain_note, weights, mu = _gain(args, vehicle)
     traj = _trajectory(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)
     controller.check_limits()
+    notes = [model_note] if model_note is not None and args.gain is None else []
+    check = gain_check(args, vehicle, K, what=f"the gain {gain_note}", weights=weights, mu=mu, covers=covers,
+                       notes=notes)
+    gain_note = "; ".join([gain_note, *notes])
     abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=args.abort_error,
                         saturation_timeout_s=args.saturation_timeout)
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
@@ -269,7 +374,7 @@ async def _fly(args: argparse.Namespace) -> int:
             extra["vehicle"] = (f"embedded mock {vehicle.name} on the {args.plant} plant ({clock}, "
                                 f"alpha {args.alpha})")
         else:
-            _preflight(args, vehicle, K, gain_note, traj, limits, abort)
+            _preflight(args, vehicle, gain_note, traj, limits, abort, check)
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
@@ -288,7 +393,7 @@ async def _fly(args: argparse.Namespace) -> int:
                     extra["plot"] = f"written to {Path(args.plot).resolve()}"
                 except (OSError, ValueError) as exc:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
-            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle)
+            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle, check=check)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
     if plot_error is not None:
@@ -296,42 +401,50 @@ async def _fly(args: argparse.Namespace) -> int:
     return 0 if flight.summary.completed else 1
 
 
-def _preflight(args: argparse.Namespace, vehicle: VehicleModel, K: np.ndarray, gain_note: str, traj: Any,
-               limits: SetpointLimits, abort: AbortLimits) -> None:
+def _preflight(args: argparse.Namespace, vehicle: VehicleModel, gain_note: str, traj: Any,
+               limits: SetpointLimits, abort: AbortLimits, check: GainCheck) -> None:
     """Print what is about to fly, before anything is sent to a vehicle that is not the embedded mock.
-
-    On stdout, before the flight (with ``--json`` it goes into the summary object as ``preflight``, a list of
-    lines); stderr stays for the one line of an error.
 
     Parameters
     ----------
     args : argparse.Namespace
         The ``fly`` options.
     vehicle : VehicleModel
-    K : (4, 8) ndarray
-        The gain.
     gain_note : str
         Where the gain comes from.
     traj : Trajectory
     limits : SetpointLimits
     abort : AbortLimits
+    check : GainCheck
+        The gain's margins and safety check.
     """
     t = np.linspace(0.0, float(traj.duration_s), 2001)
     p = traj.sample(t).position_m
-    radius = spectral_radius(vehicle.model, K)
+    show_preflight(args, vehicle, [f"gain: {gain_note}"], check, limits, abort, [
+        f"trajectory: {args.trajectory}, {float(traj.duration_s):.2f} s, peak speed "
+        f"{traj.peak_speed_m_s:.2f} m/s; north {p[:, 0].min():+.2f} to {p[:, 0].max():+.2f} m, east "
+        f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
+        f"{-p[:, 2].min():.2f} m, relative to the position after take-off"])
+
+
+def show_preflight(args: argparse.Namespace, vehicle: VehicleModel, head: Sequence[str], check: GainCheck,
+                   limits: SetpointLimits, abort: AbortLimits, tail: Sequence[str]) -> None:
+    """The pre-flight summary of ``offboard fly`` and ``offboard excite`` (a vehicle over ``--url``).
+
+    On stdout, before the flight (with ``--json`` it goes into the summary object as ``preflight``, a list of
+    lines); stderr stays for the one line of an error and the warnings. Lines: the vehicle, ``head`` (what
+    flies), the gain's margins, polytope and safety check, the setpoint and abort limits, ``tail``.
+    """
     lines = [
         "pre-flight summary (nothing sent yet):",
         f"  vehicle: {args.url} over {args.transport}; model {vehicle.name!r} at {args.rate:g} Hz",
-        f"  gain: {gain_note}; closed-loop spectral radius over the polytope {radius:.4f} "
-        f"({'stable' if radius < 1 else 'NOT stable'} on every vertex and sample)",
+        *(f"  {line}" for line in head),
+        *(f"  {line}" for line in check.lines()),
         f"  setpoint limits: horizontal {limits.horizontal_speed_m_s:g} m/s, vertical "
         f"{limits.vertical_speed_m_s:g} m/s, yaw rate {limits.yaw_rate_rad_s:g} rad/s",
         f"  aborts: error > {abort.abort_error_m:g} m, height < {abort.min_altitude_m:g} m, saturated > "
         f"{abort.saturation_timeout_s:g} s, diverging; recovery up to {args.recovery_timeout:g} s",
-        f"  trajectory: {args.trajectory}, {float(traj.duration_s):.2f} s, peak speed "
-        f"{traj.peak_speed_m_s:.2f} m/s; north {p[:, 0].min():+.2f} to {p[:, 0].max():+.2f} m, east "
-        f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
-        f"{-p[:, 2].min():.2f} m, relative to the position after take-off",
+        *(f"  {line}" for line in tail),
     ]
     if args.json:
         args.preflight = lines
@@ -391,6 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vertical setpoint limit, m/s")
     f.add_argument("--max-yaw-rate", type=float, default=1.5, metavar="RAD_S",
                    help="yaw-rate setpoint limit, rad/s")
+    add_gain_check_arguments(f)
     f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per control period")
     f.add_argument("--plot", type=Path, metavar="FILE.png",
                    help="flight picture: path, altitude, per-axis errors and velocities, phases (PNG)")

@@ -21,17 +21,27 @@ async def run_cli(*argv, timeout_s=120):
 
 
 async def test_an_unstable_gain_exits_1_naming_the_cause_and_what_was_confirmed(tmp_path):
+    """Flown on purpose (fault test): refused before arming unless --allow-unsafe-gain, which says so."""
     gain = tmp_path / "minus_k.json"
     gain.write_text(json.dumps({"K": (-K).tolist(), "dt": VEHICLE.dt, "model": "px4",
                                 "model_sha256": model_digest(VEHICLE.model)}))
-    code, out, err = await run_cli("fly", "--fast", "--quiet", "--json", "--gain", str(gain))
+    code, out, err = await run_cli("fly", "--fast", "--quiet", "--json", "--gain", str(gain),
+                                   "--allow-unsafe-gain")
     assert code == 1, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1
-    assert lines[0].startswith("offboard: flight aborted: position error")
-    assert lines[0].endswith("vehicle confirmed landed and disarmed")
+    assert len(lines) == 2
+    radius = spectral_radius(VEHICLE.model, -K)
+    assert lines[0].startswith("offboard: warning: SAFETY CHECK OVERRIDDEN (--allow-unsafe-gain): the "
+                               f"gain from {gain} fails: closed loop not Schur stable: spectral radius "
+                               f"{radius:.4f}")
+    assert lines[1].startswith("offboard: flight aborted: position error")
+    assert lines[1].endswith("vehicle confirmed landed and disarmed")
     summary = json.loads(out)
     assert not summary["completed"] and summary["landed_confirmed"] and not summary["armed_at_end"]
+    assert summary["safety_check"].startswith("OVERRIDDEN by --allow-unsafe-gain: closed loop not Schur "
+                                              "stable")
+    assert summary["margins"]["overridden"] and not summary["margins"]["stable"]
+    assert summary["margins"]["spectral_radius"] == radius
 
 
 async def test_a_flight_over_a_url_prints_the_preflight_summary_first():
@@ -42,7 +52,8 @@ async def test_a_flight_over_a_url_prints_the_preflight_summary_first():
     assert code == 0, err
     assert out.startswith("pre-flight summary (nothing sent yet):")
     radius = spectral_radius(VEHICLE.model, K)
-    assert f"spectral radius over the polytope {radius:.4f}" in out
+    assert f"  margins: spectral radius {radius:.4f} (worst at vertex" in out
+    assert "  safety check: passed" in out
     assert "setpoint limits: horizontal 5 m/s" in out and "trajectory: hover, 1.00 s" in out
     assert out.index("pre-flight summary") < out.index("flight completed")
 

@@ -173,6 +173,11 @@ async def run_cli(*argv, interrupt_after_s=None):
     return proc.returncode, out.decode(), err.decode()
 
 
+def _errors(err):
+    """The lines of stderr other than the warnings (about the gain) printed before the flight."""
+    return [line for line in err.strip().splitlines() if not line.startswith("offboard: warning:")]
+
+
 @pytest.mark.slow
 async def test_cli_fly_against_the_embedded_mock(tmp_path):
     log, png = tmp_path / "f.csv", tmp_path / "f.png"
@@ -187,7 +192,7 @@ async def test_cli_fly_against_the_embedded_mock(tmp_path):
 async def test_cli_sigint_lands_and_reports(tmp_path):
     code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=6.0)
     assert code == 130, err
-    assert "interrupted" in err and len(err.strip().splitlines()) == 1
+    assert "interrupted" in err and len(_errors(err)) == 1
     summary = json.loads(out)
     assert summary["final_landed_state"] == "ON_GROUND" and not summary["armed_at_end"]
 
@@ -195,7 +200,7 @@ async def test_cli_sigint_lands_and_reports(tmp_path):
 async def test_cli_arming_denied_one_line_exit_3():
     async with MockVehicle(mock_config(speed="realtime", preflight_failure="gyro not calibrated")) as mock:
         code, _, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--quiet")
-    errors = [line for line in err.splitlines() if line.startswith("offboard:")]
+    errors = [line for line in _errors(err) if line.startswith("offboard:")]
     assert code == 3 and len(errors) == 1 and "arm rejected: DENIED" in errors[0]
 
 
@@ -327,4 +332,4 @@ async def test_no_sample_is_used_before_the_first_attitude():
 
 async def test_cli_bad_log_path_is_one_line():
     code, _, err = await run_cli("fly", "--fast", "--quiet", "--log", "/nonexistent-dir/x.csv")
-    assert code == 2 and "cannot write the flight log" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "cannot write the flight log" in err and len(_errors(err)) == 1

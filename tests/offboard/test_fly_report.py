@@ -45,16 +45,26 @@ def _model_file(path, *, mu=None):
 
 @pytest.mark.slow
 def test_a_flight_shows_its_gain_its_picture_and_the_model_default(tmp_path):
-    """Items 2, 3, 5, 10 in one short lockstep flight of a model file without mu."""
+    """Items 2, 3, 5, 10 in one short lockstep flight of a model file without mu.
+
+    Its design (mu 1e10) has no position feedback and a gain margin below 2 (issue 16): refused before
+    arming, and flown with a lower requirement, with the warning that says why.
+    """
     model = _model_file(tmp_path / "mydrone.json")
     png = tmp_path / "flight.png"
-    p = offboard("--model", str(model), "--json", "--plot", str(png), *SHORT)
+    refused = offboard("--model", str(model), *SHORT)
+    assert refused.returncode == 2 and refused.stdout == "" and len(refused.stderr.strip().splitlines()) == 1
+    assert "may not fly: gain margin" in refused.stderr and "below 2" in refused.stderr
+    p = offboard("--model", str(model), "--json", "--plot", str(png), "--gain-margin", "1.4", *SHORT)
     assert p.returncode == 0, p.stderr
     assert "has no 'mu'" in p.stderr and f"mu = {DEFAULT_MU:g}" in p.stderr  # item 2: the same rule, printed
+    weak = [line for line in p.stderr.splitlines() if line.startswith("offboard: warning: position feedback")]
+    assert len(weak) == 4 and all(f"mu = {DEFAULT_MU:g} is large against Q" in line for line in weak)
     out = json.loads(p.stdout)
     v = px4(dt=0.01)
     expected = design(v.model, v.weights, form="closed", mu=DEFAULT_MU, method="doubling").K
     np.testing.assert_allclose(out["K"], expected, rtol=1e-9, atol=1e-12)  # item 5: the gain flown
+    assert out["margins"]["requirements"]["gain_margin"] == 1.4 and out["margins"]["passed"]
     assert out["K_states"] == list(STATE_LABELS)
     assert out["plot"] == f"written to {png.resolve()}"  # item 3: where the picture went
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
@@ -89,7 +99,8 @@ def test_no_vehicle_prints_no_summary_of_nothing():
     # nothing happened: after the pre-flight summary, no flight summary of nothing
     assert "flight NOT completed" not in p.stdout and "nan" not in p.stdout and "RMS" not in p.stdout
     assert p.stdout.startswith("pre-flight summary (nothing sent yet):")
-    errors = [line for line in p.stderr.splitlines() if line.startswith("offboard:")]
+    errors = [line for line in p.stderr.splitlines()
+              if line.startswith("offboard:") and not line.startswith("offboard: warning:")]
     assert len(errors) == 1 and "no link" in errors[0]
 
 

@@ -154,7 +154,7 @@ def _layout_file(path: Path, structures, theta_nominal, theta_vertices, name):
                                 "inputs": list(layout.inputs), "F0": model.F0.tolist(),
                                 "G0": model.G0.tolist(),
                                 "F": model.F.tolist(), "G": model.G.tolist(), "Q": w.Q.tolist(),
-                                "R": w.R.tolist()}))
+                                "R": w.R.tolist(), "mu": 1.0}))  # as offboard identify writes it
     return layout
 
 
