@@ -128,10 +128,10 @@ class GainCheck:
         return text + (f"; it covers: {self.covers}" if self.covers else "")
 
     def safety_text(self) -> str:
-        """``passed (...)`` or ``OVERRIDDEN ...`` with what fails."""
+        """``passed (...)`` with the requirements, or ``OVERRIDDEN ...`` with what fails."""
         if self.passed:
             return f"passed ({_requirement_text(self.requirements)})"
-        return "OVERRIDDEN by --allow-unsafe-gain: " + "; ".join(self.failures)
+        return "OVERRIDDEN (an unsafe gain allowed): " + "; ".join(self.failures)
 
     def lines(self) -> list[str]:
         """``name: text`` lines for a summary: margins, polytope, safety check."""

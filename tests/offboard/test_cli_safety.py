@@ -38,7 +38,7 @@ async def test_an_unstable_gain_exits_1_naming_the_cause_and_what_was_confirmed(
     assert lines[1].endswith("vehicle confirmed landed and disarmed")
     summary = json.loads(out)
     assert not summary["completed"] and summary["landed_confirmed"] and not summary["armed_at_end"]
-    assert summary["safety_check"].startswith("OVERRIDDEN by --allow-unsafe-gain: closed loop not Schur "
+    assert summary["safety_check"].startswith("OVERRIDDEN (an unsafe gain allowed): closed loop not Schur "
                                               "stable")
     assert summary["margins"]["overridden"] and not summary["margins"]["stable"]
     assert summary["margins"]["spectral_radius"] == radius
