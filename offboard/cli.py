@@ -154,10 +154,10 @@ def add_gain_check_arguments(parser: argparse.ArgumentParser) -> None:
     d = DEFAULT_REQUIREMENTS
     parser.add_argument("--gain-margin", type=float, default=d.gain_margin, metavar="G",
                         help="refuse, before arming, a gain that is not Schur stable over the polytope for "
-                        f"every input-gain factor in [1/G, G] (default {d.gain_margin:g})")
+                        f"every input-gain factor in [1/G, G] (dimensionless, default {d.gain_margin:g})")
     parser.add_argument("--delay-margin", type=int, default=d.delay_margin_steps, metavar="N",
                         help="refuse, before arming, a gain that is not stable with N extra control periods "
-                        f"of delay (default {d.delay_margin_steps})")
+                        f"of delay (integer number of periods, default {d.delay_margin_steps})")
     parser.add_argument("--allow-unsafe-gain", action="store_true",
                         help="FAULT TESTING ONLY: fly a gain that fails these checks, an unstable one "
                         "included (said on stderr and in the summary)")
