@@ -215,7 +215,7 @@ def _delayed_loops(Fa: np.ndarray, Ga: np.ndarray, K: np.ndarray, d: int) -> np.
 
 
 def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha: np.ndarray | None = None,
-                      max_gain: float = 10.0, max_delay_steps: int = 10, frequencies: int = 256,
+                      max_gain: float = 10.0, max_delay_steps: int = 5, frequencies: int = 128,
                       tol: float = 1e-3) -> StabilityMargins:
     """Spectral radius, gain margin, delay margin and sensitivity peaks of ``u = K x`` over the polytope.
 
@@ -300,8 +300,12 @@ def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha
     X = np.linalg.solve(M, np.broadcast_to(Ga[:, None, :, :], (len(a), len(w), n, m)).astype(complex))
     T = -(K @ X)  # (P, W, m, m)
     S = np.eye(m) - T
-    s_peak = float(np.linalg.svd(S, compute_uv=False)[..., 0].max())
-    t_peak = float(np.linalg.svd(T, compute_uv=False)[..., 0].max())
+
+    def peak(M: np.ndarray) -> float:  # largest singular value: sqrt of the top eigenvalue of M^H M
+        return float(np.sqrt(max(np.linalg.eigvalsh(np.conj(np.swapaxes(M, -1, -2)) @ M)[..., -1].max(),
+                                 0.0)))
+
+    s_peak, t_peak = peak(S), peak(T)
     return StabilityMargins(radius, a[worst].copy(), float(low), float(high), delay, int(max_delay_steps),
                             s_peak, t_peak, dt, float(max_gain))
 
