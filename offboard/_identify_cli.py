@@ -6,7 +6,11 @@ CSV; ``--tlog``, the MAVLink telemetry log in pymavlink's format).
 
 ``offboard identify LOG...`` reads the logs (:mod:`offboard.logs`), identifies them
 (:func:`rrlqr.identify.identify`) and writes a model file that ``rrlqr design``, ``rrlqr margin``,
-``sitl-mock --model`` and ``offboard fly --model`` read, with an ``identification`` section.
+``sitl-mock --model`` and ``offboard fly --model`` read, with an ``identification`` section. Before it
+writes anything it designs the gain the model file asks for (closed form, ``mu = 1``) and requires the
+default margins (:func:`rrlqr.require_margins`): a model whose own gain may not fly is refused with one
+line and exit code 2. An axis refused for an implausible fit is one line on stderr with the reason; asked
+for with ``--axes``, it is the error.
 """
 
 from __future__ import annotations
@@ -74,18 +78,31 @@ def add_subcommands(sub: Any) -> None:
 
     i = sub.add_parser("identify", help="identify the velocity loop and its polytope from flight logs",
                        description="Fit setpoint -> velocity per axis (first order with delay, second "
-                       "order; output error, order and delay by held-out simulation fit), build the "
-                       "uncertainty polytope from the logs (one estimate per log or window) and write a "
-                       "model file.")
+                       "order with real or complex poles; output error, order and delay by held-out "
+                       "simulation fit), refuse fits that cannot be a velocity loop, build the uncertainty "
+                       "polytope covering the confidence region of every estimate (one per log or window) "
+                       "plus declared variation, check that its gain may fly, and write a model file.")
     i.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="flight logs: .csv (ours), .tlog, .ulg")
     i.add_argument("--axes", help="axes to identify (north,east,down,yaw); default: every excited axis, "
                    "the others refused")
     i.add_argument("--max-order", type=int, choices=(1, 2), default=2)
     i.add_argument("--max-delay", type=float, default=0.05, metavar="S", help="largest delay tried, s "
                    "(default 0.05)")
-    i.add_argument("--vertices", type=int, default=16, metavar="N", help="cap on the polytope's vertices")
+    i.add_argument("--vertex-cap", "--vertices", dest="vertices", type=int, default=16, metavar="N",
+                   help="cap on the polytope's vertices; more are reduced to an outer approximation "
+                   "(default 16)")
     i.add_argument("--polytope", choices=("hull", "box"), default="hull",
-                   help="vertices: the estimates' convex hull, or a box per axis (default hull)")
+                   help="vertices: the convex hull of the regions when it fits the cap, or always the box "
+                   "in their principal coordinates (default hull)")
+    i.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level of each "
+                   "estimate's region the polytope covers, per axis: a fraction or a percentage "
+                   "(default 0.95)")
+    i.add_argument("--gain-range", metavar="LOW,HIGH", help="declared variation: multipliers of the static "
+                   "gain added to the estimates' regions (e.g. 0.8,1.2)")
+    i.add_argument("--tau-range", metavar="LOW,HIGH", help="declared variation: multipliers of the time "
+                   "constants (e.g. 0.8,1.25)")
+    i.add_argument("--min-fit", type=float, default=50.0, metavar="PERCENT", help="refuse an axis whose "
+                   "held-out simulation fit is below this (default 50)")
     i.add_argument("--windows", type=int, default=1, help="estimates per log (default 1)")
     i.add_argument("--rate", type=float, default=100.0, help="the model's rate (control rate), Hz")
     i.add_argument("--name", default="identified", help="model name")
@@ -160,22 +177,32 @@ async def _excite(args: argparse.Namespace) -> int:
 
 
 # --- identify ----------------------------------------------------------------------------------------------
-def _text(result: Any) -> str:
-    lines = []
-    for axis, r in result.axes.items():
-        lines.append(f"{axis}: order {r.order}, delay {r.delay_steps} step(s); gain {r.gain:.3f} "
-                     f"[{r.gain_range[0]:.3f}, {r.gain_range[1]:.3f}], "
-                     f"time constant {r.time_constant_s:.3f} s [{r.time_constant_range_s[0]:.3f}, "
-                     f"{r.time_constant_range_s[1]:.3f}]; "
-                     f"held-out simulation fit {r.fit_percent:.1f} %, {r.samples} samples")
+def _text(result: Any, margins: Any = None, refusal: str | None = None) -> str:
+    lines = [r.describe() for r in result.axes.values()]
     p = result.polytope
-    lines.append(f"polytope: {p.kind}, V = {result.model.V}, coverage {100 * p.coverage:.0f} % of "
-                 f"{len(p.covered)} estimate(s), inflation {p.inflation:.3g}" +
-                 (f" ({p.reduction})" if p.reduction else ""))
+    lines.append(f"polytope: covers the {p.description}; the {len(p.covered)} estimate(s): "
+                 f"{100 * p.coverage:.0f} % inside")
     lines.append(f"model: {result.model.n} states ({', '.join(result.layout.states)}), "
                  f"{result.model.m} inputs")
+    if margins is not None:
+        lines.append(f"design check (closed form, mu 1): {margins.describe()}")
+    if refusal is not None:
+        lines.append(f"design check (closed form, mu 1): {refusal}")
     lines.extend(f"note: {n}" for n in result.notes)
     return "\n".join(lines) + "\n"
+
+
+def _multipliers(option: str, text: str | None) -> tuple[float, float]:
+    """``LOW,HIGH`` multipliers, ``0 < LOW <= 1 <= HIGH``; (1, 1) when not given."""
+    if text is None:
+        return 1.0, 1.0
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"{option} must be LOW,HIGH (two numbers), got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= 1 <= hi):
+        raise ValueError(f"{option} must satisfy 0 < LOW <= 1 <= HIGH, got {text!r}")
+    return lo, hi
 
 
 def plot_identification(result: Any, png_path: str | Path) -> None:
@@ -216,8 +243,10 @@ def plot_identification(result: Any, png_path: str | Path) -> None:
                 ax.plot(t, nom, color="tab:red", lw=0.9, ls="--", label=labels[2])
                 t0, first = t[-1] + 1.0, False
         r = result.axes[axis]
+        poles = (f", damping {r.damping:.2f}, wn {r.natural_frequency_rad_s:.2f} rad/s" if r.complex_poles
+                 else "")
         ax.set_title(f"{axis}: order {r.order}, delay {r.delay_steps}, gain {r.gain:.3f}, "
-                     f"tau {r.time_constant_s:.3f} s, held-out fit {r.fit_percent:.1f} %", fontsize=9)
+                     f"tau {r.time_constant_s:.3f} s{poles}, held-out fit {r.fit_percent:.1f} %", fontsize=9)
         ax.set_ylabel("m/s" if axis != "yaw_rate" else "rad/s")
         ax.legend(fontsize=7, loc="upper right")
     plots[-1, 0].set_xlabel("time in the airborne data (s, segments side by side)")
@@ -235,10 +264,19 @@ async def _identify(args: argparse.Namespace) -> int:
     as_positive_scalar("--rate", args.rate)
     if not (math.isfinite(args.max_delay) and args.max_delay >= 0):
         raise ValueError("--max-delay must be a non-negative number of seconds")
-    if args.vertices < 1:
-        raise ValueError("--vertices must be >= 1")
+    if args.vertices < 2 * args.max_order + 1:
+        raise ValueError(f"--vertex-cap must be at least {2 * args.max_order + 1} for --max-order "
+                         f"{args.max_order} (a region of {2 * args.max_order} coefficients per axis)")
     if args.windows < 1:
         raise ValueError("--windows must be >= 1")
+    confidence = args.confidence / 100.0 if 1.0 < args.confidence < 100.0 else args.confidence
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"--confidence must be a fraction in (0, 1) or a percentage, got "
+                         f"{args.confidence:g}")
+    if not (math.isfinite(args.min_fit) and args.min_fit < 100):
+        raise ValueError("--min-fit must be a percentage below 100")
+    gain_range = _multipliers("--gain-range", args.gain_range)
+    tau_range = _multipliers("--tau-range", args.tau_range)
     dt = 1.0 / args.rate
     axes = parse_axes(args.axes) if args.axes else None
     series = [read_log(p) for p in args.logs]
@@ -252,22 +290,35 @@ async def _identify(args: argparse.Namespace) -> int:
 
         result = identify(series, dt=dt, axes=axes, max_order=args.max_order,
                           max_delay_steps=round(args.max_delay / dt), windows=args.windows,
-                          kind=args.polytope, max_vertices=args.vertices, name=args.name, progress=progress)
+                          kind=args.polytope, max_vertices=args.vertices, confidence=confidence,
+                          gain_range=gain_range, tau_range=tau_range, min_fit_percent=args.min_fit,
+                          name=args.name, progress=progress)
     for axis, why in result.refused.items():
         print(f"offboard identify: refused axis {axis}: {why}", file=sys.stderr)
+    from rrlqr import UnsafeGainError
+
+    refusal = None
+    try:
+        margins = result.check_design()
+    except UnsafeGainError as exc:
+        margins, refusal = None, f"model refused, not written: {exc}"
     model_file = result.model_file(name=args.name)
-    if args.output is not None:
+    if refusal is None and args.output is not None:
         try:
             args.output.write_text(json.dumps(model_file, indent=1) + "\n")
         except OSError as exc:
             raise ValueError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     if args.format == "json":
         out = {"identification": model_file["identification"], "states": model_file["states"],
-               "inputs": model_file["inputs"], "dt": dt, "output": None if args.output is None else
-               str(args.output)}
+               "inputs": model_file["inputs"], "dt": dt,
+               "design_check": {"refused": refusal} if margins is None else margins.as_dict(),
+               "output": None if args.output is None or refusal else str(args.output)}
         sys.stdout.write(json.dumps(out) + "\n")
     else:
-        sys.stdout.write(_text(result) + (f"model file: {args.output}\n" if args.output else ""))
+        sys.stdout.write(_text(result, margins, refusal) +
+                         (f"model file: {args.output}\n" if args.output and not refusal else ""))
     if args.plot is not None:
         plot_identification(result, args.plot)
+    if refusal is not None:  # what was found is printed above; the refusal is the one error line
+        raise ValueError(refusal)
     return 0

@@ -15,19 +15,55 @@ every estimated model.
 Reduction when there are more than ``max_vertices`` vertices: keep ``max_vertices`` of them chosen by
 farthest-point selection (first the farthest from the centroid, then repeatedly the point farthest from
 those kept), then inflate the kept set about the centroid by the smallest factor ``s >= 1`` that puts
-every estimate back inside (one linear program per estimate). ``s`` is reported as ``inflation``.
+every estimate back inside (one linear program per estimate). ``s`` is reported as ``inflation``. When the
+kept vertices do not span the estimates (no ``s`` does), the box in principal coordinates below replaces
+them: a cap never makes this an error.
+
+:func:`confidence_polytope` (what :func:`rrlqr.identify.identify` builds) covers *regions*, not points, per
+axis:
+
+1. Each estimate ``theta_s`` with covariance ``C_s = L_s L_s^T`` gets the parallelotope
+   ``theta_s + L_s z``, ``|z_i| <= h``, ``h = Phi^-1((1 + c^(1/P)) / 2)``: the ``P`` whitened coordinates
+   of a Gaussian estimate are independent standard normals, so the true coefficients lie in it with
+   probability ``c`` exactly (``c`` the ``confidence``). It is a polytope of ``2^P`` vertices, which an
+   ellipsoid is not.
+2. Declared variation (``gain_range``, ``tau_range``, multipliers as :func:`rrlqr.vehicles.px4` takes them)
+   maps each region point: the numerator scaled by the gain multiplier, each continuous-time pole
+   ``s = ln(z) / dt`` divided by the time-constant multiplier (damping kept, static gain kept); the
+   multipliers' extremes, and three time-constant multipliers between them (the map of the poles is
+   curved), are taken.
+3. The points of every estimate's region go into one set; its convex hull (``"hull"``) when it has at
+   most ``max_vertices`` extreme points, otherwise (and for ``"box"``) the box in the set's principal
+   coordinates (the singular vectors of the centred points; directions without extent dropped: a reduced
+   coordinate system), ``2^r`` corners; when even that is over the cap, the simplex with a corner at the
+   box's low corner and the opposite face through its high corner (``r + 1`` vertices). Both contain the
+   set: outer approximations.
+4. Plausibility: every vertex must be a stable velocity loop with a positive static gain (poles inside the
+   circle of radius ``exp(-dt / TAU_MAX_S)``, for order 2 the zero inside the unit circle). A vertex that
+   is not is pulled toward the axis's nominal to the farthest plausible point (bisection), and the
+   description says so. The stable coefficient set of a first- or second-order denominator (an interval,
+   the stability triangle) and the positive-gain half-space are convex, so the convex combinations of
+   plausible vertices are plausible too.
+
+The axes share the vertex index (vertex ``v`` takes vertex ``v mod V_axis`` of every axis, as the built-in
+``px4`` model does): every axis's polytope is covered exactly; a joint combination of two axes' extremes
+may not be. The confidence ``c`` is therefore per axis.
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, spatial, stats
 
-__all__ = ["PolytopeFit", "coefficient_polytope", "inside"]
+from ._fit import TAU_MAX_S, _stable, static_gain
+
+__all__ = ["PolytopeFit", "coefficient_polytope", "confidence_polytope", "inside"]
 
 PolytopeKind = Literal["hull", "box"]
 
@@ -72,6 +108,16 @@ class PolytopeFit:
         Factor applied about the centroid by the reduction (1 when none was needed).
     reduction : str
         What was done to respect ``max_vertices`` ("" when nothing).
+    confidence : float or None
+        Per-axis confidence level of the estimates' regions the polytope covers (None: the estimates as
+        points, :func:`coefficient_polytope`).
+    description : str
+        What the polytope covers and how it was built, one line.
+    construction : dict of int to str
+        Per axis (index in the axis slices): "hull (exact)", "box in principal coordinates (outer
+        approximation)", ... .
+    clipped : str
+        What the plausibility clip did ("" when nothing).
     """
 
     nominal: np.ndarray
@@ -80,6 +126,10 @@ class PolytopeFit:
     covered: np.ndarray
     inflation: float
     reduction: str
+    confidence: float | None = None
+    description: str = ""
+    construction: dict[int, str] = field(default_factory=dict)
+    clipped: str = ""
 
     @property
     def coverage(self) -> float:
@@ -154,13 +204,14 @@ def coefficient_polytope(estimates: np.ndarray, axis_slices: list[slice], *, kin
         else:
             need = [_scale_needed(e, center, kept) for e in E]
         inflation = max(1.0, max(need))
-        if not np.isfinite(inflation):
-            # the kept vertices do not span the estimates: the centroid alone cannot be inflated into them
-            raise ValueError(f"{len(vertices)} vertices cannot be reduced to {max_vertices} that cover the "
-                             "estimates: raise the vertex cap")
-        vertices = center + inflation * (kept - center)
-        reduction = (f"{len(kept)} of {len(np.unique(E, axis=0)) if kind == 'hull' else count} vertices kept "
-                     f"(farthest points), inflated {inflation:.3g}x about the centroid")
+        if np.isfinite(inflation):
+            vertices = center + inflation * (kept - center)
+            reduction = (f"{len(kept)} of {len(vertices) if kind == 'hull' else count} vertices kept "
+                         f"(farthest points), inflated {inflation:.3g}x about the centroid")
+        else:  # the kept vertices do not span the estimates: an outer box or simplex does
+            inflation = 1.0
+            vertices, how = _outer(vertices, int(max_vertices))
+            reduction = f"{how} of the {len(E)} estimates"
     def covers(points: np.ndarray, verts: np.ndarray) -> np.ndarray:
         verts = np.unique(verts, axis=0)
         if len(verts) == 1:
@@ -172,3 +223,212 @@ def coefficient_polytope(estimates: np.ndarray, axis_slices: list[slice], *, kin
     else:
         covered = covers(E, vertices)
     return PolytopeFit(center, vertices, kind, covered, float(inflation), reduction)
+
+
+_POINT = ("one point: the region has no extent (a noise-free fit), robust to nothing beyond declared "
+          "variation")
+
+
+def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``(P,)`` and orthonormal basis ``(P, r)`` of the directions in which ``points`` extend."""
+    c = points.mean(axis=0)
+    if len(points) < 2:
+        return c, np.zeros((points.shape[1], 0))
+    _, sv, vt = np.linalg.svd(points - c, full_matrices=False)
+    scale = max(float(np.abs(points).max()), 1e-300)
+    keep = sv > 1e-10 * scale * math.sqrt(len(points))
+    return c, vt[keep].T
+
+
+def _outer(points: np.ndarray, cap: int) -> tuple[np.ndarray, str]:
+    """An outer polytope of ``points (N, P)`` with at most ``cap`` vertices: box or simplex in principal
+    coordinates (module documentation)."""
+    c, B = _principal(points)
+    r = B.shape[1]
+    if r == 0:
+        return c[None], _POINT
+    z = (points - c) @ B
+    lo, hi = z.min(axis=0), z.max(axis=0)
+    if 2 ** r <= cap:
+        corners = np.array([np.where(bits, hi, lo) for bits in itertools.product((False, True), repeat=r)])
+        how = f"box in principal coordinates ({r} of {points.shape[1]} directions; outer approximation)"
+    elif r + 1 <= cap:
+        corners = np.vstack([lo, lo + r * np.diag(hi - lo)])
+        how = f"simplex around the box in principal coordinates ({r} directions; outer approximation)"
+    else:
+        raise ValueError(f"a cap of {cap} vertices cannot hold a region of {r} dimensions: at least "
+                         f"{r + 1} are needed")
+    return c + corners @ B.T, how
+
+
+def _extreme_or_outer(points: np.ndarray, cap: int, kind: str) -> tuple[np.ndarray, str]:
+    """The convex hull's vertices of ``points`` if ``kind == "hull"`` and they fit the cap, else
+    :func:`_outer`."""
+    if kind == "hull":
+        c, B = _principal(points)
+        r = B.shape[1]
+        if r == 0:
+            return c[None], _POINT
+        z = (points - c) @ B
+        try:
+            idx = (np.array([int(np.argmin(z[:, 0])), int(np.argmax(z[:, 0]))]) if r == 1
+                   else spatial.ConvexHull(z).vertices)
+        except spatial.QhullError:  # pragma: no cover - nearly flat sets the rank test let through
+            idx = None
+        if idx is not None and len(idx) <= cap:
+            return points[np.sort(idx)], "hull (exact)"
+    return _outer(points, cap)
+
+
+def _plausible(theta: np.ndarray, order: int, dt: float) -> bool:
+    a = theta[:order]
+    radius = float(np.max(np.abs(np.roots(np.r_[1.0, -a]))))
+    return bool(_stable(theta, order) and radius <= math.exp(-dt / TAU_MAX_S)
+                and static_gain(theta, order) > 0)
+
+
+def _declared(theta: np.ndarray, order: int, dt: float, gain_mult: float, tau_mult: float) -> np.ndarray:
+    """``theta`` with the static gain times ``gain_mult`` and the time constants times ``tau_mult``."""
+    a, b = theta[:order], theta[order:]
+    if tau_mult != 1.0:
+        z = np.roots(np.r_[1.0, -a]).astype(complex)
+        with np.errstate(divide="ignore"):
+            s = np.log(z) / dt
+        z_new = np.exp(s * dt / tau_mult)  # z^(1 / tau_mult)
+        a_new = -np.real(np.poly(z_new))[1:]
+        gain = static_gain(theta, order)
+        # keep the numerator's shape, scale it back to the static gain
+        b = b * (gain * (1.0 - a_new.sum()) / b.sum()) if b.sum() != 0 else b
+        a = a_new
+    return np.r_[a, gain_mult * b]
+
+
+def _check_range(name: str, rng: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = (float(v) for v in rng)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= 1 <= hi):
+        raise ValueError(f"{name} must be LOW,HIGH multipliers with 0 < LOW <= 1 <= HIGH, got {rng}")
+    return lo, hi
+
+
+def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[np.ndarray],
+                        orders: Sequence[int], *, dt: float, confidence: float = 0.95,
+                        kind: PolytopeKind = "hull", max_vertices: int = 16,
+                        gain_range: tuple[float, float] = (1.0, 1.0),
+                        tau_range: tuple[float, float] = (1.0, 1.0),
+                        nominal: Sequence[np.ndarray] | None = None,
+                        method: str = "covariance of the fit",
+                        names: Sequence[str] | None = None) -> PolytopeFit:
+    """Vertices covering the confidence regions of per-axis estimates plus declared variation.
+
+    Module documentation for the construction.
+
+    Parameters
+    ----------
+    estimates : sequence of (S_a, P_a) array_like
+        Per axis, its estimates' coefficients (``P_a = 2 order``), one row per log or window (``S_a >= 1``).
+    covariances : sequence of (S_a, P_a, P_a) array_like
+        Their covariances.
+    orders : sequence of int
+        Per axis, 1 or 2.
+    dt : float
+        Sample time, s.
+    confidence : float
+        Per-axis probability, in (0, 1), that an estimate's region holds the true coefficients.
+    kind : {"hull", "box"}
+    max_vertices : int
+        Cap on V (at least ``1 + P_a`` for every axis).
+    gain_range, tau_range : (low, high)
+        Declared multipliers of the static gain and of the time constants, ``0 < low <= 1 <= high``.
+    nominal : sequence of (P_a,) array_like, optional
+        Per axis, the nominal coefficients (default: the estimates' centroid); also covered.
+    method : str
+        How the covariances were obtained (for the description).
+    names : sequence of str, optional
+        Axis names for the description (default: ``axis 0``, ``axis 1``, ...).
+
+    Returns
+    -------
+    PolytopeFit
+        ``nominal`` and ``vertices`` with the axes side by side; ``covered`` per estimate of every axis,
+        axis after axis.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes or options; an estimate or nominal that is not a plausible velocity loop.
+    """
+    if kind not in ("hull", "box"):
+        raise ValueError(f"kind must be 'hull' or 'box', got {kind!r}")
+    if not 0.0 < float(confidence) < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if int(max_vertices) < 1:
+        raise ValueError(f"max_vertices must be >= 1, got {max_vertices}")
+    g_lo, g_hi = _check_range("gain_range", gain_range)
+    t_lo, t_hi = _check_range("tau_range", tau_range)
+    if not (len(estimates) == len(covariances) == len(orders)) or not orders:
+        raise ValueError("need estimates, covariances and an order for every axis, and at least one axis")
+    cap = int(max_vertices)
+    gains = (g_lo, g_hi) if g_lo < g_hi else (1.0,)
+    taus = tuple(np.geomspace(t_lo, t_hi, 5)) if t_lo < t_hi else (1.0,)
+    per_axis, nominals, construction, clips, covered, counts = [], [], {}, [], [], []
+    labels = list(names) if names is not None else [f"axis {i}" for i in range(len(orders))]
+    for a, (E, C, order) in enumerate(zip(estimates, covariances, orders, strict=True)):
+        P = 2 * int(order)
+        E = np.atleast_2d(np.asarray(E, dtype=float))
+        C = np.asarray(C, dtype=float).reshape(len(E), P, P) if np.size(C) == len(E) * P * P else None
+        if E.shape[1] != P or C is None or not (np.all(np.isfinite(E)) and np.all(np.isfinite(C))):
+            raise ValueError(f"{labels[a]}: estimates must be (S, {P}) and covariances (S, {P}, {P}), finite")
+        nom = E.mean(axis=0) if nominal is None else np.asarray(nominal[a], dtype=float)
+        for th in (*E, nom):
+            if not _plausible(th, int(order), dt):
+                raise ValueError(f"{labels[a]}: estimate {np.round(th, 6).tolist()} is not a plausible "
+                                 "velocity loop")
+        h = float(stats.norm.ppf(0.5 * (1.0 + float(confidence) ** (1.0 / P))))
+        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=P)))
+        pts = [nom[None]]
+        for th, cov in zip(E, C, strict=True):
+            w, U = np.linalg.eigh(0.5 * (cov + cov.T))
+            L = U * np.sqrt(np.clip(w, 0.0, None))
+            pts.append(th + h * signs @ L.T)
+        region = np.vstack(pts)
+        if len(gains) > 1 or len(taus) > 1:
+            region = np.array([_declared(p, int(order), dt, gm, tm) for p in region for gm in gains
+                               for tm in taus])
+        verts, how = _extreme_or_outer(region, cap, kind)
+        bad = 0
+        scale_min = 1.0
+        for i, v in enumerate(verts):
+            if _plausible(v, int(order), dt):
+                continue
+            lo_s, hi_s = 0.0, 1.0
+            for _ in range(40):
+                mid = 0.5 * (lo_s + hi_s)
+                lo_s, hi_s = (mid, hi_s) if _plausible(nom + mid * (v - nom), int(order), dt) else (lo_s, mid)
+            verts[i] = nom + lo_s * (v - nom)
+            bad += 1
+            scale_min = min(scale_min, lo_s)
+        if bad:
+            clips.append(f"{labels[a]}: {bad} of {len(verts)} vertices pulled toward the nominal (to "
+                         f"{scale_min:.2f} of their distance at the least) to stay stable with a positive "
+                         "gain")
+        construction[a] = how
+        per_axis.append(verts)
+        nominals.append(nom)
+        counts.append(len(E))
+        covered.extend(inside(e, verts, tol=1e-7) if len(verts) > 1 else bool(np.allclose(e, verts[0]))
+                       for e in E)
+    V = max(len(v) for v in per_axis)
+    vertices = np.hstack([v[np.arange(V) % len(v)] for v in per_axis])
+    declared = []
+    if len(gains) > 1:
+        declared.append(f"declared gain x[{g_lo:g}, {g_hi:g}]")
+    if len(taus) > 1:
+        declared.append(f"declared time constant x[{t_lo:g}, {t_hi:g}]")
+    n_est = sorted(set(counts))
+    est = f"{n_est[0]}" if len(n_est) == 1 else f"{n_est[0]}-{n_est[-1]}"
+    hows = [f"{labels[a]}: {how}" for a, how in construction.items()]
+    description = (f"{100 * float(confidence):g} % confidence region (per axis) of {est} estimate(s) "
+                   f"({method})" + "".join(f" plus {d}" for d in declared) + f"; V = {V} ("
+                   + "; ".join(hows) + ")" + ("; clipped: " + "; ".join(clips) if clips else ""))
+    return PolytopeFit(np.concatenate(nominals), vertices, kind, np.array(covered, dtype=bool), 1.0,
+                       "; ".join(hows), float(confidence), description, construction, "; ".join(clips))
