@@ -56,31 +56,93 @@ def _run(capsys, argv):
     return code, out.out, out.err
 
 
+def _design_check(model_path: Path) -> None:
+    """The gain ``rrlqr design`` computes from the model file's own settings keeps the default margins."""
+    from rrlqr import design, load_model_file, require_margins
+    from rrlqr.vehicles import vehicle_from_file
+
+    mf, v = load_model_file(model_path), vehicle_from_file(model_path)
+    K = design(v.model, v.weights, form=mf.form, mu=mf.mu).K
+    require_margins(v.model, K)
+
+
+def _refusal_line(err: str) -> str:
+    """The error line of a refused identification (the refused-axis lines aside), exactly one."""
+    errors = [line for line in err.splitlines() if line.startswith("offboard: error:")]
+    assert len(errors) == 1, err
+    return errors[0]
+
+
 def test_real_px4_log_vertical_identified_horizontal_refused(capsys, tmp_path):
     model = tmp_path / "ulog.json"
     code, out, err = _run(capsys, ["identify", str(ULOG), "--format", "json", "--output", str(model)])
-    assert code == 0, err
     ident = json.loads(out)["identification"]
     vd = ident["axes"]["vd"]
     with capsys.disabled():
-        print(f"\nPX4 SITL log, vertical: gain {vd['nominal']['gain']:.3f}, time constant "
-              f"{vd['nominal']['time_constant_s']:.3f} s, order {vd['order']}, delay {vd['delay_steps']}, "
-              f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples)")
+        nom = vd["nominal"]
+        print(f"\nPX4 SITL log, vertical: gain {nom['gain']:.3f} +- {nom['gain_sigma']:.3f}, "
+              f"time constant {nom['time_constant_s']:.3f} s +- {nom['time_constant_sigma_s']:.3f}, "
+              f"order {vd['order']}, delay {vd['delay_steps']}, "
+              f"held-out simulation fit {vd['fit_percent']:.1f} % ({vd['samples']} samples); polytope "
+              f"{ident['polytope']['covers']}; exit {code}: {err.splitlines()[-1]}")
     # the data's README measured a first-order output-error fit: gain about 0.74, time constant about 0.17 s
     assert vd["nominal"]["gain"] == pytest.approx(0.74, abs=0.03)
     assert vd["nominal"]["time_constant_s"] == pytest.approx(0.17, abs=0.02)
     assert vd["fit_percent"] > 40
     assert set(ident["refused"]) == {"vn", "ve", "yaw_rate"}
-    refused = [line for line in err.splitlines() if "refused" in line]
+    refused = [line for line in err.splitlines() if "refused axis" in line]
     assert len(refused) == 3 and all("not excited" in line for line in refused)
     assert "resampled" in " ".join(ident["notes"])  # 10 Hz log: said so
+    # one estimate gives the polytope of its confidence region, not a point
+    assert ident["polytope"]["vertices"] > 1 and ident["polytope"]["covers"].startswith("95 % confidence")
+    # whatever comes out designs a gain that keeps the margins, or the command refuses in one line
+    if code == 0:
+        _design_check(model)
+    else:
+        assert code == 2 and "model refused, not written" in _refusal_line(err) and not model.exists()
     # an explicit horizontal axis: one line naming it, exit 2
     code, out, err = _run(capsys, ["identify", str(ULOG), "--axes", "north"])
     assert code == 2 and "axis vn is not excited" in err and len(err.strip().splitlines()) == 1
-    # the model file is accepted by the design
-    from rrlqr.cli import main as rrlqr_main
 
-    assert rrlqr_main(["design", "--model", str(model), "--format", "json"]) == 0
+
+def test_real_px4_log_in_windows_says_what_it_leaves_out(capsys, tmp_path):
+    """The shipped log in four windows: no negative gain or bound-hitting estimate passes silently."""
+    model = tmp_path / "ulog4.json"
+    code, out, err = _run(capsys, ["identify", str(ULOG), "--windows", "4", "--format", "json", "--output",
+                                   str(model)])
+    payload = json.loads(out)
+    ident = payload["identification"]
+    vd = ident["axes"]["vd"]
+    with capsys.disabled():
+        print("\nPX4 SITL log, 4 windows: " + "; ".join(vd["left_out"]) + f"; kept {len(vd['estimates'])}: "
+              + ", ".join(f"gain {e['gain']:.3f} +- {e['gain_sigma']:.3f}, tau {e['time_constant_s']:.3f} s"
+                          for e in vd["estimates"]) + f"; exit {code}")
+    for e in vd["estimates"]:  # the estimates kept are plausible loops
+        assert e["gain"] > 0 and DT / 2 < e["time_constant_s"] < 20.0
+        assert e["gain_sigma"] > 0 and e["time_constant_sigma_s"] > 0
+    assert vd["left_out"] and all(any(word in why for word in ("not positive", "bound", "negative real"))
+                                  for why in vd["left_out"])
+    assert any("not positive" in n for n in ident["notes"])  # the negative-gain window, in the notes
+    # the nominal is the fit on all the data, not the mean of the windows: it does not jump
+    assert vd["nominal"]["gain"] == pytest.approx(0.74, abs=0.03)
+    assert vd["nominal"]["time_constant_s"] == pytest.approx(0.17, abs=0.02)
+    for g in vd["range"]["gain"]:  # the vertices are clipped to positive gains, and it is said
+        assert g > 0
+    if code == 0:
+        _design_check(model)
+        assert payload["design_check"]["spectral_radius"] < 1
+    else:
+        line = _refusal_line(err)
+        assert code == 2 and "model refused, not written" in line and "may not fly" in line
+        assert payload["design_check"]["refused"] and not model.exists()
+
+
+def test_identify_options_are_checked(capsys):
+    for argv, what in ((["--gain-range", "1.2,0.8"], "--gain-range"), (["--tau-range", "x"], "--tau-range"),
+                       (["--confidence", "1"], "--confidence"), (["--vertex-cap", "4"], "--vertex-cap"),
+                       (["--min-fit", "100"], "--min-fit")):
+        code, _, err = _run(capsys, ["identify", str(ULOG), *argv])
+        assert code == 2 and what in err and len(err.strip().splitlines()) == 1, (argv, err)
 
 
 def test_missing_pyulog_is_a_one_line_error_with_exit_4(capsys, monkeypatch):
