@@ -22,11 +22,17 @@ them: a cap never makes this an error.
 :func:`confidence_polytope` (what :func:`rrlqr.identify.identify` builds) covers *regions*, not points, per
 axis:
 
-1. Each estimate ``theta_s`` with covariance ``C_s = L_s L_s^T`` gets the parallelotope
-   ``theta_s + L_s z``, ``|z_i| <= h``, ``h = Phi^-1((1 + c^(1/P)) / 2)``: the ``P`` whitened coordinates
-   of a Gaussian estimate are independent standard normals, so the true coefficients lie in it with
-   probability ``c`` exactly (``c`` the ``confidence``). It is a polytope of ``2^P`` vertices, which an
-   ellipsoid is not.
+1. Each estimate gets a confidence box, not in its coefficients but in :func:`physical` coordinates
+   ``phi`` (the logarithms of the continuous-time denominator's coefficients and of the static gain, and
+   the numerator's shape): a velocity loop near its poles' limit (a pole pair close to 1) has a region that
+   is a thin curved sliver in the coefficients, and a box drawn there crosses into unstable, negative-gain
+   models; in ``phi`` every point is a stable loop with a positive gain. With ``C_phi = J C_s J^T`` (``J``
+   the Jacobian of ``phi``) ``= L L^T``, the box is ``phi_s + L z``, ``|z_i| <= h``,
+   ``h = Phi^-1((1 + c^(1/P)) / 2)``: the ``P`` whitened coordinates of a Gaussian estimate are
+   independent standard normals, so the truth lies in it with probability ``c`` (``c`` the
+   ``confidence``; exact for first order, whose box maps onto a quadrilateral of the coefficients, to first
+   order in the region's size for second order). Its ``2^P`` corners, mapped to the coefficients, are the
+   region's points.
 2. Declared variation (``gain_range``, ``tau_range``, multipliers as :func:`rrlqr.vehicles.px4` takes them)
    maps each region point: the numerator scaled by the gain multiplier, each continuous-time pole
    ``s = ln(z) / dt`` divided by the time-constant multiplier (damping kept, static gain kept); the
@@ -36,8 +42,11 @@ axis:
    most ``max_vertices`` extreme points, otherwise (and for ``"box"``) the box in the set's principal
    coordinates (the singular vectors of the centred points; directions without extent dropped: a reduced
    coordinate system), ``2^r`` corners; when even that is over the cap, the simplex with a corner at the
-   box's low corner and the opposite face through its high corner (``r + 1`` vertices). Both contain the
-   set: outer approximations.
+   box's low corner and the opposite face through its high corner (``r + 1`` vertices). The box (or
+   simplex) is drawn in the ``phi`` coordinates of the points (a box in the coefficients around a curved
+   set would hold unstable models), its corners mapped to the coefficients, and inflated about its centre
+   until every extreme point of the set is inside (linear programs): an outer approximation, checked. Only
+   where that fails is the box drawn in the coefficients.
 4. Plausibility: every vertex must be a stable velocity loop with a positive static gain (poles inside the
    circle of radius ``exp(-dt / TAU_MAX_S)``, for order 2 the zero inside the unit circle). A vertex that
    is not is pulled toward the axis's nominal to the farthest plausible point (bisection), and the
@@ -63,7 +72,7 @@ from scipy import optimize, spatial, stats
 
 from ._fit import TAU_MAX_S, _stable, static_gain
 
-__all__ = ["PolytopeFit", "coefficient_polytope", "confidence_polytope", "inside"]
+__all__ = ["PolytopeFit", "coefficient_polytope", "coefficients", "confidence_polytope", "inside", "physical"]
 
 PolytopeKind = Literal["hull", "box"]
 
@@ -303,6 +312,94 @@ def _declared(theta: np.ndarray, order: int, dt: float, gain_mult: float, tau_mu
     return np.r_[a, gain_mult * b]
 
 
+def physical(theta: np.ndarray, order: int, dt: float) -> np.ndarray:
+    """Coordinates of a plausible loop in which its confidence region is built (module documentation).
+
+    ``(ln alpha_0, [ln alpha_1,] ln gain, [atanh(b2 / b1)])``: ``s^order + alpha_1 s + alpha_0`` is the
+    continuous-time denominator whose poles ``s = ln(z) / dt`` map to the discrete ones (``alpha_0 = 1 / tau``
+    for order 1, ``wn^2`` and ``2 zeta wn`` for order 2). Any real vector maps back to a stable model with a
+    positive gain (:func:`coefficients`); nan where ``theta`` has a pole on the negative real axis.
+    """
+    a, b = theta[:order], theta[order:]
+    z = np.roots(np.r_[1.0, -a]).astype(complex)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sp = np.log(z) / dt
+        gain = static_gain(theta, order)
+        if order == 1:
+            return np.array([np.log(-sp[0].real), np.log(gain)])
+        alpha0, alpha1 = float((sp[0] * sp[1]).real), float(-(sp[0] + sp[1]).real)
+        if abs((sp[0] * sp[1]).imag) > 1e-9 * max(abs(alpha0), 1e-300):  # a negative real pole
+            return np.full(4, np.nan)
+        return np.array([np.log(alpha0), np.log(alpha1), np.log(gain), np.arctanh(b[1] / b[0])])
+
+
+def coefficients(phi: np.ndarray, order: int, dt: float) -> np.ndarray:
+    """The coefficients ``theta`` of :func:`physical` coordinates ``phi``."""
+    if order == 1:
+        a = math.exp(-dt * math.exp(phi[0]))
+        return np.array([a, math.exp(phi[1]) * (1.0 - a)])
+    alpha0, alpha1 = math.exp(phi[0]), math.exp(phi[1])
+    sp = np.roots([1.0, alpha1, alpha0]).astype(complex)
+    z = np.exp(sp * dt)
+    a1, a2 = float((z[0] + z[1]).real), float(-(z[0] * z[1]).real)
+    r = math.tanh(float(np.clip(phi[3], -10.0, 10.0)))
+    b1 = math.exp(phi[2]) * (1.0 - a1 - a2) / (1.0 + r)
+    return np.array([a1, a2, b1, r * b1])
+
+
+def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float, h: float,
+                    signs: np.ndarray) -> np.ndarray:
+    """The corners of an estimate's confidence box, built in :func:`physical` coordinates (covariance by
+    first-order propagation) and mapped to the coefficients; in the coefficients themselves when those
+    coordinates are not defined."""
+    phi0 = physical(theta, order, dt)
+    P = len(theta)
+    J = np.empty((P, P))
+    ok = bool(np.all(np.isfinite(phi0)))
+    for i in range(P if ok else 0):
+        step = 1e-7 * max(1.0, abs(theta[i]))
+        e = np.zeros(P)
+        e[i] = step
+        J[:, i] = (physical(theta + e, order, dt) - physical(theta - e, order, dt)) / (2 * step)
+    ok = ok and bool(np.all(np.isfinite(J)))
+    base, M = (phi0, J @ cov @ J.T) if ok else (theta, cov)
+    w, U = np.linalg.eigh(0.5 * (M + M.T))
+    corners = base + h * signs @ (U * np.sqrt(np.clip(w, 0.0, None))).T
+    if not ok:
+        return corners
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.array([coefficients(c, order, dt) for c in corners])
+    return out if np.all(np.isfinite(out)) else theta + h * signs @ (lambda v, u: u * np.sqrt(
+        np.clip(v, 0.0, None)))(*np.linalg.eigh(0.5 * (cov + cov.T))).T
+
+
+def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
+                    fallback: tuple[np.ndarray, str]) -> tuple[np.ndarray, str]:
+    """:func:`_outer` in :func:`physical` coordinates, mapped to the coefficients and inflated about its
+    centre until it holds every extreme point of ``region`` (checked by linear programs); ``fallback``
+    (the outer polytope in the coefficients) when the coordinates are not defined or 20 inflations of 15 %
+    do not suffice."""
+    phi = np.array([physical(p, order, dt) for p in region])
+    if not np.all(np.isfinite(phi)):
+        return fallback
+    try:
+        extreme = region[spatial.ConvexHull(region).vertices]
+    except (spatial.QhullError, ValueError):
+        extreme = region
+    corners, how = _outer(phi, cap)
+    centre = phi.mean(axis=0)
+    for k in range(21):
+        grow = 1.15 ** k
+        with np.errstate(over="ignore", invalid="ignore"):
+            verts = np.array([coefficients(centre + grow * (c - centre), order, dt) for c in corners])
+        if not np.all(np.isfinite(verts)):
+            break
+        if all(inside(p, verts, tol=1e-9) for p in extreme):
+            label = how.replace("principal coordinates", "principal coordinates of (ln alpha, ln gain)")
+            return verts, label + (f", inflated {grow:.3g}x to hold every point" if k else "")
+    return fallback
+
+
 def _check_range(name: str, rng: tuple[float, float]) -> tuple[float, float]:
     lo, hi = (float(v) for v in rng)
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= 1 <= hi):
@@ -387,14 +484,14 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
         signs = np.array(list(itertools.product((-1.0, 1.0), repeat=P)))
         pts = [nom[None]]
         for th, cov in zip(E, C, strict=True):
-            w, U = np.linalg.eigh(0.5 * (cov + cov.T))
-            L = U * np.sqrt(np.clip(w, 0.0, None))
-            pts.append(th + h * signs @ L.T)
+            pts.append(_region_corners(th, cov, int(order), dt, h, signs))
         region = np.vstack(pts)
         if len(gains) > 1 or len(taus) > 1:
             region = np.array([_declared(p, int(order), dt, gm, tm) for p in region for gm in gains
                                for tm in taus])
         verts, how = _extreme_or_outer(region, cap, kind)
+        if how.startswith(("box", "simplex")):
+            verts, how = _physical_outer(region, cap, int(order), dt, fallback=(verts, how))
         bad = 0
         scale_min = 1.0
         for i, v in enumerate(verts):

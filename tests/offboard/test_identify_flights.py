@@ -266,11 +266,25 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
     code, out, err = _run(capsys, ["excite", "--fast", "--plant", "multirotor", "--axes", "north,east,down",
                                    "--duration", "12", "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
+    # three windows of a 12 s excitation: each window's confidence region is wide (a few seconds of a
+    # nonlinear plant); the gain designed over their union must keep the margins, or the model is refused
+    model3 = tmp_path / "multirotor3.json"
+    code3, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05", "--format",
+                                    "json", "--output", str(model3)])
+    if code3 == 0:
+        _design_check(model3)
+    else:
+        assert code3 == 2 and "model refused, not written" in _refusal_line(err) and not model3.exists()
+    windows3 = json.loads(out)["identification"]["polytope"]["covers"]
+    # the whole log, one estimate with its confidence region
     model = tmp_path / "multirotor.json"
-    code, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05", "--format",
-                                   "json", "--output", str(model)])
+    code, out, err = _run(capsys, ["identify", str(log), "--max-delay", "0.05", "--format", "json",
+                                   "--output", str(model)])
     assert code == 0, err
-    axes = json.loads(out)["identification"]["axes"]
+    _design_check(model)
+    ident = json.loads(out)["identification"]
+    axes = ident["axes"]
+    assert ident["polytope"]["vertices"] > 1
     results = {}
     for spec in (str(model), "px4"):
         code, out, err = _run(capsys, ["fly", "--fast", "--plant", "multirotor", "--model", spec, "--quiet",
@@ -279,8 +293,14 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
         results[spec] = json.loads(out)
     ident, guess = results[str(model)], results["px4"]
     print("\nmultirotor, identified: " + "; ".join(
-        f"{a} order {r['order']} delay {r['delay_steps']} gain {r['nominal']['gain']:.3f} tau "
-        f"{r['nominal']['time_constant_s']:.3f} s fit {r['fit_percent']:.1f} %" for a, r in axes.items()))
+        f"{a} order {r['order']} delay {r['delay_steps']} gain {r['nominal']['gain']:.3f} "
+        f"[{r['range']['gain'][0]:.3f}, {r['range']['gain'][1]:.3f}] tau "
+        f"{r['nominal']['time_constant_s']:.3f} s [{r['range']['time_constant_s'][0]:.3f}, "
+        f"{r['range']['time_constant_s'][1]:.3f}]"
+        + (f" damping {r['nominal']['damping']:.3f} wn {r['nominal']['natural_frequency_rad_s']:.3f} rad/s"
+           if r["nominal"]["damping"] is not None else "")
+        + f" fit {r['fit_percent']:.1f} %" for a, r in axes.items()))
+    print(f"polytope: {ident['polytope']['covers']}; with 3 windows: {windows3} (exit {code3})")
     print(f"identified model: RMS {ident['rms_position_error_m']:.4f} m, max "
           f"{ident['max_position_error_m']:.4f} m; px4 guess: RMS {guess['rms_position_error_m']:.4f} m, max "
           f"{guess['max_position_error_m']:.4f} m; "

@@ -368,3 +368,25 @@ def test_vertices_stay_stable_with_a_positive_gain():
     assert poly.clipped.startswith("vd: ") and "clipped" in poly.description
     for v in poly.vertices:
         assert abs(v[0]) < 1 and static_gain(v, 1) > 0
+
+
+def test_physical_coordinates_map_back_to_the_coefficients():
+    from rrlqr.identify._polytope import coefficients, physical
+
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        zeta, wn, gain = rng.uniform(0.1, 2.0), rng.uniform(0.5, 20.0), rng.uniform(0.3, 3.0)
+        if zeta < 1:
+            a, b = _underdamped(zeta, wn, gain)
+        else:  # two real poles
+            p1, p2 = np.exp(-DT * wn * (zeta + np.array([-1, 1]) * math.sqrt(zeta ** 2 - 1)))
+            a, b = [p1 + p2, -p1 * p2], [gain * (1 - p1 - p2 + p1 * p2), 0.0]
+        b = [b[0] / 1.3, 0.3 * b[0] / 1.3]  # a zero inside the unit circle, same static gain
+        theta = np.r_[a, b]
+        np.testing.assert_allclose(coefficients(physical(theta, 2, DT), 2, DT), theta, rtol=1e-7, atol=1e-12)
+        # any point of those coordinates is a stable loop with a positive gain
+        phi = physical(theta, 2, DT) + rng.normal(0, 2.0, 4)
+        back = coefficients(phi, 2, DT)
+        assert np.all(np.abs(np.roots(np.r_[1.0, -back[:2]])) < 1) and static_gain(back, 2) > 0
+    theta1 = np.array([math.exp(-DT / 0.4), 0.8 * (1 - math.exp(-DT / 0.4))])
+    np.testing.assert_allclose(physical(theta1, 1, DT), [math.log(1 / 0.4), math.log(0.8)])
