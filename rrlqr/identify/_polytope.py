@@ -28,11 +28,14 @@ axis:
    is a thin curved sliver in the coefficients, and a box drawn there crosses into unstable, negative-gain
    models; in ``phi`` every point is a stable loop with a positive gain. With ``C_phi = J C_s J^T`` (``J``
    the Jacobian of ``phi``) ``= L L^T``, the box is ``phi_s + L z``, ``|z_i| <= h``,
-   ``h = Phi^-1((1 + c^(1/P)) / 2)``: the ``P`` whitened coordinates of a Gaussian estimate are
+   ``h = Phi^-1((1 + c^(1/k)) / 2)``: the ``k`` whitened coordinates of a Gaussian estimate are
    independent standard normals, so the truth lies in it with probability ``c`` (``c`` the
    ``confidence``; exact for first order, whose box maps onto a quadrilateral of the coefficients, to first
-   order in the region's size for second order). Its ``2^P`` corners, mapped to the coefficients, are the
-   region's points.
+   order in the region's size for second order). For order 2 the box is over the denominator and the gain
+   (``k = 3``) and the numerator's shape ``b2 / b1`` is held at its estimate: setpoints held over many
+   samples do not resolve it (its variance is large and honest), and its extremes are zeros near ``z = -1``,
+   a Nyquist-frequency artefact no velocity loop has, on which a designed gain would lean. Its ``2^k``
+   corners, mapped to the coefficients, are the region's points.
 2. Declared variation (``gain_range``, ``tau_range``, multipliers as :func:`rrlqr.vehicles.px4` takes them)
    maps each region point: the numerator scaled by the gain multiplier, each continuous-time pole
    ``s = ln(z) / dt`` divided by the time-constant multiplier (damping kept, static gain kept); the
@@ -70,7 +73,7 @@ from typing import Literal
 import numpy as np
 from scipy import optimize, spatial, stats
 
-from ._fit import TAU_MAX_S, _stable, static_gain
+from ._fit import TAU_MAX_S, _stable, static_gain, time_constant_s
 
 __all__ = ["PolytopeFit", "coefficient_polytope", "coefficients", "confidence_polytope", "inside", "physical"]
 
@@ -347,11 +350,24 @@ def coefficients(phi: np.ndarray, order: int, dt: float) -> np.ndarray:
     return np.array([a1, a2, b1, r * b1])
 
 
-def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float, h: float,
-                    signs: np.ndarray) -> np.ndarray:
-    """The corners of an estimate's confidence box, built in :func:`physical` coordinates (covariance by
-    first-order propagation) and mapped to the coefficients; in the coefficients themselves when those
-    coordinates are not defined."""
+def _box_corners(centre: np.ndarray, cov: np.ndarray, confidence: float) -> np.ndarray:
+    """Corners of the box ``centre + L z``, ``|z_i| <= h``, holding a Gaussian ``N(centre, cov)`` with
+    probability ``confidence`` (``L`` the symmetric square root of ``cov``): ``(2^P, P)``."""
+    P = len(centre)
+    h = float(stats.norm.ppf(0.5 * (1.0 + confidence ** (1.0 / P))))
+    w, U = np.linalg.eigh(0.5 * (cov + cov.T))
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=P)))
+    return centre + h * signs @ (U * np.sqrt(np.clip(w, 0.0, None))).T
+
+
+def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float,
+                    confidence: float) -> np.ndarray:
+    """The corners of an estimate's confidence box, mapped to the coefficients (module documentation).
+
+    Built in :func:`physical` coordinates (covariance by first-order propagation); for order 2 the
+    numerator's shape is held at its estimate (the box is over the other three). In the coefficients
+    themselves when those coordinates are not defined.
+    """
     phi0 = physical(theta, order, dt)
     P = len(theta)
     J = np.empty((P, P))
@@ -362,15 +378,16 @@ def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float, h
         e[i] = step
         J[:, i] = (physical(theta + e, order, dt) - physical(theta - e, order, dt)) / (2 * step)
     ok = ok and bool(np.all(np.isfinite(J)))
-    base, M = (phi0, J @ cov @ J.T) if ok else (theta, cov)
-    w, U = np.linalg.eigh(0.5 * (M + M.T))
-    corners = base + h * signs @ (U * np.sqrt(np.clip(w, 0.0, None))).T
-    if not ok:
-        return corners
-    with np.errstate(over="ignore", invalid="ignore"):
-        out = np.array([coefficients(c, order, dt) for c in corners])
-    return out if np.all(np.isfinite(out)) else theta + h * signs @ (lambda v, u: u * np.sqrt(
-        np.clip(v, 0.0, None)))(*np.linalg.eigh(0.5 * (cov + cov.T))).T
+    if ok:
+        M = J @ cov @ J.T
+        k = 2 if order == 1 else 3  # ln alpha_0, [ln alpha_1,] ln gain
+        boxed = _box_corners(phi0[:k], M[:k, :k], confidence)
+        corners = np.column_stack([boxed, np.tile(phi0[k:], (len(boxed), 1))])
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.array([coefficients(c, order, dt) for c in corners])
+        if np.all(np.isfinite(out)):
+            return out
+    return _box_corners(theta, cov, confidence)
 
 
 def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
@@ -398,6 +415,48 @@ def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
             label = how.replace("principal coordinates", "principal coordinates of (ln alpha, ln gain)")
             return verts, label + (f", inflated {grow:.3g}x to hold every point" if k else "")
     return fallback
+
+
+def _clip(verts: np.ndarray, nom: np.ndarray, order: int, dt: float) -> tuple[np.ndarray, int, float]:
+    """Pull each implausible vertex toward ``nom`` to the farthest plausible point (bisection); the
+    vertices, how many were pulled and the least fraction of their distance kept."""
+    bad, least = 0, 1.0
+    for i, v in enumerate(verts):
+        if _plausible(v, order, dt):
+            continue
+        lo_s, hi_s = 0.0, 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo_s + hi_s)
+            lo_s, hi_s = (mid, hi_s) if _plausible(nom + mid * (v - nom), order, dt) else (lo_s, mid)
+        verts[i] = nom + lo_s * (v - nom)
+        bad += 1
+        least = min(least, lo_s)
+    return verts, bad, least
+
+
+def _spread(verts: np.ndarray, order: int, dt: float) -> float:
+    """Size of a vertex set as the designer sees it: ranges of ln gain and ln time constant, summed."""
+    g = np.log([max(static_gain(v, order), 1e-300) for v in verts])
+    t = np.log([min(max(time_constant_s(v, order, dt), 1e-300), 1e300) for v in verts])
+    return float(np.ptp(g) + np.ptp(t))
+
+
+def _inflated_hull(region: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
+    """``cap`` of the hull's extreme points (farthest-point selection), inflated about their centroid until
+    they hold every point; None when they do not span the region."""
+    try:
+        extreme = region[spatial.ConvexHull(region).vertices]
+    except (spatial.QhullError, ValueError):
+        return None, ""
+    kept = _farthest_points(extreme, cap)
+    centre = extreme.mean(axis=0)  # inside the hull, so that the kept points span every direction from it
+    need = max(_scale_needed(p, centre, kept) for p in extreme)
+    if not np.isfinite(need):
+        return None, ""
+    grow = max(1.0, need) * (1.0 + 1e-9)
+    return centre + grow * (kept - centre), (f"{cap} of the hull's {len(extreme)} vertices (farthest "
+                                             f"points), inflated {grow:.3g}x about their centroid (outer "
+                                             "approximation)")
 
 
 def _check_range(name: str, rng: tuple[float, float]) -> tuple[float, float]:
@@ -480,30 +539,28 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
             if not _plausible(th, int(order), dt):
                 raise ValueError(f"{labels[a]}: estimate {np.round(th, 6).tolist()} is not a plausible "
                                  "velocity loop")
-        h = float(stats.norm.ppf(0.5 * (1.0 + float(confidence) ** (1.0 / P))))
-        signs = np.array(list(itertools.product((-1.0, 1.0), repeat=P)))
         pts = [nom[None]]
         for th, cov in zip(E, C, strict=True):
-            pts.append(_region_corners(th, cov, int(order), dt, h, signs))
+            pts.append(_region_corners(th, cov, int(order), dt, float(confidence)))
         region = np.vstack(pts)
         if len(gains) > 1 or len(taus) > 1:
             region = np.array([_declared(p, int(order), dt, gm, tm) for p in region for gm in gains
                                for tm in taus])
         verts, how = _extreme_or_outer(region, cap, kind)
-        if how.startswith(("box", "simplex")):
-            verts, how = _physical_outer(region, cap, int(order), dt, fallback=(verts, how))
-        bad = 0
-        scale_min = 1.0
-        for i, v in enumerate(verts):
-            if _plausible(v, int(order), dt):
-                continue
-            lo_s, hi_s = 0.0, 1.0
-            for _ in range(40):
-                mid = 0.5 * (lo_s + hi_s)
-                lo_s, hi_s = (mid, hi_s) if _plausible(nom + mid * (v - nom), int(order), dt) else (lo_s, mid)
-            verts[i] = nom + lo_s * (v - nom)
-            bad += 1
-            scale_min = min(scale_min, lo_s)
+        if how.startswith(("box", "simplex")):  # over the cap: the best of the outer approximations
+            candidates = [(verts, how), _physical_outer(region, cap, int(order), dt, fallback=(verts, how))]
+            if kind == "hull":
+                candidates.append(_inflated_hull(region, cap))
+            scored = []
+            for cand, label in candidates:
+                if cand is None:
+                    continue
+                clipped, n_bad, least = _clip(cand.copy(), nom, int(order), dt)
+                scored.append(((n_bad, _spread(clipped, int(order), dt)), clipped, label, n_bad, least))
+            scored.sort(key=lambda t: t[0])
+            _, verts, how, bad, scale_min = scored[0]
+        else:
+            verts, bad, scale_min = _clip(verts, nom, int(order), dt)
         if bad:
             clips.append(f"{labels[a]}: {bad} of {len(verts)} vertices pulled toward the nominal (to "
                          f"{scale_min:.2f} of their distance at the least) to stay stable with a positive "
