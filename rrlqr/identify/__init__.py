@@ -392,9 +392,8 @@ class Identification:
             spans = ", ".join(f"{a} gain [{r.gain_range[0]:.3g}, {r.gain_range[1]:.3g}] time constant "
                               f"[{r.time_constant_range_s[0]:.3g}, {r.time_constant_range_s[1]:.3g}] s"
                               for a, r in self.axes.items())
-            raise UnsafeGainError(f"{exc} (the polytope spans {spans}: the data do not pin the loop down "
-                                  "enough to design for it; a longer excitation narrows the region)"
-                                  ) from None
+            raise UnsafeGainError(f"{exc} (designed for a polytope that spans {spans}; a longer "
+                                  "excitation narrows it)") from None
 
     def vehicle(self, *, name: str | None = None) -> Any:
         """The identified model as a :class:`rrlqr.vehicles.VehicleModel` (setpoints in m/s, closed form,

@@ -282,9 +282,9 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
                                    "--output", str(model)])
     assert code == 0, err
     _design_check(model)
-    ident = json.loads(out)["identification"]
-    axes = ident["axes"]
-    assert ident["polytope"]["vertices"] > 1
+    section = json.loads(out)["identification"]
+    axes = section["axes"]
+    assert section["polytope"]["vertices"] > 1
     results = {}
     for spec in (str(model), "px4"):
         code, out, err = _run(capsys, ["fly", "--fast", "--plant", "multirotor", "--model", spec, "--quiet",
@@ -300,7 +300,7 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
         + (f" damping {r['nominal']['damping']:.3f} wn {r['nominal']['natural_frequency_rad_s']:.3f} rad/s"
            if r["nominal"]["damping"] is not None else "")
         + f" fit {r['fit_percent']:.1f} %" for a, r in axes.items()))
-    print(f"polytope: {ident['polytope']['covers']}; with 3 windows: {windows3} (exit {code3})")
+    print(f"polytope: {section['polytope']['covers']}; with 3 windows: {windows3} (exit {code3})")
     print(f"identified model: RMS {ident['rms_position_error_m']:.4f} m, max "
           f"{ident['max_position_error_m']:.4f} m; px4 guess: RMS {guess['rms_position_error_m']:.4f} m, max "
           f"{guess['max_position_error_m']:.4f} m; "
