@@ -49,6 +49,7 @@ fitted noise, not the loop.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -201,6 +202,15 @@ def _stable(theta: np.ndarray, order: int) -> bool:
 _PAST = 24  # samples of history kept before a block: bounds delay + order
 
 
+@functools.lru_cache(maxsize=256)
+def _zi_pattern(k: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``m`` and columns ``j`` (``j < width``, ``m + j + 1 <= k``) of the initial-state matrices."""
+    pairs = [(m, j) for m in range(k) for j in range(min(width, k - m))]
+    m_idx = np.array([p[0] for p in pairs], dtype=int)
+    j_idx = np.array([p[1] for p in pairs], dtype=int)
+    return m_idx, j_idx
+
+
 class _Segments:
     """Setpoint and velocity segments on one grid, each simulated from its own first sample.
 
@@ -260,11 +270,10 @@ class _Segments:
         past_x = self.U_past[:, ::-1][:, :nx]  # u_{-1}, u_{-2}, ...
         nb, na = np.zeros(k + 1), np.zeros(k + 1)
         nb[:len(num)], na[:len(den)] = num, den
+        (mx, jx), (my, jy) = _zi_pattern(k, nx), _zi_pattern(k, order)
         Mx, My = np.zeros((k, nx)), np.zeros((k, order))
-        for m in range(k):
-            cols = np.arange(k - m)  # x_{-(j+1)} with index m + j + 1 <= k
-            Mx[m, cols[cols < nx]] = nb[m + 1 + cols[cols < nx]]
-            My[m, cols[cols < order]] = -na[m + 1 + cols[cols < order]]
+        Mx[mx, jx] = nb[mx + 1 + jx]
+        My[my, jy] = -na[my + 1 + jy]
         zi = past_x @ Mx.T + past_y @ My.T
         w = signal.lfilter(num, den, self.U[:, :-1], axis=1, zi=zi)[0]
         return np.concatenate([y0[:, None], w], axis=1)
