@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rrlqr.tuning import SetpointLimits
 from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VehicleModel, trajectory_states
 from trajectories import Trajectory
@@ -105,33 +106,6 @@ class PositionTargetNed:
         """``(4,)`` array of the velocity feed-forward (north, east, down m/s) and the yaw rate (rad/s), the
         fields a flight log keeps of any setpoint."""
         return np.array([self.north_m_s, self.east_m_s, self.down_m_s, self.yaw_rate_rad_s])
-
-
-@dataclass(frozen=True)
-class SetpointLimits:
-    """Limits on every setpoint sent: horizontal speed (m/s), vertical speed (m/s), yaw rate (rad/s)."""
-
-    horizontal_speed_m_s: float = 5.0
-    vertical_speed_m_s: float = 2.0
-    yaw_rate_rad_s: float = 1.5
-
-    def __post_init__(self) -> None:
-        for name in ("horizontal_speed_m_s", "vertical_speed_m_s", "yaw_rate_rad_s"):
-            as_positive_scalar(name, getattr(self, name))
-
-    def apply(self, sp: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Limit a ``(4,)`` setpoint; returns the limited copy and whether anything was limited."""
-        out = np.array(sp, dtype=float)
-        saturated = False
-        h = math.hypot(out[0], out[1])
-        if h > self.horizontal_speed_m_s:
-            out[:2] *= self.horizontal_speed_m_s / h
-            saturated = True
-        for i, lim in ((2, self.vertical_speed_m_s), (3, self.yaw_rate_rad_s)):
-            if abs(out[i]) > lim:
-                out[i] = math.copysign(lim, out[i])
-                saturated = True
-        return out, saturated
 
 
 @dataclass(frozen=True)
@@ -220,34 +194,11 @@ class TrackingController:
         steps = math.ceil(duration / self._dt) + 2 if math.isfinite(duration) else 0
         self._table = (trajectory_states(trajectory, np.arange(steps) * self._dt) if 0 < steps <= 10_000_000
                        else np.zeros((0, 8)))
-        self._sp_table = self._feedforward_table()
+        self._sp_table = vehicle.feedforward_table(self._table)
         self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
 
     # -- the reference ------------------------------------------------------------------------------------
-    def _feedforward_table(self) -> np.ndarray:
-        """Feedforward setpoints ``(N, 4)`` on the grid (model axes inverted, held axes the ref velocity).
-
-        The inversion runs along the nominal model's own simulation (from rest at the reference's start),
-        so that the state it predicts from is consistent with the inputs it chose: the recursion is then as
-        stable as the model's zeros (a trajectory's velocities with an inconsistent input history would
-        excite the model's poles instead).
-        """
-        N = len(self._table)
-        sp = np.zeros((N, 4))
-        if N == 0:
-            return sp
-        sp[:] = self._table[:, :4]
-        H, vm = self._H, self.vehicle
-        F0, G0 = vm.model.F0, vm.model.G0
-        x = self.layout.form(np.repeat(self._table[:1], H + 1, axis=0), np.repeat(sp[:1], H, axis=0))
-        for k in range(N):
-            fut = self._table[np.minimum(k + self._preview, N - 1), self._axes]
-            u = vm.inverse_input(x, fut)
-            sp[k, self._axes] = vm.setpoint_from_input(u)
-            x = F0 @ x + G0 @ u
-        return sp
-
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
         """``s_ref`` at time(s) ``t_s`` (controller clock), shape ``(..., 8)``."""
         t = np.asarray(t_s, dtype=float) - self.start_time_s

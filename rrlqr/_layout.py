@@ -194,6 +194,38 @@ class Layout:
                 x[i] = sp[-p.lag, p.index]
         return x
 
+    def form_series(self, telemetry: np.ndarray, setpoints: np.ndarray) -> np.ndarray:
+        """The model state at every sample of a series, as :meth:`form` gives it one sample at a time.
+
+        Before the first sample the series is taken to have stayed at its first row (what a controller
+        assumes when it starts).
+
+        Parameters
+        ----------
+        telemetry : (N, 8) array_like
+            Telemetry 8-vectors at ``k = 0..N-1``.
+        setpoints : (N, 4) array_like
+            Setpoint sent at each ``k`` (row ``k`` is sent at sample ``k``).
+
+        Returns
+        -------
+        (N, n) ndarray
+            Row ``k`` is ``form(telemetry[k - H..k], setpoints[k - H..k - 1])``, indices clamped at 0.
+        """
+        tel = np.asarray(telemetry, dtype=float)
+        sp = np.asarray(setpoints, dtype=float)
+        N = len(tel)
+        k = np.arange(N)
+        x = np.empty((N, self.n))
+        for i, p in enumerate(self.parsed):
+            if p.kind == "position":
+                x[:, i] = tel[:, 4 + p.index]
+            elif p.kind == "velocity":
+                x[:, i] = tel[np.maximum(k - p.lag, 0), p.index]
+            else:
+                x[:, i] = sp[np.maximum(k - p.lag, 0), p.index]
+        return x
+
     def embed(self, x: np.ndarray) -> np.ndarray:
         """The telemetry 8-vector entries this layout holds: ``(8,)`` with NaN where the layout has none."""
         out = np.full(8, np.nan)

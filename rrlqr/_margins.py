@@ -198,19 +198,20 @@ def _radius(A: np.ndarray) -> float:
 
 
 def _delayed_loops(Fa: np.ndarray, Ga: np.ndarray, K: np.ndarray, d: int) -> np.ndarray:
-    """Closed loops with ``d`` extra periods of input delay, shape ``(P, n + d m, n + d m)``.
+    """Closed loops with ``d`` extra periods of input delay, shape ``(..., n + d m, n + d m)``.
 
     State ``z = [x_k; u_{k-1}; ...; u_{k-d}]``, ``u_k = K x_k``, ``x_{k+1} = F x_k + G u_{k-d}``.
+    ``Fa (..., n, n)``, ``Ga (..., n, m)`` and ``K (..., m, n)`` broadcast over their leading dimensions.
     """
-    P, n, _ = Fa.shape
-    m = K.shape[0]
+    n, m = Fa.shape[-1], K.shape[-2]
+    lead = np.broadcast_shapes(Fa.shape[:-2], Ga.shape[:-2], K.shape[:-2])
     N = n + d * m
-    A = np.zeros((P, N, N))
-    A[:, :n, :n] = Fa
-    A[:, :n, n + (d - 1) * m:] = Ga
-    A[:, n:n + m, :n] = K
+    A = np.zeros((*lead, N, N))
+    A[..., :n, :n] = Fa
+    A[..., :n, n + (d - 1) * m:] = Ga
+    A[..., n:n + m, :n] = K
     for j in range(1, d):
-        A[:, n + j * m:n + (j + 1) * m, n + (j - 1) * m:n + j * m] = np.eye(m)
+        A[..., n + j * m:n + (j + 1) * m, n + (j - 1) * m:n + j * m] = np.eye(m)
     return A
 
 

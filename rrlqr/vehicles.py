@@ -203,8 +203,49 @@ class VehicleModel:
         """
         x = np.asarray(x_ref, dtype=float)
         rows = self.layout.velocity_rows()
-        free = np.array([P[r] @ x for P, r in zip(self._F0_powers, rows, strict=True)])  # type: ignore[attr-defined]
-        return self._D_pinv @ (np.asarray(future_velocity, dtype=float) - free)  # type: ignore[attr-defined]
+        free = np.stack([x @ P[r] for P, r in zip(self._F0_powers, rows, strict=True)],  # type: ignore[attr-defined]
+                        axis=-1)
+        return (np.asarray(future_velocity, dtype=float) - free) @ self._D_pinv.T  # type: ignore[attr-defined]
+
+    def feedforward_table(self, reference: np.ndarray) -> np.ndarray:
+        """Feed-forward setpoints along a reference sampled on the control grid (the nominal inversion).
+
+        The one code path of the feed-forward: :class:`offboard.TrackingController` flies it, and
+        :func:`rrlqr.tuning.tune` scores gains with it. Row ``k`` is the setpoint to send at ``t = k dt``:
+        on the model's axes the input of :meth:`inverse_input` (preview :attr:`relative_degrees`) carried
+        as a setpoint (:meth:`setpoint_from_input`), on the axes the model leaves out the reference's own
+        velocity. The inversion runs along the nominal model's own simulation (from rest at the reference's
+        start), so that the state it predicts from is consistent with the inputs it chose: the recursion is
+        then as stable as the model's zeros (a trajectory's velocities with an inconsistent input history
+        would excite the model's poles instead).
+
+        Parameters
+        ----------
+        reference : (N, 8) array_like
+            ``s_ref(k dt)`` in the telemetry layout :data:`STATE_LABELS` (:func:`trajectory_states`).
+
+        Returns
+        -------
+        (N, 4) ndarray
+            Setpoints (north, east, down m/s, yaw rate rad/s).
+        """
+        table = np.asarray(reference, dtype=float)
+        if table.ndim != 2 or table.shape[1] != 8:
+            raise ValueError(f"reference must have shape (N, 8), got {table.shape}")
+        N = len(table)
+        sp = np.zeros((N, 4))
+        if N == 0:
+            return sp
+        sp[:] = table[:, :4]
+        lay = self.layout
+        H, axes, preview = lay.history, lay.axis_indices, self.relative_degrees
+        F0, G0 = self.model.F0, self.model.G0
+        x = lay.form(np.repeat(table[:1], H + 1, axis=0), np.repeat(sp[:1], H, axis=0))
+        for k in range(N):
+            u = self.inverse_input(x, table[np.minimum(k + preview, N - 1), axes])
+            sp[k, axes] = self.setpoint_from_input(u)
+            x = F0 @ x + G0 @ u
+        return sp
 
     def completed(self) -> tuple[VehicleModel, np.ndarray]:
         """This model with every axis it leaves out added as the built-in ``px4`` nominal loop, for a plant.
