@@ -21,7 +21,8 @@ Public surface
   :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
   :data:`DEFAULT_MU`, :data:`DEFAULT_BETA`, :data:`DEFAULT_FORM` for model files that leave them out.
 * Studies (sub-modules, imported on first use): :mod:`rrlqr.baselines` (LMI designs, the ``lmi`` extra),
-  :mod:`rrlqr.montecarlo` (the Table 2 study). Input checks shared with the other rooms:
+  :mod:`rrlqr.montecarlo` (the Table 2 study), :mod:`rrlqr.tuning` (the knobs of a design chosen by
+  tracking on the polytope under the margins, ``rrlqr tune``). Input checks shared with the other rooms:
   :mod:`rrlqr.validation`.
 """
 
@@ -108,11 +109,12 @@ __all__ = [
     "simplex_samples",
     "spectral_radius",
     "stability_margins",
+    "tuning",
     "validation",
     "vehicles",
 ]
 
-_SUBMODULES = ("baselines", "montecarlo", "validation")
+_SUBMODULES = ("baselines", "montecarlo", "tuning", "validation")
 
 
 def __getattr__(name: str):

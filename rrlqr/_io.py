@@ -20,8 +20,11 @@ Model file (JSON or TOML), matrices as lists of rows::
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
-``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, and ``K_sequence`` for finite horizons),
-read back by :func:`load_gain`.
+``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, ``margins`` (the gain's
+:meth:`rrlqr.StabilityMargins.as_dict` over the polytope it was designed for), and ``K_sequence`` for finite
+horizons) or written by ``rrlqr tune --output`` (the same keys, plus ``knobs``: the tuned knobs, weights
+and criterion), read back by :func:`load_gain`. Files without ``margins`` or ``knobs`` (older ones) are
+read all the same.
 """
 
 from __future__ import annotations
@@ -93,8 +96,9 @@ class ModelFile:
         beta = (DEFAULT_BETA if self.beta is None else self.beta) if form == "block" else None
         note = None
         if self.mu is None:
-            note = (f"model {self.model.name!r} has no 'mu': using the default mu = {DEFAULT_MU:g} "
-                    "(flat region of the paper's Table 1)")
+            note = (f"model {self.model.name!r} has no 'mu': using the default mu = {DEFAULT_MU:g} without "
+                    "tuning (flat region of the paper's Table 1; against Q this large a mu can remove the "
+                    "position feedback: choose it with rrlqr tune)")
         return form, mu, beta, note
 
 
@@ -168,7 +172,11 @@ def model_digest(model: PolytopicModel) -> str:
 
 @dataclass(frozen=True, eq=False)
 class GainFile:
-    """A gain read back from a gain file: ``K (m, n)``, its sample time and provenance."""
+    """A gain read back from a gain file: ``K (m, n)``, its sample time and provenance.
+
+    ``margins`` and ``knobs`` are the file's sections of those names (``None`` when absent): the margins
+    recorded when the gain was written, and the knobs ``rrlqr tune`` chose.
+    """
 
     K: np.ndarray
     dt: float
@@ -180,6 +188,8 @@ class GainFile:
     rho: float | None = None
     states: tuple[str, ...] = ()
     inputs: tuple[str, ...] = ()
+    margins: dict[str, Any] | None = None
+    knobs: dict[str, Any] | None = None
 
 
 def load_gain(path: str | Path) -> GainFile:
@@ -197,10 +207,14 @@ def load_gain(path: str | Path) -> GainFile:
     rho = data.get("rho")
     m, n = K.shape
     labels = {"states": _labels(data, "states", n, "x"), "inputs": _labels(data, "inputs", m, "u")}
+    for key in ("margins", "knobs"):
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise ValueError(f"{path}: '{key}' must be an object")
     try:
         return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
                         data.get("form"), None if data.get("mu") is None else float(data["mu"]),
-                        None if beta is None else float(beta), None if rho is None else float(rho), **labels)
+                        None if beta is None else float(beta), None if rho is None else float(rho), **labels,
+                        margins=data.get("margins"), knobs=data.get("knobs"))
     except (TypeError, ValueError):
         raise ValueError(f"{path}: dt, mu, beta and rho must be numbers") from None
 

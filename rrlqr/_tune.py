@@ -184,7 +184,7 @@ class TuneGrid:
     """
 
     mu_relative: tuple[float, ...] = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
-    q_position_scale: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
+    q_position_scale: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1e3, 3e3)
     q_velocity_scale: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0, 10.0)
     r_scale: tuple[float, ...] = (1.0,)
     beta: tuple[float, ...] = (1.2, 2.0)
@@ -361,17 +361,39 @@ class TuneResult:
         return replace(v, weights=self.weights)
 
     def tradeoff(self, count: int = 5) -> list[Candidate]:
-        """The chosen candidate and its neighbours in the knobs (nearest in log space), best first.
+        """The chosen candidate, what more gain would buy, and its neighbours: a few rows of the table.
+
+        The chosen one first; then the candidates that track better (all refused: the reason says which
+        margin they lose), closest in criterion first, up to half the rows; then the nearest feasible
+        neighbours in the knobs (log distance), one per distinct criterion and position gain.
 
         Parameters
         ----------
         count : int
             Number of rows (the chosen one included).
         """
+        def key(c: Candidate) -> tuple[str, str]:
+            return f"{c.criterion_m:.3g}", f"{c.position_gain_1_s:.3g}"
+
         c0 = self.candidates[self.chosen]
-        ranked = sorted(self.candidates, key=lambda c: (_distance(c.knobs, c0.knobs), c.criterion_m))
-        rows = [c for c in ranked if c is not c0 and math.isfinite(c.criterion_m)][:max(count - 1, 0)]
-        return [c0, *sorted(rows, key=lambda c: c.criterion_m)]
+        seen = {key(c0)}
+        better: list[Candidate] = []
+        limit = max((count - 1) // 2, 1 if count > 1 else 0)
+        for c in sorted((c for c in self.candidates if c.criterion_m < c0.criterion_m),
+                        key=lambda c: -c.criterion_m):
+            if len(better) >= limit:
+                break
+            if key(c) not in seen:
+                seen.add(key(c))
+                better.append(c)
+        rows = [c0, *sorted(better, key=lambda c: c.criterion_m)]
+        for c in sorted(self.candidates, key=lambda c: (_distance(c.knobs, c0.knobs), c.criterion_m)):
+            if len(rows) >= count:
+                break
+            if c.feasible and math.isfinite(c.criterion_m) and key(c) not in seen:
+                seen.add(key(c))
+                rows.append(c)
+        return rows
 
     def describe(self) -> str:
         """A few lines: knobs, criterion, margins, throughput."""
@@ -486,6 +508,10 @@ def _simulate(fl: _Flight, K: np.ndarray, points: Any = None, *, dtype: Any = np
     for a in (0, 1):
         if a not in axes:
             held2 += fl.held[:, a] ** 2
+    has_held = bool(held2.any())
+    held = np.sqrt(held2)
+    # every |s_i| below this, with the held axes' speed, keeps every limit inactive (a cheap first test)
+    safe = min(lim.horizontal_speed_m_s / math.sqrt(2.0), lim.vertical_speed_m_s, lim.yaw_rate_rad_s)
     bound = np.full(m, np.inf)
     for a, v in ((2, lim.vertical_speed_m_s), (3, lim.yaw_rate_rad_s)):
         if a in axes:
@@ -506,22 +532,25 @@ def _simulate(fl: _Flight, K: np.ndarray, points: Any = None, *, dtype: Any = np
             if k == N:
                 break
             s = np.matmul(e.transpose(1, 0, 2), KsT).transpose(1, 0, 2) + sff[k]           # (P, C, m)
-            limited = None
-            if h:
-                sh = s[..., h]
-                h2 = np.einsum("pci,pci->pc", sh, sh) + held2[k]
-                over = h2 > hmax2
-                if over.any():
-                    scale = np.sqrt(hmax2 / np.where(over, h2, hmax2))
-                    s[..., h] *= scale[..., None]
-                    limited = over
-            if clip_any:
-                over = (np.abs(s) > bound_t).any(axis=-1)
-                if over.any():
-                    np.clip(s, -bound_t, bound_t, out=s)
-                    limited = over if limited is None else limited | over
-            if limited is not None:
-                sat += limited
+            if not np.abs(s).max() + held[k] <= safe:  # some setpoint of the batch near a limit
+                limited = None
+                if h:
+                    sh = s[..., h]
+                    h2 = np.einsum("pci,pci->pc", sh, sh)
+                    if has_held:
+                        h2 += held2[k]
+                    over = h2 > hmax2
+                    if over.any():
+                        scale = np.sqrt(hmax2 / np.where(over, h2, hmax2))
+                        s[..., h] *= scale[..., None]
+                        limited = over
+                if clip_any:
+                    over = (np.abs(s) > bound_t).any(axis=-1)
+                    if over.any():
+                        np.clip(s, -bound_t, bound_t, out=s)
+                        limited = over if limited is None else limited | over
+                if limited is not None:
+                    sat += limited
             e = np.matmul(e, FT)
             e += np.matmul(s, GsT)
             e += w[k]
@@ -846,22 +875,23 @@ class _Search:
             pg = position_gains(self.K[i], lay.states, lay.inputs)
             pgain = min((pg[a] for a in ("vn", "ve", "vd") if a in pg), default=float("nan"))
         req = self.req
-        reason = ""
+        why: list[str] = []
         if not self.ok[i]:
-            reason = self.why[i] or "no stabilizing Riccati solution"
+            why.append(self.why[i] or "no stabilizing Riccati solution")
         elif not self.radius[i] < 1.0:
-            reason = f"not Schur stable at the vertices (radius {self.radius[i]:.4f})"
+            why.append(f"not Schur stable at the vertices (radius {self.radius[i]:.4f})")
         elif not math.isfinite(crit):
-            reason = "the simulated flight diverged"
-        elif sat_s > self.saturation_s:
-            reason = f"setpoints limited for {sat_s:.2f} s (more than {self.saturation_s:g} s)"
-        elif not self.gain_ok[i]:
-            reason = f"gain margin below {req.gain_margin:g} (screen)"
-        elif self.delay[i] < req.delay_margin_steps:
-            reason = (f"delay margin {max(self.delay[i], 0)} control period(s) below "
-                      f"{req.delay_margin_steps} (screen)")
-        elif failed:
-            reason = "; ".join(failed)
+            why.append("the simulated flight diverged")
+        else:
+            if sat_s > self.saturation_s:
+                why.append(f"setpoints limited for {sat_s:.2f} s (more than {self.saturation_s:g} s)")
+            if not self.gain_ok[i]:
+                why.append(f"gain margin below {req.gain_margin:g} (screen)")
+            if self.delay[i] < req.delay_margin_steps:
+                why.append(f"delay margin {max(self.delay[i], 0)} control period(s) below "
+                           f"{req.delay_margin_steps} (screen)")
+            why.extend(failed)
+        reason = "; ".join(why)
         return Candidate(self.knobs_[i], crit, worst, int(np.sum(~np.isnan(r))), sat_s, pgain,
                          self.radius[i], self.gain_ok[i], self.delay[i], not reason, reason, margins,
                          self.stage[i])
@@ -954,6 +984,8 @@ def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
     searched = [i for i, (_, step) in enumerate(dims) if step > 0]
     per_round = 3 ** len(searched) - 1
     search.planned = len(coarse) + 1 + grid.refine * grid.centres * per_round
+    if progress is not None:
+        progress(0, search.planned)
     default_mu = vehicle.mu if design == vehicle.form else None
     if uses_mu and default_mu is not None:
         q_max = float(np.linalg.eigvalsh(np.asarray(vehicle.weights.Q)).max())

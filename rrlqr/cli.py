@@ -1,7 +1,16 @@
-"""Command-line interface ``rrlqr``: design, export, margin, compare, montecarlo.
+"""Command-line interface ``rrlqr``: design, export, margin, tune, compare, montecarlo.
 
-Exit codes: 0 success; 2 bad input (one line on stderr, no traceback); 3 the Riccati iteration did not
-converge (the residual reached is printed); 4 an optional dependency is missing.
+``design`` prints the gain's margins over the polytope (:meth:`rrlqr.StabilityMargins.describe`) and
+records them in the gain file; below the margins ``offboard fly`` requires
+(:data:`rrlqr.DEFAULT_REQUIREMENTS`) it warns on stderr, and it warns when the position feedback is much
+weaker than the nominal LQR's (:func:`rrlqr.feedback_warnings`) or when a model file's default ``mu`` is
+used without tuning.
+
+Exit codes: 0 success; 2 bad input (one line on stderr, no traceback); 3 the design cannot fly: the Riccati
+iteration did not converge (the residual reached is printed), the gain is not Schur stable over the
+polytope (``design``, the worst point named), the design is not stabilizing even without the vertices
+(``margin`` at ``rho_bar = 0``), or no candidate meets the margins (``tune``); 4 an optional dependency is
+missing.
 """
 
 from __future__ import annotations
@@ -18,16 +27,17 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from . import examples
+from . import examples, vehicles
 from ._io import DEFAULT_BETA, DEFAULT_MU, load_gain, load_model_file, model_digest
+from ._margins import DEFAULT_REQUIREMENTS, UnsafeGainError, feedback_warnings, stability_margins
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
 from .validation import MissingExtraError, closest
 
-__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "main", "name_options",
-           "progress_bar", "resolve_settings"]
+__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "check_design", "main",
+           "name_options", "progress_bar", "resolve_settings", "warn_margins"]
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -126,7 +136,9 @@ class Settings:
     inputs: tuple[str, ...] = ()
 
 
-_EXAMPLE_HELP = "; ".join(f"{name}: {fn().description}" for name, fn in examples.EXAMPLES.items())
+_EXAMPLE_HELP = "; ".join([f"{name}: {fn().description}" for name, fn in examples.EXAMPLES.items()]
+                          + [f"{name}: built-in vehicle, {fn().description}"
+                             for name, fn in vehicles.VEHICLES.items() if name not in examples.EXAMPLES])
 
 
 def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None:
@@ -151,7 +163,12 @@ def add_model_arguments(p: argparse.ArgumentParser, *, rho: bool = True) -> None
 
 def resolve_settings(args: argparse.Namespace) -> Settings:
     """Turn the parsed model arguments into :class:`Settings`, applying the example or file defaults."""
-    if args.example is not None:
+    vehicle = args.example is not None and args.example not in examples.EXAMPLES
+    if vehicle and args.example in vehicles.VEHICLES:
+        v = vehicles.get_vehicle(args.example)  # what offboard fly flies: its model, weights and settings
+        model, weights, form, mu, beta, label = v.model, v.weights, v.form, v.mu, v.beta, v.name
+        states, inputs = v.layout.states, v.layout.inputs
+    elif args.example is not None:
         ex = examples.get(args.example)
         model, weights, form, mu, beta, label = ex.model, ex.weights, ex.form, ex.mu, ex.beta, ex.name
         states, inputs = ex.states, ex.inputs
@@ -162,7 +179,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         form, mu, beta, note = mf.design_settings()
         beta = mf.beta
         if note is not None and args.mu is None:
-            print(f"rrlqr: note: {note}; pass --mu to choose", file=sys.stderr)
+            print(f"rrlqr: warning: {note}; or pass --mu", file=sys.stderr)
     if args.form is not None:
         form = args.form
     if args.mu is not None:
@@ -201,6 +218,55 @@ def _json_number(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
+def _jsonable(obj: Any) -> Any:
+    """``obj`` with every non-finite float (at any depth) replaced by ``None``: strict JSON."""
+    if isinstance(obj, float):
+        return _json_number(obj)
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def check_design(model: PolytopicModel, K: np.ndarray, *, what: str = "the gain") -> Any:
+    """The margins of ``K`` over the polytope; :class:`rrlqr.UnsafeGainError` when it is not Schur stable.
+
+    Parameters
+    ----------
+    model : PolytopicModel
+    K : (m, n) ndarray
+    what : str
+        How the message names the gain.
+
+    Returns
+    -------
+    StabilityMargins
+
+    Raises
+    ------
+    UnsafeGainError
+        One line naming the worst point and its spectral radius (the command exits with code 3).
+    """
+    m = stability_margins(model, K)
+    if not m.stable:
+        raise UnsafeGainError(f"{what} is not Schur stable over the polytope of model {model.name!r}: "
+                              f"spectral radius {m.spectral_radius:.6f} at {m.worst_point}")
+    return m
+
+
+def warn_margins(margins: Any, *, prefix: str = "rrlqr") -> list[str]:
+    """Print (stderr) and return the warnings of margins below :data:`rrlqr.DEFAULT_REQUIREMENTS`."""
+    failed = margins.failures(DEFAULT_REQUIREMENTS)
+    out = []
+    if failed:
+        out.append("below the default margins (rrlqr.DEFAULT_REQUIREMENTS; offboard fly refuses such a "
+                   "gain): " + "; ".join(failed))
+    for line in out:
+        print(f"{prefix}: warning: {line}", file=sys.stderr)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------
 # design / export
 # ---------------------------------------------------------------------------------------------------------
@@ -224,7 +290,17 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
                    tol=args.tol, max_iter=args.max_iter)
         K, P, L = r.K, r.P, r.L
         payload.update(method=r.method, iterations=r.iterations, residual=r.residual)
-    payload.update(K=_rows(K), P=_rows(P), L=_rows(L), spectral_radius=spectral_radius(st.model, K))
+    if args.horizon is None:  # a stationary gain must stabilize the polytope; its margins are recorded
+        margins = check_design(st.model, K)
+        warnings = warn_margins(margins)
+        for line in feedback_warnings(st.model, st.weights, K, st.states, st.inputs, mu=st.mu):
+            print(f"rrlqr: warning: {line}", file=sys.stderr)
+            warnings.append(line)
+        payload.update(spectral_radius=margins.spectral_radius, margins=margins.as_dict(),
+                       margins_text=margins.describe(), warnings=warnings)
+    else:
+        payload.update(spectral_radius=spectral_radius(st.model, K))
+    payload.update(K=_rows(K), P=_rows(P), L=_rows(L))
     return payload
 
 
@@ -250,6 +326,8 @@ def _text(payload: dict[str, Any]) -> str:
     if "iterations" in payload:
         lines.append(f"method {payload.get('method')}  iterations {payload['iterations']}  "
                      f"residual {payload['residual']:.3e}  spectral radius {payload['spectral_radius']:.6f}")
+    if payload.get("margins_text"):
+        lines.append(f"margins: {payload['margins_text']}")
     lines.append("K =")
     lines.extend("  " + "  ".join(f"{v:12.6g}" for v in row) for row in payload["K"])
     return "\n".join(lines) + "\n"
@@ -296,11 +374,10 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
         keys = ("K", "P", "L", "K_sequence")
         arrays = {k: np.asarray(v, dtype=float) for k, v in payload.items() if k in keys}
         meta = {k: v for k, v in payload.items() if k not in arrays}
-        np.savez(output, **arrays, meta=json.dumps(meta))
+        np.savez(output, **arrays, meta=json.dumps(_jsonable(meta)))
         return
     if fmt == "json":
-        text = json.dumps({k: (_json_number(v) if isinstance(v, float) else v) for k, v in payload.items()},
-                          indent=None) + "\n"
+        text = json.dumps(_jsonable({k: v for k, v in payload.items() if k != "margins_text"})) + "\n"
     elif fmt == "csv":
         text = _csv(payload)
     elif fmt == "c":
@@ -317,6 +394,8 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
+    if args.format == "npz" and args.output is None:
+        raise ValueError("--format npz needs --output FILE (binary output)")
     _write(_design_payload(args), args.format, args.output)
     return 0
 
@@ -326,6 +405,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
                "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
                "inputs": list(g.inputs)}
+    for key in ("margins", "knobs"):  # carried over when the gain file records them
+        if getattr(g, key) is not None:
+            payload[key] = getattr(g, key)
     _write(payload, args.format, args.output)
     return 0
 
@@ -351,6 +433,15 @@ def _cmd_margin(args: argparse.Namespace) -> int:
                                 tol=args.tol, points=args.points, progress=progress)
     finally:
         bar.close()
+    if res.rho_bar == 0.0:
+        at = ("even on the nominal model (rho = 0)" if res.rho_unstable == 0.0
+              else f"already at rho = {res.rho_unstable:.5f}")
+        raise UnsafeGainError(f"rho_bar = 0: the model is not stabilized at rho = 1: the gain designed for "
+                              f"it is not Schur stable {at} (closed-loop radius {res.radius:.6f}); check the "
+                              "model (rrlqr design names the worst vertex)")
+    if res.rho_bar < 1.0 and not res.reached_limit:
+        print(f"rrlqr: warning: rho_bar = {res.rho_bar:.5f} < 1: the model as given (rho = 1) is beyond the "
+              "margin of its own design", file=sys.stderr)
     payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
                "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
                "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step,
@@ -420,8 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--format", choices=("json", "text"), default="text", help="output format")
     mg.set_defaults(func=_cmd_margin)
 
-    from . import _cli_compare, _cli_montecarlo  # each adds its sub-command
+    from . import _cli_compare, _cli_montecarlo, _cli_tune  # each adds its sub-command
 
+    _cli_tune.register(sub)
     _cli_compare.register(sub)
     _cli_montecarlo.register(sub)
     return parser
@@ -436,6 +528,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConvergenceError as exc:
         print(f"rrlqr: did not converge: {exc} (residual {exc.residual:.3e} after {exc.iterations} "
               "iterations)", file=sys.stderr)
+        return 3
+    except UnsafeGainError as exc:
+        print(f"rrlqr: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 3
     except MissingExtraError as exc:
         print(f"rrlqr: error: {exc}", file=sys.stderr)

@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ("rrlqr", "trajectories", "offboard", "sitl_mock")
-PUBLIC_MODULES = (*ROOMS, "rrlqr.baselines", "rrlqr.montecarlo", "rrlqr.validation", "rrlqr.vehicles",
+PUBLIC_MODULES = (*ROOMS, "rrlqr.baselines", "rrlqr.montecarlo", "rrlqr.tuning", "rrlqr.validation",
+                  "rrlqr.vehicles",
                   "rrlqr.examples", "rrlqr.cli", "offboard.cli", "sitl_mock.cli")
 
 
@@ -51,8 +52,8 @@ def test_internal_helpers_are_not_on_the_top_level_surface():
         assert rrlqr.as_positive_scalar is rrlqr.validation.as_positive_scalar
     with pytest.raises(AttributeError):
         rrlqr.no_such_name  # noqa: B018
-    for name in ("vehicles", "baselines", "montecarlo", "validation", "robustness_margin", "simplex_samples",
-                 "check_gain_for_model"):
+    for name in ("vehicles", "baselines", "montecarlo", "tuning", "validation", "robustness_margin",
+                 "simplex_samples", "check_gain_for_model"):
         assert name in rrlqr.__all__
 
 

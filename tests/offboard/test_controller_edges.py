@@ -112,13 +112,13 @@ def test_a_hover_needs_no_feedforward():
 
 def test_the_output_is_feedforward_plus_feedback():
     c = TrackingController(VEHICLE, K, F8)
-    s = c.reference_state(3.0) + np.array([0.1, -0.2, 0.05, 0.01, 0.3, -0.1, 0.2, 0.05])
+    s = c.reference_state(3.0) + np.array([0.02, -0.04, 0.01, 0.002, 0.06, -0.02, 0.04, 0.01])
     out = c.update(3.0, s)
     ref, ref_next = c.reference_state(3.0), c.reference_state(3.0 + VEHICLE.dt)
     np.testing.assert_allclose(out.error, s - ref, atol=1e-12)
     np.testing.assert_allclose(out.u, VEHICLE.feedforward(ref, ref_next) + K @ (s - ref), atol=1e-12)
     assert isinstance(out, ControlOutput) and out.position_error_m == pytest.approx(
-        math.sqrt(0.3**2 + 0.1**2 + 0.2**2))
+        math.sqrt(0.06**2 + 0.02**2 + 0.04**2))
     assert not out.saturated
 
 

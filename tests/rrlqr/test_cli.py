@@ -48,11 +48,11 @@ def test_design_horizon_gives_the_sequence(capsys):
 
 
 def test_design_rho_and_overrides_match_the_library(capsys):
-    assert main(["design", "--example", "paper1", "--rho", "1.5", "--mu", "10", "--beta", "1.3",
+    assert main(["design", "--example", "paper1", "--rho", "1.3", "--mu", "10", "--beta", "1.3",
                  "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
     ex = examples.paper1()
-    r = design(ex.model.scaled(1.5), ex.weights, form="block", mu=10.0, beta=1.3)
+    r = design(ex.model.scaled(1.3), ex.weights, form="block", mu=10.0, beta=1.3)
     np.testing.assert_allclose(out["K"], r.K)
 
 
@@ -225,7 +225,8 @@ def test_a_model_file_without_mu_gets_the_documented_default(tmp_path):
                              "G": ex.model.G.tolist(), "Q": np.eye(4).tolist(), "R": [[1.0]]}))
     p = run("design", "--model", str(f), "--format", "json", "--method", "doubling")
     assert p.returncode == 0, p.stderr
-    assert "has no 'mu'" in p.stderr and "mu = 1e+10" in p.stderr and len(p.stderr.splitlines()) == 1
+    first = p.stderr.splitlines()[0]
+    assert "has no 'mu'" in first and "mu = 1e+10 without tuning" in first and "rrlqr tune" in first
     out = json.loads(p.stdout)
     assert out["mu"] == DEFAULT_MU == 1e10 and out["form"] == "closed"
     np.testing.assert_allclose(out["K"], design(ex.model, ex.weights, form="closed", mu=1e10,
@@ -234,7 +235,7 @@ def test_a_model_file_without_mu_gets_the_documented_default(tmp_path):
     p = run("margin", "--model", str(f), "--form", "block", "--format", "json", "--rho-max", "2.5")
     assert abs(json.loads(p.stdout)["rho_bar"] - 1.913) < 2e-3
     p = run("design", "--model", str(f), "--mu", "10", "--format", "json")
-    assert p.returncode == 0 and p.stderr == "" and json.loads(p.stdout)["mu"] == 10.0
+    assert p.returncode == 0 and "has no 'mu'" not in p.stderr and json.loads(p.stdout)["mu"] == 10.0
 
 
 def test_exported_gains_carry_their_labels(tmp_path):
@@ -282,3 +283,115 @@ def test_the_c_header_compiles_and_holds_the_gain(tmp_path):
     data = json.loads(gain.read_text())
     np.testing.assert_array_equal(values[:-1], np.ravel(data["K"]))
     assert values[-1] == data["dt"] == 1.0
+
+
+def _write_model(path, model, **extra):
+    path.write_text(json.dumps({"F0": model.F0.tolist(), "G0": model.G0.tolist(), "F": model.F.tolist(),
+                                "G": model.G.tolist(), "dt": model.dt, **extra}))
+    return path
+
+
+def _sign_flip_model(tmp_path):
+    """Input gain from -0.5 to 2.5: no single gain stabilizes both vertices (|1 + g K| < 1 for both g)."""
+    return tmp_path / "flip.json", {"F0": [[1.0]], "G0": [[1.0]], "F": [[[0.0]], [[0.0]]],
+                                    "G": [[[-1.5]], [[1.5]]], "Q": [[1.0]], "R": [[1.0]], "mu": 1.0,
+                                    "dt": 0.01}
+
+
+def test_design_refuses_a_gain_that_does_not_stabilize_the_polytope(tmp_path):
+    f, data = _sign_flip_model(tmp_path)
+    f.write_text(json.dumps(data))
+    p = run("design", "--model", str(f), "--format", "json", "--method", "doubling")
+    assert p.returncode == 3 and p.stdout == ""
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not Schur stable over the polytope" in lines[0]
+    assert "spectral radius" in lines[0] and "at vertex" in lines[0]
+
+
+def test_margin_at_rho_bar_0_says_the_model_is_not_stabilized_and_exits_3(tmp_path):
+    f, data = _sign_flip_model(tmp_path)
+    f.write_text(json.dumps(data))
+    p = run("margin", "--model", str(f), "--rho-max", "1", "--rho-step", "0.5")
+    assert p.returncode == 3 and p.stdout == ""
+    assert "rho_bar = 0" in p.stderr and "not stabilized at rho = 1" in p.stderr
+    assert len(p.stderr.strip().splitlines()[-1:]) == 1 and "Traceback" not in p.stderr
+
+
+def test_design_px4_prints_and_records_the_margins(tmp_path, capsys):
+    """px4 is what offboard fly flies by default: rrlqr design takes it too, with its layout."""
+    from rrlqr import load_gain, stability_margins, vehicles
+
+    v = vehicles.px4()
+    gain = tmp_path / "px4.json"
+    assert main(["design", "--example", "px4", "--method", "doubling", "--format", "json",
+                 "--output", str(gain)]) == 0
+    g = load_gain(gain)
+    K = design(v.model, v.weights, form=v.form, mu=v.mu, method="doubling").K
+    np.testing.assert_allclose(g.K, K)
+    assert g.states == v.layout.states and g.margins is not None
+    m = stability_margins(v.model, K)
+    assert g.margins["gain_margin"] == pytest.approx(m.gain_margin)
+    assert g.margins["delay_margin_steps"] == m.delay_margin_steps >= 2
+    assert main(["design", "--example", "px4", "--method", "doubling"]) == 0
+    out = capsys.readouterr()
+    assert f"margins: {m.describe()}" in out.out and out.err == ""
+    # export keeps the section; a file without it (an older one) reads all the same
+    assert main(["export", str(gain), "--format", "json", "--output", str(tmp_path / "e.json")]) == 0
+    assert load_gain(tmp_path / "e.json").margins == g.margins
+    old = json.loads(gain.read_text())
+    del old["margins"]
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    assert load_gain(tmp_path / "old.json").margins is None
+
+
+def test_the_untuned_default_mu_of_a_model_file_is_warned(tmp_path):
+    """A vehicle model file without mu: the warning says mu_bar 1e10 is untuned, and the weak feedback."""
+    from rrlqr import vehicles
+
+    v = vehicles.px4()
+    f = _write_model(tmp_path / "mydrone.json", v.model, Q=np.asarray(v.weights.Q).tolist(),
+                     R=np.asarray(v.weights.R).tolist(), states=list(v.layout.states),
+                     inputs=list(v.layout.inputs))
+    p = run("design", "--model", str(f), "--method", "doubling")
+    assert p.returncode == 0, p.stderr
+    assert "mu = 1e+10 without tuning" in p.stderr and "rrlqr tune" in p.stderr
+    assert "position feedback on vn is 0.00 1/s" in p.stderr and "mu = 1e+10 is large against Q" in p.stderr
+    p = run("design", "--model", str(f), "--method", "doubling", "--mu", "0.46")
+    assert p.returncode == 0 and p.stderr == ""
+
+
+def test_tune_writes_a_gain_file_that_fits_and_reproduces(tmp_path):
+    from rrlqr import Weights, check_gain_for_model, load_gain, vehicles
+
+    out = tmp_path / "tuned.json"
+    p = run("tune", "px4", "--refine", "0", "--samples", "2", "--output", str(out), "--no-progress")
+    assert p.returncode == 0, p.stderr
+    for text in ("knobs: mu", "worst RMS position error", "margins: spectral radius", "trade-off",
+                 "per second", f"gain file written to {out}"):
+        assert text in p.stdout, text
+    v = vehicles.px4()
+    g = load_gain(out)
+    check_gain_for_model(g, v.model, source=str(out))
+    assert g.margins["gain_margin"] >= 2 and g.margins["delay_margin_steps"] >= 2
+    k = g.knobs
+    assert k["design"] == "closed" and k["points"] == 6 and g.mu == k["mu"] and g.form == "closed"
+    w = Weights(np.array(k["Q"]), np.array(k["R"]), np.eye(8))
+    np.testing.assert_allclose(g.K, design(v.model, w, form="closed", mu=g.mu, method="doubling").K)
+    p = run("tune", "px4", "--refine", "0", "--samples", "0", "--json", "--no-progress")
+    data = json.loads(p.stdout)
+    assert p.returncode == 0 and data["evaluated"] == len(data["candidates"]) and data["rate_per_s"] > 0
+    best = min(c["criterion_m"] for c in data["candidates"] if c["feasible"])
+    assert data["criterion_m"] == pytest.approx(best, rel=1e-5)
+
+
+def test_tune_exit_codes(tmp_path):
+    p = run("tune", "px4", "--refine", "0", "--samples", "0", "--delay-margin", "11", "--no-progress")
+    assert p.returncode == 3 and "meets the requirements" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    p = run("tune", "paper1", "--no-progress")
+    assert p.returncode == 2 and "no vehicle layout" in p.stderr
+    code = ("import sys; sys.modules['cvxpy'] = None\n"
+            "from rrlqr.cli import main\n"
+            "sys.exit(main(['tune', 'px4', '--design', 'lmi', '--no-progress']))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 4 and "'lmi' extra" in p.stderr and len(p.stderr.strip().splitlines()) == 1
