@@ -203,8 +203,49 @@ class VehicleModel:
         """
         x = np.asarray(x_ref, dtype=float)
         rows = self.layout.velocity_rows()
-        free = np.array([P[r] @ x for P, r in zip(self._F0_powers, rows, strict=True)])  # type: ignore[attr-defined]
-        return self._D_pinv @ (np.asarray(future_velocity, dtype=float) - free)  # type: ignore[attr-defined]
+        free = np.stack([x @ P[r] for P, r in zip(self._F0_powers, rows, strict=True)],  # type: ignore[attr-defined]
+                        axis=-1)
+        return (np.asarray(future_velocity, dtype=float) - free) @ self._D_pinv.T  # type: ignore[attr-defined]
+
+    def feedforward_table(self, reference: np.ndarray) -> np.ndarray:
+        """Feed-forward setpoints along a reference sampled on the control grid (the nominal inversion).
+
+        The one code path of the feed-forward: :class:`offboard.TrackingController` flies it, and
+        :func:`rrlqr.tuning.tune` scores gains with it. Row ``k`` is the setpoint to send at ``t = k dt``:
+        on the model's axes the input of :meth:`inverse_input` (preview :attr:`relative_degrees`) carried
+        as a setpoint (:meth:`setpoint_from_input`), on the axes the model leaves out the reference's own
+        velocity. The inversion runs along the nominal model's own simulation (from rest at the reference's
+        start), so that the state it predicts from is consistent with the inputs it chose: the recursion is
+        then as stable as the model's zeros (a trajectory's velocities with an inconsistent input history
+        would excite the model's poles instead).
+
+        Parameters
+        ----------
+        reference : (N, 8) array_like
+            ``s_ref(k dt)`` in the telemetry layout :data:`STATE_LABELS` (:func:`trajectory_states`).
+
+        Returns
+        -------
+        (N, 4) ndarray
+            Setpoints (north, east, down m/s, yaw rate rad/s).
+        """
+        table = np.asarray(reference, dtype=float)
+        if table.ndim != 2 or table.shape[1] != 8:
+            raise ValueError(f"reference must have shape (N, 8), got {table.shape}")
+        N = len(table)
+        sp = np.zeros((N, 4))
+        if N == 0:
+            return sp
+        sp[:] = table[:, :4]
+        lay = self.layout
+        H, axes, preview = lay.history, lay.axis_indices, self.relative_degrees
+        F0, G0 = self.model.F0, self.model.G0
+        x = lay.form(np.repeat(table[:1], H + 1, axis=0), np.repeat(sp[:1], H, axis=0))
+        for k in range(N):
+            u = self.inverse_input(x, table[np.minimum(k + preview, N - 1), axes])
+            sp[k, axes] = self.setpoint_from_input(u)
+            x = F0 @ x + G0 @ u
+        return sp
 
     def completed(self) -> tuple[VehicleModel, np.ndarray]:
         """This model with every axis it leaves out added as the built-in ``px4`` nominal loop, for a plant.
@@ -288,6 +329,20 @@ def px4(*, dt: float = 0.01, tau_s: tuple[float, float, float, float] = (0.30, 0
         Multipliers of ``tau_s`` spanned by the polytope.
     gain_range : (low, high)
         Range of the static gain of the velocity loop.
+
+    Notes
+    -----
+    The design settings (Theorem 1, ``Q = diag(0.04 I_4, 460 I_4) dt``, ``R = I_4 dt``, ``mu_bar = 0.46``)
+    were chosen by the tuner, ``rrlqr tune px4 --delay-margin 10`` (:func:`rrlqr.tuning.tune`, closed form),
+    from the former ``Q = diag(I_4, 40 I_4) dt``, ``mu_bar = 1``: it flies the 12 s figure-8 on the 4
+    vertices and 20 seeded simplex points, and among the gains whose gain margin is at least 2 and whose
+    delay margin is at least 10 control periods (100 ms) it chose ``mu_bar = 0.1 lambda_max(Q)``, the
+    position weight x11.5 and the velocity weight x0.0365 (rounded here): worst RMS position error
+    0.021 m against 0.085 m before and 0.046 m for the nominal LQR with the former weights, position gain
+    about 14 1/s (3.3 before). Ten periods, not the default two: with the default the tuner reaches 116 1/s,
+    which the linear model survives (it knows its delay exactly) and the mock's multirotor plant does not
+    (the supervisor aborts the flight, as it does at 5 periods, 33 1/s); at 100 ms the multirotor flies the
+    8 with 0.02 m RMS (0.08 m before).
     """
     tau = np.asarray(tau_s, dtype=float)
     if tau.shape != (4,) or np.any(tau <= 0):
@@ -305,8 +360,8 @@ def px4(*, dt: float = 0.01, tau_s: tuple[float, float, float, float] = (0.30, 0
             dA.append(np.diag(1.0 - c) - A_v)
             dB.append(np.diag(k * c) - B_v)
     model = _velocity_position_model(A_v, B_v, dA, dB, dt, "px4")
-    weights = Weights(np.diag([1.0] * 4 + [40.0] * 4) * dt, np.eye(4) * dt, np.eye(8))
-    return VehicleModel("px4", model, weights, "closed", 1.0, None, "m/s", np.ones(4),
+    weights = Weights(np.diag([0.04] * 4 + [460.0] * 4) * dt, np.eye(4) * dt, np.eye(8))
+    return VehicleModel("px4", model, weights, "closed", 0.46, None, "m/s", np.ones(4),
                         "PX4-like first-order velocity loop, uncertain time constant and gain, "
                         "setpoints in m/s")
 
