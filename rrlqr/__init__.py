@@ -15,7 +15,8 @@ Public surface
   :func:`robustness_margin` (:class:`MarginResult`); the margins of one gain over the polytope (gain, delay,
   sensitivity peaks) :func:`stability_margins` (:class:`StabilityMargins`), the rule every tool applies
   before a gain flies :func:`require_margins` (:class:`MarginRequirements`, :data:`DEFAULT_REQUIREMENTS`,
-  :class:`UnsafeGainError`), :func:`position_gains` and :func:`feedback_warnings` (a position
+  :class:`UnsafeGainError`), what the tuner aims for :func:`tuning_requirements`
+  (:data:`TUNING_DELAY_S`), :func:`position_gains` and :func:`feedback_warnings` (a position
   feedback much weaker than the nominal LQR's).
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
   :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
@@ -43,6 +44,7 @@ from ._io import (
 )
 from ._margins import (
     DEFAULT_REQUIREMENTS,
+    TUNING_DELAY_S,
     MarginRequirements,
     StabilityMargins,
     UnsafeGainError,
@@ -50,6 +52,7 @@ from ._margins import (
     position_gains,
     require_margins,
     stability_margins,
+    tuning_requirements,
 )
 from ._model import PolytopicModel, TimeVaryingModel, Weights
 from ._riccati import (
@@ -76,6 +79,7 @@ __all__ = [
     "DEFAULT_FORM",
     "DEFAULT_MU",
     "DEFAULT_REQUIREMENTS",
+    "TUNING_DELAY_S",
     "ConvergenceError",
     "GainFile",
     "HorizonResult",
@@ -110,6 +114,7 @@ __all__ = [
     "spectral_radius",
     "stability_margins",
     "tuning",
+    "tuning_requirements",
     "validation",
     "vehicles",
 ]

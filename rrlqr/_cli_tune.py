@@ -46,8 +46,9 @@ def register(subparsers: Any) -> None:
                         "candidates, needs the 'lmi' extra)")
     p.add_argument("--gain-margin", type=float, default=d.gain_margin, metavar="X",
                    help="smallest symmetric input-gain margin required, factor >= 1")
-    p.add_argument("--delay-margin", type=int, default=d.delay_margin_steps, metavar="N",
-                   help="smallest delay margin required, control periods")
+    p.add_argument("--delay-margin", type=int, default=None, metavar="N",
+                   help="smallest delay margin required, control periods (default: 0.1 s in periods, 10 at "
+                   "100 Hz; the floor offboard fly requires is 2)")
     p.add_argument("--samples", type=int, default=20, metavar="N",
                    help="seeded random simplex points flown besides the vertices")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the simplex points")
@@ -131,12 +132,15 @@ def run(args: argparse.Namespace) -> int:
     """
     from trajectories import Figure8
 
-    from ._margins import MarginRequirements, position_gains
+    from ._margins import MarginRequirements, position_gains, tuning_requirements
     from ._tune import SetpointLimits, TuneGrid, tune
     from .cli import _jsonable, progress_bar
 
     vehicle = _vehicle(args.model)
-    req = MarginRequirements(gain_margin=args.gain_margin, delay_margin_steps=args.delay_margin)
+    if args.delay_margin is None:
+        req = tuning_requirements(float(vehicle.model.dt), gain_margin=args.gain_margin)
+    else:
+        req = MarginRequirements(gain_margin=args.gain_margin, delay_margin_steps=args.delay_margin)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     if not args.period > 0:
         raise ValueError(f"--period must be > 0, got {args.period}")

@@ -41,8 +41,9 @@ from ._model import PolytopicModel
 from ._stability import simplex_samples
 from ._validation import as_matrix
 
-__all__ = ["DEFAULT_REQUIREMENTS", "MarginRequirements", "StabilityMargins", "UnsafeGainError",
-           "feedback_warnings", "position_gains", "require_margins", "stability_margins"]
+__all__ = ["DEFAULT_REQUIREMENTS", "TUNING_DELAY_S", "MarginRequirements", "StabilityMargins",
+           "UnsafeGainError", "feedback_warnings", "position_gains", "require_margins", "stability_margins",
+           "tuning_requirements"]
 
 
 class UnsafeGainError(ValueError):
@@ -76,8 +77,30 @@ class MarginRequirements:
             raise ValueError(f"sensitivity_peak must be >= 1, got {self.sensitivity_peak}")
 
 
-#: The margins ``offboard fly``, ``offboard excite``, ``rrlqr design`` and ``rrlqr tune`` require by default.
+#: The margins ``offboard fly``, ``offboard excite`` and ``rrlqr design`` require by default: the floor below
+#: which a gain may not fly.
 DEFAULT_REQUIREMENTS = MarginRequirements()
+
+#: The delay margin the tuner aims for by default, s. The floor (two control periods) refuses what must not
+#: fly; a tuner held only to it reaches the gains the model survives and a vehicle may not (a linear model
+#: knows its delay exactly): on the mock's multirotor, the ``px4`` model tuned to a 2-period margin chose a
+#: position gain of 116 1/s and aborted saturated, 5 periods (33 1/s) diverged, 8 and 10 periods (19 and
+#: 14 1/s) flew the 8 at 0.015-0.02 m RMS. 0.1 s is of the order of an autopilot's attitude and motor lag
+#: plus a link's latency, which a velocity-loop model leaves out.
+TUNING_DELAY_S = 0.1
+
+
+def tuning_requirements(dt: float, *, gain_margin: float = 2.0,
+                        delay_s: float = TUNING_DELAY_S) -> MarginRequirements:
+    """The requirements the tuner applies by default at control period ``dt`` (s).
+
+    Gain margin ``gain_margin`` and a delay margin of ``delay_s`` seconds, in whole periods
+    (``ceil(delay_s / dt)``, at least :data:`DEFAULT_REQUIREMENTS`'s).
+    """
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be a positive number, got {dt}")
+    steps = max(DEFAULT_REQUIREMENTS.delay_margin_steps, math.ceil(delay_s / dt - 1e-9))
+    return MarginRequirements(gain_margin=gain_margin, delay_margin_steps=steps)
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,6 +334,14 @@ def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha
                             s_peak, t_peak, dt, float(max_gain))
 
 
+def search_bounds(requirements: MarginRequirements, *, max_delay_steps: int = 5,
+                  max_gain: float = 10.0) -> dict[str, Any]:
+    """``max_delay_steps`` and ``max_gain`` for :func:`stability_margins` that reach at least
+    ``requirements`` (a margin is never refused because its search stopped short)."""
+    return {"max_delay_steps": max(int(max_delay_steps), int(requirements.delay_margin_steps)),
+            "max_gain": max(float(max_gain), float(requirements.gain_margin))}
+
+
 def require_margins(model: PolytopicModel, K: Any, requirements: MarginRequirements = DEFAULT_REQUIREMENTS,
                     *, what: str = "the gain", **kwargs: Any) -> StabilityMargins:
     """:func:`stability_margins`, raising :class:`UnsafeGainError` (one line) when a requirement fails.
@@ -323,8 +354,10 @@ def require_margins(model: PolytopicModel, K: Any, requirements: MarginRequireme
     what : str
         How the message names the gain.
     **kwargs
-        Passed to :func:`stability_margins`.
+        Passed to :func:`stability_margins` (its delay and gain searches reach at least the requirement).
     """
+    kwargs.update(search_bounds(requirements, **{k: kwargs[k] for k in ("max_delay_steps", "max_gain")
+                                                 if k in kwargs}))
     margins = stability_margins(model, K, **kwargs)
     failed = margins.failures(requirements)
     if failed:

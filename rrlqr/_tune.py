@@ -46,12 +46,13 @@ from typing import Any, Literal
 import numpy as np
 
 from ._margins import (
-    DEFAULT_REQUIREMENTS,
     MarginRequirements,
     StabilityMargins,
     UnsafeGainError,
     _delayed_loops,
+    search_bounds,
     stability_margins,
+    tuning_requirements,
 )
 from ._model import PolytopicModel, Weights
 from ._riccati import design as _design
@@ -904,7 +905,7 @@ def _axis(values: Sequence[float]) -> tuple[np.ndarray, float]:
 
 
 def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
-         requirements: MarginRequirements = DEFAULT_REQUIREMENTS, limits: SetpointLimits | None = None,
+         requirements: MarginRequirements | None = None, limits: SetpointLimits | None = None,
          samples: int = 20, seed: int = 0, grid: TuneGrid | None = None, saturation_s: float = 0.1,
          progress: Callable[[int, int], None] | None = None) -> TuneResult:
     """Choose the knobs of a design: the best tracking over the polytope among the gains that may fly.
@@ -919,8 +920,10 @@ def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
     trajectory : trajectories.Trajectory, optional
         NED reference with a finite ``duration_s``; default :func:`default_trajectory` (what ``offboard fly``
         flies by default).
-    requirements : MarginRequirements
-        What the chosen gain must show (default gain margin 2, delay margin 2 control periods).
+    requirements : MarginRequirements, optional
+        What the chosen gain must show (default :func:`rrlqr.tuning_requirements`: gain margin 2, delay
+        margin 0.1 s in control periods, e.g. 10 at 100 Hz; the floor every tool applies before a gain
+        flies, :data:`rrlqr.DEFAULT_REQUIREMENTS`, is 2 periods).
     limits : SetpointLimits, optional
         Setpoint limits of the simulated flights (default ``offboard fly``'s).
     samples, seed : int
@@ -957,6 +960,8 @@ def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
     """
     if design not in DESIGNS:
         raise ValueError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    if requirements is None:
+        requirements = tuning_requirements(float(vehicle.model.dt))
     if not isinstance(requirements, MarginRequirements):
         raise ValueError("requirements must be a MarginRequirements")
     saturation_s = float(saturation_s)
@@ -1018,7 +1023,7 @@ def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
     chosen: int | None = None
     for i in order[:grid.finalists]:
         K = _final_gain(vehicle, design, search.knobs_[i], pos_rows, search.K[i])
-        m = stability_margins(vehicle.model, K)
+        m = stability_margins(vehicle.model, K, **search_bounds(requirements))
         failed = m.failures(requirements)
         rows[i] = search.candidate(i, m, failed)
         if not failed:

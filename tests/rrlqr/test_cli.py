@@ -385,7 +385,7 @@ def test_tune_writes_a_gain_file_that_fits_and_reproduces(tmp_path):
 
 
 def test_tune_exit_codes(tmp_path):
-    p = run("tune", "px4", "--refine", "0", "--samples", "0", "--delay-margin", "11", "--no-progress")
+    p = run("tune", "px4", "--refine", "0", "--samples", "0", "--gain-margin", "1000", "--no-progress")
     assert p.returncode == 3 and "meets the requirements" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     p = run("tune", "paper1", "--no-progress")

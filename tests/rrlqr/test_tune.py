@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from rrlqr import (
+    DEFAULT_REQUIREMENTS,
     MarginRequirements,
     PolytopicModel,
     UnsafeGainError,
@@ -124,7 +125,7 @@ def _delayed_axis_vehicle(delay=3, dt=0.01, tau=0.3):
 def test_the_greedy_lqr_on_a_model_with_its_delay_is_refused_by_the_delay_margin():
     v = _delayed_axis_vehicle()
     grid = TuneGrid(q_position_scale=(1.0, 10.0, 100.0, 1e3, 1e4, 1e5), q_velocity_scale=(1.0,), refine=0)
-    r = tune(v, design="lqr", grid=grid, samples=2)
+    r = tune(v, design="lqr", grid=grid, samples=2, requirements=DEFAULT_REQUIREMENTS)  # the floor
     by_scale = {c.knobs.q_position_scale: c for c in r.candidates if c.stage == "grid"}
     greedy = by_scale[1e4]
     # the linear check rewards the greedy gain (it knows the delay exactly) ...
@@ -171,3 +172,14 @@ def test_bad_arguments_are_one_line_value_errors():
     with pytest.raises(ValueError, match="needs horizontal speed setpoints up to"):
         tune(v, limits=SetpointLimits(horizontal_speed_m_s=0.5), grid=SMALL, samples=0)
     assert stability_margins(v.model, np.zeros((4, 8))).spectral_radius == pytest.approx(1.0)
+
+
+def test_the_tuner_aims_for_a_delay_margin_in_seconds_above_the_floor():
+    from rrlqr import DEFAULT_REQUIREMENTS as floor
+    from rrlqr import TUNING_DELAY_S, tuning_requirements
+
+    assert tuning_requirements(0.01).delay_margin_steps == 10 == round(TUNING_DELAY_S / 0.01)
+    assert tuning_requirements(0.02).delay_margin_steps == 5
+    assert tuning_requirements(0.2).delay_margin_steps == floor.delay_margin_steps  # never below the floor
+    r = tune(vehicles.px4(), grid=SMALL, samples=0)
+    assert r.requirements.delay_margin_steps == 10 and r.margins.delay_margin_steps >= 10
