@@ -18,7 +18,16 @@ from ._controller import (
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
 from ._supervisor import AbortLimits, TrackingMonitor
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import (
+    CommandError,
+    LinkError,
+    Telemetry,
+    Transport,
+    VehicleRestart,
+    VehicleStatus,
+    check_setpoint_clock,
+    parse_url,
+)
 
 __all__ = [
     "LOG_COLUMNS",
@@ -42,8 +51,10 @@ __all__ = [
     "TrackingController",
     "TrackingMonitor",
     "Transport",
+    "VehicleRestart",
     "VehicleStatus",
     "VelocitySetpointNed",
+    "check_setpoint_clock",
     "parse_url",
     "wrap_angle",
 ]

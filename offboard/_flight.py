@@ -289,6 +289,14 @@ class Flight:
         self._last_progress = -math.inf
         self._last_state_row = -math.inf
         self._streaming = False
+        # what the vehicle did on its own (see _observe, _restart_text, _changed_while_silent)
+        self._restarts0 = 0  # restarts the transport had seen before this flight
+        self._was_armed = False
+        self._was_on_ground = True
+        self._fall_from_m: float | None = None  # height at which a disarm in the air was seen, m
+        self._impact_m_s = 0.0  # largest downward speed while falling, m/s
+        self._failsafe_note: str | None = None
+        self._silent_state: tuple[str, bool, str] | None = None  # mode, armed, landed as it went silent
 
     # -- helpers ----------------------------------------------------------------------------------------
     @property
@@ -492,11 +500,17 @@ class Flight:
                 if self._phase is Phase.TRACK:
                     self.summary.missed_periods += 1
             now = loop.time()
+            if fresh:
+                self._observe(tel)
             if self._phase.after_tracking:
                 await self._after_tracking(tel, fresh, now)
                 if not fresh:
                     await asyncio.sleep(period / 2)
                 continue
+            restart = self._restart_text()
+            if restart is not None:  # its position and clock are a new boot's: nothing to track against
+                self._end_tracking(restart)
+                raise FlightAborted(restart)
             old = tel is None or now - tel.received_s > cfg.stale_after_s
             if old and await self._fresh_after_io():
                 continue  # the samples were waiting in the socket: the loop itself was late, not the link
@@ -572,12 +586,15 @@ class Flight:
             await self._stop_setpoints()
         self._state_row()
 
-    async def _stop_setpoints(self) -> None:
+    async def _stop_setpoints(self, *, deadline: float | None = None) -> None:
         if self._setpoints_stopped:
             return
         self._setpoints_stopped = True
+        bound = self.config.command_timeout_s
+        if deadline is not None:
+            bound = max(0.0, min(bound, deadline - asyncio.get_running_loop().time()))
         try:
-            async with asyncio.timeout(self.config.command_timeout_s):
+            async with asyncio.timeout(bound):
                 await self.transport.stop_setpoints()
         except (Exception, TimeoutError) as exc:  # the flight goes on to hold and land regardless
             log.warning("stopping the setpoints failed: %s", exc)
@@ -707,6 +724,7 @@ class Flight:
             await self._set_rate()
             await self._first_valid_sample()
             self._stats0 = dict(tr.link_stats)
+            self._restarts0 = tr.status.restarts
             try:
                 async with asyncio.TaskGroup() as tg:
                     streamer = tg.create_task(self._streamer(), name="streamer")
@@ -745,42 +763,118 @@ class Flight:
         return self.summary
 
     async def _recover(self, cause: str) -> None:
-        """After a failure: brake, stop setpoints, bring the vehicle down; the reason gets the outcome."""
-        tr = self.transport
+        """After a failure: brake, stop setpoints, bring the vehicle down; the reason gets the outcome.
+
+        ``recovery_timeout_s`` counts from here: the brake and the stop are bounded within it.
+        """
+        tr, loop = self.transport, asyncio.get_running_loop()
+        deadline = loop.time() + self.config.recovery_timeout_s
         self._end_tracking(cause)
         if not self._setpoints_stopped:
             with contextlib.suppress(Exception):
                 if tr.status.mode == "OFFBOARD":
-                    async with asyncio.timeout(1.0):
+                    async with asyncio.timeout(min(1.0, max(0.0, deadline - loop.time()))):
                         await tr.send_velocity(VelocitySetpointNed.zero())
-            await self._stop_setpoints()
+            await self._stop_setpoints(deadline=deadline)
         try:
-            await self._bring_down(cause=cause)
+            await self._bring_down(cause=cause, deadline=deadline)
         except (FlightAborted, LinkError) as exc:
             self.summary.reason = str(exc)
             raise
 
-    async def _bring_down(self, *, cause: str | None) -> None:
-        """Hold, then land, then disarm, each confirmed by the vehicle, tried until ``recovery_timeout_s``.
+    # -- what the vehicle did on its own: a fall, a restart, a failsafe ---------------------------------
+    def _observe(self, tel: Telemetry | None) -> None:
+        """Watch one sample for a disarm in the air and the fall that follows (its height, impact speed).
 
-        Acts on the vehicle's actual state at every turn: a vehicle already landing is left to land, one
-        on the ground is disarmed, one flown by a pilot (a manual mode) is not commanded. While the link is
-        silent the next command is still sent, with backoff.
+        A disarm seen while the vehicle is off the ground (its landed state not ON_GROUND and its height
+        above ``takeoff_tolerance_m``) starts a fall; until the vehicle reports ON_GROUND the largest
+        downward speed of the samples is the impact speed.
+        """
+        st = self.transport.status
+        if tel is None or self._ground_down is None or st.restarts > self._restarts0:
+            return
+        if st.armed:
+            self._was_armed, self._was_on_ground = True, st.landed_state == "ON_GROUND"
+            return
+        height = self._height_m(tel)
+        if self._was_armed and self._fall_from_m is None and not self._was_on_ground \
+                and height > self.config.takeoff_tolerance_m:
+            self._fall_from_m = height
+            self._event(f"disarmed in the air at {height:.1f} m: the vehicle falls")
+        self._was_armed = False
+        if self._fall_from_m is not None and st.landed_state != "ON_GROUND":
+            self._impact_m_s = max(self._impact_m_s, tel.velocity_ned_m_s[2])
+
+    def _fall_text(self) -> str | None:
+        """``"disarmed in the air at H m; fell to the ground (impact about V m/s)"``, or ``None``."""
+        if self._fall_from_m is None:
+            return None
+        impact = f" (impact about {self._impact_m_s:.0f} m/s)" if self._impact_m_s > 0 else ""
+        return f"disarmed in the air at {self._fall_from_m:.1f} m; fell to the ground{impact}"
+
+    def _restart_text(self) -> str | None:
+        """What a restart of the vehicle during this flight left us knowing, or ``None`` (no restart)."""
+        st = self.transport.status
+        r = st.restart
+        if st.restarts <= self._restarts0 or r is None:
+            return None
+        tel = r.last_sample
+        height = self._height_m(tel)
+        if r.landed_state == "ON_GROUND" and not height > self.config.takeoff_tolerance_m:
+            return (f"the vehicle restarted on the ground (it was {r.mode}, "
+                    f"{'armed' if r.armed else 'disarmed'}): not confirmed landed and disarmed")
+        where = f" at {height:.1f} m" if math.isfinite(height) else ""
+        speed = math.nan if tel is None else math.hypot(*tel.velocity_ned_m_s)
+        moving = f" (moving at {speed:.2f} m/s)" if math.isfinite(speed) else ""
+        return f"the vehicle restarted while in the air{where}{moving}: its state is unknown"
+
+    def _state_current(self) -> bool:
+        """The state seen is of the vehicle we fly: no restart, and a position sample since the heartbeat.
+
+        A restarted vehicle's first heartbeat comes before its samples show the restart; until then its
+        state confirms nothing, and after it, nothing either.
+        """
+        tel, st = self.transport.latest, self.transport.status
+        return tel is not None and tel.received_s >= st.heartbeat_s and st.restarts == self._restarts0
+
+    async def _next_sample(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for a new sample and watch it (when the streamer is not running)."""
+        try:
+            tel = await self.transport.next_telemetry(timeout_s=max(timeout_s, 1e-3))
+        except TimeoutError:
+            return
+        self._observe(tel)
+
+    def _give_up(self, exc: FlightAborted | LinkError) -> FlightAborted | LinkError:
+        """The bring-down ends without a confirmation: no second recovery is started."""
+        self._bring_down_failed = True
+        return exc
+
+    async def _bring_down(self, *, cause: str | None, deadline: float | None = None) -> None:
+        """Hold, then land, then disarm, each confirmed by the vehicle, tried until ``deadline``.
+
+        ``deadline`` (local monotonic time) defaults to ``recovery_timeout_s`` from now; every wait within is
+        bounded by it. Acts on the vehicle's actual state at every turn: a vehicle already landing is left to
+        land, one on the ground is disarmed, one flown by a pilot (a manual mode) is not commanded. While
+        the link is silent the next command is still sent, with backoff. What the vehicle did on its own is
+        said so: a disarm in the air is a fall (never a landing), a change of mode while the link was down
+        or that no command of ours explains is its failsafe's, and a restarted vehicle confirms nothing.
 
         Raises
         ------
         LinkError
             The link went silent and never came back (the message gives the last known state).
         FlightAborted
-            The vehicle did not confirm landed and disarmed in time (the message gives its state).
+            The vehicle did not confirm landed and disarmed in time (the message gives its state), or it
+            restarted (the message gives where the vehicle we flew was last seen).
         """
         cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
-        deadline = loop.time() + cfg.recovery_timeout_s
+        if deadline is None:
+            deadline = loop.time() + cfg.recovery_timeout_s
         pause = 0.25
         hold_since: float | None = None
         hold_tries = 0
         silent_logged = pilot_logged = False
-        back_after_silence = True
         prefix = "trajectory flown" if cause is None else cause
         while True:
             now = loop.time()
@@ -791,15 +885,28 @@ class Flight:
                 self._state_row()
             if live:
                 if silent_logged:
-                    self._event(f"telemetry back: vehicle reports {_state_text(tr)}")
-                    silent_logged, back_after_silence, pause = False, True, 0.25
-                if not st.armed and st.landed_state == "ON_GROUND":
+                    note = self._changed_while_silent()
+                    self._silent_state = None
+                    self._event(f"telemetry back: vehicle reports {_state_text(tr)}"
+                                + (f" ({note})" if note else ""))
+                    silent_logged, pause = False, 0.25
+                restart = self._restart_text()
+                if restart is not None and not st.armed:
+                    text = restart if restart == prefix else f"{prefix}; {restart}"
+                    text += f"; after the restart it reports {_state_text(tr)}"
+                    self._event(text, phase=Phase.DISARM)
+                    raise self._give_up(FlightAborted(text))
+                if not st.armed and st.landed_state == "ON_GROUND" and self._state_current():
+                    fall = self._fall_text()
+                    if fall is not None:
+                        self._event(f"vehicle on the ground and disarmed after a fall: {fall}",
+                                    phase=Phase.DISARM)
+                        self.summary.reason = f"{prefix}; {fall}"
+                        return
                     self.summary.landed_confirmed = True
                     self._event("vehicle confirmed landed and disarmed", phase=Phase.DISARM)
-                    if cause is not None:
-                        self.summary.reason = f"{cause}; vehicle confirmed landed and disarmed"
-                    else:
-                        self.summary.reason = "trajectory flown; vehicle confirmed landed and disarmed"
+                    own = f"; {self._failsafe_note}" if self._failsafe_note else ""
+                    self.summary.reason = f"{prefix}{own}; vehicle confirmed landed and disarmed"
                     return
                 if st.mode in PILOT_MODES:
                     if not pilot_logged:
@@ -807,13 +914,14 @@ class Flight:
                         pilot_logged = True
                 elif st.armed and st.landed_state == "ON_GROUND":
                     self._phase = Phase.DISARM
-                    await self._attempt("disarm", tr.disarm, lambda: not tr.status.armed)
+                    await self._attempt("disarm", tr.disarm, lambda: not tr.status.armed, deadline=deadline)
                 elif st.mode == "AUTO.LAND" or not st.armed:
                     self._phase = Phase.LAND if st.armed else Phase.DISARM  # wait for the ground
                 elif st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
                     self._phase = Phase.HOLD
                     hold_tries += 1
-                    if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER"):
+                    if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
+                                           deadline=deadline):
                         hold_since = loop.time()
                 else:  # in Hold (or Hold could not be confirmed twice): land
                     if hold_since is None:
@@ -823,52 +931,109 @@ class Flight:
                     if now - hold_since >= cfg.hold_before_land_s or st.mode != "AUTO.LOITER":
                         self._phase = Phase.LAND
                         await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
-                                            or tr.status.landed_state in ("LANDING", "ON_GROUND"))
-                await asyncio.sleep(0.05)
+                                            or tr.status.landed_state in ("LANDING", "ON_GROUND"),
+                                            deadline=deadline)
+                if self._streaming:
+                    await asyncio.sleep(max(0.0, min(0.05, deadline - loop.time())))
+                else:
+                    await self._next_sample(min(0.05, deadline - loop.time()))
             else:
                 silent = now - st.last_message_s
                 if not silent_logged:
                     self._event(f"no message from the vehicle for {silent:.1f} s; "
                                 "still trying hold, then land")
-                    silent_logged, back_after_silence = True, False
+                    silent_logged = True
+                    self._silent_state = (st.mode, st.armed, st.landed_state)
                 # keep trying what the last known state calls for, with backoff
                 if st.armed and st.mode not in ("AUTO.LAND", *PILOT_MODES):
                     # as when live: Hold at most twice (it cannot be confirmed while silent), then Land, so
                     # that a vehicle that still hears us comes down instead of hovering
                     if st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
                         hold_tries += 1
-                        await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER")
+                        await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
+                                            deadline=deadline)
                     else:
-                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND")
-                await asyncio.sleep(pause)
+                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND",
+                                            deadline=deadline)
+                await asyncio.sleep(max(0.0, min(pause, deadline - loop.time())))
                 pause = min(pause * 2, 4.0)
             if loop.time() >= deadline:
-                self._bring_down_failed = True
                 st = tr.status
                 height = self._height_m(tr.latest)
-                if not self._live() and not back_after_silence:
+                if not self._live():  # silent now (also when the recovery's first try outlasted the link)
                     silent = loop.time() - st.last_message_s
-                    raise LinkError(f"{prefix}; no message from the vehicle for {silent:.0f} s, the link "
-                                    "never came back within --recovery-timeout "
-                                    f"{cfg.recovery_timeout_s:g} s; last known state: "
-                                    f"{_state_text(tr, height)}; hold and land sent, not confirmed")
-                raise FlightAborted(f"{prefix}; vehicle not confirmed landed and disarmed within "
-                                    f"--recovery-timeout {cfg.recovery_timeout_s:g} s: it reports "
-                                    f"{_state_text(tr, height)}")
+                    raise self._give_up(LinkError(
+                        f"{prefix}; no message from the vehicle for {silent:.0f} s, the link never came back "
+                        f"within --recovery-timeout {cfg.recovery_timeout_s:g} s; last known state: "
+                        f"{_state_text(tr, height)}; hold and land sent, not confirmed"))
+                restart = self._restart_text()
+                fall = self._fall_text()
+                known = f"; {restart}" if restart else f"; {fall}" if fall else ""
+                raise self._give_up(FlightAborted(
+                    f"{prefix}{known}; vehicle not confirmed landed and disarmed within --recovery-timeout "
+                    f"{cfg.recovery_timeout_s:g} s: it reports {_state_text(tr, height)}"))
+
+    def _changed_while_silent(self) -> str:
+        """What the vehicle did on its own while the link was silent, as seen when it returns.
+
+        A change already there when the vehicle is heard again is its own: a command of ours that reached it
+        would have been answered, and the answer would have ended the silence. A landing is remembered for
+        the outcome. Returns ``""`` when nothing changed.
+        """
+        st, before = self.transport.status, self._silent_state
+        if before is None or before == (st.mode, st.armed, st.landed_state):
+            return ""
+        mode, armed, landed = before
+        if st.mode == "AUTO.LAND" and mode != "AUTO.LAND":
+            note = "it switched to AUTO.LAND while the link was down: its own failsafe, not our command"
+            self._failsafe_note = "landing by the vehicle's own failsafe (AUTO.LAND while the link was down)"
+        elif armed and landed != "ON_GROUND" and st.landed_state == "ON_GROUND":
+            note = "it came down while the link was down: its own failsafe, not our command"
+            self._failsafe_note = "the vehicle came down by its own failsafe while the link was down"
+        elif st.mode != mode:
+            note = f"it switched from {mode} to {st.mode} while the link was down"
+        else:
+            note = ""
+        return note
 
     async def _attempt(self, name: str, send: Callable[[], Awaitable[None]],
-                       done: Callable[[], bool]) -> bool:
-        """One bounded try of a command; True when the vehicle's state then confirms it."""
-        cfg = self.config
+                       done: Callable[[], bool], *, deadline: float | None = None) -> bool:
+        """One bounded try of a command; True when the vehicle's state then shows it.
+
+        Bounded by ``command_timeout_s`` plus ``confirm_wait_s``, and by ``deadline`` (local monotonic
+        time). The log says "confirmed by the vehicle" only when the vehicle acknowledged the command and
+        its state shows it; a state that shows it without an acknowledgement is said to be the vehicle's own
+        doing.
+        """
+        cfg, loop = self.config, asyncio.get_running_loop()
+        end = math.inf if deadline is None else deadline
         self._commanded = True
+        heard = self._live()
+        acked, why = False, ""
         try:
-            async with asyncio.timeout(cfg.command_timeout_s):
+            async with asyncio.timeout(max(0.0, min(cfg.command_timeout_s, end - loop.time()))):
                 await send()
-        except (CommandError, LinkError, TimeoutError) as exc:
+            acked = True
+        except CommandError as exc:
+            why = "no answer" if exc.result == "TIMEOUT" else f"refused: {exc.result}"
+            log.info("%s: %s", name, exc)
+        except (LinkError, TimeoutError) as exc:
+            why = "no answer"
             log.info("%s: %s", name, exc or "timed out")
-        ok = await self._until(done, cfg.confirm_wait_s)
-        self._event(f"{name} confirmed by the vehicle" if ok
-                    else f"{name} not confirmed (vehicle reports {_state_text(self.transport)})")
+        ok = await self._until(lambda: done() and self._state_current(),
+                               max(0.0, min(cfg.confirm_wait_s, end - loop.time())))
+        state = _state_text(self.transport)
+        own = self._changed_while_silent() if ok and not heard and self._silent_state is not None else ""
+        if own:  # sent into the silence; the state the vehicle came back with is its own doing
+            self._event(f"the vehicle reports {state} as the link returns: {own}")
+        elif ok and acked:
+            self._event(f"{name} confirmed by the vehicle")
+        elif ok:
+            whose = ("it changed while the link was down: its own failsafe" if not heard
+                     else "its own failsafe or another client's command")
+            self._event(f"the vehicle reports {state}, but our {name} was not acknowledged ({why}): {whose}")
+        else:
+            self._event(f"{name} not confirmed (vehicle reports {state})")
         return ok
 
     def _finish(self) -> None:

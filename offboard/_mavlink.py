@@ -27,7 +27,15 @@ from sitl_mock import FlightMode, Link, create_link, mode_from_px4
 from sitl_mock import parse_url as parse_link_url
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import (
+    CommandError,
+    LinkError,
+    Telemetry,
+    Transport,
+    VehicleRestart,
+    VehicleStatus,
+    parse_url,
+)
 
 __all__ = ["PymavlinkTransport"]
 
@@ -39,6 +47,10 @@ _RESULTS = {k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink2.enums["MA
 VELOCITY_YAW_RATE_MASK = 0x05C7
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use position, velocity, acceleration and yaw; ignore yaw rate.
 POSITION_VELOCITY_ACCELERATION_YAW_MASK = 0x0800
+#: A vehicle whose clock goes back by more than this (s) in this many consecutive, increasing position
+#: samples has restarted; a datagram reordered on the way is late by far less, and comes alone.
+RESTART_CLOCK_BACK_S = 1.0
+RESTART_SAMPLES = 3
 
 
 class PymavlinkTransport(Transport):
@@ -86,8 +98,10 @@ class PymavlinkTransport(Transport):
         self._param_waits: dict[str, asyncio.Future[float]] = {}
         self._tasks: list[asyncio.Task[Any]] = []
         self.counters = {"rx_messages": 0, "rx_malformed": 0, "tx_messages": 0, "statustext": 0,
-                         "telemetry_duplicates": 0, "telemetry_reordered": 0}
+                         "telemetry_duplicates": 0, "telemetry_reordered": 0, "restarts": 0}
         self._attitude_ms = -1  # time_boot_ms of the attitude in use
+        self._after_restart: list[Telemetry] = []  # consecutive samples from a clock that went back
+        self._state_at_latest = (False, "UNKNOWN", "UNDEFINED")  # armed, mode, landed at the latest sample
         #: Called with the bytes of every MAVLink packet sent and received (for a telemetry log).
         self.packet_sink: Any = None
         self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
@@ -208,17 +222,44 @@ class PymavlinkTransport(Transport):
 
     def _on_local_position_ned(self, m: Any, addr: tuple[str, int]) -> None:
         # The vehicle's own clock orders the samples: one no newer than the latest is a duplicate (same
-        # time_boot_ms) or a reordered datagram (older), counted and dropped.
+        # time_boot_ms) or a reordered datagram (older), counted and dropped; unless the clock went back for
+        # good (RESTART_SAMPLES increasing samples, each RESTART_CLOCK_BACK_S older than the latest): the
+        # vehicle restarted, and its samples count from then on.
         t_s = m.time_boot_ms / 1000.0
-        if self._latest is not None and t_s <= self._latest.vehicle_time_s:
-            key = "telemetry_duplicates" if t_s == self._latest.vehicle_time_s else "telemetry_reordered"
-            self.counters[key] += 1
-            return
         now = asyncio.get_running_loop().time()
-        self._latest = Telemetry(now, (float(m.x), float(m.y), float(m.z)),
-                                 (float(m.vx), float(m.vy), float(m.vz)), self._yaw[0], self._yaw[1],
-                                 t_s)
+        sample = Telemetry(now, (float(m.x), float(m.y), float(m.z)), (float(m.vx), float(m.vy), float(m.vz)),
+                           self._yaw[0], self._yaw[1], t_s)
+        latest = self._latest
+        if latest is not None and t_s <= latest.vehicle_time_s:
+            key = "telemetry_duplicates" if t_s == latest.vehicle_time_s else "telemetry_reordered"
+            self.counters[key] += 1
+            back = self._after_restart
+            if latest.vehicle_time_s - t_s <= RESTART_CLOCK_BACK_S or (
+                    back and t_s <= back[-1].vehicle_time_s):
+                self._after_restart = []
+                return
+            back.append(sample)
+            if len(back) < RESTART_SAMPLES:
+                return
+            self._restarted(latest, latest.vehicle_time_s - back[0].vehicle_time_s)
+            sample = Telemetry(now, sample.position_ned_m, sample.velocity_ned_m_s, math.nan, math.nan, t_s)
+        self._after_restart = []
+        self._latest = sample
+        st = self._status
+        self._state_at_latest = (st.armed, st.mode, st.landed_state)
         self._new_sample.set()
+
+    def _restarted(self, last: Telemetry, clock_back_s: float) -> None:
+        """The vehicle rebooted: keep what it said before, and take its new clock (attitude included)."""
+        st = self._status
+        armed, mode, landed = self._state_at_latest  # the heartbeat may already be the new boot's
+        st.restarts += 1
+        st.restart = VehicleRestart(asyncio.get_running_loop().time(), clock_back_s, last, armed, mode,
+                                    landed)
+        self._attitude_ms, self._yaw = -1, (math.nan, math.nan)
+        self.counters["restarts"] = st.restarts
+        log.warning("the vehicle restarted: its clock went back %.1f s (it was %s, %s, %s)", clock_back_s,
+                    mode, landed, "armed" if armed else "disarmed")
 
     def _on_extended_sys_state(self, m: Any, addr: tuple[str, int]) -> None:
         self._status.landed_state = _LANDED.get(m.landed_state, "UNDEFINED")

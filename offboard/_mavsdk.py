@@ -36,6 +36,7 @@ from typing import Any, TypeVar
 from mavsdk import LogLevel, log_subscribe, log_unsubscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError, MavsdkError
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
     OffboardAsync,
@@ -46,9 +47,18 @@ from mavsdk.asyncio.plugins.offboard import (
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 from rrlqr.validation import as_positive_scalar
+from sitl_mock import LOCKSTEP_MARK
 
 from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import (
+    CommandError,
+    LinkError,
+    Telemetry,
+    Transport,
+    VehicleStatus,
+    check_setpoint_clock,
+    parse_url,
+)
 
 __all__ = ["MavsdkTransport", "body_from_ned", "forward_native_log", "px4_mode_name"]
 
@@ -245,7 +255,8 @@ class MavsdkTransport(Transport):
         RuntimeError
             If the transport was opened before.
         ValueError
-            If ``timeout_s`` is not a finite number > 0.
+            If ``timeout_s`` is not a finite number > 0, or the vehicle steps in lockstep with the setpoints
+            (:func:`offboard.check_setpoint_clock`: MAVSDK's own re-send would step it).
         """
         as_positive_scalar("timeout_s", timeout_s)
         if self._opened or self._closed:
@@ -276,6 +287,7 @@ class MavsdkTransport(Transport):
             self._status.heartbeat_s = self._status.last_message_s = loop.time()
             tel = self._telemetry
             await self._seed_status(tel, deadline)
+            check_setpoint_clock(self.name, lockstep=await self._lockstep(InfoAsync(system), deadline))
             self._spawn("position", tel.subscribe_position_velocity_ned(), self._on_position_velocity)
             self._spawn("attitude", tel.subscribe_attitude_euler(), self._on_euler)
             self._spawn("rates", tel.subscribe_attitude_angular_velocity_body(), self._on_rates)
@@ -301,6 +313,25 @@ class MavsdkTransport(Transport):
         self._on_armed(armed)
         self._status.mode = px4_mode_name(mode)
         self._on_landed_state(landed)
+
+    async def _lockstep(self, info: InfoAsync, deadline: float) -> bool:
+        """Whether the vehicle says it steps in lockstep (its AUTOPILOT_VERSION uid, see LOCKSTEP_MARK).
+
+        MAVSDK asks for AUTOPILOT_VERSION on discovery; a vehicle that has not sent it within 1 s (or by
+        ``deadline``) is taken for one that does not step in lockstep (PX4 sends it at once).
+        """
+        loop = asyncio.get_running_loop()
+        end = min(deadline, loop.time() + 1.0)
+        while True:
+            try:
+                async with asyncio.timeout(max(0.05, end - loop.time())):
+                    ident = await self._tracked(info.get_identification())
+                return (int(ident.legacy_uid) >> 32).to_bytes(4, "big") == LOCKSTEP_MARK
+            except (TimeoutError, MavsdkError) as exc:
+                if loop.time() >= end:
+                    logger.debug("no AUTOPILOT_VERSION from the vehicle: %r", exc)
+                    return False
+            await asyncio.sleep(0.05)
 
     async def close(self) -> None:
         """Close the link: idempotent and bounded (a few ms normally, at most about 7 s).

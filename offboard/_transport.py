@@ -19,7 +19,8 @@ from sitl_mock import parse_url as parse_endpoint
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
 
-__all__ = ["CommandError", "LinkError", "Telemetry", "Transport", "VehicleStatus", "parse_url"]
+__all__ = ["CommandError", "LinkError", "Telemetry", "Transport", "VehicleRestart", "VehicleStatus",
+           "check_setpoint_clock", "parse_url"]
 
 
 class LinkError(RuntimeError):
@@ -69,6 +70,33 @@ class Telemetry:
                                                self.yaw_rate_rad_s))
 
 
+@dataclass(frozen=True)
+class VehicleRestart:
+    """A reboot of the vehicle seen on the link: its clock (``time_boot_ms``) went back.
+
+    What the vehicle last said before it, so that a flight can say where the vehicle it flew was.
+
+    Attributes
+    ----------
+    detected_s : float
+        Local monotonic time the restart was recognised, s.
+    clock_back_s : float
+        How far the vehicle's clock went back, s.
+    last_sample : Telemetry or None
+        The last position sample before the restart.
+    armed : bool
+    mode, landed_state : str
+        As last reported before the restart.
+    """
+
+    detected_s: float
+    clock_back_s: float
+    last_sample: Telemetry | None
+    armed: bool
+    mode: str
+    landed_state: str
+
+
 @dataclass
 class VehicleStatus:
     """What the vehicle last said about itself.
@@ -85,6 +113,10 @@ class VehicleStatus:
         Local monotonic time of the last heartbeat, s.
     last_message_s : float
         Local monotonic time of the last message of any kind from the vehicle (the link's liveness), s.
+    restarts : int
+        Reboots of the vehicle seen since the link opened (0 where the transport cannot see them).
+    restart : VehicleRestart or None
+        The latest of them.
     """
 
     armed: bool = False
@@ -92,6 +124,8 @@ class VehicleStatus:
     landed_state: str = "UNDEFINED"
     heartbeat_s: float = float("-inf")
     last_message_s: float = float("-inf")
+    restarts: int = 0
+    restart: VehicleRestart | None = None
 
 
 @runtime_checkable
@@ -174,6 +208,36 @@ class Transport(Protocol):
     def link_stats(self) -> dict[str, int]:
         """Ordering counts: ``duplicates`` and ``reordered`` samples dropped (by ``time_boot_ms``)."""
         ...
+
+
+#: Transports whose library re-sends the last setpoint on its own clock (MAVSDK's offboard plugin, 20 Hz).
+RESENDS_SETPOINTS = frozenset({"mavsdk"})
+
+
+def check_setpoint_clock(transport: str, *, lockstep: bool) -> None:
+    """The one rule on clocks: a transport that re-sends setpoints by itself must not fly a lockstep vehicle.
+
+    A lockstep vehicle (``sitl-mock --speed fast``, which says so in its AUTOPILOT_VERSION ``uid``, see
+    :data:`sitl_mock.LOCKSTEP_MARK`) takes one physics step per setpoint received; re-sent setpoints step
+    it behind the controller's back, and the flight's figures mean nothing. ``offboard fly`` checks it
+    before starting (``--fast``), :class:`offboard.MavsdkTransport` when it opens.
+
+    Parameters
+    ----------
+    transport : str
+        The transport's name (``"pymavlink"``, ``"mavsdk"``).
+    lockstep : bool
+        Whether the vehicle steps in lockstep with the setpoints.
+
+    Raises
+    ------
+    ValueError
+        The transport re-sends setpoints and the vehicle is in lockstep.
+    """
+    if lockstep and transport in RESENDS_SETPOINTS:
+        raise ValueError(f"the {transport} transport cannot fly a lockstep vehicle (--fast): it re-sends "
+                         "setpoints on its own clock, which would step the vehicle behind the controller's "
+                         "back; use the pymavlink transport")
 
 
 def parse_url(url: str) -> tuple[str, str, int]:

@@ -6,7 +6,8 @@ Exit codes: 0 the whole trajectory was flown and the vehicle confirmed it landed
 aborted (a tracking check, stale telemetry, a failsafe, a vehicle that did not confirm landing; the line says
 the cause and what the vehicle confirmed afterwards); 2 bad input; 3 a command was refused or not confirmed
 (arming or offboard denied); 4 no link to the vehicle, or the link went silent and never came back (the line
-gives the last known state); 130 interrupted (Ctrl-C / SIGTERM, after hold, land, disarm were tried).
+gives the last known state); 130 interrupted by Ctrl-C (SIGINT), 143 terminated by SIGTERM (128 + the signal
+number, the shell's convention), after hold, land, disarm were tried.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from trajectories import Figure8, Hover
 from ._controller import SetpointLimits, TrackingController
 from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
 from ._supervisor import AbortLimits
-from ._transport import CommandError, LinkError, Transport, parse_url
+from ._transport import CommandError, LinkError, Transport, check_setpoint_clock, parse_url
 
 __all__ = ["build_parser", "load_vehicle", "main"]
 
@@ -425,9 +426,7 @@ def _check(args: argparse.Namespace) -> None:
             raise ValueError(f"bad --url: {exc}") from None
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
-    if args.fast and args.transport == "mavsdk":
-        raise ValueError("--fast needs --transport pymavlink: MAVSDK re-sends setpoints on its own clock, "
-                         "which would step the lockstep vehicle behind the controller's back")
+    check_setpoint_clock(args.transport, lockstep=args.fast)
     if args.fast and args.url is not None:
         raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
     if args.min_altitude >= args.altitude:
@@ -465,6 +464,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"offboard: {label}: {text.splitlines()[0] if text else type(exc).__name__}", file=sys.stderr)
         return code
     except (KeyboardInterrupt, asyncio.CancelledError):
+        sig: signal.Signals = getattr(args, "signal", signal.SIGINT)
         summary: FlightSummary | None = getattr(args, "summary", None)
         if summary is None:
             outcome = "nothing was sent to the vehicle"
@@ -473,8 +473,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             outcome = (f"vehicle NOT confirmed landed: it reports {summary.final_mode}, "
                        f"{summary.final_landed_state}, {'armed' if summary.armed_at_end else 'disarmed'}")
-        print(f"offboard: interrupted: {outcome}", file=sys.stderr)
-        return 130
+        print(f"offboard: interrupted by {sig.name}: {outcome}", file=sys.stderr)
+        return 128 + int(sig)
 
 
 async def _main(args: argparse.Namespace) -> int:
@@ -483,6 +483,7 @@ async def _main(args: argparse.Namespace) -> int:
     assert task is not None
 
     def stop(sig: signal.Signals) -> None:
+        args.signal = sig  # the exit code says which: 128 + its number
         for s in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(s)  # a second signal kills the process the usual way
         task.cancel()

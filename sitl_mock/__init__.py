@@ -24,7 +24,7 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
 """
 
 from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
-from ._clock import Lockstep, RealTime
+from ._clock import LOCKSTEP_MARK, Lockstep, RealTime
 from ._config import Limits, MockConfig
 from ._links import Channel, Endpoint, InProcessLink, Link, StreamFramer, create_link, link_pair, parse_url
 from ._mock import MockVehicle, run_in_thread
@@ -55,6 +55,7 @@ from ._vehicle import (
 __all__ = [
     "AIRFRAMES",
     "AUTOPILOTS",
+    "LOCKSTEP_MARK",
     "PLANTS",
     "AlphaSource",
     "Channel",

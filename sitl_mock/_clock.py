@@ -24,7 +24,12 @@ import asyncio
 import logging
 from collections.abc import Callable
 
-__all__ = ["Clock", "Lockstep", "RealTime"]
+__all__ = ["LOCKSTEP_MARK", "Clock", "Lockstep", "RealTime"]
+
+#: The high 4 bytes (big-endian) of a lockstep vehicle's AUTOPILOT_VERSION ``uid`` (a real-time mock has
+#: ``b"MOCK"``; the low bytes hold the system id), so that a client can tell: one whose library re-sends
+#: setpoints on its own clock (MAVSDK) would step it behind the controller's back.
+LOCKSTEP_MARK = b"LOCK"
 
 logger = logging.getLogger(__name__)
 

@@ -9,7 +9,8 @@ Protocol (MAVLink 2, system id 1 by default, component id 1, PX4 conventions):
   SYS_STATUS and EXTENDED_SYS_STATE at 1 Hz; HOME_POSITION at 0.5 Hz; ATTITUDE_QUATERNION off. All but
   HEARTBEAT can be changed with MAV_CMD_SET_MESSAGE_INTERVAL (interval -1 off, 0 default, otherwise at least
   4 ms; a new stream starts at once) and sent
-  once with MAV_CMD_REQUEST_MESSAGE (also AUTOPILOT_VERSION and MESSAGE_INTERVAL). ``time_boot_ms`` is the
+  once with MAV_CMD_REQUEST_MESSAGE (also AUTOPILOT_VERSION, whose ``uid`` starts with ``b"MOCK"``, or with
+  :data:`sitl_mock.LOCKSTEP_MARK` in fast mode; and MESSAGE_INTERVAL). ``time_boot_ms`` is the
   simulated time of the reported state (above 1/dt the same state is reported more than once).
 * Commands (COMMAND_LONG and COMMAND_INT), each answered with a COMMAND_ACK to its sender: ARM_DISARM (400;
   param2 = 21196 forces), NAV_TAKEOFF (22; param7 = altitude AMSL in m as PX4 reads it, i.e. home altitude +
@@ -57,7 +58,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from rrlqr.vehicles import STATE_LABELS, VehicleModel
 
 from ._alpha import parse_alpha
-from ._clock import Lockstep, RealTime
+from ._clock import LOCKSTEP_MARK, Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
 from ._links import Channel, Link, create_link
 from ._modes import FlightMode, mode_from_px4
@@ -497,7 +498,8 @@ class MockVehicle:
                 _i(alt0 * 1000, -2**31, 2**31 - 1), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                 int(sim.time_s * 1e6))
         if msg_id == _ID["AUTOPILOT_VERSION"]:
-            uid = 0x4D4F434B00000000 | self.config.system_id
+            mark = LOCKSTEP_MARK if isinstance(self._clock, Lockstep) else b"MOCK"
+            uid = int.from_bytes(mark, "big") << 32 | self.config.system_id
             return mav.autopilot_version_encode(_CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
                                                 [0] * 8, 0, 0, uid)
         return None

@@ -15,7 +15,7 @@ physics and the ground contact. The default plant is the uncertain model itself
   commanded altitude), then switch to AUTO.LOITER there.
 * AUTO.LAND: hold the horizontal position, descend at MPC_LAND_SPEED until ground contact.
 * Disarmed: no thrust (the plant gets no setpoint); on the ground all velocities are zero, in the air it
-  falls.
+  falls. No failsafe (offboard loss, data-link loss) acts on a disarmed vehicle: it keeps its mode.
 
 The position loop that tracks position targets is the plant's (the linear plant's P loop, or PX4's
 MPC_XY_P / MPC_Z_P for the multirotor).
@@ -573,10 +573,12 @@ class SimVehicle:
                                                  self.setpoint.copy()))
 
     def _supervise(self, now: float) -> None:
-        if self.mode == FlightMode.OFFBOARD:
+        # the offboard-loss failsafe protects a flying vehicle: a disarmed one (on the ground, or falling
+        # after a forced disarm) keeps its mode and gets no failsafe, as with the data-link-loss one below
+        if self.mode == FlightMode.OFFBOARD and self.armed:
             age = math.inf if self._last_sp_s is None else now - self._last_sp_s
             if age > self.params["COM_OF_LOSS_T"]:
-                land = self.params["COM_OBL_RC_ACT"] == 4.0 and self.armed
+                land = self.params["COM_OBL_RC_ACT"] == 4.0
                 self._set_mode(FlightMode.AUTO_LAND if land else FlightMode.AUTO_LOITER)
                 if land:
                     self._target_pos = self.state[4:7].copy()

@@ -54,3 +54,36 @@ async def test_bad_safety_options_are_one_line_exit_2():
                          (["--saturation-timeout", "nan"], "--saturation-timeout")):
         code, _, err = await run_cli("fly", *argv)
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
+async def test_a_vehicle_killed_in_flight_is_exit_4_within_a_second_of_the_recovery_timeout():
+    """--recovery-timeout is a bound: the vehicle dies while tracking, the link never comes back, and the
+    command ends with exit 4 once the timeout has passed from the loss (seen --stale-after later), not
+    seconds after it."""
+    timeout_s, stale_s = 3.0, 0.2
+    cfg = MockConfig(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, speed="realtime")
+    mock = MockVehicle(cfg)
+    await mock.__aenter__()
+    pipe = asyncio.subprocess.PIPE
+    loop = asyncio.get_running_loop()
+    try:
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "offboard", "fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}",
+            "--quiet", "--trajectory", "hover", "--period", "30", "--recovery-timeout", str(timeout_s),
+            "--stale-after", str(stale_s), stdout=pipe, stderr=pipe)
+        async with asyncio.timeout(60):
+            while mock.truth().mode != "OFFBOARD":
+                await asyncio.sleep(0.02)
+        await asyncio.sleep(0.5)
+    finally:
+        await mock.close()  # the vehicle dies
+    killed = loop.time()
+    _, err = await asyncio.wait_for(proc.communicate(), 60)
+    took_s = loop.time() - killed
+    print(f"\nkilled in flight, --recovery-timeout {timeout_s:g} s: exit {proc.returncode} after "
+          f"{took_s:.2f} s")
+    assert proc.returncode == 4, err
+    lines = err.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("offboard: no link: telemetry lost"), lines
+    assert "never came back" in lines[0], lines
+    assert timeout_s <= took_s <= timeout_s + stale_s + 1.0, took_s

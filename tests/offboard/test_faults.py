@@ -164,11 +164,21 @@ async def test_forced_disarm_in_flight_is_an_abort_never_a_success(kind, tmp_pat
         flight, exc = await fly_with_trigger(kind, mock, TrackingController(VEHICLE, K, F8), 1.0,
                                              lambda: mock._sim.disarm(force=True), tmp_path)
         truth = await wait_landed(mock)
+        await asyncio.sleep(1.5 if kind == "pymavlink" else 0.0)  # past the offboard-loss timeout (1 s)
+        history, failsafes = mock.history, mock.counters["failsafes"]
     assert isinstance(exc, FlightAborted), exc
-    assert str(exc).startswith("vehicle disarmed during tracking")
-    assert str(exc).endswith("vehicle confirmed landed and disarmed")
-    assert not flight.summary.completed
+    text = str(exc)
+    assert text.startswith("vehicle disarmed during tracking")
+    # a fall, said as such: the height it was disarmed at, and the speed it hit the ground with
+    assert "landed" not in text
+    assert "; disarmed in the air at 2.0 m; fell to the ground (impact about " in text
+    impact = float(text.rsplit("impact about ", 1)[1].split(" m/s")[0])
+    fastest_down = max(float(h.state[2]) for h in history)  # the mock's own record of the fall
+    assert abs(impact - fastest_down) <= 0.5 + 0.1 * fastest_down, (impact, fastest_down)
+    assert not flight.summary.completed and not flight.summary.landed_confirmed
     assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+    # no failsafe acts on a disarmed vehicle, though the setpoints stopped while it was still in OFFBOARD
+    assert failsafes == 0, failsafes
 
 
 async def test_a_landed_state_during_tracking_is_an_abort(tmp_path):
@@ -257,9 +267,49 @@ async def test_a_black_out_longer_than_the_data_link_timeout_lands_by_the_vehicl
         datalink_failsafes = mock.counters["datalink_failsafes"]
     assert isinstance(exc, FlightAborted), exc
     assert str(exc).startswith("telemetry lost")
-    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    # it came down during the outage, by itself: said so
+    assert str(exc).endswith("; the vehicle came down by its own failsafe while the link was down; "
+                             "vehicle confirmed landed and disarmed"), exc
     assert datalink_failsafes == 1
     assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+async def test_a_failsafe_landing_seen_when_the_link_returns_is_the_vehicles_not_ours(tmp_path):
+    """The link returns while the vehicle's data-link-loss failsafe is landing it: the landing began while
+    nothing of ours reached it, so the log and the outcome name the failsafe, not our command.
+
+    In real time: the failsafe (7 s) comes while our Land is being sent into the silence (Hold twice first,
+    3.2 s each), so that no late Hold of ours can reach it as the link returns.
+    """
+    cfg = mock_config("mavsdk", datalink_loss_timeout_s=7.0, datalink_loss_action="land")
+    async with MockVehicle(cfg) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
+
+        async def end_blackout_while_landing():
+            while not (mock.truth().mode == FlightMode.AUTO_LAND and -mock.truth().state[6] < 1.2):
+                await asyncio.sleep(0.01)
+            proxy.blackout(0.0)
+
+        watchers: list[asyncio.Task] = []
+
+        def cut():
+            proxy.blackout(1e6)
+            watchers.append(asyncio.create_task(end_blackout_while_landing()))
+
+        _, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0, cut,
+                                        tmp_path, port=proxy.port)
+        await watchers[0]
+        truth = await wait_landed(mock)
+        datalink_failsafes = mock.counters["datalink_failsafes"]
+    assert isinstance(exc, FlightAborted), exc
+    assert datalink_failsafes == 1
+    assert str(exc).endswith("; landing by the vehicle's own failsafe (AUTO.LAND while the link was down); "
+                             "vehicle confirmed landed and disarmed"), exc
+    events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
+    back = next(e for e in events if e.startswith("telemetry back"))
+    assert back.startswith("telemetry back: vehicle reports AUTO.LAND, LANDING, armed (it switched to "
+                           "AUTO.LAND while the link was down: its own failsafe, not our command)"), back
+    assert "land confirmed by the vehicle" not in events
     assert truth.landed_state.value == "ON_GROUND" and not truth.armed
 
 
@@ -267,7 +317,7 @@ async def test_a_vehicle_that_never_comes_back_is_exit_4_with_its_last_state(tmp
     async with MockVehicle(mock_config()) as mock, LossyProxy(("127.0.0.1", mock.address[1])) as proxy:
         flight, exc = await fly_with_trigger("pymavlink", mock, TrackingController(VEHICLE, K, F8), 1.0,
                                              lambda: proxy.blackout(1e6), tmp_path, port=proxy.port,
-                                             recovery_timeout_s=4.0)
+                                             recovery_timeout_s=5.0)
     assert isinstance(exc, LinkError), exc  # the CLI's exit code 4
     text = str(exc)
     assert text.startswith("telemetry lost")
@@ -276,6 +326,11 @@ async def test_a_vehicle_that_never_comes_back_is_exit_4_with_its_last_state(tmp
     assert not flight.summary.landed_confirmed
     rows = rows_of(tmp_path / "f.csv")
     assert rows[-1]["event"].startswith("end: telemetry lost")  # flushed to the last line
+    # the stated bound is a bound: from the loss seen to the end, --recovery-timeout and not much more
+    lost_s = next(float(r["time_s"]) for r in rows if r["event"].startswith("telemetry lost"))
+    took_s = float(rows[-1]["time_s"]) - lost_s
+    print(f"\nrecovery timeout 5 s: gave up {took_s:.2f} s after the loss was seen")
+    assert 5.0 <= took_s <= 6.0, took_s
 
 
 @pytest.mark.parametrize("kind", TRANSPORTS)
@@ -307,3 +362,45 @@ async def test_after_tracking_no_stale_setpoint_holds_the_vehicle_in_offboard(ki
     events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
     stop = events.index("setpoints stopped")
     assert "hold confirmed by the vehicle" in events[stop:]  # by its failsafe: our hold was refused
+
+
+async def test_a_vehicle_restarted_in_the_air_is_reported_as_restarted_never_as_landed(tmp_path):
+    """The vehicle dies at 2 m and a new instance starts on the same TCP port, disarmed on the ground: its
+    heartbeat and its state are not the vehicle we flew, and its clock (time_boot_ms) starting again shows
+    it. The outcome says the vehicle restarted in the air and its state is unknown."""
+    first = MockVehicle(mock_config(url="tcpin://127.0.0.1:0"))
+    await first.__aenter__()
+    port = first.address[1]
+    second = MockVehicle(mock_config(url=f"tcpin://127.0.0.1:{port}"))
+    restarting: list[asyncio.Task] = []
+
+    async def restart():
+        await first.close()  # the process dies: the TCP connection drops
+        await second.__aenter__()  # a new one listens on the same port
+
+    def progress(t, duration, err):
+        if t >= 1.0 and not restarting:
+            restarting.append(asyncio.create_task(restart()))
+
+    tr = PymavlinkTransport(f"tcpout://127.0.0.1:{port}")
+    flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(recovery_timeout_s=20.0),
+                    log_path=tmp_path / "f.csv", progress=progress)
+    try:
+        with pytest.raises(FlightAborted) as info:
+            await asyncio.wait_for(flight.run(), 90)
+        await restarting[0]
+        new_truth = second.truth()
+    finally:
+        await first.close()
+        await second.close()
+    text = str(info.value)
+    print("\nrestart outcome:", text)
+    assert "; the vehicle restarted while in the air at 2.0 m (moving at " in text, text
+    assert "its state is unknown; after the restart it reports " in text and text.endswith("disarmed")
+    assert "confirmed landed" not in text
+    assert not flight.summary.completed and not flight.summary.landed_confirmed
+    assert tr.status.restarts == 1 and tr.status.restart.armed and tr.status.restart.landed_state == "IN_AIR"
+    assert not new_truth.armed and new_truth.landed_state.value == "ON_GROUND"  # what the new instance is
+    events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
+    lost = next(i for i, e in enumerate(events) if e.startswith("telemetry lost"))
+    assert not any("confirmed" in e and "not confirmed" not in e for e in events[lost:]), events[lost:]

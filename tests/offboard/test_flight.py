@@ -152,6 +152,20 @@ async def test_offboard_denied_is_a_clean_error_and_the_vehicle_lands():
     assert truth.mode != "OFFBOARD"
 
 
+async def test_the_library_refuses_mavsdk_on_a_lockstep_vehicle():
+    """The CLI's rule (no --fast with --transport mavsdk) holds in the library too: MAVSDK's own 20 Hz re-send
+    would step a lockstep vehicle behind the controller's back, so the transport refuses it when it opens,
+    before anything is sent; pymavlink flies it."""
+    pytest.importorskip("mavsdk")
+    async with MockVehicle(mock_config()) as mock:
+        flight = Flight(link(mock, "mavsdk"), TrackingController(VEHICLE, K, F8), FlightConfig())
+        with pytest.raises(ValueError, match=r"^the mavsdk transport cannot fly a lockstep vehicle"):
+            await asyncio.wait_for(flight.run(), 30)
+        truth = mock.truth()
+    assert not truth.armed and truth.mode != "OFFBOARD" and mock.counters["setpoints"] == 0
+    assert not flight.summary.completed
+
+
 async def test_arming_denied_is_a_clean_error():
     async with MockVehicle(mock_config(preflight_failure="gyro not calibrated")) as mock:
         flight = Flight(link(mock), TrackingController(VEHICLE, K, F8), FlightConfig())
@@ -162,13 +176,13 @@ async def test_arming_denied_is_a_clean_error():
     assert not truth.armed and truth.landed_state == "ON_GROUND"
 
 
-async def run_cli(*argv, interrupt_after_s=None):
+async def run_cli(*argv, interrupt_after_s=None, sig=signal.SIGINT):
     pipe = asyncio.subprocess.PIPE
     proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "offboard", *argv, stdout=pipe,
                                                 stderr=pipe)
     if interrupt_after_s is not None:
         await asyncio.sleep(interrupt_after_s)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
     out, err = await asyncio.wait_for(proc.communicate(), 120)
     return proc.returncode, out.decode(), err.decode()
 
@@ -184,10 +198,14 @@ async def test_cli_fly_against_the_embedded_mock(tmp_path):
     assert log.stat().st_size > 0 and png.stat().st_size > 10_000
 
 
-async def test_cli_sigint_lands_and_reports(tmp_path):
-    code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=6.0)
-    assert code == 130, err
-    assert "interrupted" in err and len(err.strip().splitlines()) == 1
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+async def test_cli_a_signal_lands_and_exits_128_plus_its_number(sig):
+    """Ctrl-C exits 130 and SIGTERM 143 (the shell's 128 + signal number), after the vehicle landed."""
+    code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=6.0,
+                                   sig=sig)
+    assert code == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig], err
+    lines = err.strip().splitlines()
+    assert lines == [f"offboard: interrupted by {sig.name}: vehicle confirmed landed and disarmed"], err
     summary = json.loads(out)
     assert summary["final_landed_state"] == "ON_GROUND" and not summary["armed_at_end"]
 
@@ -205,7 +223,7 @@ async def test_cli_arming_denied_one_line_exit_3():
     (["fly", "--model", "quadrotor", "--rate", "50"], "--rate 100"),
     (["fly", "--period", "1"], "more than 80% of the limit"),
     (["fly", "--model", "quadrotor"], "--max-speed"),
-    (["fly", "--fast", "--transport", "mavsdk"], "--fast needs"),
+    (["fly", "--fast", "--transport", "mavsdk"], "cannot fly a lockstep vehicle (--fast)"),
 ])
 async def test_cli_bad_input(argv, needle):
     code, _, err = await run_cli(*argv)
