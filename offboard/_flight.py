@@ -104,6 +104,11 @@ class Phase(Enum):
         return self in (Phase.HOLD, Phase.LAND, Phase.DISARM)
 
 
+#: With no position sample since the last heartbeat, how long the heartbeat's state waits for one (or for
+#: a dropped one) before it counts on its own (a restarted vehicle's samples arrive within it, even at a
+#: few Hz), s.
+_HEARTBEAT_SETTLE_S = 0.5
+
 #: PX4 modes in which a pilot flies: the flight never commands against them.
 PILOT_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO", "RATTITUDE"})
 
@@ -296,6 +301,7 @@ class Flight:
         self._fall_from_m: float | None = None  # height at which a disarm in the air was seen, m
         self._impact_m_s = 0.0  # largest downward speed while falling, m/s
         self._failsafe_note: str | None = None
+        self._sampleless: tuple[float, int] | None = None  # see _state_current
         self._silent_state: tuple[str, bool, str] | None = None  # mode, armed, landed as it went silent
 
     # -- helpers ----------------------------------------------------------------------------------------
@@ -831,11 +837,23 @@ class Flight:
     def _state_current(self) -> bool:
         """The state seen is of the vehicle we fly: no restart, and a position sample since the heartbeat.
 
-        A restarted vehicle's first heartbeat comes before its samples show the restart; until then its
-        state confirms nothing, and after it, nothing either.
+        A restarted vehicle's first heartbeat comes before its samples show the restart (they are dropped as
+        older than the latest until then); until then its state confirms nothing, and after it, nothing
+        either. A vehicle whose position samples stopped altogether (none arrives, not even a dropped one)
+        is taken at its heartbeat once that has lasted ``_HEARTBEAT_SETTLE_S``.
         """
         tel, st = self.transport.latest, self.transport.status
-        return tel is not None and tel.received_s >= st.heartbeat_s and st.restarts == self._restarts0
+        if tel is None or st.restarts != self._restarts0:
+            return False
+        if tel.received_s >= st.heartbeat_s:
+            self._sampleless = None
+            return True
+        stats = self.transport.link_stats
+        dropped = stats["reordered"] + stats["duplicates"]
+        now = asyncio.get_running_loop().time()
+        if self._sampleless is None or self._sampleless[1] != dropped:
+            self._sampleless = (now, dropped)  # since when no sample came, dropped ones counted then
+        return now - self._sampleless[0] >= _HEARTBEAT_SETTLE_S
 
     async def _next_sample(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for a new sample and watch it (when the streamer is not running)."""

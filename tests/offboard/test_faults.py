@@ -361,7 +361,10 @@ async def test_after_tracking_no_stale_setpoint_holds_the_vehicle_in_offboard(ki
     assert failsafes == 1
     events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
     stop = events.index("setpoints stopped")
-    assert "hold confirmed by the vehicle" in events[stop:]  # by its failsafe: our hold was refused
+    # in Hold by its failsafe, our hold refused: said so, never "hold confirmed"
+    assert "hold confirmed by the vehicle" not in events[stop:]
+    assert any(e.startswith("the vehicle reports AUTO.LOITER") and "but our hold was not acknowledged "
+               "(refused: DENIED): its own failsafe or another client's command" in e for e in events[stop:])
 
 
 async def test_a_vehicle_restarted_in_the_air_is_reported_as_restarted_never_as_landed(tmp_path):
