@@ -22,8 +22,12 @@ never backwards), so the same code flies in real time and against a lockstep sim
 After tracking, whatever ended it, setpoints stop (after a short brake at zero velocity; MAVSDK's own re-send
 is stopped too), so that a vehicle still in OFFBOARD falls to its own offboard-loss failsafe, and
 :meth:`Flight._bring_down` takes over: hold, then land, then disarm, each confirmed by the vehicle, retried
-with backoff until ``recovery_timeout_s``, acting on the vehicle's actual state whenever telemetry returns.
-The flight log is flushed on every exit path.
+with backoff until ``recovery_timeout_s`` (every wait is cut at it), acting on the vehicle's actual state
+whenever telemetry returns. What the vehicle did on its own is said so and never passes for a landing: a
+disarm in the air is a fall (its height and impact speed), a state the vehicle came back with after a
+silence, or that no acknowledged command of ours explains, is its failsafe's, and after a restart of the
+vehicle (its ``time_boot_ms`` went back) its state confirms nothing. The flight log is flushed on every exit
+path.
 """
 
 from __future__ import annotations
@@ -146,7 +150,8 @@ class FlightConfig:
     link_timeout_s : float
         No message of any kind for this long: the link counts as down, s.
     recovery_timeout_s : float
-        How long hold, land and disarm are retried until the vehicle confirms it landed and disarmed, s.
+        How long hold, land and disarm are retried until the vehicle confirms it landed and disarmed, s:
+        counted from the failure (or the end of the trajectory), a bound on the whole recovery.
     hold_before_land_s : float
         Time in a confirmed Hold before landing is requested, s.
     brake_s : float
@@ -194,7 +199,12 @@ class FlightSummary:
     trajectory_flown : bool
         The whole trajectory was tracked.
     landed_confirmed : bool
-        The vehicle's state showed it landed and disarmed at the end.
+        The vehicle's state showed it landed and disarmed at the end (never after a fall or a restart).
+    fall_height_m, impact_speed_m_s : float
+        A disarm in the air: the height it was seen at (m) and the largest downward speed before the vehicle
+        reported ON_GROUND (m/s); ``nan`` without a fall.
+    vehicle_restarted : bool
+        The vehicle rebooted during the flight (its clock went back): its state after it confirms nothing.
     tracking_s : float
         Vehicle time spent tracking, s.
     rms_position_error_m, max_position_error_m : float
@@ -219,6 +229,9 @@ class FlightSummary:
     reason: str = ""
     trajectory_flown: bool = False
     landed_confirmed: bool = False
+    fall_height_m: float = float("nan")
+    impact_speed_m_s: float = float("nan")
+    vehicle_restarted: bool = False
     tracking_s: float = 0.0
     rms_position_error_m: float = float("nan")
     max_position_error_m: float = float("nan")
@@ -1074,6 +1087,10 @@ class Flight:
             s.telemetry_reordered = int(stats["reordered"] - self._stats0["reordered"])
         st = self.transport.status
         s.final_mode, s.final_landed_state, s.armed_at_end = st.mode, st.landed_state, st.armed
+        s.vehicle_restarted = st.restarts > self._restarts0
+        if self._fall_from_m is not None:
+            s.fall_height_m = self._fall_from_m
+            s.impact_speed_m_s = self._impact_m_s if self._impact_m_s > 0 else math.nan
         if self._file is not None:
             self._event(f"end: {s.reason or 'completed'}")
             self._file.flush()

@@ -464,7 +464,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"offboard: {label}: {text.splitlines()[0] if text else type(exc).__name__}", file=sys.stderr)
         return code
     except (KeyboardInterrupt, asyncio.CancelledError):
-        sig: signal.Signals = getattr(args, "signal", signal.SIGINT)
+        sig: signal.Signals = getattr(args, "stop_signal", signal.SIGINT)
         summary: FlightSummary | None = getattr(args, "summary", None)
         if summary is None:
             outcome = "nothing was sent to the vehicle"
@@ -483,7 +483,7 @@ async def _main(args: argparse.Namespace) -> int:
     assert task is not None
 
     def stop(sig: signal.Signals) -> None:
-        args.signal = sig  # the exit code says which: 128 + its number
+        args.stop_signal = sig  # the exit code says which: 128 + its number
         for s in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(s)  # a second signal kills the process the usual way
         task.cancel()

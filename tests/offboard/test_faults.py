@@ -176,6 +176,8 @@ async def test_forced_disarm_in_flight_is_an_abort_never_a_success(kind, tmp_pat
     fastest_down = max(float(h.state[2]) for h in history)  # the mock's own record of the fall
     assert abs(impact - fastest_down) <= 0.5 + 0.1 * fastest_down, (impact, fastest_down)
     assert not flight.summary.completed and not flight.summary.landed_confirmed
+    assert flight.summary.fall_height_m == pytest.approx(2.0, abs=0.05)
+    assert f"{flight.summary.impact_speed_m_s:.0f}" == f"{impact:.0f}"
     assert truth.landed_state.value == "ON_GROUND" and not truth.armed
     # no failsafe acts on a disarmed vehicle, though the setpoints stopped while it was still in OFFBOARD
     assert failsafes == 0, failsafes
@@ -402,6 +404,7 @@ async def test_a_vehicle_restarted_in_the_air_is_reported_as_restarted_never_as_
     assert "its state is unknown; after the restart it reports " in text and text.endswith("disarmed")
     assert "confirmed landed" not in text
     assert not flight.summary.completed and not flight.summary.landed_confirmed
+    assert flight.summary.vehicle_restarted
     assert tr.status.restarts == 1 and tr.status.restart.armed and tr.status.restart.landed_state == "IN_AIR"
     assert not new_truth.armed and new_truth.landed_state.value == "ON_GROUND"  # what the new instance is
     events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
