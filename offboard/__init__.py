@@ -21,7 +21,16 @@ from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, Fligh
 from ._gaincheck import GainCheck, check_gain, declares_uncertainty
 from ._mavlink import PymavlinkTransport
 from ._supervisor import AbortLimits, TrackingMonitor
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import (
+    CommandError,
+    LinkError,
+    Telemetry,
+    Transport,
+    VehicleRestart,
+    VehicleStatus,
+    check_setpoint_clock,
+    parse_url,
+)
 
 __all__ = [
     "LOG_COLUMNS",
@@ -46,9 +55,11 @@ __all__ = [
     "TrackingController",
     "TrackingMonitor",
     "Transport",
+    "VehicleRestart",
     "VehicleStatus",
     "VelocitySetpointNed",
     "check_gain",
+    "check_setpoint_clock",
     "declares_uncertainty",
     "parse_url",
     "wrap_angle",
