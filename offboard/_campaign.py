@@ -151,8 +151,12 @@ class Family:
     process_noise_m_s : (low, high)
         Linear plant: per-step standard deviation of the velocity process noise, uniform per vehicle, m/s.
     trajectory : TrajectorySpec
+    tune : bool
+        Each gain controller at its own knobs, chosen by the tuner on the design polytope
+        (:func:`design_gains`); ``False``: the settings below and the vehicle's weights.
     mu_closed, mu_block, beta : float
-        Design settings of ``rrlqr-closed`` (Theorem 1's mu_bar) and ``rrlqr-block`` (Lemma 3's mu, beta).
+        Design settings of ``rrlqr-closed`` (Theorem 1's mu_bar) and ``rrlqr-block`` (Lemma 3's mu, beta)
+        when not tuned.
     max_speed_m_s, max_vertical_speed_m_s, max_yaw_rate_rad_s : float
         Setpoint limits of every controller.
     rate_hz : float
@@ -184,6 +188,7 @@ class Family:
     switch_interval_s: tuple[float, float] = (0.5, 3.0)
     process_noise_m_s: tuple[float, float] = (0.0, 0.01)
     trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)
+    tune: bool = True
     mu_closed: float = 1.0
     mu_block: float = 1.0
     beta: float = 1.2
@@ -227,8 +232,13 @@ class Family:
             raise ValueError(f"family: identify_max_order must be 1 or 2, got {self.identify_max_order!r}")
         if self.identify_polytope not in ("hull", "box"):
             raise ValueError(f"family: identify_polytope must be hull or box, got {self.identify_polytope!r}")
-        if not isinstance(self.identify_max_vertices, int) or self.identify_max_vertices < 2:
-            raise ValueError("family: identify_max_vertices must be an integer >= 2")
+        least = 2 * self.identify_max_order + 1
+        if not isinstance(self.identify_max_vertices, int) or self.identify_max_vertices < least:
+            raise ValueError(f"family: identify_max_vertices must be an integer >= {least} (a region of "
+                             f"{least - 1} coefficients per axis at identify_max_order "
+                             f"{self.identify_max_order})")
+        if not isinstance(self.tune, bool):
+            raise ValueError(f"family: tune must be true or false, got {self.tune!r}")
         for name in ("dirichlet", "mu_closed", "mu_block", "max_speed_m_s", "max_vertical_speed_m_s",
                      "max_yaw_rate_rad_s", "rate_hz", "min_altitude_m", "abort_error_m",
                      "saturation_timeout_s", "divergence_floor_m", "excite_amplitude",
@@ -426,11 +436,20 @@ class Gains:
     tuned: bool = False
 
 
-def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleModel | None = None) -> Gains:
+_TUNED_DESIGN = {"rrlqr-closed": "closed", "rrlqr-block": "block", "lqr": "lqr", "lmi": "lmi"}
+
+
+def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleModel | None = None, *,
+                 progress: Callable[[str], None] | None = None) -> Gains:
     """Design the gains the controllers need on ``vehicle`` (default ``family.design_model()``).
 
-    The robust designs and the LMI use the vehicle's polytope, the LQR its nominal model; all use its
-    weights (``Q``, ``R``).
+    With ``family.tune`` (the default) each gain controller gets its own knobs from the tuner
+    (:func:`rrlqr.tuning.tune`: the worst RMS of the family's figure-8 over the design polytope, under the
+    tuning margins, with the family's setpoint limits), so that the comparison is like for like: the robust
+    closed and block forms, the nominal LQR (its criterion on the polytope too: it is flown there) and the
+    LMI design. A design whose tuning finds no candidate that meets the margins (the LMI designs on the
+    built-in polytope, whose delay margin is 0) is flown with its untuned settings and said so. Without
+    ``family.tune``: the family's ``mu_closed``, ``mu_block``, ``beta`` and the vehicle's weights.
 
     Raises
     ------
@@ -443,27 +462,53 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
     K: dict[str, tuple[tuple[float, ...], ...]] = {}
     detail: dict[str, str] = {}
     for name in controllers:
-        if name == "rrlqr-closed":
-            r = design(vehicle.model, vehicle.weights, form="closed", mu=family.mu_closed, method="doubling")
-            gain, note = r.K, f"closed form, mu_bar {family.mu_closed:g}, residual {r.residual:.1e}"
-        elif name == "rrlqr-block":
-            r = design(vehicle.model, vehicle.weights, form="block", mu=family.mu_block, beta=family.beta,
-                       method="doubling")
-            gain, note = r.K, f"block form, mu {family.mu_block:g}, beta {family.beta:g}"
-        elif name == "lqr":
-            gain, note = nominal_lqr(vehicle.model, vehicle.weights), "nominal model, same Q and R"
-        elif name == "lmi":
-            from rrlqr.baselines import extended_lmi
-
-            res = extended_lmi(vehicle.model)
-            if res.status != "optimal" or res.K is None:
-                raise ValueError(f"the extended LMI design failed on the design polytope: {res.detail}")
-            gain, note = res.K, f"extended LMI (stabilizing, vertex Lyapunov matrices), {res.detail}"
-        else:
+        if name not in _GAIN_CONTROLLERS:
             continue
+        gain, note = None, ""
+        if family.tune:
+            gain, note = _tuned_gain(family, vehicle, name)
+        if gain is None:
+            untuned, plain = _untuned_gain(family, vehicle, name)
+            gain, note = untuned, (f"{plain}; {note}" if note else plain)
         K[name] = tuple(tuple(float(v) for v in row) for row in np.asarray(gain))
         detail[name] = note
-    return Gains(K, detail, _north_gains(K, vehicle))
+        if progress is not None:
+            progress(name)
+    return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune)
+
+
+def _tuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.ndarray | None, str]:
+    """The tuned gain of one controller and its detail line, or ``(None, why)`` when no candidate may fly."""
+    from rrlqr import UnsafeGainError
+    from rrlqr.tuning import tune
+
+    try:
+        r = tune(vehicle, design=_TUNED_DESIGN[name], trajectory=family.trajectory.build(),
+                 limits=family.limits())
+    except UnsafeGainError as exc:
+        return None, f"UNTUNED: no tuned candidate meets the margins ({str(exc).split(';')[0]})"
+    m = r.margins
+    return r.K, (f"tuned ({r.evaluated} candidates): {r.knobs.describe()}; worst RMS on the design polytope "
+                 f"{r.criterion_m:.4f} m, gain margin {m.gain_margin:.2f}, delay margin "
+                 f"{m.delay_margin_steps} period(s)")
+
+
+def _untuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.ndarray, str]:
+    if name == "rrlqr-closed":
+        r = design(vehicle.model, vehicle.weights, form="closed", mu=family.mu_closed, method="doubling")
+        return r.K, f"closed form, mu_bar {family.mu_closed:g}, residual {r.residual:.1e}"
+    if name == "rrlqr-block":
+        r = design(vehicle.model, vehicle.weights, form="block", mu=family.mu_block, beta=family.beta,
+                   method="doubling")
+        return r.K, f"block form, mu {family.mu_block:g}, beta {family.beta:g}"
+    if name == "lqr":
+        return nominal_lqr(vehicle.model, vehicle.weights), "nominal model, same Q and R"
+    from rrlqr.baselines import extended_lmi
+
+    res = extended_lmi(vehicle.model)
+    if res.status != "optimal" or res.K is None:
+        raise ValueError(f"the extended LMI design failed on the design polytope: {res.detail}")
+    return res.K, f"extended LMI (stabilizing, vertex Lyapunov matrices), {res.detail}"
 
 
 def _north_gains(K: dict[str, Any], vehicle: VehicleModel) -> dict[str, float]:
@@ -1075,7 +1120,7 @@ def _why(result: CampaignResult, c: str, other: str, holds: bool) -> str:
                 f"position feedback {mine:.2f} 1/s against {theirs:.2f} 1/s")
     return (f"position feedback {mine:.2f} 1/s against {theirs:.2f} 1/s: the robust design gives up feedback "
             "for a polytope the nominal gain tolerates anyway" + ("" if result.gains.tuned else
-                                                                  " (untuned knobs: --tune)"))
+                                                                  " (knobs not tuned: --no-tune)"))
 
 
 def to_text(result: CampaignResult) -> str:

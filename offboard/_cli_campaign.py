@@ -63,6 +63,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     ex.add_argument("--workers", type=int, default=None,
                     help=f"local worker processes (default the number of cores, here {default_workers()})")
     ex.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://SCHEDULER:8786")
+    p.add_argument("--no-tune", action="store_true", help="design every gain with the family's settings "
+                   "(mu_closed, mu_block, beta) and the model's weights instead of each controller's own "
+                   "tuned knobs (default: tuned)")
     p.add_argument("--format", choices=("text", "json"), default="text")
     p.add_argument("--csv", type=Path, metavar="FILE", help="every flight, one row")
     p.add_argument("--plot", type=Path, metavar="DIR", help="RMS distribution and the worst flight of each")
@@ -93,8 +96,9 @@ def _check(args: argparse.Namespace) -> list[str]:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
-    if args.vertex_cap is not None and args.vertex_cap < 2:
-        raise ValueError(f"--vertex-cap must be >= 2, got {args.vertex_cap}")
+    if args.vertex_cap is not None and args.vertex_cap < 5:
+        raise ValueError(f"--vertex-cap must be >= 5 (a region of 4 coefficients per second-order axis), got "
+                         f"{args.vertex_cap}")
     if round(args.design_fraction * args.flights) >= args.flights:
         raise ValueError("--design-fraction leaves no held-out vehicle to score")
     if args.plant == "multirotor" and round(args.design_fraction * args.flights) < 1:
@@ -128,6 +132,10 @@ def run(args: argparse.Namespace) -> int:
         import dataclasses
 
         family = dataclasses.replace(family, identify_max_vertices=args.vertex_cap)
+    if args.no_tune:
+        import dataclasses
+
+        family = dataclasses.replace(family, tune=False)
     from rrlqr.cli import progress_bar
 
     workers = args.workers or default_workers()
@@ -166,7 +174,11 @@ def run(args: argparse.Namespace) -> int:
                                    seed=args.seed, plant=args.plant)
         design_flights = execute(excite, run_excite, "design flights")
         design_vehicle, identification = identify_family(design_flights, family)
-    gains = design_gains(family, controllers, design_vehicle)
+    def designed(name: str) -> None:
+        if not args.quiet:
+            print(f"offboard campaign: gain {name} designed", file=sys.stderr)
+
+    gains = design_gains(family, controllers, design_vehicle, progress=designed)
     specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
                                  design_fraction=args.design_fraction, seed=args.seed, plant=args.plant,
                                  design_vehicle=design_vehicle)

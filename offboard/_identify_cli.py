@@ -112,6 +112,9 @@ def add_subcommands(sub: Any) -> None:
     i.add_argument("--name", default="identified", help="model name")
     i.add_argument("--format", choices=("json", "text"), default="text")
     i.add_argument("--output", type=Path, metavar="MODEL.json", help="write the model file")
+    i.add_argument("--no-tune", action="store_true", help="write the default design settings (closed form, "
+                   "mu 1, the identification's weights) instead of the knobs rrlqr tune chooses for the "
+                   "model (default: tuned for the default figure-8, gain margin 2, delay margin 0.1 s)")
     i.add_argument("--plot", type=Path, metavar="FILE.png", help="measured and simulated velocity per axis "
                    "with the polytope's envelope")
     i.add_argument("--verbose", action="store_true", help="log everything")
@@ -200,17 +203,47 @@ async def _excite(args: argparse.Namespace) -> int:
 
 
 # --- identify ----------------------------------------------------------------------------------------------
-def _text(result: Any, margins: Any = None, refusal: str | None = None) -> str:
+def _tuned(result: Any, model_file: dict[str, Any]) -> tuple[Any, dict[str, Any] | None, str | None]:
+    """Tune the closed form for the identified model (:func:`rrlqr.tuning.tune`); write the knobs into
+    ``model_file`` (its ``Q``, ``R``, ``mu`` and a ``tuning`` section). Returns (margins, tuning, refusal)."""
+    from rrlqr import UnsafeGainError
+    from rrlqr.tuning import tune
+
+    try:
+        tr = tune(result.vehicle(), design="closed")
+    except UnsafeGainError as exc:
+        return None, None, ("model refused, not written: no tuned gain for the identified model may fly: "
+                            f"{exc}")
+    tuned = tr.vehicle()
+    model_file.update(Q=tuned.weights.Q.tolist(), R=tuned.weights.R.tolist(), mu=float(tuned.mu),
+                      form="closed")
+    tuning = {"design": "closed", "knobs": tr.knobs.as_dict(), "knobs_text": tr.knobs.describe(),
+              "criterion_m": tr.criterion_m, "trajectory": "the default figure-8 of offboard fly",
+              "requirements": {"gain_margin": tr.requirements.gain_margin,
+                               "delay_margin_steps": tr.requirements.delay_margin_steps},
+              "margins": tr.margins.as_dict(), "candidates": tr.evaluated}
+    model_file["tuning"] = tuning
+    return tr.margins, tuning, None
+
+
+def _text(result: Any, margins: Any = None, refusal: str | None = None,
+          tuning: dict[str, Any] | None = None) -> str:
     lines = [r.describe() for r in result.axes.values()]
     p = result.polytope
     lines.append(f"polytope: covers the {p.description}; the {len(p.covered)} estimate(s): "
                  f"{100 * p.coverage:.0f} % inside")
     lines.append(f"model: {result.model.n} states ({', '.join(result.layout.states)}), "
                  f"{result.model.m} inputs")
+    what = "design check (closed form, mu 1)"
+    if tuning is not None:
+        lines.append(f"tuned (rrlqr tune, closed form, {tuning['candidates']} candidates): "
+                     f"{tuning['knobs_text']}; worst RMS {tuning['criterion_m']:.4f} m on the model's "
+                     "polytope for the default 8")
+        what = "tuned gain"
     if margins is not None:
-        lines.append(f"design check (closed form, mu 1): {margins.describe()}")
+        lines.append(f"{what}: {margins.describe()}")
     if refusal is not None:
-        lines.append(f"design check (closed form, mu 1): {refusal}")
+        lines.append(f"{what}: {refusal}")
     lines.extend(f"note: {n}" for n in result.notes)
     return "\n".join(lines) + "\n"
 
@@ -321,11 +354,15 @@ async def _identify(args: argparse.Namespace) -> int:
     from rrlqr import UnsafeGainError
 
     refusal = None
-    try:
-        margins = result.check_design()
-    except UnsafeGainError as exc:
-        margins, refusal = None, f"model refused, not written: {exc}"
     model_file = result.model_file(name=args.name)
+    tuning = None
+    if args.no_tune:
+        try:
+            margins = result.check_design()
+        except UnsafeGainError as exc:
+            margins, refusal = None, f"model refused, not written: {exc}"
+    else:
+        margins, tuning, refusal = _tuned(result, model_file)
     if refusal is None and args.output is not None:
         try:
             args.output.write_text(json.dumps(model_file, indent=1) + "\n")
@@ -335,10 +372,11 @@ async def _identify(args: argparse.Namespace) -> int:
         out = {"identification": model_file["identification"], "states": model_file["states"],
                "inputs": model_file["inputs"], "dt": dt,
                "design_check": {"refused": refusal} if margins is None else margins.as_dict(),
+               "tuning": tuning,
                "output": None if args.output is None or refusal else str(args.output)}
         sys.stdout.write(json.dumps(out) + "\n")
     else:
-        sys.stdout.write(_text(result, margins, refusal) +
+        sys.stdout.write(_text(result, margins, refusal, tuning) +
                          (f"model file: {args.output}\n" if args.output and not refusal else ""))
     if args.plot is not None:
         plot_identification(result, args.plot)
