@@ -265,3 +265,61 @@ def test_family_file(tmp_path):
     with pytest.raises(ValueError, match="process_noise_m_s"):
         load_family(p)
     assert set(FAST) <= set(CONTROLLERS)
+
+
+# --- statistics and the text table (known inputs, known statistics) --------------------------------------
+def _records(rms_by_controller: dict[str, list[float]], *, crashed: tuple[str, ...] = ()) -> list:
+    from offboard._campaign import FlightRecord
+
+    out = []
+    for c, values in rms_by_controller.items():
+        for v, rms in enumerate(values):
+            outcome = "crashed" if c in crashed and v == 0 else "completed"
+            out.append(FlightRecord(len(out), v, c, "test", outcome, "x", rms, 2 * rms, 0.1, 0.5, 0.0, 10.0,
+                                    1.0))
+    return out
+
+
+def _result(records, controllers, *, tuned=True, pg=None):
+    from offboard._campaign import CampaignResult, Gains
+
+    held = max(r.vehicle for r in records) + 1
+    return CampaignResult("linear", 0, held, 0, list(controllers), Family(),
+                          Gains({}, {}, pg or {}, tuned=tuned), records, 1.0, "test")
+
+
+def test_summary_statistics_best_controller_and_checks_from_known_flights():
+    from offboard._campaign import summarize, to_text
+
+    rms = {"rrlqr-closed": [0.01, 0.02, 0.04, 0.03], "lqr": [0.01, 0.02, 0.04, 0.03],
+           "px4": [0.1, 0.2, 0.05, 0.09]}
+    res = _result(_records(rms), rms)
+    s = summarize(res)
+    st = s["controllers"]["px4"]["metrics"]["rms_position_m"]
+    assert st["worst"] == 0.2 and st["median"] == pytest.approx(0.095)
+    assert st["p95"] == pytest.approx(np.percentile([0.1, 0.2, 0.05, 0.09], 95))
+    assert s["best"]["rms_position_m"] == {"controller": "rrlqr-closed", "worst": 0.04}  # tie: table order
+    check = s["checks"]["rrlqr-closed"]
+    assert check["ratio_to_lqr"] == 1.0 and check["no_worse_than_lqr"]  # equal gains: holds
+    assert check["ratio_to_px4"] == pytest.approx(0.2) and check["at_most_half_of_px4"]
+    text = to_text(res)
+    assert "best (smallest worst case): RMS position rrlqr-closed (0.0400 m)" in text
+    assert "check rrlqr-closed vs lqr: worst RMS 0.0400 m is 1.000 x lqr's 0.0400 m" in text
+    assert "holds" in text.split("check rrlqr-closed vs lqr")[1].splitlines()[0]
+    assert max(len(line) for line in text.splitlines() if line.startswith(("controller", "rrlqr", "lqr "))) <= 110
+
+
+def test_a_ratio_beyond_the_tolerance_fails_and_says_why():
+    from offboard._campaign import RATIO_TOLERANCE, summarize, to_text
+
+    worse = 0.04 * (1 + 3 * RATIO_TOLERANCE)
+    rms = {"rrlqr-closed": [0.01, worse], "lqr": [0.01, 0.04], "px4": [0.02, 0.05]}
+    res = _result(_records(rms, crashed=("px4",)), rms, tuned=False,
+                  pg={"rrlqr-closed": 3.3, "lqr": 6.2})
+    s = summarize(res)
+    assert not s["checks"]["rrlqr-closed"]["no_worse_than_lqr"]
+    assert not s["checks"]["rrlqr-closed"]["at_most_half_of_px4"]  # 0.0401 / 0.05 > 0.5
+    assert s["controllers"]["px4"]["outcomes"]["crashed"] == 1
+    assert s["best"]["completed"]["controller"] == "rrlqr-closed"  # px4 crashed once
+    line = next(ln for ln in to_text(res).splitlines() if ln.startswith("check rrlqr-closed vs lqr"))
+    assert "FAILS" in line and "position feedback 3.30 1/s against 6.20 1/s" in line
