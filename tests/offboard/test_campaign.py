@@ -306,7 +306,8 @@ def test_summary_statistics_best_controller_and_checks_from_known_flights():
     assert "best (smallest worst case): RMS position rrlqr-closed (0.0400 m)" in text
     assert "check rrlqr-closed vs lqr: worst RMS 0.0400 m is 1.000 x lqr's 0.0400 m" in text
     assert "holds" in text.split("check rrlqr-closed vs lqr")[1].splitlines()[0]
-    assert max(len(line) for line in text.splitlines() if line.startswith(("controller", "rrlqr", "lqr "))) <= 110
+    table = [line for line in text.splitlines() if line.startswith(("controller", "rrlqr", "lqr "))]
+    assert max(len(line) for line in table) <= 110
 
 
 def test_a_ratio_beyond_the_tolerance_fails_and_says_why():
