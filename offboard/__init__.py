@@ -15,10 +15,11 @@ from ._controller import (
     VelocitySetpointNed,
     wrap_angle,
 )
+from ._echo import EchoCheck, SetpointEchoMonitor
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._mavlink import PymavlinkTransport
 from ._supervisor import AbortLimits, TrackingMonitor
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, TargetEcho, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = [
     "LOG_COLUMNS",
@@ -26,6 +27,7 @@ __all__ = [
     "AbortLimits",
     "CommandError",
     "ControlOutput",
+    "EchoCheck",
     "Flight",
     "FlightAborted",
     "FlightConfig",
@@ -37,7 +39,9 @@ __all__ = [
     "PositionTrackingController",
     "PymavlinkTransport",
     "ReferenceVelocityController",
+    "SetpointEchoMonitor",
     "SetpointLimits",
+    "TargetEcho",
     "Telemetry",
     "TrackingController",
     "TrackingMonitor",

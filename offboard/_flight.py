@@ -6,8 +6,9 @@ One :class:`asyncio.TaskGroup` owns the tasks of a flight:
   control rate, set with SET_MESSAGE_INTERVAL), so the receive-to-send path is one controller update; when a
   period passes with no new sample it re-sends from the latest one and counts a missed period. While
   tracking it also watches every sample (:class:`~offboard._supervisor.TrackingMonitor`: altitude floor,
-  error bound, divergence, saturation; and the vehicle's armed state, landed state and mode): any of them,
-  or telemetry older than ``stale_after_s``, ends the tracking;
+  error bound, divergence, saturation; the vehicle's armed state, landed state and mode; and the vehicle's
+  echo of the setpoint it follows against the setpoints sent, :class:`~offboard._echo.SetpointEchoMonitor`,
+  which catches another sender): any of them, or telemetry older than ``stale_after_s``, ends the tracking;
 * the **supervisor** watches the heartbeat (its silence makes the mode seen stale);
 * the **sequence** is the script itself.
 
@@ -46,11 +47,12 @@ from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
 from ._controller import ControlOutput, PositionTargetNed, TrackingController, VelocitySetpointNed
+from ._echo import EchoCheck, SetpointEchoMonitor
 from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport
 
-__all__ = ["LOG_COLUMNS", "LOG_TEXT_COLUMNS", "PILOT_MODES", "Flight", "FlightAborted", "FlightConfig",
-           "FlightSummary", "Phase"]
+__all__ = ["LOG_COLUMNS", "LOG_TEXT_COLUMNS", "PASSING_REFUSALS", "PILOT_MODES", "Flight", "FlightAborted",
+           "FlightConfig", "FlightSummary", "Phase"]
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +106,12 @@ class Phase(Enum):
         return self in (Phase.HOLD, Phase.LAND, Phase.DISARM)
 
 
+#: Refusals whose cause can pass, retried within ``command_budget_s``: MAV_RESULT_TEMPORARILY_REJECTED (PX4:
+#: "not now", e.g. OFFBOARD before the setpoint stream has lasted long enough), and MAVSDK's local
+#: ``NO_SETPOINT_SET`` (its offboard plugin forgets the setpoint on every heartbeat not in OFFBOARD until
+#: the next one is set, so a start can fall between the two although setpoints stream) and ``BUSY``.
+PASSING_REFUSALS = frozenset({"TEMPORARILY_REJECTED", "NO_SETPOINT_SET", "BUSY"})
+
 #: PX4 modes in which a pilot flies: the flight never commands against them.
 PILOT_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO", "RATTITUDE"})
 
@@ -148,6 +156,10 @@ class FlightConfig:
         Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s.
     abort : AbortLimits
         The tracking checks (altitude floor, error bound, divergence, saturation).
+    echo : EchoCheck
+        The setpoint echo check (:mod:`offboard._echo`): the vehicle's POSITION_TARGET_LOCAL_NED against
+        the setpoints sent; a sustained mismatch ends the tracking. A vehicle that does not stream it is
+        flown without the check (``FlightSummary.setpoint_echo`` says which).
     """
 
     rate_hz: float = 100.0
@@ -166,10 +178,11 @@ class FlightConfig:
     hold_before_land_s: float = 1.0
     brake_s: float = 0.3
     abort: AbortLimits = field(default_factory=AbortLimits)
+    echo: EchoCheck = field(default_factory=EchoCheck)
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if name != "abort":
+            if name not in ("abort", "echo"):
                 as_positive_scalar(name, value)
         if not isinstance(self.abort, AbortLimits):
             raise ValueError("abort must be an offboard.AbortLimits")
@@ -208,6 +221,9 @@ class FlightSummary:
     final_mode, final_landed_state : str
     armed_at_end : bool
         As last reported by the vehicle.
+    setpoint_echo : str
+        Whether the setpoint echo check was active (``"active: ..."``, with the echoes compared and how
+        many matched no setpoint sent) or not (``"inactive: ..."``: no POSITION_TARGET_LOCAL_NED came).
     """
 
     completed: bool = False
@@ -227,6 +243,7 @@ class FlightSummary:
     final_mode: str = ""
     final_landed_state: str = ""
     armed_at_end: bool = True
+    setpoint_echo: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (non-finite numbers as None)."""
@@ -270,6 +287,8 @@ class Flight:
         self.progress = progress
         self.summary = FlightSummary()
         self.monitor = TrackingMonitor(self.config.abort)
+        self.echo = SetpointEchoMonitor(self.config.echo)
+        self._echo_noted = False
         self._phase = Phase.CONNECT
         self._start_s = 0.0
         self._t0_vehicle: float | None = None
@@ -376,12 +395,15 @@ class Flight:
         """Send a command until the vehicle's state shows it (``done()``), with backoff within a budget.
 
         A lost ACK does not fail the command when the state shows it done; a refusal fails it only when the
-        state, watched a little longer, agrees it was not done.
+        state, watched a little longer, agrees it was not done, except a refusal whose cause can pass
+        (:data:`PASSING_REFUSALS`), which is retried like a lost ACK (the streamer keeps streaming
+        setpoints meanwhile) and fails with its own result only when the budget is spent.
 
         Raises
         ------
         CommandError
-            Refused (and not done), or not confirmed within ``budget_s`` (result ``TIMEOUT``).
+            Refused (and not done), or not confirmed within ``budget_s`` (result ``TIMEOUT``, or the
+            passing refusal that the last attempt got).
         """
         cfg, loop = self.config, asyncio.get_running_loop()
         deadline = loop.time() + (cfg.command_budget_s if budget_s is None else budget_s)
@@ -399,7 +421,8 @@ class Flight:
                     await send()
             except CommandError as exc:
                 last = exc
-                if exc.result != "TIMEOUT" and not exc.result.startswith("NOT_APPLIED"):
+                if exc.result != "TIMEOUT" and not exc.result.startswith("NOT_APPLIED") \
+                        and exc.result not in PASSING_REFUSALS:
                     refused = exc
             except TimeoutError:
                 last = CommandError(name, "TIMEOUT")
@@ -414,6 +437,8 @@ class Flight:
                 detail = (f"not confirmed by the vehicle after {attempts} attempts; it reports "
                           f"{_state_text(self.transport)}")
                 self._event(f"{name} {detail}")
+                if last is not None and last.result in PASSING_REFUSALS:  # the refusal's cause did not pass
+                    raise CommandError(name, last.result, detail) from last
                 raise CommandError(name, "TIMEOUT", detail) from last
             log.info("%s not confirmed yet (attempt %d: %s); retrying", name, attempts, last)
             await asyncio.sleep(pause)
@@ -441,6 +466,19 @@ class Flight:
                     raise
             await asyncio.sleep(pause)
             pause = min(pause * 2, 1.0)
+
+    async def _set_target_rate(self) -> None:
+        """Ask for the setpoint echo at ``echo.rate_hz``, once: a refusal leaves it at the vehicle's rate."""
+        rate, set_rate = self.config.echo.rate_hz, getattr(self.transport, "set_target_rate", None)
+        if set_rate is None:
+            return
+        try:
+            async with asyncio.timeout(self.config.command_timeout_s):
+                await set_rate(rate)
+            self._event(f"setpoint echo (POSITION_TARGET_LOCAL_NED) at {rate:g} Hz accepted")
+        except (CommandError, TimeoutError) as exc:
+            self._event(f"setpoint echo rate request not accepted ({exc or 'timed out'}): the echo, if any, "
+                        "comes at the vehicle's own rate")
 
     async def _measured_rate(self, seconds: float) -> float:
         """New telemetry samples per second over ``seconds`` of local time."""
@@ -471,7 +509,24 @@ class Flight:
             return "vehicle reports landed state ON_GROUND during tracking"
         if st.mode != "OFFBOARD":
             return f"vehicle left OFFBOARD during tracking (now {st.mode})"
+        cause = self._check_echo(vehicle_s)
+        if cause is not None:
+            return cause
         return self.monitor.update(vehicle_s, out.position_error_m, out.saturated, self._height_m(tel))
+
+    def _check_echo(self, vehicle_s: float) -> str | None:
+        """The setpoint echo check on the newest echo; notes once whether the vehicle streams one."""
+        echo = getattr(self.transport, "latest_target", None)
+        cause = None if echo is None else self.echo.update(echo)
+        if not self._echo_noted:
+            if self.echo.active:
+                self._echo_noted = True
+                self._event("setpoint echo check active (the vehicle streams POSITION_TARGET_LOCAL_NED)")
+            elif self._t_ref(vehicle_s) > 2.0:
+                self._echo_noted = True
+                self._event("no POSITION_TARGET_LOCAL_NED from the vehicle: flying without the setpoint "
+                            "echo check")
+        return cause
 
     async def _streamer(self) -> None:
         self._streaming = True
@@ -528,6 +583,7 @@ class Flight:
                 await tr.send_position_target(out.setpoint)
             else:
                 await tr.send_velocity(out.setpoint)
+            self.echo.sent(vehicle_s, out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:
@@ -705,6 +761,7 @@ class Flight:
             await tr.open(timeout_s=cfg.connect_timeout_s)
             self._event("heartbeat received")
             await self._set_rate()
+            await self._set_target_rate()
             await self._first_valid_sample()
             self._stats0 = dict(tr.link_stats)
             try:
@@ -891,6 +948,7 @@ class Flight:
             s.telemetry_reordered = int(stats["reordered"] - self._stats0["reordered"])
         st = self.transport.status
         s.final_mode, s.final_landed_state, s.armed_at_end = st.mode, st.landed_state, st.armed
+        s.setpoint_echo = self.echo.describe()
         if self._file is not None:
             self._event(f"end: {s.reason or 'completed'}")
             self._file.flush()

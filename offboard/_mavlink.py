@@ -27,7 +27,7 @@ from sitl_mock import FlightMode, Link, create_link, mode_from_px4
 from sitl_mock import parse_url as parse_link_url
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, TargetEcho, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = ["PymavlinkTransport"]
 
@@ -79,6 +79,7 @@ class PymavlinkTransport(Transport):
         self._status = VehicleStatus()
         self._latest: Telemetry | None = None
         self._returned: Telemetry | None = None
+        self._echo: TargetEcho | None = None
         self._yaw = (math.nan, math.nan)  # no sample is valid before the first ATTITUDE
         self._new_sample = asyncio.Event()
         self._heartbeat_seen = asyncio.Event()
@@ -103,6 +104,11 @@ class PymavlinkTransport(Transport):
     def latest(self) -> Telemetry | None:
         """Latest telemetry sample (newest by the vehicle's ``time_boot_ms``), ``None`` before the first."""
         return self._latest
+
+    @property
+    def latest_target(self) -> TargetEcho | None:
+        """The newest POSITION_TARGET_LOCAL_NED (by ``time_boot_ms``; one arriving late is dropped)."""
+        return self._echo
 
     @property
     def link_stats(self) -> dict[str, int]:
@@ -220,6 +226,15 @@ class PymavlinkTransport(Transport):
                                  t_s)
         self._new_sample.set()
 
+    def _on_position_target_local_ned(self, m: Any, addr: tuple[str, int]) -> None:
+        if m.get_srcSystem() != self._target[0] or m.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
+            return
+        t_s = m.time_boot_ms / 1000.0
+        if self._echo is not None and t_s <= self._echo.vehicle_time_s:
+            return
+        self._echo = TargetEcho.from_message(asyncio.get_running_loop().time(), t_s, m.type_mask,
+                                             (m.x, m.y, m.z), (m.vx, m.vy, m.vz), m.yaw, m.yaw_rate)
+
     def _on_extended_sys_state(self, m: Any, addr: tuple[str, int]) -> None:
         self._status.landed_state = _LANDED.get(m.landed_state, "UNDEFINED")
 
@@ -295,6 +310,11 @@ class PymavlinkTransport(Transport):
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
             await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
                                 interval_us)
+
+    async def set_target_rate(self, rate_hz: float) -> None:
+        """Ask for POSITION_TARGET_LOCAL_NED (the setpoint the vehicle follows) at ``rate_hz`` (Hz)."""
+        await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+                            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 1e6 / float(rate_hz))
 
     async def set_param(self, name: str, value: float) -> None:
         """Set a float parameter and wait for the vehicle's PARAM_VALUE echo."""

@@ -15,7 +15,9 @@ What this module relies on in MAVSDK 4.1, and how it deals with it:
 * Subscriptions used: ``position_velocity_ned`` (LOCAL_POSITION_NED; m, m/s; no timestamp),
   ``attitude_euler`` (ATTITUDE; **degrees**, with ``timestamp_us`` from ``time_boot_ms``),
   ``attitude_angular_velocity_body`` (ATTITUDE; body rates in **rad/s**), ``armed`` and ``flight_mode``
-  (one sample per HEARTBEAT), ``landed_state`` (EXTENDED_SYS_STATE).
+  (one sample per HEARTBEAT), ``landed_state`` (EXTENDED_SYS_STATE); and, through the MavlinkDirect
+  plugin (the telemetry plugin has no such stream), POSITION_TARGET_LOCAL_NED, whose fields come as JSON
+  with ``null`` for the NaN of a field not given.
 * MAVSDK's offboard plugin re-sends the last setpoint at 20 Hz on its own, for as long as the plugin lives
   and the vehicle reports OFFBOARD. Nothing here relies on it: the flight loop streams setpoints itself
   and sends zero velocity before it leaves; :meth:`MavsdkTransport.close` replaces a non-zero last
@@ -28,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -36,6 +39,7 @@ from typing import Any, TypeVar
 from mavsdk import LogLevel, log_subscribe, log_unsubscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError, MavsdkError
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import (
     AccelerationNed,
     OffboardAsync,
@@ -44,11 +48,12 @@ from mavsdk.asyncio.plugins.offboard import (
     VelocityNedYaw,
 )
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
 from rrlqr.validation import as_positive_scalar
 
 from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
-from ._transport import CommandError, LinkError, Telemetry, Transport, VehicleStatus, parse_url
+from ._transport import CommandError, LinkError, TargetEcho, Telemetry, Transport, VehicleStatus, parse_url
 
 __all__ = ["MavsdkTransport", "body_from_ned", "forward_native_log", "px4_mode_name"]
 
@@ -83,6 +88,10 @@ _LANDED_STATE_NAMES: dict[LandedState, str] = {
     LandedState.TAKING_OFF: "TAKEOFF",
     LandedState.LANDING: "LANDING",
 }
+
+#: MAV_RESULT names (common.xml) of the COMMAND_ACKs that MavlinkDirect hands over as numbers.
+_MAV_RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}
 
 #: How long :meth:`MavsdkTransport.close` waits for MAVSDK calls still blocked in the library, s.
 #: Longer than MAVSDK's own timeouts (about 2 s for commands, 4 s for message-interval requests).
@@ -209,6 +218,8 @@ class MavsdkTransport(Transport):
         self._telemetry: TelemetryAsync | None = None
         self._action: ActionAsync | None = None
         self._offboard: OffboardAsync | None = None
+        self._direct: MavlinkDirectAsync | None = None
+        self._echo: TargetEcho | None = None
         self._tasks: set[asyncio.Task[None]] = set()
         self._calls: set[asyncio.Future[Any]] = set()
         self._opened = False
@@ -222,6 +233,7 @@ class MavsdkTransport(Transport):
         self._roll_rad = self._pitch_rad = self._yaw_rad = math.nan
         self._yaw_rate_rad_s = math.nan
         self._last_sent: VelocitySetpointNed | None = None
+        self._resend: Callable[[], Awaitable[object]] | None = None  # sets the last setpoint again
         self._offboard_stopped = False  # stop_setpoints() was called: no setpoint goes out any more
         self._offboard_destroyed = False
 
@@ -273,6 +285,7 @@ class MavsdkTransport(Transport):
             self._telemetry = TelemetryAsync(system)
             self._action = ActionAsync(system)
             self._offboard = OffboardAsync(system)
+            self._direct = MavlinkDirectAsync(system)
             self._status.heartbeat_s = self._status.last_message_s = loop.time()
             tel = self._telemetry
             await self._seed_status(tel, deadline)
@@ -282,6 +295,8 @@ class MavsdkTransport(Transport):
             self._spawn("armed", tel.subscribe_armed(), self._on_armed)
             self._spawn("mode", tel.subscribe_flight_mode(), self._on_flight_mode)
             self._spawn("landed", tel.subscribe_landed_state(), self._on_landed_state)
+            self._spawn("target", self._direct.subscribe_message("POSITION_TARGET_LOCAL_NED"),
+                        self._on_position_target)
         except BaseException:
             await self.close()
             raise
@@ -322,13 +337,13 @@ class MavsdkTransport(Transport):
             await self._drain_calls()
         finally:
             offboard = None if self._offboard_destroyed else self._offboard
-            for plugin in (offboard, self._action, self._telemetry):
+            for plugin in (offboard, self._action, self._telemetry, self._direct):
                 if plugin is not None:
                     try:
                         plugin.destroy()
                     except Exception:  # pragma: no cover - defensive: the instance is going anyway
                         logger.exception("destroying a MAVSDK plugin failed")
-            self._offboard = self._action = self._telemetry = None
+            self._offboard = self._action = self._telemetry = self._direct = None
             mavsdk, self._mavsdk = self._mavsdk, None
             if mavsdk is not None:
                 await mavsdk.__aexit__(None, None, None)
@@ -378,6 +393,11 @@ class MavsdkTransport(Transport):
         return self._latest
 
     @property
+    def latest_target(self) -> TargetEcho | None:
+        """The newest POSITION_TARGET_LOCAL_NED (MAVSDK's MavlinkDirect plugin; timed by its receipt)."""
+        return self._echo
+
+    @property
     def link_stats(self) -> dict[str, int]:
         """Always zero: MAVSDK gives position samples no vehicle timestamp, so order cannot be checked here.
 
@@ -424,6 +444,33 @@ class MavsdkTransport(Transport):
                             lambda: tel.set_rate_position_velocity_ned(float(rate_hz)),
                             lambda: tel.set_rate_attitude_euler(float(rate_hz)))
 
+    async def set_target_rate(self, rate_hz: float) -> None:
+        """Ask for POSITION_TARGET_LOCAL_NED at ``rate_hz`` (SET_MESSAGE_INTERVAL through MavlinkDirect).
+
+        Raises
+        ------
+        ValueError
+            If ``rate_hz`` is not a finite number > 0.
+        CommandError
+            If the vehicle refuses (the MAV_RESULT name) or does not answer within ``command_timeout_s``.
+        """
+        as_positive_scalar("rate_hz", rate_hz)
+        direct = self._plugin(self._direct)
+        fields = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0,
+                  "param1": 85.0, "param2": 1e6 / float(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
+                  "param6": 0.0, "param7": 0.0}  # MAV_CMD_SET_MESSAGE_INTERVAL, POSITION_TARGET_LOCAL_NED
+        command = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=1, target_component_id=1,
+                                 fields_json=json.dumps(fields))
+        acks: list[Any] = []
+
+        async def send() -> None:
+            acks.append(await direct.send_command(command))
+
+        await self._command("set_target_rate", send)
+        result = json.loads(acks[0].fields_json or "{}").get("result") if acks else None
+        if result != 0:
+            raise CommandError("set_target_rate", _MAV_RESULTS.get(result, str(result)))
+
     # --- commands -----------------------------------------------------------------------------------
     async def arm(self) -> None:
         """Arm (MAV_CMD_COMPONENT_ARM_DISARM). Raises :class:`CommandError` if refused or unanswered."""
@@ -466,6 +513,10 @@ class MavsdkTransport(Transport):
 
         A setpoint must have been sent first (:meth:`send_velocity`); otherwise MAVSDK refuses locally
         with ``NO_SETPOINT_SET``. PX4 itself wants setpoints streaming faster than 2 Hz before it accepts.
+        MAVSDK also forgets the setpoint on every heartbeat that does not show OFFBOARD (while no start
+        was asked for in the last 3 s), until the next setpoint is set: the last setpoint is therefore set
+        again right before the start. A heartbeat between the two still gives ``NO_SETPOINT_SET``, a
+        refusal that passes (the flight retries it).
 
         Raises
         ------
@@ -473,7 +524,8 @@ class MavsdkTransport(Transport):
             If refused (``NO_SETPOINT_SET``, ``COMMAND_DENIED``, ...) or unanswered (``TIMEOUT``).
         """
         offboard = self._plugin(self._offboard)
-        await self._command("start_offboard", offboard.start)
+        resend = () if self._resend is None or self._offboard_stopped else (self._resend,)
+        await self._command("start_offboard", *resend, offboard.start)
 
     async def send_velocity(self, setpoint: VelocitySetpointNed) -> None:
         """Send one velocity setpoint: local NED velocity (m/s) and yaw rate (rad/s).
@@ -500,8 +552,11 @@ class MavsdkTransport(Transport):
         else:
             raise LinkError("no attitude received yet: cannot rotate the velocity into the heading frame")
         body = VelocityBodyYawspeed(forward, right, setpoint.down_m_s, math.degrees(setpoint.yaw_rate_rad_s))
-        await self._command("send_velocity", lambda: offboard.set_velocity_body(body))
-        self._last_sent = setpoint
+        def send() -> Awaitable[object]:
+            return offboard.set_velocity_body(body)
+
+        await self._command("send_velocity", send)
+        self._last_sent, self._resend = setpoint, send
 
     def _sendable(self, what: str, value: Any, kind: type) -> Any:
         """The offboard plugin, once ``value`` is a finite ``kind`` and setpoints were not stopped."""
@@ -533,8 +588,11 @@ class MavsdkTransport(Transport):
         pos = PositionNedYaw(target.north_m, target.east_m, target.down_m, yaw_deg)
         vel = VelocityNedYaw(target.north_m_s, target.east_m_s, target.down_m_s, yaw_deg)
         acc = AccelerationNed(target.north_m_s2, target.east_m_s2, target.down_m_s2)
-        await self._command("send_position_target",
-                            lambda: offboard.set_position_velocity_acceleration_ned(pos, vel, acc))
+        def send() -> Awaitable[object]:
+            return offboard.set_position_velocity_acceleration_ned(pos, vel, acc)
+
+        await self._command("send_position_target", send)
+        self._resend = send
 
     async def stop_setpoints(self) -> None:
         """End MAVSDK's 20 Hz re-send of the last setpoint, without a mode change.
@@ -630,6 +688,19 @@ class MavsdkTransport(Transport):
         self._seq += 1
         event, self._new_sample = self._new_sample, asyncio.Event()
         event.set()
+
+    def _on_position_target(self, message: Any) -> None:
+        if message.component_id != 1:  # the autopilot's only (MavlinkDirect hands over every sender's)
+            return
+        f = json.loads(message.fields_json)  # fields not given (NaN on the wire) come as null
+        if f.get("coordinate_frame") != 1:  # MAV_FRAME_LOCAL_NED
+            return
+        now = asyncio.get_running_loop().time()
+        self._status.last_message_s = now
+        self._echo = TargetEcho.from_message(now, now, int(f.get("type_mask", 0)),
+                                             (f.get("x"), f.get("y"), f.get("z")),
+                                             (f.get("vx"), f.get("vy"), f.get("vz")), f.get("yaw"),
+                                             f.get("yaw_rate"))
 
     def _on_euler(self, euler: Any) -> None:
         self._status.last_message_s = asyncio.get_running_loop().time()

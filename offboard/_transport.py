@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from sitl_mock import parse_url as parse_endpoint
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
 
-__all__ = ["CommandError", "LinkError", "Telemetry", "Transport", "VehicleStatus", "parse_url"]
+__all__ = ["CommandError", "LinkError", "TargetEcho", "Telemetry", "Transport", "VehicleStatus", "parse_url"]
 
 
 class LinkError(RuntimeError):
@@ -67,6 +67,62 @@ class Telemetry:
         """True when every field is finite."""
         return all(math.isfinite(v) for v in (*self.position_ned_m, *self.velocity_ned_m_s, self.yaw_rad,
                                                self.yaw_rate_rad_s))
+
+
+#: POSITION_TARGET_TYPEMASK "ignore" bits: position x, y, z; velocity x, y, z; yaw; yaw rate.
+_IGNORE_POSITION, _IGNORE_VELOCITY, _IGNORE_YAW, _IGNORE_YAW_RATE = (1, 2, 4), (8, 16, 32), 1024, 2048
+
+
+@dataclass(frozen=True)
+class TargetEcho:
+    """The setpoint the vehicle reports it follows (POSITION_TARGET_LOCAL_NED, local NED).
+
+    Attributes
+    ----------
+    received_s : float
+        Monotonic receive time (the event loop's clock), s.
+    vehicle_time_s : float
+        On the clock of the transport's :attr:`Telemetry.vehicle_time_s` (the vehicle's ``time_boot_ms``,
+        or the receive time where the telemetry has no vehicle timestamp), s.
+    position_ned_m, velocity_ned_m_s : tuple of 3 floats
+        Position (m) and velocity (m/s) targets; NaN on an axis the vehicle does not report.
+    yaw_rad, yaw_rate_rad_s : float
+        Yaw (rad) and yaw rate (rad/s) targets; NaN when not reported.
+    """
+
+    received_s: float
+    vehicle_time_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float]
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+    @classmethod
+    def from_message(cls, received_s: float, vehicle_time_s: float, type_mask: int, position: Any,
+                     velocity: Any, yaw: Any, yaw_rate: Any) -> TargetEcho:
+        """Build from the message's fields; a field with its "ignore" bit set, ``None`` or NaN is NaN.
+
+        Parameters
+        ----------
+        received_s, vehicle_time_s : float
+            See the attributes, s.
+        type_mask : int
+            POSITION_TARGET_TYPEMASK of the message.
+        position, velocity : 3 floats or None each
+            ``x, y, z`` (m) and ``vx, vy, vz`` (m/s).
+        yaw, yaw_rate : float or None
+            rad, rad/s.
+        """
+        def value(v: Any, ignored: int) -> float:
+            if v is None or int(type_mask) & ignored:
+                return math.nan
+            v = float(v)
+            return v if math.isfinite(v) else math.nan
+
+        pos = tuple(value(v, b) for v, b in zip(position, _IGNORE_POSITION, strict=True))
+        vel = tuple(value(v, b) for v, b in zip(velocity, _IGNORE_VELOCITY, strict=True))
+        return cls(float(received_s), float(vehicle_time_s), pos, vel,  # type: ignore[arg-type]
+                   value(yaw, _IGNORE_YAW), value(yaw_rate, _IGNORE_YAW_RATE))
 
 
 @dataclass
@@ -122,8 +178,17 @@ class Transport(Protocol):
         """Wait for a sample newer than the one last returned (``TimeoutError`` after ``timeout_s``)."""
         ...
 
+    @property
+    def latest_target(self) -> TargetEcho | None:
+        """The newest POSITION_TARGET_LOCAL_NED from the vehicle (what it follows), ``None`` before one."""
+        ...
+
     async def set_telemetry_rate(self, rate_hz: float) -> None:
         """Ask for position and attitude telemetry at ``rate_hz``."""
+        ...
+
+    async def set_target_rate(self, rate_hz: float) -> None:
+        """Ask for POSITION_TARGET_LOCAL_NED at ``rate_hz`` (:class:`CommandError` if refused)."""
         ...
 
     async def arm(self) -> None:

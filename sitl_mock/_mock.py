@@ -6,7 +6,10 @@ Protocol (MAVLink 2, system id 1 by default, component id 1, PX4 conventions):
   MAV_AUTOPILOT_PX4, ``base_mode`` with CUSTOM_MODE_ENABLED (and SAFETY_ARMED when armed), PX4
   ``custom_mode``.
 * Streams, by default: LOCAL_POSITION_NED and ATTITUDE at ``rate_hz``; GLOBAL_POSITION_INT at 5 Hz;
-  SYS_STATUS and EXTENDED_SYS_STATE at 1 Hz; HOME_POSITION at 0.5 Hz; ATTITUDE_QUATERNION off. All but
+  SYS_STATUS and EXTENDED_SYS_STATE at 1 Hz; HOME_POSITION at 0.5 Hz; ATTITUDE_QUATERNION off;
+  POSITION_TARGET_LOCAL_NED at 10 Hz (PX4's rate on an onboard link) while in OFFBOARD: the setpoint the
+  vehicle flies, whichever client sent it, after its limits (LOCAL_NED; NaN and the "ignore" bit for every
+  field not given, as PX4 sends it; recent PX4 also streams its own setpoints in the other modes). All but
   HEARTBEAT can be changed with MAV_CMD_SET_MESSAGE_INTERVAL (interval -1 off, 0 default, otherwise at least
   4 ms; a new stream starts at once) and sent
   once with MAV_CMD_REQUEST_MESSAGE (also AUTOPILOT_VERSION and MESSAGE_INTERVAL). ``time_boot_ms`` is the
@@ -101,6 +104,7 @@ _ID = {
     "HOME_POSITION": mavlink.MAVLINK_MSG_ID_HOME_POSITION,
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     "AUTOPILOT_VERSION": mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    "POSITION_TARGET_LOCAL_NED": mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
 }
 
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -118,6 +122,10 @@ _CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL
                  | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 #: Reported flight software version: 1.15.0, FIRMWARE_VERSION_TYPE_DEV.
 _FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
+
+#: POSITION_TARGET_LOCAL_NED every 0.1 s: PX4's default on an onboard link (``mavlink_main.cpp``,
+#: MAVLINK_MODE_ONBOARD: 10 Hz; the SITL offboard port 14540 is such a link).
+_POSITION_TARGET_INTERVAL_S = 0.1
 
 _INT_PARAM_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
                     mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
@@ -217,6 +225,7 @@ class MockVehicle:
             # ATTITUDE first: a client that forms a sample on LOCAL_POSITION_NED then has the same step's yaw
             _ID["ATTITUDE"]: per, _ID["LOCAL_POSITION_NED"]: per, _ID["ATTITUDE_QUATERNION"]: 0.0,
             _ID["GLOBAL_POSITION_INT"]: 0.2, _ID["HOME_POSITION"]: 2.0,
+            _ID["POSITION_TARGET_LOCAL_NED"]: _POSITION_TARGET_INTERVAL_S,
         }
         self.params.set("COM_DL_LOSS_T", cfg.datalink_loss_timeout_s)
         self.params.set("NAV_DLL_ACT", {"none": 0.0, "hold": 1.0, "land": 3.0}[cfg.datalink_loss_action])
@@ -496,6 +505,13 @@ class MockVehicle:
                 _i(lat0 * 1e7, -900_000_000, 900_000_000), _i(lon0 * 1e7, -1_800_000_000, 1_800_000_000),
                 _i(alt0 * 1000, -2**31, 2**31 - 1), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                 int(sim.time_s * 1e6))
+        if msg_id == _ID["POSITION_TARGET_LOCAL_NED"]:
+            followed = sim.followed_setpoint()
+            if followed is None:  # not in OFFBOARD: nothing to report
+                return None
+            mask, pos, vel, acc, yaw, rate = followed.as_position_target()
+            return mav.position_target_local_ned_encode(t_ms, mavlink.MAV_FRAME_LOCAL_NED, mask, *pos, *vel,
+                                                        *acc, yaw, rate)
         if msg_id == _ID["AUTOPILOT_VERSION"]:
             uid = 0x4D4F434B00000000 | self.config.system_id
             return mav.autopilot_version_encode(_CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,

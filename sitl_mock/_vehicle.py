@@ -162,6 +162,34 @@ class OffboardSetpoint:
     yaw_rate_rad_s: float | None
     acceleration_ned_m_s2: np.ndarray | None = None
 
+    def as_position_target(self) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...],
+                                          float, float]:
+        """The setpoint as POSITION_TARGET_LOCAL_NED reports it (PX4's form).
+
+        Returns
+        -------
+        type_mask, position, velocity, acceleration, yaw, yaw_rate
+            POSITION_TARGET_TYPEMASK with the "ignore" bit of every field not given, and the fields
+            (m, m/s, m/s^2, rad, rad/s; NaN where not given, as PX4 sends them).
+        """
+        nan = math.nan
+        mask = 0
+        pos, vel = [], []
+        for i in range(3):
+            pos.append(float(self.position_ned_m[i]) if self.use_position[i] else nan)
+            vel.append(float(self.velocity_ned_m_s[i]) if self.use_velocity[i] else nan)
+            mask |= 0 if self.use_position[i] else _IGNORE_POS[i]
+            mask |= 0 if self.use_velocity[i] else _IGNORE_VEL[i]
+        acc = self.acceleration_ned_m_s2
+        if acc is None:
+            mask |= sum(_IGNORE_ACC)
+        yaw = nan if self.yaw_rad is None else float(self.yaw_rad)
+        rate = nan if self.yaw_rate_rad_s is None else float(self.yaw_rate_rad_s)
+        mask |= _IGNORE_YAW if self.yaw_rad is None else 0
+        mask |= _IGNORE_YAW_RATE if self.yaw_rate_rad_s is None else 0
+        accel = (nan,) * 3 if acc is None else tuple(map(float, acc))
+        return mask, tuple(pos), tuple(vel), accel, yaw, rate
+
 
 class SetpointVerdict(NamedTuple):
     """Result of :func:`parse_position_target`: the setpoint (``None`` if rejected), whether it was clamped,
@@ -451,6 +479,13 @@ class SimVehicle:
         now = self._now()
         with self._lock:
             self._last_link_s, self._datalink_lost = now, False
+
+    def followed_setpoint(self) -> OffboardSetpoint | None:
+        """The offboard setpoint flown now (armed, in OFFBOARD), whichever client sent it; else None."""
+        with self._lock:
+            if self.armed and self.mode == FlightMode.OFFBOARD:
+                return self._offboard
+            return None
 
     def offboard_stream_ok(self) -> bool:
         """Whether setpoints have been arriving faster than 2 Hz for at least a second."""

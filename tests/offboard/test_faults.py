@@ -307,3 +307,78 @@ async def test_after_tracking_no_stale_setpoint_holds_the_vehicle_in_offboard(ki
     events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
     stop = events.index("setpoints stopped")
     assert "hold confirmed by the vehicle" in events[stop:]  # by its failsafe: our hold was refused
+
+
+class Spoofer:
+    """A stranger with our system and component ids (255, 190) on another UDP port, streaming its own
+    velocity setpoint to the vehicle at ``rate_hz``: the vehicle flies the latest setpoint from anyone."""
+
+    def __init__(self, mock, velocity=(0.6, -0.6, 0.1), rate_hz=100.0):
+        self.addr = ("127.0.0.1", mock.address[1])
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.velocity, self.period_s = velocity, 1.0 / rate_hz
+        self.started_s: float | None = None  # loop time of the first setpoint
+        self.sent = 0
+
+    async def run(self):
+        loop = asyncio.get_running_loop()
+        self.started_s = loop.time()
+        while True:
+            boot_ms = int(loop.time() * 1000) & 0xFFFFFFFF
+            msg = self.mav.set_position_target_local_ned_encode(
+                boot_ms, 1, 1, mavlink2.MAV_FRAME_LOCAL_NED, 0x05C7, 0, 0, 0, *self.velocity, 0, 0, 0, 0, 0)
+            self.sock.sendto(msg.pack(self.mav), self.addr)
+            self.sent += 1
+            await asyncio.sleep(self.period_s)
+
+    def close(self):
+        self.sock.close()
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+async def test_a_spoofer_with_our_ids_is_caught_within_a_second_by_the_setpoint_echo(kind, tmp_path):
+    """Real time for both transports: the stranger's share of the setpoints needs the wall clock (in lockstep
+    ours would advance the simulation between two of its). The vehicle interleaves both senders (a second
+    offboard computer at the usual 100 Hz); its POSITION_TARGET_LOCAL_NED shows setpoints we never sent."""
+    async with MockVehicle(mock_config("mavsdk")) as mock:
+        spoofer = Spoofer(mock)
+        tasks = set()
+        try:
+            flight, exc = await fly_with_trigger(
+                kind, mock, TrackingController(VEHICLE, K, F8), 2.0,
+                lambda: tasks.add(asyncio.ensure_future(spoofer.run())), tmp_path)
+        finally:
+            for t in tasks:
+                t.cancel()
+            spoofer.close()
+        truth = await wait_landed(mock)
+        accepted = mock.counters["setpoints"]
+    assert isinstance(exc, FlightAborted), exc
+    assert str(exc).startswith("the vehicle follows setpoints this flight did not send"), exc
+    assert str(exc).endswith("vehicle confirmed landed and disarmed")
+    assert spoofer.sent > 0 and accepted > spoofer.sent  # the stranger's setpoints were taken
+    rows = rows_of(tmp_path / "f.csv")
+    caught = next(float(r["time_s"]) for r in rows if r["event"].startswith("the vehicle follows setpoints"))
+    caught_after_s = caught - (spoofer.started_s - flight._start_s)
+    assert 0 < caught_after_s <= 1.0, caught_after_s
+    assert flight.summary.setpoint_echo.startswith("active: ")
+    assert not flight.summary.completed and flight.summary.landed_confirmed
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+
+
+async def test_a_vehicle_without_the_setpoint_echo_is_flown_as_before_with_a_note(tmp_path):
+    class NoEcho(PymavlinkTransport):
+        """A vehicle (or a link) that does not stream POSITION_TARGET_LOCAL_NED."""
+
+        def _on_position_target_local_ned(self, m, addr):
+            pass
+
+    async with MockVehicle(mock_config()) as mock:
+        flight = Flight(NoEcho(f"udpout://127.0.0.1:{mock.address[1]}"), TrackingController(VEHICLE, K, F8),
+                        FlightConfig(), log_path=tmp_path / "f.csv")
+        summary = await asyncio.wait_for(flight.run(), 90)
+    assert summary.completed, summary.reason
+    assert summary.setpoint_echo.startswith("inactive: the vehicle streamed no POSITION_TARGET_LOCAL_NED")
+    events = [r["event"] for r in rows_of(tmp_path / "f.csv") if r["event"]]
+    assert any(e.startswith("no POSITION_TARGET_LOCAL_NED from the vehicle") for e in events)

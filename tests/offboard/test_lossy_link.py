@@ -18,13 +18,21 @@ K = design(VEHICLE.model, VEHICLE.weights, form="closed", mu=VEHICLE.mu, method=
 SHORT = Figure8(period_s=6.0, amplitude_x_m=1.0, amplitude_y_m=0.5, altitude_m=2.0, laps=1)
 
 
-async def lossy_flight(up, down, *, seed, speed="fast", trajectory=SHORT, log_path=None):
+def transport(kind, url):
+    if kind == "mavsdk":
+        from offboard._mavsdk import MavsdkTransport
+
+        return MavsdkTransport(url)
+    return PymavlinkTransport(url)
+
+
+async def lossy_flight(up, down, *, seed, speed="fast", trajectory=SHORT, log_path=None, kind="pymavlink"):
     """One flight through the proxy; returns (summary, exception or None, mock truth, proxy counts)."""
     cfg = MockConfig(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, seed=seed, speed=speed,
                      fast_idle_s=0.004)
     async with MockVehicle(cfg) as mock, \
             LossyProxy(("127.0.0.1", mock.address[1]), up=up, down=down, seed=seed) as proxy:
-        flight = Flight(PymavlinkTransport(f"udpout://127.0.0.1:{proxy.port}"),
+        flight = Flight(transport(kind, f"udpout://127.0.0.1:{proxy.port}"),
                         TrackingController(VEHICLE, K, trajectory), FlightConfig(), log_path=log_path)
         exc = None
         try:
@@ -49,6 +57,24 @@ async def test_thirty_percent_loss_both_ways_completes(seed):
     # setpoints go out once per received sample (about 70 % of periods) or on a missed period
     assert summary.rms_position_error_m < 0.05
     assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+    # the loss never made the vehicle's echo of its setpoint look like someone else's
+    assert summary.setpoint_echo.startswith("active: ") and ", 0 matched" in summary.setpoint_echo
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6])
+async def test_mavsdk_with_thirty_percent_loss_from_the_start_flies_or_ends_landed_with_the_cause(seed):
+    """MAVSDK forgets the setpoint on every heartbeat that does not show OFFBOARD, so a start can be refused
+    locally (NO_SETPOINT_SET) although setpoints stream: a refusal that passes, retried within the command
+    budget, as PX4's TEMPORARILY_REJECTED is. Both transports then reach the same outcome on this link."""
+    loss = Impairment(drop=0.3)
+    summary, exc, truth, counts = await lossy_flight(loss, loss, seed=seed, speed="realtime", kind="mavsdk")
+    assert counts["up"]["dropped"] > 0.25 * counts["up"]["in"]
+    assert summary.completed or (exc is not None and summary.landed_confirmed and summary.reason), \
+        summary.reason
+    assert truth.landed_state.value == "ON_GROUND" and not truth.armed
+    if summary.trajectory_flown:
+        assert summary.setpoint_echo.startswith("active: ") and ", 0 matched" in summary.setpoint_echo
 
 
 @pytest.mark.slow
@@ -72,6 +98,7 @@ async def test_reordered_and_duplicated_telemetry_never_runs_the_reference_clock
     assert exc is None and summary.completed, summary.reason
     assert counts["down"]["duplicated"] > 0
     assert summary.telemetry_duplicates > 0 and summary.telemetry_reordered > 0
+    assert summary.setpoint_echo.startswith("active: ") and ", 0 matched" in summary.setpoint_echo
     with path.open(newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["phase"] == "track" and not r["event"]]
     t_ref = [float(r["t_ref_s"]) for r in rows]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import socket
 import struct
 import time
 
@@ -12,7 +13,7 @@ import pytest
 from conftest import PX4_HOLD, PX4_LAND, PX4_OFFBOARD, Gcs
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_mock import FlightMode, MockConfig, MockVehicle
+from sitl_mock import FlightMode, Limits, MockConfig, MockVehicle
 
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -379,3 +380,59 @@ async def test_failed_preflight_check_denies_arming(gcs: Gcs) -> None:
         assert await gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_DENIED
         assert any("Arming denied: gyro not calibrated" in t for t in gcs.statustexts)
         assert not vehicle.truth().armed and vehicle.truth().landed_state == "ON_GROUND"
+
+
+async def test_the_setpoint_flown_is_streamed_in_offboard_whoever_sent_it(gcs: Gcs) -> None:
+    """POSITION_TARGET_LOCAL_NED at 10 Hz of simulated time (PX4's rate on an onboard link) while in OFFBOARD:
+    the setpoint as the vehicle flies it (after its limits), from any client, and nothing outside OFFBOARD."""
+    limits = Limits(horizontal_m_s=2.0)
+    async with MockVehicle(_fast(gcs, limits=limits)) as vehicle:
+        echoes: list = []
+        await gcs.wait_for("HEARTBEAT")
+        assert await gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+        _clock(gcs, (0.3, -0.2, 0.1, 0.05))
+        await _until(lambda: vehicle.truth().time_s > 1.1)
+        assert "POSITION_TARGET_LOCAL_NED" not in gcs.received  # not before OFFBOARD
+        assert await gcs.set_mode(PX4_OFFBOARD) == ACCEPTED
+
+        def fly(sp) -> None:  # answer every sample with ``sp``, and keep the echoes
+            _clock(gcs, sp)
+            clock = gcs.on_message
+            assert clock is not None
+
+            def collect(m) -> None:
+                if m.get_type() == "POSITION_TARGET_LOCAL_NED":
+                    echoes.append(m)
+                clock(m)
+
+            gcs.on_message = collect
+
+        fly((0.3, -0.2, 0.1, 0.05))
+        await _until(lambda: len(echoes) >= 5)
+        stamps = np.diff([m.time_boot_ms for m in echoes])
+        assert np.all(stamps == 100), stamps
+        e = echoes[-1]
+        # the mask PX4 builds (a bit per field not given: position, acceleration, yaw) and those fields NaN
+        assert (e.coordinate_frame, e.type_mask) == (mavlink.MAV_FRAME_LOCAL_NED, 0x05C7)
+        assert all(math.isnan(v) for v in (e.x, e.y, e.z, e.afx, e.afy, e.afz, e.yaw))
+        assert (e.vx, e.vy, e.vz, e.yaw_rate) == pytest.approx((0.3, -0.2, 0.1, 0.05), rel=1e-6)
+        fly((30.0, 40.0, 0.0, 0.0))  # 50 m/s: flown at the 2 m/s limit, direction kept
+        n = len(echoes)
+        await _until(lambda: len(echoes) >= n + 2)
+        assert (echoes[-1].vx, echoes[-1].vy) == pytest.approx((1.2, 1.6), rel=1e-6)
+        # a stranger with our ids on another port: the vehicle flies its setpoint, and says so
+        gcs.on_message = lambda m: m.get_type() == "POSITION_TARGET_LOCAL_NED" and echoes.append(m)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+            mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+            msg = mav.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x05C7,
+                                                           0, 0, 0, -0.5, 0.5, 0.0, 0, 0, 0, 0, 0.0)
+            n = len(echoes)
+            stranger.sendto(msg.pack(mav), ("127.0.0.1", vehicle.address[1]))
+            await _until(lambda: len(echoes) >= n + 2)
+        assert (echoes[-1].vx, echoes[-1].vy, echoes[-1].vz) == pytest.approx((-0.5, 0.5, 0.0))
+        # no setpoint any more: the offboard-loss failsafe leaves OFFBOARD, and the echo stops
+        await _until(lambda: vehicle.truth().mode != "OFFBOARD")
+        n = len(echoes)
+        t = vehicle.truth().time_s
+        await _until(lambda: vehicle.truth().time_s > t + 0.5)
+        assert len(echoes) <= n + 1
