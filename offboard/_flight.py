@@ -223,7 +223,8 @@ class FlightSummary:
         As last reported by the vehicle.
     setpoint_echo : str
         Whether the setpoint echo check was active (``"active: ..."``, with the echoes compared and how
-        many matched no setpoint sent) or not (``"inactive: ..."``: no POSITION_TARGET_LOCAL_NED came).
+        many matched no setpoint sent) or not (``"inactive: ..."``: no POSITION_TARGET_LOCAL_NED came;
+        ``"not run: ..."``: tracking never started).
     """
 
     completed: bool = False
@@ -948,7 +949,8 @@ class Flight:
             s.telemetry_reordered = int(stats["reordered"] - self._stats0["reordered"])
         st = self.transport.status
         s.final_mode, s.final_landed_state, s.armed_at_end = st.mode, st.landed_state, st.armed
-        s.setpoint_echo = self.echo.describe()
+        s.setpoint_echo = self.echo.describe() if self._t0_vehicle is not None \
+            else "not run: the trajectory was not started"
         if self._file is not None:
             self._event(f"end: {s.reason or 'completed'}")
             self._file.flush()

@@ -143,13 +143,38 @@ class MuteSetpoints(PymavlinkTransport):
 async def test_offboard_denied_is_a_clean_error_and_the_vehicle_lands():
     async with MockVehicle(mock_config()) as mock:
         tr = MuteSetpoints(f"udpout://127.0.0.1:{mock.address[1]}")
-        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig())
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(command_budget_s=4.0))
         with pytest.raises(CommandError, match="OFFBOARD") as info:
             await asyncio.wait_for(flight.run(), 60)
         truth = mock.truth()
-    assert info.value.result in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
+    # "not now" (no setpoint stream yet) can pass: retried until the budget is spent, then reported as such
+    assert info.value.result == "TEMPORARILY_REJECTED"
+    assert "not confirmed by the vehicle after" in str(info.value)
     assert truth.landed_state == "ON_GROUND" and not truth.armed
     assert truth.mode != "OFFBOARD"
+
+
+class StartRefusedLocally(PymavlinkTransport):
+    """Refuses the first two OFFBOARD requests as MAVSDK does when a heartbeat made it forget the setpoint."""
+
+    refusals = 2
+
+    async def start_offboard(self) -> None:
+        if self.refusals:
+            self.refusals -= 1
+            raise CommandError("start_offboard", "NO_SETPOINT_SET")
+        await super().start_offboard()
+
+
+async def test_a_refusal_that_can_pass_is_retried_within_the_command_budget(tmp_path):
+    async with MockVehicle(mock_config()) as mock:
+        tr = StartRefusedLocally(f"udpout://127.0.0.1:{mock.address[1]}")
+        flight = Flight(tr, TrackingController(VEHICLE, K, F8), FlightConfig(), log_path=tmp_path / "f.csv")
+        summary = await asyncio.wait_for(flight.run(), 60)
+    assert summary.completed, summary.reason
+    assert tr.refusals == 0
+    events = [r["event"] for r in read_rows(tmp_path / "f.csv") if r["event"]]
+    assert "OFFBOARD confirmed by the vehicle (attempt 3)" in events
 
 
 async def test_arming_denied_is_a_clean_error():

@@ -246,6 +246,23 @@ async def test_arm_takeoff_offboard_hold_land_disarm(vehicle: MockVehicle, link:
         assert moved[0] > 0.6, moved
         assert abs(moved[1]) < 0.1 * moved[0] and abs(moved[2]) < 0.1, moved
         np.testing.assert_allclose(vehicle.truth().setpoint[:2], [1.0, 0.0], atol=0.05)
+        # the vehicle's echo of what it flies (MavlinkDirect), in NED although sent in the body frame
+        echo = link.latest_target
+        assert echo is not None and echo.received_s > link.latest.received_s - 0.5
+        np.testing.assert_allclose(echo.velocity_ned_m_s, [1.0, 0.0, 0.0], atol=0.02)
+        assert all(math.isnan(v) for v in echo.position_ned_m) and math.isnan(echo.yaw_rad)
+        assert echo.yaw_rate_rad_s == pytest.approx(0.0, abs=1e-6)
+        await link.set_target_rate(50.0)
+        with pytest.raises(ValueError):
+            await link.set_target_rate(0.0)
+        t0 = asyncio.get_running_loop().time()
+        seen: set[float] = set()
+        while asyncio.get_running_loop().time() - t0 < 0.5:
+            await link.send_velocity(VelocitySetpointNed(1.0, 0.0, 0.0, 0.0))
+            if link.latest_target is not None:
+                seen.add(link.latest_target.received_s)
+            await asyncio.sleep(0.005)
+        assert len(seen) > 15, len(seen)  # 50 Hz, not PX4's default 10 Hz
 
         await link.send_velocity(VelocitySetpointNed.zero())
         await link.hold()
