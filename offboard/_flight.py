@@ -186,6 +186,8 @@ class FlightConfig:
                 as_positive_scalar(name, value)
         if not isinstance(self.abort, AbortLimits):
             raise ValueError("abort must be an offboard.AbortLimits")
+        if not isinstance(self.echo, EchoCheck):
+            raise ValueError("echo must be an offboard.EchoCheck")
 
 
 @dataclass

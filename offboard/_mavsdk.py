@@ -220,6 +220,7 @@ class MavsdkTransport(Transport):
         self._offboard: OffboardAsync | None = None
         self._direct: MavlinkDirectAsync | None = None
         self._echo: TargetEcho | None = None
+        self._system_id = 1  # the autopilot's MAVLink system id, once discovered
         self._tasks: set[asyncio.Task[None]] = set()
         self._calls: set[asyncio.Future[Any]] = set()
         self._opened = False
@@ -286,6 +287,9 @@ class MavsdkTransport(Transport):
             self._action = ActionAsync(system)
             self._offboard = OffboardAsync(system)
             self._direct = MavlinkDirectAsync(system)
+            with contextlib.suppress(TimeoutError, MavsdkError):  # known since discovery; PX4's default else
+                async with asyncio.timeout_at(deadline + 1.0):
+                    self._system_id = int(await self._tracked(system.get_system_id()))
             self._status.heartbeat_s = self._status.last_message_s = loop.time()
             tel = self._telemetry
             await self._seed_status(tel, deadline)
@@ -456,11 +460,11 @@ class MavsdkTransport(Transport):
         """
         as_positive_scalar("rate_hz", rate_hz)
         direct = self._plugin(self._direct)
-        fields = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0,
+        fields = {"target_system": self._system_id, "target_component": 1, "command": 511, "confirmation": 0,
                   "param1": 85.0, "param2": 1e6 / float(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
                   "param6": 0.0, "param7": 0.0}  # MAV_CMD_SET_MESSAGE_INTERVAL, POSITION_TARGET_LOCAL_NED
-        command = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=1, target_component_id=1,
-                                 fields_json=json.dumps(fields))
+        command = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._system_id,
+                                 target_component_id=1, fields_json=json.dumps(fields))
         acks: list[Any] = []
 
         async def send() -> None:
@@ -690,7 +694,7 @@ class MavsdkTransport(Transport):
         event.set()
 
     def _on_position_target(self, message: Any) -> None:
-        if message.component_id != 1:  # the autopilot's only (MavlinkDirect hands over every sender's)
+        if (message.system_id, message.component_id) != (self._system_id, 1):  # the autopilot's only
             return
         f = json.loads(message.fields_json)  # fields not given (NaN on the wire) come as null
         if f.get("coordinate_frame") != 1:  # MAV_FRAME_LOCAL_NED

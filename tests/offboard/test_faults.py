@@ -309,13 +309,17 @@ async def test_after_tracking_no_stale_setpoint_holds_the_vehicle_in_offboard(ki
     assert "hold confirmed by the vehicle" in events[stop:]  # by its failsafe: our hold was refused
 
 
-class Spoofer:
-    """A stranger with our system and component ids (255, 190) on another UDP port, streaming its own
-    velocity setpoint to the vehicle at ``rate_hz``: the vehicle flies the latest setpoint from anyone."""
+#: Our MAVLink ids: the pymavlink transport's (a ground station, 255 / 190) and MAVSDK's default.
+OUR_IDS = {"pymavlink": (255, 190), "mavsdk": (245, 190)}
 
-    def __init__(self, mock, velocity=(0.6, -0.6, 0.1), rate_hz=100.0):
+
+class Spoofer:
+    """A stranger with our system and component ids on another UDP port, streaming its own velocity setpoint
+    to the vehicle at ``rate_hz``: the vehicle flies the latest setpoint from anyone."""
+
+    def __init__(self, mock, ids, velocity=(0.6, -0.6, 0.1), rate_hz=100.0):
         self.addr = ("127.0.0.1", mock.address[1])
-        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav = mavlink2.MAVLink(None, srcSystem=ids[0], srcComponent=ids[1])
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.velocity, self.period_s = velocity, 1.0 / rate_hz
         self.started_s: float | None = None  # loop time of the first setpoint
@@ -342,7 +346,7 @@ async def test_a_spoofer_with_our_ids_is_caught_within_a_second_by_the_setpoint_
     ours would advance the simulation between two of its). The vehicle interleaves both senders (a second
     offboard computer at the usual 100 Hz); its POSITION_TARGET_LOCAL_NED shows setpoints we never sent."""
     async with MockVehicle(mock_config("mavsdk")) as mock:
-        spoofer = Spoofer(mock)
+        spoofer = Spoofer(mock, OUR_IDS[kind])
         tasks = set()
         try:
             flight, exc = await fly_with_trigger(
