@@ -17,6 +17,7 @@ from ._controller import (
     VelocitySetpointNed,
     wrap_angle,
 )
+from ._echo import EchoCheck, SetpointEchoMonitor
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._gaincheck import GainCheck, check_gain, declares_uncertainty
 from ._mavlink import PymavlinkTransport
@@ -24,6 +25,7 @@ from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import (
     CommandError,
     LinkError,
+    TargetEcho,
     Telemetry,
     Transport,
     VehicleRestart,
@@ -38,6 +40,7 @@ __all__ = [
     "AbortLimits",
     "CommandError",
     "ControlOutput",
+    "EchoCheck",
     "Flight",
     "FlightAborted",
     "FlightConfig",
@@ -50,7 +53,9 @@ __all__ = [
     "PositionTrackingController",
     "PymavlinkTransport",
     "ReferenceVelocityController",
+    "SetpointEchoMonitor",
     "SetpointLimits",
+    "TargetEcho",
     "Telemetry",
     "TrackingController",
     "TrackingMonitor",
