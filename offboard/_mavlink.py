@@ -264,6 +264,7 @@ class PymavlinkTransport(Transport):
         st.restart = VehicleRestart(asyncio.get_running_loop().time(), clock_back_s, last, armed, mode,
                                     landed)
         self._attitude_ms, self._yaw = -1, (math.nan, math.nan)
+        self._echo = None  # the new boot's setpoint echoes start a new clock too
         self.counters["restarts"] = st.restarts
         log.warning("the vehicle restarted: its clock went back %.1f s (it was %s, %s, %s)", clock_back_s,
                     mode, landed, "armed" if armed else "disarmed")

@@ -40,8 +40,9 @@ from rrlqr import (
     check_gain_for_model,
     design,
     load_gain,
+    load_model_file,
+    read_mapping,
 )
-from rrlqr._io import _read_mapping, parse_model
 from rrlqr.cli import OneLineParser
 from rrlqr.validation import MissingExtraError, as_matrix, as_positive_scalar
 from rrlqr.vehicles import (
@@ -93,8 +94,8 @@ def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None, 
     if spec in VEHICLES or not looks_like_file:
         vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
     else:
-        data = _read_mapping(spec)
-        mf = parse_model(data, name=Path(spec).stem)
+        data = read_mapping(spec)
+        mf = load_model_file(spec)
         note = mf.design_settings()[3]
         vehicle = vehicle_from_file(spec, model_file=mf)
         covers = _polytope_covers(data)
@@ -137,7 +138,7 @@ def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, 
 def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
     """The weights a gain file says it was designed with (``Q`` and ``R``, at the top level or under
     ``weights``), or ``None`` when it does not say."""
-    data = _read_mapping(path)
+    data = read_mapping(path)
     section = data.get("weights") if isinstance(data.get("weights"), dict) else data
     if "Q" not in section or "R" not in section:
         return None

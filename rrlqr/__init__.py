@@ -19,7 +19,8 @@ Public surface
   (:data:`TUNING_DELAY_S`), :func:`position_gains` and :func:`feedback_warnings` (a position
   feedback much weaker than the nominal LQR's).
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
-  :func:`model_digest`, :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
+  :func:`model_digest`, :func:`read_mapping` (the table of any JSON/TOML file),
+  :func:`check_gain_for_model` (one gain/model compatibility rule for every tool);
   :data:`DEFAULT_MU`, :data:`DEFAULT_BETA`, :data:`DEFAULT_FORM` for model files that leave them out.
 * Studies (sub-modules, imported on first use): :mod:`rrlqr.baselines` (LMI designs, the ``lmi`` extra),
   :mod:`rrlqr.montecarlo` (the Table 2 study), :mod:`rrlqr.tuning` (the knobs of a design chosen by
@@ -41,6 +42,7 @@ from ._io import (
     load_gain,
     load_model_file,
     model_digest,
+    read_mapping,
 )
 from ._margins import (
     DEFAULT_REQUIREMENTS,
@@ -107,6 +109,7 @@ __all__ = [
     "nominal_lqr",
     "polytope_eigenvalues",
     "position_gains",
+    "read_mapping",
     "require_margins",
     "riccati_map",
     "robustness_margin",

@@ -43,7 +43,7 @@ from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
 
 __all__ = ["DEFAULT_BETA", "DEFAULT_FORM", "DEFAULT_MU", "GainFile", "ModelFile", "check_gain_for_model",
-           "load_gain", "load_model_file", "model_digest", "parse_model"]
+           "load_gain", "load_model_file", "model_digest", "parse_model", "read_mapping"]
 
 GAIN_FORMAT = "rrlqr-gain"
 
@@ -102,7 +102,14 @@ class ModelFile:
         return form, mu, beta, note
 
 
-def _read_mapping(path: str | Path) -> dict[str, Any]:
+def read_mapping(path: str | Path) -> dict[str, Any]:
+    """The top-level table of a JSON or TOML file (model, gain or family file), as read.
+
+    Raises
+    ------
+    ValueError
+        Unreadable file, invalid JSON/TOML, or a top level that is not a table (one line).
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -157,7 +164,7 @@ def _labels(data: dict[str, Any], key: str, count: int,
 
 def load_model_file(path: str | Path) -> ModelFile:
     """Read a JSON or TOML model file (format in the module documentation)."""
-    return parse_model(_read_mapping(path), name=Path(path).stem)
+    return parse_model(read_mapping(path), name=Path(path).stem)
 
 
 def model_digest(model: PolytopicModel) -> str:
@@ -194,7 +201,7 @@ class GainFile:
 
 def load_gain(path: str | Path) -> GainFile:
     """Read a gain file written by ``rrlqr design --format json`` (or any JSON object with a key ``K``)."""
-    data = _read_mapping(path)
+    data = read_mapping(path)
     if "K" not in data:
         raise ValueError(f"{path} has no key 'K' (not a gain file)")
     K = as_matrix("K", data["K"])
