@@ -114,7 +114,7 @@ def add_subcommands(sub: Any) -> None:
     i.add_argument("--output", type=Path, metavar="MODEL.json", help="write the model file")
     i.add_argument("--no-tune", action="store_true", help="write the default design settings (closed form, "
                    "mu 1, the identification's weights) instead of the knobs rrlqr tune chooses for the "
-                   "model (default: tuned for the default figure-8, gain margin 2, delay margin 0.1 s)")
+                   "model (default: tuned for the default figure-8, gain margin 2, delay margin 0.15 s)")
     i.add_argument("--plot", type=Path, metavar="FILE.png", help="measured and simulated velocity per axis "
                    "with the polytope's envelope")
     i.add_argument("--verbose", action="store_true", help="log everything")

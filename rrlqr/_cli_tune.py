@@ -47,7 +47,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gain-margin", type=float, default=d.gain_margin, metavar="X",
                    help="smallest symmetric input-gain margin required, factor >= 1")
     p.add_argument("--delay-margin", type=int, default=None, metavar="N",
-                   help="smallest delay margin required, control periods (default: 0.1 s in periods, 10 at "
+                   help="smallest delay margin required, control periods (default: 0.15 s in periods, 15 at "
                    "100 Hz; the floor offboard fly requires is 2)")
     p.add_argument("--samples", type=int, default=20, metavar="N",
                    help="seeded random simplex points flown besides the vertices")

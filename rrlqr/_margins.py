@@ -84,10 +84,11 @@ DEFAULT_REQUIREMENTS = MarginRequirements()
 #: The delay margin the tuner aims for by default, s. The floor (two control periods) refuses what must not
 #: fly; a tuner held only to it reaches the gains the model survives and a vehicle may not (a linear model
 #: knows its delay exactly): on the mock's multirotor, the ``px4`` model tuned to a 2-period margin chose a
-#: position gain of 116 1/s and aborted saturated, 5 periods (33 1/s) diverged, 8 and 10 periods (19 and
-#: 14 1/s) flew the 8 at 0.015-0.02 m RMS. 0.1 s is of the order of an autopilot's attitude and motor lag
-#: plus a link's latency, which a velocity-loop model leaves out.
-TUNING_DELAY_S = 0.1
+#: position gain of 116 1/s and aborted saturated, 5 periods (33 1/s) diverged, 10 periods (14 1/s) flew
+#: the 8 but diverged on a loaded machine whose lockstep vehicle stepped on while the controller was
+#: descheduled; 15 periods (8 1/s) flies both. 0.15 s is of the order of an autopilot's attitude and motor
+#: lag plus a link's latency and a companion computer's scheduling, which a velocity-loop model leaves out.
+TUNING_DELAY_S = 0.15
 
 
 def tuning_requirements(dt: float, *, gain_margin: float = 2.0,

@@ -922,7 +922,7 @@ def tune(vehicle: Any, *, design: DesignName = "closed", trajectory: Any = None,
         flies by default).
     requirements : MarginRequirements, optional
         What the chosen gain must show (default :func:`rrlqr.tuning_requirements`: gain margin 2, delay
-        margin 0.1 s in control periods, e.g. 10 at 100 Hz; the floor every tool applies before a gain
+        margin 0.15 s in control periods, e.g. 15 at 100 Hz; the floor every tool applies before a gain
         flies, :data:`rrlqr.DEFAULT_REQUIREMENTS`, is 2 periods).
     limits : SetpointLimits, optional
         Setpoint limits of the simulated flights (default ``offboard fly``'s).

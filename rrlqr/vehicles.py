@@ -332,17 +332,16 @@ def px4(*, dt: float = 0.01, tau_s: tuple[float, float, float, float] = (0.30, 0
 
     Notes
     -----
-    The design settings (Theorem 1, ``Q = diag(0.04 I_4, 460 I_4) dt``, ``R = I_4 dt``, ``mu_bar = 0.46``)
-    were chosen by the tuner, ``rrlqr tune px4 --delay-margin 10`` (:func:`rrlqr.tuning.tune`, closed form),
-    from the former ``Q = diag(I_4, 40 I_4) dt``, ``mu_bar = 1``: it flies the 12 s figure-8 on the 4
-    vertices and 20 seeded simplex points, and among the gains whose gain margin is at least 2 and whose
-    delay margin is at least 10 control periods (100 ms) it chose ``mu_bar = 0.1 lambda_max(Q)``, the
-    position weight x11.5 and the velocity weight x0.0365 (rounded here): worst RMS position error
-    0.021 m against 0.085 m before and 0.046 m for the nominal LQR with the former weights, position gain
-    about 14 1/s (3.3 before). Ten periods, not the default two: with the default the tuner reaches 116 1/s,
-    which the linear model survives (it knows its delay exactly) and the mock's multirotor plant does not
-    (the supervisor aborts the flight, as it does at 5 periods, 33 1/s); at 100 ms the multirotor flies the
-    8 with 0.02 m RMS (0.08 m before).
+    The design settings (Theorem 1, ``Q = diag(0.65 I_4, 82 I_4) dt``, ``R = I_4 dt``, ``mu_bar = 0.062``)
+    were chosen by the tuner at its defaults (:func:`rrlqr.tuning.tune`, closed form: gain margin 2, delay
+    margin :data:`rrlqr.TUNING_DELAY_S` = 0.15 s, 15 control periods) from the former ``Q = diag(I_4, 40 I_4)
+    dt``, ``mu_bar = 1``: it flies the 12 s figure-8 on the 4 vertices and 20 seeded simplex points and
+    chose ``mu_bar = 0.075 lambda_max(Q)``, the position weight x2.05 and the velocity weight x0.65 (rounded
+    here): worst RMS position error 0.035 m against 0.085 m before and 0.046 m for the nominal LQR with the
+    former weights, position gain about 8 1/s (3.3 before), gain margin 10+, delay margin 15+ periods. With
+    the 2-period floor as the delay requirement the tuner reaches 116 1/s, which the linear model survives
+    (it knows its delay exactly) and the mock's multirotor plant does not; 10 periods (14 1/s) flies the
+    multirotor but not a loaded lockstep mock whose vehicle steps on while the controller is descheduled.
     """
     tau = np.asarray(tau_s, dtype=float)
     if tau.shape != (4,) or np.any(tau <= 0):
@@ -360,8 +359,8 @@ def px4(*, dt: float = 0.01, tau_s: tuple[float, float, float, float] = (0.30, 0
             dA.append(np.diag(1.0 - c) - A_v)
             dB.append(np.diag(k * c) - B_v)
     model = _velocity_position_model(A_v, B_v, dA, dB, dt, "px4")
-    weights = Weights(np.diag([0.04] * 4 + [460.0] * 4) * dt, np.eye(4) * dt, np.eye(8))
-    return VehicleModel("px4", model, weights, "closed", 0.46, None, "m/s", np.ones(4),
+    weights = Weights(np.diag([0.65] * 4 + [82.0] * 4) * dt, np.eye(4) * dt, np.eye(8))
+    return VehicleModel("px4", model, weights, "closed", 0.062, None, "m/s", np.ones(4),
                         "PX4-like first-order velocity loop, uncertain time constant and gain, "
                         "setpoints in m/s")
 

@@ -178,8 +178,8 @@ def test_the_tuner_aims_for_a_delay_margin_in_seconds_above_the_floor():
     from rrlqr import DEFAULT_REQUIREMENTS as floor
     from rrlqr import TUNING_DELAY_S, tuning_requirements
 
-    assert tuning_requirements(0.01).delay_margin_steps == 10 == round(TUNING_DELAY_S / 0.01)
-    assert tuning_requirements(0.02).delay_margin_steps == 5
+    assert tuning_requirements(0.01).delay_margin_steps == round(TUNING_DELAY_S / 0.01) == 15
+    assert tuning_requirements(0.02).delay_margin_steps == 8  # whole periods, rounded up
     assert tuning_requirements(0.2).delay_margin_steps == floor.delay_margin_steps  # never below the floor
     r = tune(vehicles.px4(), grid=SMALL, samples=0)
-    assert r.requirements.delay_margin_steps == 10 and r.margins.delay_margin_steps >= 10
+    assert r.requirements.delay_margin_steps == 15 and r.margins.delay_margin_steps >= 15
