@@ -446,9 +446,10 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
     With ``family.tune`` (the default) each gain controller gets its own knobs from the tuner
     (:func:`rrlqr.tuning.tune`: the worst RMS of the family's figure-8 over the design polytope, under the
     tuning margins, with the family's setpoint limits), so that the comparison is like for like: the robust
-    closed and block forms, the nominal LQR (its criterion on the polytope too: it is flown there) and the
-    LMI design. A design whose tuning finds no candidate that meets the margins (the LMI designs on the
-    built-in polytope, whose delay margin is 0) is flown with its untuned settings and said so. Without
+    closed and block forms and the nominal LQR (its criterion on the polytope too: it is flown there). The
+    LMI design is not tuned here (one SDP per candidate; ``rrlqr tune --design lmi`` does it) and a design
+    whose tuning finds no candidate that meets the margins is flown with its untuned settings; the detail
+    line says so. Without
     ``family.tune``: the family's ``mu_closed``, ``mu_block``, ``beta`` and the vehicle's weights.
 
     Raises
@@ -465,7 +466,10 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
         if name not in _GAIN_CONTROLLERS:
             continue
         gain, note = None, ""
-        if family.tune:
+        if family.tune and name == "lmi":
+            note = ("not tuned: one SDP per candidate is too slow for a campaign (rrlqr tune --design lmi "
+                    "tunes it; on the built-in polytope none of its candidates meets the margins)")
+        elif family.tune:
             gain, note = _tuned_gain(family, vehicle, name)
         if gain is None:
             untuned, plain = _untuned_gain(family, vehicle, name)

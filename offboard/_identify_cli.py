@@ -344,11 +344,14 @@ async def _identify(args: argparse.Namespace) -> int:
             bar.set_postfix_str(msg)
             bar.update(1)
 
-        result = identify(series, dt=dt, axes=axes, max_order=args.max_order,
-                          max_delay_steps=round(args.max_delay / dt), windows=args.windows,
-                          kind=args.polytope, max_vertices=args.vertices, confidence=confidence,
-                          gain_range=gain_range, tau_range=tau_range, min_fit_percent=args.min_fit,
-                          name=args.name, progress=progress)
+        def run(max_order: int) -> Any:
+            return identify(series, dt=dt, axes=axes, max_order=max_order,
+                            max_delay_steps=round(args.max_delay / dt), windows=args.windows,
+                            kind=args.polytope, max_vertices=args.vertices, confidence=confidence,
+                            gain_range=gain_range, tau_range=tau_range, min_fit_percent=args.min_fit,
+                            name=args.name, progress=progress)
+
+        result = run(args.max_order)
     for axis, why in result.refused.items():
         print(f"offboard identify: refused axis {axis}: {why}", file=sys.stderr)
     from rrlqr import UnsafeGainError
@@ -363,6 +366,21 @@ async def _identify(args: argparse.Namespace) -> int:
             margins, refusal = None, f"model refused, not written: {exc}"
     else:
         margins, tuning, refusal = _tuned(result, model_file)
+        second = [a for a, r in result.axes.items() if r.order == 2]
+        if refusal is not None and second:
+            # A second-order model knows its loop's shape exactly, and the gain it admits can lean on that
+            # (opposite weights on consecutive velocity samples: a derivative the vehicle's own loop does
+            # not survive). The first-order models of the same data, with their confidence regions, are
+            # the more honest model to design on: try them before refusing.
+            simpler = run(1)
+            simpler_file = simpler.model_file(name=args.name)
+            m1, t1, r1 = _tuned(simpler, simpler_file)
+            if r1 is None:
+                simpler.notes.append(f"no tuned gain of the second-order model ({', '.join(second)}) may fly "
+                                     f"({refusal.removeprefix('model refused, not written: ')}); the "
+                                     "first-order models of the same data are written instead")
+                simpler_file["identification"]["notes"] = list(simpler.notes)
+                result, model_file, margins, tuning, refusal = simpler, simpler_file, m1, t1, None
     if refusal is None and args.output is not None:
         try:
             args.output.write_text(json.dumps(model_file, indent=1) + "\n")

@@ -260,39 +260,53 @@ def test_excite_refuses_an_amplitude_near_the_limits(capsys):
     assert code == 2 and "--amplitude" in err
 
 
-def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
+#: What identifying the vehicle must buy over the built-in guess: the RMS of the 8 at most this share of the
+#: built-in ``px4`` model's on the same plant.
+CHAIN_RATIO = 0.7
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "pid"])
+def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path, autopilot):
+    """excite -> identify (tuned knobs in the model file) -> fly, on both autopilot styles of the multirotor
+    plant (PX4's cascade; a PID with the derivative on the error that kicks on every setpoint step): the
+    chain completes with no abort and flies the 8 better than the built-in guess."""
     pytest.importorskip("rotorpy")
     log = tmp_path / "excite.csv"
-    code, out, err = _run(capsys, ["excite", "--fast", "--plant", "multirotor", "--axes", "north,east,down",
+    plant = ["--plant", "multirotor", "--autopilot", autopilot]
+    code, out, err = _run(capsys, ["excite", "--fast", *plant, "--axes", "north,east,down",
                                    "--duration", "12", "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
-    # three windows of a 12 s excitation: each window's confidence region is wide (a few seconds of a
-    # nonlinear plant); the gain designed over their union must keep the margins, or the model is refused
-    model3 = tmp_path / "multirotor3.json"
-    code3, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05", "--format",
-                                    "json", "--output", str(model3)])
-    if code3 == 0:
-        _design_check(model3)
-    else:
-        assert code3 == 2 and "model refused, not written" in _refusal_line(err) and not model3.exists()
-    windows3 = json.loads(out)["identification"]["polytope"]["covers"]
+    windows3, code3 = "not tried", None
+    if autopilot == "px4":
+        # three windows of a 12 s excitation: each window's confidence region is wide (a few seconds of a
+        # nonlinear plant); the gain designed over their union must keep the margins, or the model is refused
+        model3 = tmp_path / "multirotor3.json"
+        code3, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05",
+                                        "--format", "json", "--output", str(model3)])
+        if code3 == 0:
+            _design_check(model3)
+        else:
+            assert code3 == 2 and "model refused, not written" in _refusal_line(err) and not model3.exists()
+        windows3 = json.loads(out)["identification"]["polytope"]["covers"]
     # the whole log, one estimate with its confidence region
     model = tmp_path / "multirotor.json"
     code, out, err = _run(capsys, ["identify", str(log), "--max-delay", "0.05", "--format", "json",
                                    "--output", str(model)])
     assert code == 0, err
     _design_check(model)
-    section = json.loads(out)["identification"]
+    payload = json.loads(out)
+    section = payload["identification"]
     axes = section["axes"]
     assert section["polytope"]["vertices"] > 1
+    assert payload["tuning"]["margins"]["delay_margin_steps"] >= 15  # the tuner's 0.15 s at 100 Hz
     results = {}
     for spec in (str(model), "px4"):
-        code, out, err = _run(capsys, ["fly", "--fast", "--plant", "multirotor", "--model", spec, "--quiet",
-                                       "--json"])
+        code, out, err = _run(capsys, ["fly", "--fast", *plant, "--model", spec, "--quiet", "--json"])
         assert code == 0, err
         results[spec] = json.loads(out)
     ident, guess = results[str(model)], results["px4"]
-    print("\nmultirotor, identified: " + "; ".join(
+    print(f"\nmultirotor ({autopilot} autopilot), identified: " + "; ".join(
         f"{a} order {r['order']} delay {r['delay_steps']} gain {r['nominal']['gain']:.3f} "
         f"[{r['range']['gain'][0]:.3f}, {r['range']['gain'][1]:.3f}] tau "
         f"{r['nominal']['time_constant_s']:.3f} s [{r['range']['time_constant_s'][0]:.3f}, "
@@ -307,3 +321,4 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path):
           f"ratio RMS {ident['rms_position_error_m'] / guess['rms_position_error_m']:.2f}, max "
           f"{ident['max_position_error_m'] / guess['max_position_error_m']:.2f}")
     assert ident["completed"] and guess["completed"]
+    assert ident["rms_position_error_m"] <= CHAIN_RATIO * guess["rms_position_error_m"]
