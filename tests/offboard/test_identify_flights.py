@@ -275,11 +275,11 @@ def test_end_to_end_on_the_multirotor_plant(capsys, tmp_path, autopilot):
     log = tmp_path / "excite.csv"
     plant = ["--plant", "multirotor", "--autopilot", autopilot]
     code, out, err = _run(capsys, ["excite", "--fast", *plant, "--axes", "north,east,down",
-                                   "--duration", "12", "--log", str(log), "--quiet", "--json"])
+                                   "--log", str(log), "--quiet", "--json"])
     assert code == 0, err
     windows3, code3 = "not tried", None
     if autopilot == "px4":
-        # three windows of a 12 s excitation: each window's confidence region is wide (a few seconds of a
+        # three windows of the excitation: each window's confidence region is wide (a few seconds of a
         # nonlinear plant); the gain designed over their union must keep the margins, or the model is refused
         model3 = tmp_path / "multirotor3.json"
         code3, out, err = _run(capsys, ["identify", str(log), "--windows", "3", "--max-delay", "0.05",

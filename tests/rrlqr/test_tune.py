@@ -143,7 +143,7 @@ def test_no_feasible_candidate_is_one_line_naming_the_best():
     v = vehicles.px4()
     grid = TuneGrid(mu_relative=(1e-2,), q_position_scale=(300.0,), q_velocity_scale=(0.1,), refine=0)
     with pytest.raises(UnsafeGainError, match=r"^no closed candidate of 2 meets the requirements; the best "):
-        tune(v, grid=grid, samples=0, requirements=MarginRequirements(delay_margin_steps=11))
+        tune(v, grid=grid, samples=0, requirements=MarginRequirements(gain_margin=1000.0))
 
 
 def test_the_built_in_px4_knobs_track_better_than_the_untuned_lqr_and_may_fly():
