@@ -3,6 +3,7 @@ evaluation of the sensitivity) and against the properties a user relies on."""
 
 import numpy as np
 import pytest
+from delayed_axis import delayed_axis
 
 from rrlqr import (
     MarginRequirements,
@@ -86,24 +87,10 @@ def test_requirements_fail_with_the_margin_named():
                                                                              delay_margin_steps=3)))
 
 
-def _delayed_axis(delay: int, dt: float = 0.01, tau: float = 0.3) -> PolytopicModel:
-    # x = [v, p, sp[-1], ..., sp[-delay]]: v+ = (1 - c) v + c sp[-delay], p+ = p + dt v
-    c = dt / tau
-    n = 2 + delay
-    F0 = np.zeros((n, n))
-    F0[0, 0], F0[0, -1] = 1 - c, c
-    F0[1, 0], F0[1, 1] = dt, 1.0
-    for j in range(3, n):
-        F0[j, j - 1] = 1.0
-    G0 = np.zeros((n, 1))
-    G0[2, 0] = 1.0
-    return PolytopicModel(F0, G0, [np.zeros((n, n))], [np.zeros((n, 1))], dt=dt)
-
-
 def test_a_gain_that_leans_on_the_known_delay_has_a_small_delay_margin():
     # the model knows its 3-step delay exactly: the nominal LQR with a heavy position weight uses it
     # (position gain far above what the loop's bandwidth supports) while the spectral radius still falls
-    model = _delayed_axis(3)
+    model = delayed_axis(3)
     n = model.n
 
     def lqr(q_position: float) -> np.ndarray:

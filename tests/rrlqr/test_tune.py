@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from delayed_axis import delayed_axis
 
 from rrlqr import (
     DEFAULT_REQUIREMENTS,
     MarginRequirements,
-    PolytopicModel,
     UnsafeGainError,
     Weights,
     design,
@@ -105,18 +105,8 @@ def test_the_choice_is_feasible_and_no_worse_than_any_feasible_candidate():
 
 def _delayed_axis_vehicle(delay=3, dt=0.01, tau=0.3):
     """One axis with ``delay`` periods of setpoint delay, uncertain gain +-20 %: its delay is in the model."""
-    c = dt / tau
     n = 2 + delay
-    F0 = np.zeros((n, n))
-    F0[0, 0], F0[0, -1] = 1 - c, c
-    F0[1, 0], F0[1, 1] = dt, 1.0
-    for j in range(3, n):
-        F0[j, j - 1] = 1.0
-    G0 = np.zeros((n, 1))
-    G0[2, 0] = 1.0
-    dF = np.zeros((n, n))
-    dF[0, -1] = 0.2 * c
-    model = PolytopicModel(F0, G0, [dF, -dF], [np.zeros((n, 1))] * 2, dt=dt, name="delayed")
+    model = delayed_axis(delay, dt, tau, gain_spread=0.2)
     layout = Layout(("vn", "north", *(f"sp_vn[-{j}]" for j in range(1, delay + 1))), ("sp_vn",))
     weights = Weights(np.diag([1.0, 40.0] + [1e-6] * delay) * dt, np.eye(1) * dt, np.eye(n))
     return VehicleModel("delayed", model, weights, "closed", 1.0, None, "m/s", np.ones(1), "test", layout)
