@@ -14,12 +14,16 @@ import pytest
 
 from offboard import check_gain, declares_uncertainty
 from offboard.cli import main
-from rrlqr import design, model_digest, simplex_samples, spectral_radius
+from rrlqr import Weights, design, model_digest, simplex_samples, spectral_radius
 from rrlqr.vehicles import VehicleModel, px4
 from sitl_mock import MockConfig, MockVehicle
 
 VEHICLE = px4()
 K = design(VEHICLE.model, VEHICLE.weights, form="closed", mu=VEHICLE.mu, method="doubling").K
+#: px4's former, untuned settings: a stable gain with margins whose position feedback is weaker than the
+#: nominal LQR's with the same weights (vd 2.9 against 6.2 1/s), what the feedback warnings are for
+WEAK_WEIGHTS = Weights(np.diag([1.0] * 4 + [40.0] * 4) * VEHICLE.dt, np.eye(4) * VEHICLE.dt, np.eye(8))
+K_WEAK = design(VEHICLE.model, WEAK_WEIGHTS, form="closed", mu=1.0, method="doubling").K
 SHORT = ["--fast", "--quiet", "--period", "4", "--size-x", "0.5", "--size-y", "0.25", "--stale-after", "1"]
 
 
@@ -185,15 +189,17 @@ def test_identical_vertices_declare_no_uncertainty_either():
                                             "nominal model only, robust to nothing")
     assert any("declares no uncertainty" in w for w in check.warnings)
     # with the weights, the feedback warnings of rrlqr come along; without, nothing is said about them
-    assert any("position feedback" in w for w in check_gain(VEHICLE, K, weights=VEHICLE.weights).warnings)
-    assert check_gain(VEHICLE, K).warnings == ()
+    assert any("position feedback" in w for w in check_gain(VEHICLE, K_WEAK, weights=WEAK_WEIGHTS).warnings)
+    assert check_gain(VEHICLE, K_WEAK).warnings == ()
+    assert not any("position feedback" in w  # the tuned default is not weak
+                   for w in check_gain(VEHICLE, K, weights=VEHICLE.weights).warnings)
 
 
 async def test_the_preflight_shows_the_margins_and_the_feedback_warnings_of_a_gain_file_that_says_its_weights(
         tmp_path):
-    w = VEHICLE.weights
-    said = _gain_file(tmp_path / "said.json", K, Q=w.Q.tolist(), R=w.R.tolist(), mu=VEHICLE.mu)
-    silent = _gain_file(tmp_path / "silent.json", K)
+    w = WEAK_WEIGHTS
+    said = _gain_file(tmp_path / "said.json", K_WEAK, Q=w.Q.tolist(), R=w.R.tolist(), mu=1.0)
+    silent = _gain_file(tmp_path / "silent.json", K_WEAK)
     results = []
     for gain in (said, silent):
         results.append(await run_cli("fly", "--url", f"udpout://127.0.0.1:{_silent_port()}", "--quiet",
@@ -202,7 +208,7 @@ async def test_the_preflight_shows_the_margins_and_the_feedback_warnings_of_a_ga
     assert code == code2 == 4
     for text in (out, out2):
         margins = next(line for line in text.splitlines() if line.startswith("  margins: "))
-        assert f"spectral radius {spectral_radius(VEHICLE.model, K):.4f} (worst at vertex" in margins
+        assert f"spectral radius {spectral_radius(VEHICLE.model, K_WEAK):.4f} (worst at vertex" in margins
         assert "gain margin" in margins and "delay margin" in margins and "sensitivity peak" in margins
         assert "  polytope: 4 vertices; stability and margins checked on every vertex and sample" in text
         assert "  safety check: passed (gain margin >= 2, delay margin >= 2 period(s))" in text
