@@ -128,14 +128,15 @@ def run(args: argparse.Namespace) -> int:
             raise MissingExtraError("plotting needs matplotlib: install the 'plot' extra "
                                     "(pip install 'rrlqr[plot]')") from None
     family = load_family(args.family)
+    overrides: dict[str, Any] = {}
     if args.vertex_cap is not None:
-        import dataclasses
-
-        family = dataclasses.replace(family, identify_max_vertices=args.vertex_cap)
+        overrides["identify_max_vertices"] = args.vertex_cap
     if args.no_tune:
+        overrides["tune"] = False
+    if overrides:
         import dataclasses
 
-        family = dataclasses.replace(family, tune=False)
+        family = dataclasses.replace(family, **overrides)
     from rrlqr.cli import progress_bar
 
     workers = args.workers or default_workers()

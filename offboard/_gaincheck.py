@@ -26,6 +26,7 @@ from rrlqr import (
     UnsafeGainError,
     feedback_warnings,
     require_margins,
+    search_bounds,
     stability_margins,
 )
 from rrlqr.vehicles import VehicleModel
@@ -33,7 +34,7 @@ from rrlqr.vehicles import VehicleModel
 __all__ = ["GainCheck", "check_gain", "declares_uncertainty", "worst_margins"]
 
 #: Extra control periods of delay and input-gain factor the check looks up to (at least: up to the
-#: requirement when it asks for more, so that a margin is never refused for the search's bound).
+#: requirement when it asks for more, :func:`rrlqr.search_bounds`).
 _DELAY_STEPS = 10
 _MAX_GAIN = 10.0
 
@@ -199,8 +200,8 @@ def check_gain(vehicle: VehicleModel, K: Any, *, requirements: MarginRequirement
     gains = dict(K) if isinstance(K, Mapping) else {"": K}
     if not gains:
         raise ValueError("no gain to check")
-    options = {"points": int(points), "max_delay_steps": max(_DELAY_STEPS, requirements.delay_margin_steps),
-               "max_gain": max(_MAX_GAIN, requirements.gain_margin)}
+    options = {"points": int(points),
+               **search_bounds(requirements, max_delay_steps=_DELAY_STEPS, max_gain=_MAX_GAIN)}
     found = []
     for name, gain in gains.items():
         label = f"{what} ({name})" if name else what

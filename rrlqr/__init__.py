@@ -15,7 +15,8 @@ Public surface
   :func:`robustness_margin` (:class:`MarginResult`); the margins of one gain over the polytope (gain, delay,
   sensitivity peaks) :func:`stability_margins` (:class:`StabilityMargins`), the rule every tool applies
   before a gain flies :func:`require_margins` (:class:`MarginRequirements`, :data:`DEFAULT_REQUIREMENTS`,
-  :class:`UnsafeGainError`), what the tuner aims for :func:`tuning_requirements`
+  :class:`UnsafeGainError`; :func:`search_bounds` for searches that reach a requirement), what the
+  tuner aims for :func:`tuning_requirements`
   (:data:`TUNING_DELAY_S`), :func:`position_gains` and :func:`feedback_warnings` (a position
   feedback much weaker than the nominal LQR's).
 * Files: :func:`load_model_file` (:class:`ModelFile`), :func:`load_gain` (:class:`GainFile`),
@@ -53,6 +54,7 @@ from ._margins import (
     feedback_warnings,
     position_gains,
     require_margins,
+    search_bounds,
     stability_margins,
     tuning_requirements,
 )
@@ -113,6 +115,7 @@ __all__ = [
     "require_margins",
     "riccati_map",
     "robustness_margin",
+    "search_bounds",
     "simplex_samples",
     "spectral_radius",
     "stability_margins",
