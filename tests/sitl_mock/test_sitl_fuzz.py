@@ -15,6 +15,7 @@ from sitl_mock import MockConfig, MockVehicle
 
 FUZZ_SECONDS = 3.0
 WINDOW_S = 0.25
+BURST = 40  # datagrams sent back to back before waiting for the vehicle to take them
 NASTY = [math.nan, math.inf, -math.inf, 3.4e38, -3.4e38, 1e9, -1e9, 0.0, -0.0, 1.0, -7.5, 250.0, 1e-40]
 # SET_MESSAGE_INTERVAL is left out: switching streams off is a legitimate request (tested elsewhere), and
 # this test checks that the telemetry keeps coming.
@@ -81,12 +82,19 @@ async def test_fuzz_keeps_the_vehicle_flying(gcs: Gcs) -> None:
         sent = 0
         t0 = time.monotonic()
         while time.monotonic() - t0 < FUZZ_SECONDS:
-            for _ in range(40):
-                gcs.send_raw(_datagram(gcs, rng))
-                sent += 1
-            await asyncio.sleep(0.002)
+            for _ in range(BURST):
+                data = _datagram(gcs, rng)
+                gcs.send_raw(data)
+                sent += bool(data)  # asyncio's sendto sends nothing for empty data
+            # Flow control: the next burst waits until the vehicle has taken this one, so the socket buffer
+            # never overflows (loopback UDP drops a flood silently when the receiver falls behind, which
+            # happens on a loaded machine) and every datagram sent must be counted.
+            deadline = time.monotonic() + 1.0
+            while vehicle.counters["rx_datagrams"] < sent and time.monotonic() < deadline:
+                await asyncio.sleep(0.001)
         await asyncio.sleep(0.1)
         gcs.on_message = None
+        taken = vehicle.counters["rx_datagrams"]
         # still alive and answering after the storm
         ack = await gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack == 0
@@ -95,9 +103,7 @@ async def test_fuzz_keeps_the_vehicle_flying(gcs: Gcs) -> None:
     assert np.all(np.isfinite(truth.state))
     windows = np.histogram(arrivals, bins=np.arange(t0, t0 + FUZZ_SECONDS + 1e-9, WINDOW_S))[0]
     assert windows.min() > 0, f"telemetry stalled: {windows.tolist()}"
-    # Loopback UDP drops part of a flood when the receiver falls behind (94.8 % arrived once with the
-    # whole suite running on 2 cores): the counter must account for the bulk of what was sent.
-    assert counters["rx_datagrams"] >= sent * 0.8
+    assert taken == sent, (taken, sent)
     for key in ("rx_malformed", "rx_wrong_target", "rejected_setpoints", "clamped_setpoints",
                 "unsupported_commands", "denied_commands", "param_unknown", "param_rejected",
                 "statustext_suppressed"):
