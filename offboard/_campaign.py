@@ -26,8 +26,10 @@ than what I would use otherwise? The pieces:
 * **Statistics** (:func:`summarize`): per controller, the median, 95th percentile and worst case of each
   metric over the scored flights, the outcomes, and the checks the campaign is meant to answer.
 
-Per flight, over the tracking phase (from OFFBOARD to the end of the trajectory and its hold): RMS and
-maximum 3-D position error (m), RMS 3-D velocity error (m/s), setpoint effort (RMS of the norm of the
+Per flight, over the tracking phase (from OFFBOARD to the end of the trajectory and its hold): RMS 3-D
+position error (m), its maximum after the entry transient and its maximum in it apart (m; the rule of
+:data:`offboard._flight.ENTRY_RULE`, :func:`offboard._flight.split_entry`, as in ``offboard fly``'s
+summary and picture), RMS 3-D velocity error (m/s), setpoint effort (RMS of the norm of the
 velocity setpoint sent, m/s; for ``px4`` the velocity feed-forward, the position loop's correction being
 inside the vehicle), fraction of setpoints changed by the limits, the outcome (``completed``; ``aborted`` with
 its cause, by the flight's supervisor or a refused command; ``crashed``: the vehicle touched the ground while
@@ -64,7 +66,7 @@ from ._controller import (
     SetpointLimits,
     TrackingController,
 )
-from ._flight import Flight, FlightAborted, FlightConfig
+from ._flight import ENTRY_RULE, Flight, FlightAborted, FlightConfig, split_entry
 from ._simnet import run_simulated
 from ._supervisor import AbortLimits
 from ._transport import CommandError, LinkError
@@ -79,7 +81,7 @@ Plant = Literal["linear", "multirotor"]
 #: Controllers a campaign can fly, in table order.
 CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi", "px4", "feedforward")
 #: Metrics of a flight that get statistics, with their units.
-METRICS = {"rms_position_m": "m", "max_position_m": "m", "rms_velocity_m_s": "m/s",
+METRICS = {"rms_position_m": "m", "max_position_m": "m", "entry_position_m": "m", "rms_velocity_m_s": "m/s",
            "effort_m_s": "m/s", "saturated_fraction": "1"}
 _GAIN_CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi")
 _CRASH_HEIGHT_M = 0.02
@@ -646,8 +648,11 @@ class FlightRecord:
     outcome : {"completed", "aborted", "crashed"}
     cause : str
         Why the flight ended ("trajectory flown" when completed).
-    rms_position_m, max_position_m : float
+    rms_position_m : float
         m (NaN when no tracking happened).
+    max_position_m : float
+        Largest position error after the entry transient (:func:`offboard._flight.split_entry`), m (NaN when
+        no tracking happened after it).
     rms_velocity_m_s, effort_m_s : float
         m/s.
     saturated_fraction : float
@@ -655,6 +660,8 @@ class FlightRecord:
         Vehicle time spent tracking, s.
     wall_s : float
         Wall time of the flight, s.
+    entry_position_m : float
+        Largest position error in the entry transient (the take-off hand-over), m (NaN without tracking).
     """
 
     index: int
@@ -670,6 +677,7 @@ class FlightRecord:
     saturated_fraction: float
     tracking_s: float
     wall_s: float
+    entry_position_m: float = float("nan")
 
     def comparable(self) -> dict[str, Any]:
         """Every field but the wall time (what two runs of one spec must agree on exactly)."""
@@ -757,7 +765,9 @@ def _metrics(log_path: Path) -> dict[str, float]:
     ep = np.sqrt(sum((d[f"meas_{a}_m"] - d[f"ref_{a}_m"]) ** 2 for a in ("north", "east", "down")))[track]
     ev = np.sqrt(sum((d[f"meas_{a}_m_s"] - d[f"ref_{a}_m_s"]) ** 2 for a in ("vn", "ve", "vd")))[track]
     sp = np.sqrt(sum(d[f"sp_{a}_m_s"] ** 2 for a in ("vn", "ve", "vd")))[track]
-    return {"rms_position_m": float(np.sqrt(np.mean(ep ** 2))), "max_position_m": float(ep.max()),
+    entry = split_entry(d["t_ref_s"][track], ep)
+    return {"rms_position_m": float(np.sqrt(np.mean(ep ** 2))), "max_position_m": entry.after_max_m,
+            "entry_position_m": entry.entry_max_m,
             "rms_velocity_m_s": float(np.sqrt(np.mean(ev ** 2))),
             "effort_m_s": float(np.sqrt(np.mean(sp ** 2))),
             "saturated_fraction": float(np.mean(d["saturated"][track])), "lowest_down_m": lowest}
@@ -820,7 +830,8 @@ def run_flight(spec: FlightSpec, *, log_path: str | Path | None = None) -> Fligh
     outcome, cause = classify(outcome, cause, lowest_down_m=m.pop("lowest_down_m"), diverged=diverged)
     return FlightRecord(spec.index, spec.vehicle.index, spec.controller, spec.vehicle.describe(), outcome,
                         cause, m["rms_position_m"], m["max_position_m"], m["rms_velocity_m_s"],
-                        m["effort_m_s"], m["saturated_fraction"], float(tracking_s), time.perf_counter() - t0)
+                        m["effort_m_s"], m["saturated_fraction"], float(tracking_s), time.perf_counter() - t0,
+                        m["entry_position_m"])
 
 
 @dataclass
@@ -1166,6 +1177,8 @@ def to_text(result: CampaignResult) -> str:
         o = e["outcomes"]
         cells = " ".join(" ".join(f(e["metrics"][m][k]) for k in st) for m, st, _ in _TABLE)
         lines.append(f"{c:<13} {o['completed']:>4} {o['aborted']:>4} {o['crashed']:>5} {cells}")
+    lines.append(f"max pos: after the entry transient ({ENTRY_RULE}); the entry's own maximum is "
+                 "entry_position_m in the records and statistics")
     best = s["best"]
     if best:
         parts = [f"{_TABLE_NAMES[m]} {b['controller']} ({b['worst']:.4f}"
@@ -1196,7 +1209,8 @@ def to_text(result: CampaignResult) -> str:
     return "\n".join(lines) + "\n"
 
 
-_TABLE_NAMES = {"rms_position_m": "RMS position", "max_position_m": "max position",
+_TABLE_NAMES = {"rms_position_m": "RMS position", "max_position_m": "max position after the entry",
+                "entry_position_m": "max position in the entry",
                 "rms_velocity_m_s": "RMS velocity", "effort_m_s": "effort", "saturated_fraction": "saturated"}
 
 
@@ -1299,7 +1313,8 @@ def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory
             ax.set_xlabel("east (m)")
             ax.set_ylabel("north (m)")
             ax.set_title(f"{c}: vehicle {rec.vehicle}, {rec.outcome}\nRMS {rec.rms_position_m:.3f} m, "
-                         f"max {rec.max_position_m:.3f} m", fontsize=9)
+                         f"max {rec.max_position_m:.3f} m after the entry ({rec.entry_position_m:.3f} m "
+                         "in it)", fontsize=9)
             ax.legend(loc="best", fontsize=7)
             t = d["time_s"][track]
             t = t - t[0] if len(t) else t

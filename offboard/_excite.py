@@ -202,6 +202,24 @@ class ExcitationController:
         return (f"{_K_HOLD:g} 1/s on every position; the excited axis {_K_BOX:g} 1/s within "
                 f"{0.5 * self.box_m:g} m of the hover point, {_K_BOX + _K_HOLD:g} 1/s beyond")
 
+    def describe_control(self) -> dict[str, object]:
+        """Which setpoint axes the excitation drives and which are held, and by what law (the summaries'
+        ``control``, as :func:`offboard.cli.describe_control` gives it for a gain).
+
+        Returns
+        -------
+        dict
+            ``excited_axes`` (north, east, down, yaw; each in its own slot), ``held_axes`` (the axes never
+            excited), ``hold_gain_1_s`` (1/s) and ``text``, the line the summaries print.
+        """
+        excited = [POSITION_OF[a] for a in self.axes]
+        held = [POSITION_OF[a] for a in AXES if a not in self.axes]
+        text = (f"excitation on {', '.join(excited)}, one axis at a time: A s(t) + k (p_hover - p), k = "
+                f"{_K_BOX:g} 1/s ({_K_BOX + _K_HOLD:g} 1/s beyond {0.5 * self.box_m:g} m); every axis "
+                "outside its slot" + (f", and {', '.join(held)} throughout," if held else "")
+                + f" held by position hold k (p_hover - p), k = {_K_HOLD:g} 1/s; no model gain")
+        return {"excited_axes": excited, "held_axes": held, "hold_gain_1_s": _K_HOLD, "text": text}
+
     def reference_state(self, t_s: float) -> np.ndarray:
         """The hover state (8,) (origin added): zero velocities, the hover point, yaw 0."""
         s = np.zeros(8)

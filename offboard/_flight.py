@@ -29,6 +29,12 @@ disarm in the air is a fall (its height and impact speed), a state the vehicle c
 silence, or that no acknowledged command of ours explains, is its failsafe's, and after a restart of the
 vehicle (its ``time_boot_ms`` went back) its state confirms nothing. The flight log is flushed on every exit
 path.
+
+A pilot is never fought: a switch to a pilot's mode (:data:`PILOT_MODES`, e.g. POSCTL or ALTCTL from the
+transmitter) once the vehicle flew in a mode of ours, during tracking or before it, or a pilot's mode met in
+the bring-down, hands the vehicle over at once: setpoints stop, no command follows, and the flight ends with
+:class:`PilotHandover`, whose message says the vehicle's reported mode, landed state, armed state and
+height (``offboard``: exit code 5).
 """
 
 from __future__ import annotations
@@ -55,8 +61,9 @@ from ._echo import EchoCheck, SetpointEchoMonitor
 from ._supervisor import AbortLimits, TrackingMonitor
 from ._transport import CommandError, LinkError, Telemetry, Transport
 
-__all__ = ["LOG_COLUMNS", "LOG_TEXT_COLUMNS", "PASSING_REFUSALS", "PILOT_MODES", "Flight", "FlightAborted",
-           "FlightConfig", "FlightSummary", "Phase"]
+__all__ = ["ENTRY_FRACTION", "ENTRY_MAX_S", "ENTRY_RULE", "LOG_COLUMNS", "LOG_TEXT_COLUMNS",
+           "PASSING_REFUSALS", "PILOT_MODES", "EntrySplit", "Flight", "FlightAborted", "FlightConfig",
+           "FlightSummary", "Phase", "PilotHandover", "split_entry"]
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +134,76 @@ PILOT_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO", "RA
 
 class FlightAborted(RuntimeError):
     """The flight ended early for a reason the user must see (a failed check, stale telemetry, ...)."""
+
+
+class PilotHandover(FlightAborted):
+    """A pilot took the vehicle (a mode of :data:`PILOT_MODES`): the flight handed it over at once.
+
+    Setpoints are stopped and no command follows; the message says, as the vehicle reported it, who holds
+    the vehicle, in which mode, at what height, and whether it is armed. ``offboard`` exits with code 5.
+    """
+
+
+#: Entry transient, the rule: from the start of tracking until the position error first falls to
+#: ``ENTRY_FRACTION`` of its value at the start (the take-off hand-over), and at most ``ENTRY_MAX_S`` s of
+#: vehicle time. The largest error after it is the flight's maximum error; the largest in it is reported
+#: apart (summary, ``--json``, campaign statistics and flight picture alike, all by :func:`split_entry`).
+ENTRY_FRACTION = 0.05
+#: Longest entry transient, s of vehicle time on the trajectory (see :data:`ENTRY_FRACTION`).
+ENTRY_MAX_S = 2.0
+#: The rule of :data:`ENTRY_FRACTION` in words (the summaries print it).
+ENTRY_RULE = (f"from the start of tracking until the error first falls to {ENTRY_FRACTION:.0%} of its value "
+              f"there, at most {ENTRY_MAX_S:g} s")
+
+
+@dataclass(frozen=True)
+class EntrySplit:
+    """A tracking phase split at the end of its entry transient (:func:`split_entry`).
+
+    Attributes
+    ----------
+    index : int
+        First sample after the entry transient (``0``: none; the number of samples: no sample after it).
+    entry_s : float
+        Length of the entry transient, s (trajectory time of sample ``index``, or of the last sample).
+    entry_max_m : float
+        Largest position error in the entry transient, m: the first sample's when the entry is empty
+        (``nan`` without samples).
+    after_max_m : float
+        Largest position error after it, m (``nan`` when no sample follows it).
+    """
+
+    index: int
+    entry_s: float
+    entry_max_m: float
+    after_max_m: float
+
+
+def split_entry(t_s: Any, error_m: Any) -> EntrySplit:
+    """Split the tracking phase's position errors at the end of the entry transient (:data:`ENTRY_RULE`).
+
+    Parameters
+    ----------
+    t_s : (k,) array_like
+        Time of each sample on the trajectory, s from the start of tracking, non-decreasing.
+    error_m : (k,) array_like
+        Position error (3-D norm) of each sample, m, finite.
+
+    Returns
+    -------
+    EntrySplit
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    e = np.asarray(error_m, dtype=float).reshape(-1)
+    if t.shape != e.shape:
+        raise ValueError(f"t_s and error_m must have the same length, got {t.size} and {e.size}")
+    nan = float("nan")
+    if e.size == 0:
+        return EntrySplit(0, 0.0, nan, nan)
+    ends = (e <= ENTRY_FRACTION * e[0]) | (t - t[0] >= ENTRY_MAX_S)
+    k = int(np.argmax(ends)) if ends.any() else e.size
+    entry_s = float((t[k] if k < e.size else t[-1]) - t[0])
+    return EntrySplit(k, entry_s, float(e[:max(k, 1)].max()), float(e[k:].max()) if k < e.size else nan)
 
 
 @dataclass(frozen=True)
@@ -220,10 +297,17 @@ class FlightSummary:
         reported ON_GROUND (m/s); ``nan`` without a fall.
     vehicle_restarted : bool
         The vehicle rebooted during the flight (its clock went back): its state after it confirms nothing.
+    handed_over : bool
+        A pilot took the vehicle and the flight handed it over (:class:`PilotHandover`).
     tracking_s : float
         Vehicle time spent tracking, s.
-    rms_position_error_m, max_position_error_m : float
+    rms_position_error_m : float
         Over the tracking phase (3-D position error), m.
+    max_position_error_m : float
+        Largest 3-D position error after the entry transient (:func:`split_entry`, :data:`ENTRY_RULE`), m;
+        ``nan`` when tracking ended within it.
+    entry_position_error_m, entry_transient_s : float
+        Largest 3-D position error in the entry transient (the take-off hand-over), m, and its length, s.
     setpoint_rate_hz : float
         Setpoints sent per second of vehicle time while tracking.
     latency_ms : dict
@@ -251,9 +335,12 @@ class FlightSummary:
     fall_height_m: float = float("nan")
     impact_speed_m_s: float = float("nan")
     vehicle_restarted: bool = False
+    handed_over: bool = False
     tracking_s: float = 0.0
     rms_position_error_m: float = float("nan")
     max_position_error_m: float = float("nan")
+    entry_position_error_m: float = float("nan")
+    entry_transient_s: float = float("nan")
     setpoint_rate_hz: float = 0.0
     latency_ms: dict[str, float] = field(default_factory=dict)
     missed_periods: int = 0
@@ -296,6 +383,13 @@ class Flight:
         CSV flight log (columns :data:`LOG_COLUMNS`): one row per control period and one per event.
     progress : callable, optional
         ``progress(t_ref_s, duration_s, position_error_m)`` called about 5 times per second while tracking.
+
+    Attributes
+    ----------
+    summary : FlightSummary
+        Filled in as the flight goes, final once :meth:`run` returns or raises.
+    log_rows : int
+        Rows written to the flight log so far (its header aside; 0 without ``log_path``).
     """
 
     def __init__(self, transport: Transport, controller: TrackingController,
@@ -316,7 +410,7 @@ class Flight:
         self._stream_started_vehicle: float | None = None
         self._last_vehicle_s = -math.inf
         self._ground_down: float | None = None  # down coordinate of the take-off point, m
-        self._errors: list[float] = []
+        self._errors: list[tuple[float, float]] = []  # (t_ref s, position error m) of each tracking period
         self._latencies: list[float] = []
         self._track_count = 0
         self._tracking_ended_s: float | None = None  # local time when tracking stopped
@@ -326,6 +420,7 @@ class Flight:
         self._stats0 = {"duplicates": 0, "reordered": 0}
         self._writer: Any = None
         self._file: Any = None
+        self.log_rows = 0  # rows written to the flight log (header aside)
         self._last_progress = -math.inf
         self._last_state_row = -math.inf
         self._streaming = False
@@ -336,6 +431,7 @@ class Flight:
         self._fall_from_m: float | None = None  # height at which a disarm in the air was seen, m
         self._impact_m_s = 0.0  # largest downward speed while falling, m/s
         self._failsafe_note: str | None = None
+        self._ours_seen = False  # the vehicle was seen armed in a mode of ours (see _pilot_before_tracking)
         self._sampleless: tuple[float, int] | None = None  # see _state_current
         self._silent_state: tuple[str, bool, str] | None = None  # mode, armed, landed as it went silent
 
@@ -400,6 +496,7 @@ class Flight:
         st = self.transport.status
         nan8 = (math.nan,) * 8
         sp = (math.nan,) * 4 if setpoint is None else tuple(setpoint.as_array())
+        self.log_rows += 1
         self._writer.writerow([
             f"{loop_now - self._start_s:.6f}", f"{time.time():.6f}", f"{vehicle_s:.4f}", f"{t_ref:.4f}",
             self._phase.value, event, st.mode, int(st.armed), st.landed_state,
@@ -538,7 +635,8 @@ class Flight:
         if st.landed_state == "ON_GROUND":
             return "vehicle reports landed state ON_GROUND during tracking"
         if st.mode != "OFFBOARD":
-            return f"vehicle left OFFBOARD during tracking (now {st.mode})"
+            pilot = ", a pilot's mode" if st.mode in PILOT_MODES else ""
+            return f"vehicle left OFFBOARD during tracking (now {st.mode}{pilot})"
         cause = self._check_echo(vehicle_s)
         if cause is not None:
             return cause
@@ -610,7 +708,7 @@ class Flight:
             if phase is Phase.TRACK:
                 cause = self._check_tracking(tel, out, vehicle_s)
                 if cause is not None:
-                    self._errors.append(out.position_error_m)
+                    self._errors.append((t_ref, out.position_error_m))
                     self._end_tracking(cause)
                     with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
                         await tr.send_velocity(VelocitySetpointNed.zero())
@@ -624,7 +722,7 @@ class Flight:
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:
                 self._track_count += 1
-                self._errors.append(out.position_error_m)
+                self._errors.append((t_ref, out.position_error_m))
                 if fresh:
                     self._latencies.append(latency)
                 self.summary.saturated += int(out.saturated)
@@ -689,6 +787,27 @@ class Flight:
                 cause = f"no heartbeat from the vehicle for {silent:.1f} s"
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
+            cause = self._pilot_before_tracking()
+            if cause is not None:
+                self._end_tracking(cause)
+                raise FlightAborted(cause)
+
+    def _pilot_before_tracking(self) -> str | None:
+        """A switch to a pilot's mode before tracking (arming, take-off, OFFBOARD entry), or ``None``.
+
+        Only a switch counts: the vehicle must have been seen armed in a mode of ours first (a vehicle on
+        the ground in POSCTL is armed in it, and the take-off leaves it); tracking has its own check.
+        """
+        st = self.transport.status
+        if not self._commanded or self._phase is Phase.TRACK or st.restarts != self._restarts0:
+            return None
+        if st.mode not in PILOT_MODES:
+            self._ours_seen = self._ours_seen or (st.armed and st.mode not in ("", "UNKNOWN"))
+            return None
+        if not self._ours_seen:
+            return None
+        return (f"a pilot took the vehicle before tracking (it switched to {st.mode} during "
+                f"{self._phase.value})")
 
     async def _sequence(self) -> None:
         cfg, tr = self.config, self.transport
@@ -776,6 +895,9 @@ class Flight:
             it landed and disarmed.
         CommandError
             A command was refused, or not confirmed by the vehicle's state within the command budget.
+        PilotHandover
+            A pilot took the vehicle (a switch to a mode of :data:`PILOT_MODES`): handed over at once, the
+            message gives the vehicle's state as it reports it.
         LinkError
             No link to the vehicle; or the link went silent and never came back within
             ``recovery_timeout_s`` (the message gives the last known state).
@@ -830,8 +952,11 @@ class Flight:
                         await asyncio.wait_for(asyncio.shield(recovery), cfg.recovery_timeout_s + 10)
                 if recovery.done() and not recovery.cancelled():
                     final = recovery.exception()
-            if isinstance(final, LinkError):  # the link never came back: that is the outcome (exit 4)
+            # the outcome: the link never came back (exit 4), or a pilot holds the vehicle (exit 5)
+            if isinstance(final, LinkError | PilotHandover):
                 raise final from exc
+            if isinstance(exc, PilotHandover):
+                raise
             if isinstance(exc, FlightAborted):
                 raise FlightAborted(self.summary.reason) from None
             raise
@@ -946,7 +1071,9 @@ class Flight:
 
         ``deadline`` (local monotonic time) defaults to ``recovery_timeout_s`` from now; every wait within is
         bounded by it. Acts on the vehicle's actual state at every turn: a vehicle already landing is left to
-        land, one on the ground is disarmed, one flown by a pilot (a manual mode) is not commanded. While
+        land, one on the ground is disarmed, one flown by a pilot (a mode of :data:`PILOT_MODES`, in the
+        vehicle's current state) is handed over at once (:class:`PilotHandover`: setpoints stopped, no
+        command). While
         the link is silent the next command is still sent, with backoff. What the vehicle did on its own is
         said so: a disarm in the air is a fall (never a landing), a change of mode while the link was down
         or that no command of ours explains is its failsafe's, and a restarted vehicle confirms nothing.
@@ -955,6 +1082,8 @@ class Flight:
         ------
         LinkError
             The link went silent and never came back (the message gives the last known state).
+        PilotHandover
+            A pilot holds the vehicle (the message gives its state as it reports it).
         FlightAborted
             The vehicle did not confirm landed and disarmed in time (the message gives its state), or it
             restarted (the message gives where the vehicle we flew was last seen).
@@ -1000,6 +1129,8 @@ class Flight:
                     self.summary.reason = f"{prefix}{own}; vehicle confirmed landed and disarmed"
                     return
                 if st.mode in PILOT_MODES:
+                    if self._state_current():
+                        await self._hand_over(prefix, deadline)
                     if not pilot_logged:
                         self._event(f"a pilot flies the vehicle ({st.mode}): no command sent")
                         pilot_logged = True
@@ -1063,6 +1194,20 @@ class Flight:
                 raise self._give_up(FlightAborted(
                     f"{prefix}{known}; vehicle not confirmed landed and disarmed within --recovery-timeout "
                     f"{cfg.recovery_timeout_s:g} s: it reports {_state_text(tr, height)}"))
+
+    async def _hand_over(self, prefix: str, deadline: float) -> None:
+        """A pilot holds the vehicle (a mode of :data:`PILOT_MODES`, reported by its current state): stop the
+        setpoints, command nothing, and end the flight with :class:`PilotHandover`, saying what the vehicle
+        reports (mode, landed state, armed or not, height)."""
+        await self._stop_setpoints(deadline=deadline)
+        tr = self.transport
+        held = (f"a pilot holds the vehicle (it reports {_state_text(tr, self._height_m(tr.latest))}); "
+                "setpoints stopped, no command sent")
+        text = f"{prefix}; {held}"
+        self.summary.handed_over = True
+        self.summary.reason = text
+        self._event(f"handed over to the pilot: {held}")
+        raise self._give_up(PilotHandover(text))
 
     def _changed_while_silent(self) -> str:
         """What the vehicle did on its own while the link was silent, as seen when it returns.
@@ -1130,9 +1275,11 @@ class Flight:
     def _finish(self) -> None:
         s = self.summary
         if self._errors:
-            e = np.asarray(self._errors)
+            t, e = np.asarray(self._errors).T
             s.rms_position_error_m = float(np.sqrt(np.mean(e * e)))
-            s.max_position_error_m = float(e.max())
+            split = split_entry(t, e)
+            s.max_position_error_m, s.entry_position_error_m = split.after_max_m, split.entry_max_m
+            s.entry_transient_s = split.entry_s
         if s.tracking_s == 0.0 and self._t0_vehicle is not None:
             s.tracking_s = max(0.0, self._t_ref(self._last_vehicle_s))
         if s.tracking_s > 0:

@@ -32,11 +32,13 @@ __all__ = ["add_subcommands"]
 
 def add_subcommands(sub: Any) -> None:
     """Register ``excite`` and ``identify`` on the ``offboard`` sub-parsers (each sets ``run``)."""
+    from .cli import EXIT_CODES
+
     e = sub.add_parser("excite", help="from a hover, excite the velocity loop axis by axis, land",
                        description="Take off, hover, send per axis velocity setpoints that excite the "
                        "velocity loop (kept in a box around the hover point by a gentle position "
                        "correction), land. Every safety rule of 'offboard fly' applies. Without --url an "
-                       "embedded mock vehicle is flown.")
+                       "embedded mock vehicle is flown.", epilog=EXIT_CODES)
     e.add_argument("--url", help="udpin://0.0.0.0:14540 or udpout://HOST:PORT; default: the embedded mock")
     e.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
     e.add_argument("--axes", default="north,east,down,yaw", help="axes to excite, in order "
@@ -135,6 +137,7 @@ async def _excite(args: argparse.Namespace) -> int:
         gain_check,
         show_preflight,
         start_embedded_mock,
+        written_log,
     )
 
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
@@ -170,6 +173,7 @@ async def _excite(args: argparse.Namespace) -> int:
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
                              f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m",
                              "position hold": controller.hold_text()}
+    control = controller.describe_control()
     tlog = None
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
@@ -178,7 +182,8 @@ async def _excite(args: argparse.Namespace) -> int:
             extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
                                f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
         else:
-            show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}"], check, limits, abort,
+            show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}",
+                                           f"control: {control['text']}"], check, limits, abort,
                            [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
                             f"{args.altitude:g} m above the take-off point"])
         transport = _transport(args.transport, url)
@@ -198,7 +203,9 @@ async def _excite(args: argparse.Namespace) -> int:
                 extra["tlog"] = f"{args.tlog} ({tlog.packets} packets)"
             if getattr(args, "preflight", None):
                 extra["preflight"] = args.preflight
-            _print_summary(flight.summary, as_json=args.json, extra=extra, check=check)
+            if (written := written_log(flight, args.log)) is not None:
+                extra["log"] = written
+            _print_summary(flight.summary, as_json=args.json, extra=extra, check=check, control=control)
     return 0 if flight.summary.completed else 1
 
 

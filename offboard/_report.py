@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS
+from ._flight import ENTRY_RULE, LOG_COLUMNS, LOG_TEXT_COLUMNS, EntrySplit, split_entry
 
-__all__ = ["flight_figure", "plot_flight", "read_log"]
+__all__ = ["flight_figure", "log_entry_split", "plot_flight", "read_log"]
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -26,6 +26,22 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
         else:
             out[name] = np.asarray(values, dtype=float)
     return out
+
+
+def log_entry_split(d: dict[str, np.ndarray]) -> tuple[np.ndarray, EntrySplit]:
+    """The tracking rows of a flight log (as :func:`read_log` gives it) split at the end of the entry
+    transient, by the rule of the flight's summary (:func:`offboard._flight.split_entry`).
+
+    Returns
+    -------
+    rows : (k,) int ndarray
+        Indices of the log's tracking rows that carry a position error (one per control period).
+    split : EntrySplit
+        ``split.index`` counts within ``rows``.
+    """
+    rows = np.flatnonzero((d["phase"] == "track") & np.isfinite(d["position_error_m"])
+                          & np.isfinite(d["t_ref_s"]))
+    return rows, split_entry(d["t_ref_s"][rows], d["position_error_m"][rows])
 
 
 #: Colours of the phases shaded in the flight picture (the log's ``phase`` values, :class:`offboard.Phase`).
@@ -83,7 +99,9 @@ def flight_figure(log_path: str | Path, *, title: str = ""):
     """Draw the flight picture from a flight log: what an engineer checks after a flight.
 
     Left column: the path seen from above (east to the right, north up) over the reference, the height
-    above the take-off point, and the position error per axis (measured minus reference). Right column: the
+    above the take-off point, and the position error per axis (measured minus reference) with its 3-D norm,
+    the entry transient shaded and the maxima after it and in it in the title (:func:`log_entry_split`, the
+    rule of the flight's summary: :data:`offboard._flight.ENTRY_RULE`). Right column: the
     velocity setpoint sent against the measured velocity, per axis (north, east, down) and for the yaw rate.
     Every time plot shades the flight's phases (connect ... disarm) and uses the vehicle's clock, s.
 
@@ -113,6 +131,7 @@ def flight_figure(log_path: str | Path, *, title: str = ""):
     from matplotlib.patches import Patch
 
     d = read_log(log_path)
+    err_rows, entry = log_entry_split(d)
     c = _columns()
     vt = d["vehicle_time_s"]
     have = np.isfinite(vt)
@@ -153,7 +172,22 @@ def flight_figure(log_path: str | Path, *, title: str = ""):
         ax_err.plot(t[track], (col[meas] - col[ref])[track], lw=1.0, color=colour, label=axis)
     ax_err.axhline(0.0, color="k", lw=0.6)
     ax_err.set_ylabel("position error (m)")
-    ax_err.set_title("position error per axis while tracking (measured - reference)")
+    err_title = "position error per axis while tracking (measured - reference)"
+    if len(err_rows):
+        te = np.where(have, vt - vt[have][0], np.nan)[err_rows]  # the rows carry telemetry: finite times
+        ax_err.plot(te, d["position_error_m"][err_rows], color="k", lw=0.8, label="|e| (3-D)")
+        end = te[entry.index] if entry.index < len(te) else te[-1]
+        ax_err.axvspan(te[0], end, color="0.55", alpha=0.35, lw=0, zorder=1, label="entry transient")
+        after = (f"max |e| {entry.after_max_m:.4f} m after the entry transient"
+                 if np.isfinite(entry.after_max_m) else "tracking ended within the entry transient")
+        err_title = (f"position error per axis while tracking (measured - reference): {after}; "
+                     f"{entry.entry_max_m:.4f} m in it\n(the first {entry.entry_s:.2f} s, shaded: "
+                     f"{ENTRY_RULE})")
+        if np.isfinite(entry.after_max_m) and entry.entry_max_m > 2.0 * entry.after_max_m > 0.0:
+            # the hand-over would flatten the tracking: scale to what follows it (the title gives the entry)
+            ax_err.set_ylim(-1.5 * entry.after_max_m, 1.5 * entry.after_max_m)
+            err_title += "; the entry clipped"
+    ax_err.set_title(err_title, fontsize=9)
 
     ax_yaw.plot(t, col[c["sp_yaw_rate"][0]], color="tab:orange", lw=1.0, label="setpoint")
     ax_yaw.plot(t, col[c["meas_yaw_rate"][0]], color="tab:blue", lw=0.9, label="measured")

@@ -6,12 +6,19 @@ Before anything is sent, the gain must be Schur stable over the model's polytope
 :data:`rrlqr.DEFAULT_REQUIREMENTS` (``--gain-margin``, ``--delay-margin``; :func:`offboard.check_gain`), else
 the flight is refused (exit 2); ``--allow-unsafe-gain`` lets it through for fault testing, and says so.
 
-Exit codes: 0 the whole trajectory was flown and the vehicle confirmed it landed and disarmed; 1 flight
-aborted (a tracking check, stale telemetry, a failsafe, a vehicle that did not confirm landing; the line says
-the cause and what the vehicle confirmed afterwards); 2 bad input or an unsafe gain; 3 a command was refused
-or not confirmed (arming or offboard denied); 4 no link to the vehicle, or the link went silent and never
-came back (the line gives the last known state); 130 interrupted by Ctrl-C (SIGINT), 143 terminated by
-SIGTERM (128 + the signal number, the shell's convention), after hold, land, disarm were tried.
+Exit codes (:data:`EXIT_CODES`, also in ``--help``): 0 the whole trajectory was flown and the vehicle
+confirmed it landed and disarmed; 1 flight aborted (a tracking check, stale telemetry, a failsafe, a vehicle
+that did not confirm landing; the line says the cause and what the vehicle confirmed afterwards); 2 bad input
+or an unsafe gain; 3 a command was refused or not confirmed (arming or offboard denied); 4 no link to the
+vehicle, or the link went silent and never came back (the line gives the last known state); 5 handed over to
+a pilot: the vehicle switched to a pilot's mode (POSCTL, ALTCTL, MANUAL, ...) after flying in ours, so
+setpoints stopped at once and no command followed (the line gives its mode, landed state, armed state and
+height as it reports them; it may still be flying, under the pilot); 130 interrupted by Ctrl-C (SIGINT), 143
+terminated by SIGTERM (128 + the signal number, the shell's convention), after hold, land, disarm were tried.
+
+The summaries (the pre-flight one over ``--url``, and the one at the end) say which setpoint axes the gain
+flies and which are held by position hold, and by what law (``control``); the position error's maximum is
+taken after the entry transient (:data:`offboard._flight.ENTRY_RULE`), whose largest error is given apart.
 """
 
 from __future__ import annotations
@@ -46,7 +53,9 @@ from rrlqr import (
 from rrlqr.cli import OneLineParser
 from rrlqr.validation import MissingExtraError, as_matrix, as_positive_scalar
 from rrlqr.vehicles import (
+    AXES,
     DEFAULT_STATES,
+    POSITION_OF,
     STATE_LABELS,
     VEHICLES,
     VehicleModel,
@@ -58,12 +67,20 @@ from sitl_mock import add_plant_arguments
 from trajectories import Figure8, Hover
 
 from ._controller import SetpointLimits, TrackingController
-from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
+from ._flight import ENTRY_RULE, Flight, FlightAborted, FlightConfig, FlightSummary, PilotHandover
 from ._gaincheck import GainCheck, check_gain
 from ._supervisor import AbortLimits
 from ._transport import CommandError, LinkError, Transport, check_setpoint_clock, parse_url
 
-__all__ = ["build_parser", "load_vehicle", "main"]
+__all__ = ["EXIT_CODES", "build_parser", "describe_control", "load_vehicle", "main"]
+
+#: The exit codes of ``offboard fly`` and ``offboard excite`` in words (their ``--help`` shows it).
+EXIT_CODES = ("exit codes: 0 flown, vehicle confirmed landed and disarmed; 1 aborted (the line: the cause, "
+              "then what the vehicle confirmed); 2 bad input or an unsafe gain; 3 a command refused or not "
+              "confirmed; 4 no link, or a link that never came back; 5 handed over to a pilot (the vehicle "
+              "switched to a pilot's mode such as POSCTL or ALTCTL: setpoints stopped at once, no command "
+              "sent; the line gives its mode, landed state, armed state and height as it reports them); 130 "
+              "Ctrl-C, 143 SIGTERM")
 
 
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
@@ -246,13 +263,53 @@ def _gain_lines(K: np.ndarray, states: Sequence[str], inputs: Sequence[str]) -> 
     return [head, *rows]
 
 
+def describe_control(controller: TrackingController) -> dict[str, Any]:
+    """Which setpoint axes the gain flies and which are held, and by what law (the summaries' ``control``).
+
+    Parameters
+    ----------
+    controller : TrackingController
+        The axes of its model's layout are flown by the gain (``u = u_ff + K x``); the others are held on the
+        reference by position hold, ``v_ref + k (p_ref - p)`` with ``k = controller.hold_gain_1_s`` (1/s).
+
+    Returns
+    -------
+    dict
+        ``gain_axes`` and ``held_axes`` (lists of ``north``, ``east``, ``down``, ``yaw``),
+        ``hold_gain_1_s`` (1/s; ``None`` when no axis is held) and ``text``, the line the summaries print.
+    """
+    gain = [POSITION_OF[a] for a in controller.layout.axes]
+    held = [POSITION_OF[a] for a in AXES if POSITION_OF[a] not in gain]
+    k = float(controller.hold_gain_1_s)
+    text = f"gain K on {', '.join(gain)} (u = u_ff + K x)"
+    if held:
+        text += (f"; {', '.join(held)} not in the model: held on the reference by position hold, not by the "
+                 f"gain: v_ref + k (p_ref - p), k = {k:g} 1/s")
+        if "yaw" in held:
+            text += " (yaw: yaw_rate_ref + k (yaw_ref - yaw))"
+    else:
+        text += "; no axis held"
+    return {"gain_axes": gain, "held_axes": held, "hold_gain_1_s": k if held else None, "text": text}
+
+
+def written_log(flight: Flight, path: Path | None) -> str | None:
+    """``"written to PATH (N rows)"`` when ``flight`` wrote its log to ``path`` (``--log``), else ``None``."""
+    if path is None or flight.log_rows == 0:
+        return None
+    return f"written to {Path(path).resolve()} ({flight.log_rows} rows)"
+
+
 def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray | None = None,
-                   vehicle: VehicleModel | None = None, check: GainCheck | None = None) -> None:
+                   vehicle: VehicleModel | None = None, check: GainCheck | None = None,
+                   control: dict[str, Any] | None = None) -> None:
     """The summary of what happened: parts of the flight that never took place are left out.
 
     With ``K`` (and the ``vehicle`` whose layout names its columns and rows) the gain flown is shown too;
     with ``check`` its margins, its polytope and whether the safety check passed or was overridden (in JSON:
-    ``margins``, an object, and ``safety_check``).
+    ``margins``, an object, and ``safety_check``); with ``control`` (:func:`describe_control`) which axes
+    the gain flies and which are held (in JSON: ``control``, that object). The maximum position error is
+    the one after the entry transient (``max_position_error_m``); the entry's own is given apart
+    (``entry_position_error_m``, over ``entry_transient_s``; :data:`offboard._flight.ENTRY_RULE`).
     """
     builtin = vehicle is None or tuple(vehicle.layout.states) == DEFAULT_STATES
     states: Sequence[str] = STATE_LABELS if builtin else vehicle.layout.states  # with units when built in
@@ -263,6 +320,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
                                      "K_inputs": list(inputs)}
         if check is not None:
             gain.update(margins=check.as_dict(), safety_check=check.safety_text())
+        if control is not None:
+            gain["control"] = control
         sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
         return
     reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
@@ -271,8 +330,12 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
     head = f"flight {'completed' if s.completed else 'NOT completed'}"
     lines = [f"{head}: {s.reason}" if s.reason else head]
     if s.tracking_s > 0 and math.isfinite(s.rms_position_error_m):
-        lines.append(f"  position error: RMS {s.rms_position_error_m:.4f} m, max "
-                     f"{s.max_position_error_m:.4f} m over {s.tracking_s:.2f} s of tracking")
+        after = (f"max {s.max_position_error_m:.4f} m after the entry transient"
+                 if math.isfinite(s.max_position_error_m) else "tracking ended within the entry transient")
+        lines.append(f"  position error: RMS {s.rms_position_error_m:.4f} m over {s.tracking_s:.2f} s of "
+                     f"tracking, {after}")
+        lines.append(f"  entry transient: max {s.entry_position_error_m:.4f} m over its "
+                     f"{s.entry_transient_s:.2f} s ({ENTRY_RULE})")
     else:
         lines.append("  no tracking: the trajectory was not started")
     if s.setpoints_sent > 0:
@@ -289,6 +352,8 @@ def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K:
     if s.final_mode not in ("", "UNKNOWN"):
         lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
                      f"{'armed' if s.armed_at_end else 'disarmed'}")
+    if control is not None:
+        lines.append(f"  control: {control['text']}")
     for k, v in extra.items():
         lines.append(f"  {k}: {v}")
     if check is not None:
@@ -348,6 +413,7 @@ async def _fly(args: argparse.Namespace) -> int:
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)
     controller.check_limits()
+    control = describe_control(controller)
     notes = [model_note] if model_note is not None and args.gain is None else []
     check = gain_check(args, vehicle, K, what=f"the gain {gain_note}", weights=weights, mu=mu, covers=covers,
                        notes=notes)
@@ -375,7 +441,7 @@ async def _fly(args: argparse.Namespace) -> int:
             extra["vehicle"] = (f"embedded mock {vehicle.name} on the {args.plant} plant ({clock}, "
                                 f"alpha {args.alpha})")
         else:
-            _preflight(args, vehicle, gain_note, traj, limits, abort, check)
+            _preflight(args, vehicle, gain_note, traj, limits, abort, check, control)
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
@@ -386,6 +452,8 @@ async def _fly(args: argparse.Namespace) -> int:
             progress.close()
             if getattr(args, "preflight", None):
                 extra["preflight"] = args.preflight
+            if (written := written_log(flight, args.log)) is not None:
+                extra["log"] = written
             if args.plot is not None and log_path is not None and Path(log_path).exists():
                 from ._report import plot_flight
 
@@ -394,7 +462,8 @@ async def _fly(args: argparse.Namespace) -> int:
                     extra["plot"] = f"written to {Path(args.plot).resolve()}"
                 except (OSError, ValueError) as exc:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
-            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle, check=check)
+            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle, check=check,
+                           control=control)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
     if plot_error is not None:
@@ -403,7 +472,7 @@ async def _fly(args: argparse.Namespace) -> int:
 
 
 def _preflight(args: argparse.Namespace, vehicle: VehicleModel, gain_note: str, traj: Any,
-               limits: SetpointLimits, abort: AbortLimits, check: GainCheck) -> None:
+               limits: SetpointLimits, abort: AbortLimits, check: GainCheck, control: dict[str, Any]) -> None:
     """Print what is about to fly, before anything is sent to a vehicle that is not the embedded mock.
 
     Parameters
@@ -418,10 +487,13 @@ def _preflight(args: argparse.Namespace, vehicle: VehicleModel, gain_note: str, 
     abort : AbortLimits
     check : GainCheck
         The gain's margins and safety check.
+    control : dict
+        Which axes the gain flies and which are held (:func:`describe_control`).
     """
     t = np.linspace(0.0, float(traj.duration_s), 2001)
     p = traj.sample(t).position_m
-    show_preflight(args, vehicle, [f"gain: {gain_note}"], check, limits, abort, [
+    head = [f"gain: {gain_note}", f"control: {control['text']}"]
+    show_preflight(args, vehicle, head, check, limits, abort, [
         f"trajectory: {args.trajectory}, {float(traj.duration_s):.2f} s, peak speed "
         f"{traj.peak_speed_m_s:.2f} m/s; north {p[:, 0].min():+.2f} to {p[:, 0].max():+.2f} m, east "
         f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
@@ -462,7 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("fly", help="take off, fly the trajectory, land",
                        description="Take off, fly the trajectory with velocity setpoints u = u_ff + K x, "
                        "hold, land, disarm. Without --url an embedded mock vehicle is flown over loopback "
-                       "UDP.")
+                       "UDP.", epilog=EXIT_CODES)
     f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, "
                    "tcpout://HOST:PORT, tcpin://HOST:PORT or serial:///dev/DEVICE:BAUD (a telemetry radio "
                    "or a companion computer's UART); default: the embedded mock vehicle")
@@ -554,6 +626,7 @@ _FAILURES: tuple[tuple[type[BaseException], str, int], ...] = (
     (MissingPlotExtra, "error", 4),
     (CommandError, "command failed", 3),
     (LinkError, "no link", 4),
+    (PilotHandover, "handed over to the pilot", 5),
     (FlightAborted, "flight aborted", 1),
     (OSError, "cannot open the link", 4),
     (MissingExtraError, "error", 4),
