@@ -12,10 +12,12 @@ offboard loss timeout, the setpoint-before-offboard rule).
 
 :class:`Lockstep` ("fast" mode)
     The vehicle steps once for every setpoint it receives (it calls :meth:`Lockstep.external_step`), so
-    simulated time runs as fast as the controller answers. When no setpoint has arrived for ``idle_s`` of
-    wall time (one model period by default) the clock steps on its own, every ``idle_s`` of wall time, so
-    that a vehicle without a controller (arming, takeoff, a client that stopped) never runs slower than
-    real time. ``now_s()`` is ``k dt``.
+    simulated time runs as fast as the controller answers, and waits for it: a controller that is late (a
+    loaded machine, a stalled process) finds the vehicle where it left it. Only when no setpoint has arrived
+    for ``hold_s`` of wall time (0.5 s by default: the controller stopped, or there is none) does the clock
+    step on its own, every ``idle_s`` of wall time (one model period by default), so that a vehicle without
+    a controller (arming before the stream, landing, a client that stopped) never runs slower than real time
+    and its failsafes still fire. ``now_s()`` is ``k dt``.
 """
 
 from __future__ import annotations
@@ -103,18 +105,23 @@ class Lockstep:
     dt : float
         Model sample time, s (simulated time per step).
     idle_s : float or None
-        Wall time without a setpoint after which the clock steps by itself, s. Default: ``dt``.
+        Wall time per step while the clock steps by itself, s. Default: ``dt``.
+    hold_s : float
+        Wall time without a setpoint after which the clock starts stepping by itself, s (the vehicle waits
+        that long for a late controller). At least ``idle_s``.
     """
 
     kind = "fast"
 
-    def __init__(self, dt: float, *, idle_s: float | None = None) -> None:
+    def __init__(self, dt: float, *, idle_s: float | None = None, hold_s: float = 0.5) -> None:
         self.dt = float(dt)
         self.idle_s = float(dt if idle_s is None else idle_s)
         if not self.idle_s > 0:
             raise ValueError(f"idle_s must be > 0, got {idle_s}")
+        self.hold_s = max(float(hold_s), self.idle_s)
         self._k = 0
         self._last_wall: float | None = None
+        self._idle = True  # stepping on its own (no setpoint within hold_s)
 
     def start(self) -> None:
         """Start the idle timer (call from the event loop)."""
@@ -129,18 +136,20 @@ class Lockstep:
         self._k += 1
         tick()
         self._last_wall = asyncio.get_running_loop().time()
+        self._idle = False
 
     async def run(self, tick: Tick) -> None:
-        """Step every ``idle_s`` of wall time in which no setpoint stepped the clock, until cancelled."""
+        """Step every ``idle_s`` of wall time once no setpoint came for ``hold_s``, until cancelled."""
         loop = asyncio.get_running_loop()
         if self._last_wall is None:
             self._last_wall = loop.time()
         while True:
-            due = self._last_wall + self.idle_s
+            due = self._last_wall + (self.idle_s if self._idle else self.hold_s)
             delay = due - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
                 continue
+            self._idle = True
             self._k += 1
             tick()
             # Drift-free while idle, but never more than one period of backlog (no bursts after a stall).

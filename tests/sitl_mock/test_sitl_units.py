@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 
@@ -282,3 +283,26 @@ def test_handler_errors_are_contained() -> None:
     ep = MavlinkEndpoint(boom, counters, system_id=1)
     ep.packet_received(_packet(), ("127.0.0.1", 5))
     assert counters["rx_handler_errors"] == 1
+
+
+async def test_lockstep_waits_for_a_late_controller_then_steps_by_itself() -> None:
+    """A controller late by less than hold_s finds the vehicle where it left it; a silent one does not."""
+    from sitl_mock import Lockstep
+
+    ticks: list[int] = []
+    waiting = Lockstep(0.01, idle_s=0.001, hold_s=30.0)
+    waiting.start()
+    task = asyncio.create_task(waiting.run(lambda: ticks.append(0)))
+    waiting.external_step(lambda: ticks.append(1))
+    await asyncio.sleep(0.1)  # 100 idle periods, far below the hold
+    task.cancel()
+    assert ticks == [1] and waiting.now_s() == 0.01
+
+    ticks.clear()
+    idle = Lockstep(0.01, idle_s=0.001, hold_s=0.001)
+    idle.start()
+    task = asyncio.create_task(idle.run(lambda: ticks.append(0)))
+    idle.external_step(lambda: ticks.append(1))
+    await asyncio.sleep(0.1)
+    task.cancel()
+    assert ticks[0] == 1 and ticks.count(0) >= 5  # it went on by itself once the stream stopped
