@@ -20,7 +20,7 @@ import json
 import math
 import re
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
@@ -34,10 +34,11 @@ from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, design, finite_horizon
 from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
-from .validation import MissingExtraError, closest
+from .validation import MissingExtraError, closest, unknown_choice
 
-__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "check_design", "main",
-           "name_options", "progress_bar", "resolve_settings", "warn_margins"]
+__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "check_design",
+           "closest_option", "gain_table", "main", "name_options", "progress_bar", "resolve_settings",
+           "warn_margins"]
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -79,8 +80,19 @@ class OneLineParser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
-        """Print ``PROG: error: MESSAGE`` as one line on stderr and exit with code 2."""
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        """Print ``PROG: error: MESSAGE`` as one line on stderr and exit with code 2.
+
+        ``PROG`` is the command's name without its sub-command (``offboard``, not ``offboard fly``): the
+        prefix every error of the command has, whether argparse or the command itself finds it.
+        """
+        self.exit(2, f"{self.prog.split()[0]}: error: {message}\n")
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        """A value outside ``choices`` is refused with the closest choice suggested (a typo of it)."""
+        if action.choices is not None and value not in action.choices:
+            kind = "command" if isinstance(action, argparse._SubParsersAction) else "value"
+            names = [str(c) for c in action.choices]
+            raise argparse.ArgumentError(action, str(unknown_choice(kind, str(value), names)))
 
     def parse_known_args(self, args: Sequence[str] | None = None, namespace: Any = None):  # type: ignore[override]
         """As :meth:`argparse.ArgumentParser.parse_known_args`, after refusing unknown options by name."""
@@ -101,9 +113,31 @@ class OneLineParser(argparse.ArgumentParser):
             name = token.split("=", 1)[0]
             if name in known:
                 continue
-            guess = closest(name, [o for o in known if o.startswith("--")])
+            guess = closest_option(name, known)
             hint = f" (did you mean {guess}?)" if guess else ""
             self.error(f"unrecognized option {name}{hint}")
+
+
+def closest_option(name: str, options: Iterable[str]) -> str | None:
+    """The long option ``name`` most likely stands for: the one it abbreviates, else the closest spelling.
+
+    Options are never abbreviated on the command line, so a prefix of exactly one option (or of several:
+    the closest of them) is what was meant; otherwise :func:`rrlqr.validation.closest` decides.
+
+    Examples
+    --------
+    >>> closest_option("--alt", ["--altitude", "--rate", "--alpha"])
+    '--altitude'
+    >>> closest_option("--rat", ["--altitude", "--rate"])
+    '--rate'
+    >>> closest_option("--xyz", ["--altitude", "--rate"]) is None
+    True
+    """
+    long = [o for o in options if o.startswith("--")]
+    prefixed = [o for o in long if o.startswith(name)] if len(name) > 2 else []
+    if prefixed:
+        return closest(name, prefixed) or min(prefixed, key=len)
+    return closest(name, long)
 
 
 def name_options(message: str, options: Mapping[str, str]) -> str:
@@ -328,9 +362,58 @@ def _text(payload: dict[str, Any]) -> str:
                      f"residual {payload['residual']:.3e}  spectral radius {payload['spectral_radius']:.6f}")
     if payload.get("margins_text"):
         lines.append(f"margins: {payload['margins_text']}")
-    lines.append("K =")
-    lines.extend("  " + "  ".join(f"{v:12.6g}" for v in row) for row in payload["K"])
+    K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
+    m, n = K.shape
+    lines.append("K (u = K x; one row per input, one column per state):")
+    lines.extend(gain_table(K, _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")))
     return "\n".join(lines) + "\n"
+
+
+def gain_table(K: Any, states: Sequence[str], inputs: Sequence[str], *, width: int = 110,
+               indent: str = "  ") -> list[str]:
+    """A gain as text lines: one row per input, named on the left; one column per state, named on top.
+
+    Columns that do not fit in ``width`` characters go on in further blocks, each under its own names, so
+    that every number stands under the state it multiplies (an identified model has a dozen or more).
+
+    Parameters
+    ----------
+    K : (m, n) array_like
+        The gain, in the units of the names (input units per state unit).
+    states : sequence of n str
+        Column names (the state vector's labels).
+    inputs : sequence of m str
+        Row names (the input vector's labels).
+    width : int, optional
+        Largest line length, characters (one column per block at least).
+    indent : str, optional
+        Put in front of every line.
+
+    Returns
+    -------
+    list of str
+    """
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    m, n = K.shape
+    if len(states) != n or len(inputs) != m:
+        raise ValueError(f"gain_table: K is {m}x{n} but {len(inputs)} input and {len(states)} state names "
+                         "were given")
+    cells = [[f"{v + 0.0:.6g}" for v in row] for row in K]  # + 0.0: no "-0"
+    col = [max(len(states[j]), *(len(cells[i][j]) for i in range(m))) for j in range(n)]
+    left = max(len(name) for name in inputs) + 1
+    lines: list[str] = []
+    start = 0
+    while start < n:
+        stop, used = start + 1, len(indent) + left + 2 + col[start]
+        while stop < n and used + 2 + col[stop] <= width:
+            used += 2 + col[stop]
+            stop += 1
+        block = range(start, stop)
+        lines.append(indent + " " * left + "".join(f"  {states[j]:>{col[j]}}" for j in block))
+        lines.extend(indent + f"{name + ':':>{left}}" + "".join(f"  {row[j]:>{col[j]}}" for j in block)
+                     for name, row in zip(inputs, cells, strict=True))
+        start = stop
+    return lines
 
 
 def _c_header(payload: dict[str, Any]) -> str:

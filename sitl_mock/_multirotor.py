@@ -105,7 +105,16 @@ import numpy as np
 from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported only for this plant)
 from rotorpy.wind.default_winds import ConstantWind
 
-from ._plants import AIRFRAMES, AUTOPILOTS, PlantSetpoint, StepResult, check_autopilot, parse_wind, wrap_angle
+from ._plants import (
+    AIRFRAMES,
+    AUTOPILOTS,
+    PlantSetpoint,
+    StepResult,
+    check_airframe,
+    check_autopilot,
+    parse_wind,
+    wrap_angle,
+)
 
 __all__ = ["AIRFRAMES", "AUTOPILOTS", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
 
@@ -223,13 +232,9 @@ def load_airframe(spec: str, *, mass_scale: float = 1.0, drag_scale: float = 1.0
     ValueError
         Unknown name, unreadable or incomplete file, or bad values.
     """
+    check_airframe(spec)  # a built-in name or a file, else the closest name
     presets = _presets()
-    if spec in presets:
-        params = dict(presets[spec])
-    elif Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file():
-        params = _read_airframe_file(Path(spec))
-    else:
-        raise ValueError(f"airframe must be {', '.join(AIRFRAMES)} or a JSON/TOML file, got {spec!r}")
+    params = dict(presets[spec]) if spec in presets else _read_airframe_file(Path(spec))
     for key in ("mass", "Ixx", "Iyy", "Izz", "k_eta", "k_m", "tau_m", "rotor_speed_max"):
         v = params[key]
         if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
@@ -408,7 +407,7 @@ class PlantOptions:
             object.__setattr__(self, name, as_positive_scalar(name.replace("_", "-"), getattr(self, name)))
         if not isinstance(self.airframe, str | Path) or not str(self.airframe):
             raise ValueError(f"airframe must be a name or a file, got {self.airframe!r}")
-        object.__setattr__(self, "airframe", str(self.airframe))
+        object.__setattr__(self, "airframe", check_airframe(str(self.airframe)))
         parse_wind(self.wind)
         if not isinstance(self.attitude_substeps, int) or not 1 <= self.attitude_substeps <= 20:
             raise ValueError(f"attitude_substeps must be an integer in 1..20, got {self.attitude_substeps!r}")
@@ -416,6 +415,19 @@ class PlantOptions:
         if self.kind == "linear" and any(getattr(self, k) != v for k, v in defaults.items() if k != "kind"):
             raise ValueError("airframe, scalings, wind and autopilot apply to the multirotor plant "
                              "(plant 'multirotor')")
+
+
+def check_airframe(spec: str) -> str:
+    """``spec`` if it is one of :data:`AIRFRAMES` or names a JSON/TOML file (its contents are read later).
+
+    Raises
+    ------
+    ValueError
+        Anything else, with the closest airframe suggested.
+    """
+    if spec in AIRFRAMES or Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file():
+        return spec
+    raise unknown_choice("airframe", spec, AIRFRAMES, also="or a JSON/TOML file")
 
 
 def check_autopilot(name: str) -> str:
@@ -491,15 +503,6 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
                            attitude_substeps=options.attitude_substeps, autopilot=options.autopilot)
 
 
-def _choice(kind: str, choices: tuple[str, ...]) -> Callable[[str], str]:
-    """An argparse ``type`` accepting one of ``choices`` and suggesting the closest on a typo."""
-    def check(text: str) -> str:
-        if text not in choices:
-            raise argparse.ArgumentTypeError(str(unknown_choice(kind, text, choices)))
-        return text
-    return check
-
-
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the plant options to a command line, in a group of their own.
 
@@ -508,10 +511,11 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     parser : argparse.ArgumentParser
         Gets ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
         ``--thrust-scale``, ``--wind`` and ``--autopilot``; read them back with
-        :func:`plant_options_from_args`.
+        :func:`plant_options_from_args`. A :class:`rrlqr.cli.OneLineParser` suggests the closest choice on
+        a misspelt ``--plant`` or ``--autopilot``; :func:`check_airframe` does for ``--airframe``.
     """
     g = parser.add_argument_group("plant (what the mock vehicle flies)")
-    g.add_argument("--plant", choices=PLANTS, default="linear", type=_choice("plant", PLANTS),
+    g.add_argument("--plant", choices=PLANTS, default="linear",
                    help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
                         "behind a PX4-style controller (extra 'sim')")
     g.add_argument("--airframe", default="px4-sih", metavar="NAME|FILE",
@@ -523,7 +527,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"multirotor: true {what} = nominal times X (dimensionless, default 1)")
     g.add_argument("--wind", default="none", metavar="SPEC",
                    help="multirotor: none | constant:N,E,D (m/s) | dryden:MEAN_M_S (seeded by --seed)")
-    g.add_argument("--autopilot", choices=AUTOPILOTS, default="px4", type=_choice("autopilot", AUTOPILOTS),
+    g.add_argument("--autopilot", choices=AUTOPILOTS, default="px4",
                    help="multirotor velocity loops: px4 (PX4's cascade, hover thrust feed-forward) or pid "
                         "(derivative on the error, the vertical integrator carries the weight)")
 

@@ -395,3 +395,45 @@ def test_tune_exit_codes(tmp_path):
             "sys.exit(main(['tune', 'px4', '--design', 'lmi', '--no-progress']))\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 4 and "'lmi' extra" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def _read_gain_table(lines, m):
+    """(state names, input names, K) from the lines of :func:`rrlqr.cli.gain_table`: blocks of a header of
+    state names over ``m`` rows ``input: gains``, the columns continued block after block."""
+    states, inputs, columns = [], None, []
+    for start in range(0, len(lines), m + 1):
+        head, rows = lines[start], lines[start + 1:start + 1 + m]
+        names = [r.split(":")[0].strip() for r in rows]
+        assert inputs is None or names == inputs  # every block names the same rows
+        inputs = names
+        states += head.split()
+        columns.append(np.array([[float(v) for v in r.split(":", 1)[1].split()] for r in rows]))
+    return states, inputs, np.hstack(columns)
+
+
+def test_design_text_names_every_row_and_column_of_K(capsys):
+    """The text summary labels K: the states on top, the inputs on the left (what the JSON says)."""
+    assert main(["design", "--example", "quadrotor", "--method", "doubling", "--format", "json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert main(["design", "--example", "quadrotor", "--method", "doubling"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    table = lines[lines.index("K (u = K x; one row per input, one column per state):") + 1:]
+    states, inputs, K = _read_gain_table(table, 4)
+    assert states == data["states"] and inputs == data["inputs"]
+    np.testing.assert_allclose(K, data["K"], rtol=1e-5, atol=1e-12)  # printed to 6 significant digits
+
+
+def test_a_wide_gain_goes_on_in_blocks_under_its_state_names():
+    """An identified model has many states (18 here): no line beyond the width, each number under its name."""
+    from rrlqr.cli import gain_table
+
+    K = np.random.default_rng(3).normal(size=(4, 18)) * 10.0 ** np.arange(-6, 12)  # columns of all widths
+    states = [f"{axis}_lag{i}_m_s" for axis in ("north", "east", "down") for i in range(6)]
+    inputs = ["sp_vn", "sp_ve", "sp_vd", "sp_yaw_rate"]
+    lines = gain_table(K, states, inputs, width=110)
+    assert max(len(line) for line in lines) <= 110 and len(lines) > 5  # more than one block
+    got_states, got_inputs, got = _read_gain_table(lines, 4)
+    assert got_states == states and got_inputs == inputs
+    np.testing.assert_allclose(got, K, rtol=1e-5)
+    with pytest.raises(ValueError, match="4x18"):
+        gain_table(K, states[:-1], inputs)
