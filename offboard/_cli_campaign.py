@@ -66,7 +66,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-tune", action="store_true", help="design every gain with the family's settings "
                    "(mu_closed, mu_block, beta) and the model's weights instead of each controller's own "
                    "tuned knobs (default: tuned)")
-    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.add_argument("--format", choices=("text", "json"), default="text",
+                   help="text: one row per controller, then the checks; json: settings, gains, summary "
+                   "and every flight as one object")
     p.add_argument("--csv", type=Path, metavar="FILE", help="every flight, one row")
     p.add_argument("--plot", type=Path, metavar="DIR", help="RMS distribution and the worst flight of each")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -37,11 +37,15 @@ def add_subcommands(sub: Any) -> None:
                        "velocity loop (kept in a box around the hover point by a gentle position "
                        "correction), land. Every safety rule of 'offboard fly' applies. Without --url an "
                        "embedded mock vehicle is flown.")
-    e.add_argument("--url", help="udpin://0.0.0.0:14540 or udpout://HOST:PORT; default: the embedded mock")
-    e.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    from .cli import FAST_HELP, TRANSPORT_HELP, URL_HELP
+
+    e.add_argument("--url", help=URL_HELP)
+    e.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink", help=TRANSPORT_HELP)
     e.add_argument("--axes", default="north,east,down,yaw", help="axes to excite, in order "
                    "(north,east,down,yaw; default all four)")
-    e.add_argument("--signal", choices=("chirp", "prbs", "steps"), default="prbs")
+    e.add_argument("--signal", choices=("chirp", "prbs", "steps"), default="prbs",
+                   help="excitation per axis, of --amplitude: chirp (a logarithmic sine sweep), prbs (a "
+                   "pseudo-random binary sequence, seeded by --seed) or steps (+, -, -, +)")
     e.add_argument("--amplitude", type=float, default=0.5, help="signal amplitude, m/s (rad/s on yaw); "
                    "default 0.5")
     e.add_argument("--duration", type=float, default=20.0, help="signal per axis, s (default 20)")
@@ -51,7 +55,7 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help="vehicle model: the embedded mock flies it, and the excitation's position hold is "
                    "checked on it before arming (default px4)")
-    e.add_argument("--fast", action="store_true", help="embedded mock in lockstep")
+    e.add_argument("--fast", action="store_true", help=FAST_HELP)
     e.add_argument("--alpha", default="random", help="embedded mock: random | fixed:a1,...,aV")
     e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
     e.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops the flight, s")
@@ -89,7 +93,9 @@ def add_subcommands(sub: Any) -> None:
     i.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="flight logs: .csv (ours), .tlog, .ulg")
     i.add_argument("--axes", help="axes to identify (north,east,down,yaw); default: every excited axis, "
                    "the others refused")
-    i.add_argument("--max-order", type=int, choices=(1, 2), default=2)
+    i.add_argument("--max-order", type=int, choices=(1, 2), default=2,
+                   help="highest model order tried per axis: 1 (first order with delay) or 2 (second order, "
+                   "real or complex poles)")
     i.add_argument("--max-delay", type=float, default=0.05, metavar="S", help="largest delay tried, s "
                    "(default 0.05)")
     i.add_argument("--vertex-cap", "--vertices", dest="vertices", type=int, default=16, metavar="N",
@@ -110,7 +116,9 @@ def add_subcommands(sub: Any) -> None:
     i.add_argument("--windows", type=int, default=1, help="estimates per log (default 1)")
     i.add_argument("--rate", type=float, default=100.0, help="the model's rate (control rate), Hz")
     i.add_argument("--name", default="identified", help="model name")
-    i.add_argument("--format", choices=("json", "text"), default="text")
+    i.add_argument("--format", choices=("json", "text"), default="text",
+                   help="text: one line per axis, the polytope and the design check; json: the "
+                   "identification, layout, design check and tuning as one object")
     i.add_argument("--output", type=Path, metavar="MODEL.json", help="write the model file")
     i.add_argument("--no-tune", action="store_true", help="write the default design settings (closed form, "
                    "mu 1, the identification's weights) instead of the knobs rrlqr tune chooses for the "
@@ -132,9 +140,12 @@ async def _excite(args: argparse.Namespace) -> int:
         _print_summary,
         _Progress,
         _transport,
+        check_lockstep,
         gain_check,
+        setpoint_rate_warning,
         show_preflight,
         start_embedded_mock,
+        warn_link,
     )
 
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
@@ -144,8 +155,7 @@ async def _excite(args: argparse.Namespace) -> int:
                                                                                       args.abort_error)
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
-    if args.fast and (args.url is not None or args.transport == "mavsdk"):
-        raise ValueError("--fast applies to the embedded mock vehicle with --transport pymavlink")
+    check_lockstep(args)
     if args.tlog is not None and args.transport != "pymavlink":
         raise ValueError("--tlog needs --transport pymavlink (it records the packets of that link)")
     axes = parse_axes(args.axes)
@@ -165,6 +175,7 @@ async def _excite(args: argparse.Namespace) -> int:
     # the simplex (vertices, edge midpoints, centroid and 21 samples) for its 1 + 2 * axes regimes
     check = gain_check(args, vehicle, controller.hold_gains(vehicle.layout),
                        what="the excitation's position hold", covers=covers, points=21)
+    warn_link(args, config)
     duration = float(controller.trajectory.duration_s)
     progress = _Progress(1, duration, not args.quiet)
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
@@ -178,6 +189,8 @@ async def _excite(args: argparse.Namespace) -> int:
             extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
                                f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
         else:
+            if args.fast:
+                extra["vehicle"] = f"at {url}, in lockstep as --fast says"
             show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}"], check, limits, abort,
                            [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
                             f"{args.altitude:g} m above the take-off point"])
@@ -189,8 +202,12 @@ async def _excite(args: argparse.Namespace) -> int:
             transport.packet_sink = tlog  # type: ignore[attr-defined]
         flight = Flight(transport, controller, config,  # type: ignore[arg-type]
                         log_path=args.log, progress=progress)
+        refused = False
         try:
             await flight.run()
+        except ValueError:
+            refused = True  # found before anything was commanded (a lockstep vehicle over MAVSDK): one line
+            raise
         finally:
             progress.close()
             if tlog is not None:
@@ -198,7 +215,11 @@ async def _excite(args: argparse.Namespace) -> int:
                 extra["tlog"] = f"{args.tlog} ({tlog.packets} packets)"
             if getattr(args, "preflight", None):
                 extra["preflight"] = args.preflight
-            _print_summary(flight.summary, as_json=args.json, extra=extra, check=check)
+            warning = setpoint_rate_warning(flight.summary, args.rate)
+            if warning is not None:
+                extra["warning"] = warning
+            if not refused:
+                _print_summary(flight.summary, as_json=args.json, extra=extra, check=check)
     return 0 if flight.summary.completed else 1
 
 

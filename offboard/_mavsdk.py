@@ -305,7 +305,9 @@ class MavsdkTransport(Transport):
             self._status.heartbeat_s = self._status.last_message_s = loop.time()
             tel = self._telemetry
             await self._seed_status(tel, deadline)
-            check_setpoint_clock(self.name, lockstep=await self._lockstep(InfoAsync(system), deadline))
+            check_setpoint_clock(self.name, lockstep=await self._lockstep(InfoAsync(system), deadline),
+                                 source="the vehicle says so in its AUTOPILOT_VERSION, as sitl-mock --speed "
+                                 "fast does")
             self._spawn("position", tel.subscribe_position_velocity_ned(), self._on_position_velocity)
             self._spawn("attitude", tel.subscribe_attitude_euler(), self._on_euler)
             self._spawn("rates", tel.subscribe_attitude_angular_velocity_body(), self._on_rates)

@@ -278,13 +278,13 @@ class Transport(Protocol):
 RESENDS_SETPOINTS = frozenset({"mavsdk"})
 
 
-def check_setpoint_clock(transport: str, *, lockstep: bool) -> None:
+def check_setpoint_clock(transport: str, *, lockstep: bool, source: str = "--fast") -> None:
     """The one rule on clocks: a transport that re-sends setpoints by itself must not fly a lockstep vehicle.
 
     A lockstep vehicle (``sitl-mock --speed fast``, which says so in its AUTOPILOT_VERSION ``uid``, see
     :data:`sitl_mock.LOCKSTEP_MARK`) takes one physics step per setpoint received; re-sent setpoints step
     it behind the controller's back, and the flight's figures mean nothing. ``offboard fly`` checks it
-    before starting (``--fast``), :class:`offboard.MavsdkTransport` when it opens.
+    before starting (``--fast``), :class:`offboard.MavsdkTransport` when it opens (the vehicle's word).
 
     Parameters
     ----------
@@ -292,6 +292,8 @@ def check_setpoint_clock(transport: str, *, lockstep: bool) -> None:
         The transport's name (``"pymavlink"``, ``"mavsdk"``).
     lockstep : bool
         Whether the vehicle steps in lockstep with the setpoints.
+    source : str, optional
+        How that is known, for the message (``"--fast"``: the command line says so).
 
     Raises
     ------
@@ -299,7 +301,7 @@ def check_setpoint_clock(transport: str, *, lockstep: bool) -> None:
         The transport re-sends setpoints and the vehicle is in lockstep.
     """
     if lockstep and transport in RESENDS_SETPOINTS:
-        raise ValueError(f"the {transport} transport cannot fly a lockstep vehicle (--fast): it re-sends "
+        raise ValueError(f"the {transport} transport cannot fly a lockstep vehicle ({source}): it re-sends "
                          "setpoints on its own clock, which would step the vehicle behind the controller's "
                          "back; use the pymavlink transport")
 

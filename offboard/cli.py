@@ -65,6 +65,23 @@ from ._transport import CommandError, LinkError, Transport, check_setpoint_clock
 
 __all__ = ["build_parser", "load_vehicle", "main"]
 
+#: The ``--url`` help of the commands that fly a vehicle (``offboard fly``, ``offboard excite``).
+URL_HELP = ("udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, tcpout://HOST:PORT, "
+            "tcpin://HOST:PORT, serial:///dev/DEVICE:BAUD (a telemetry radio or a companion computer's UART; "
+            "BAUD in bit/s, default 57600, too slow for 100 Hz: use 921600 on a UART) or "
+            "serial_flowcontrol:///dev/DEVICE:BAUD (the same with RTS/CTS); default: the embedded mock "
+            "vehicle")
+#: The ``--transport`` help of the commands that fly a vehicle.
+TRANSPORT_HELP = "MAVLink library: pymavlink's codec on the shared link layer, or MAVSDK 4.x"
+#: The ``--fast`` help of the commands that fly a vehicle.
+FAST_HELP = ("lockstep: the embedded mock steps once per setpoint, as fast as the loop runs; with --url, "
+             "says that the vehicle there does (sitl-mock --speed fast), which only the pymavlink transport "
+             "flies")
+#: Setpoints per second of the vehicle's clock above this many times the telemetry rate asked of it: the
+#: vehicle's clock and the flight's disagree (one setpoint goes out per sample, or per missed period, so a
+#: vehicle that keeps the rate gives the rate or less; lockstep under MAVSDK gave 1.3 to 6 times it).
+SETPOINT_RATE_LIMIT = 1.25
+
 
 def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
     """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
@@ -204,8 +221,9 @@ def _trajectory(args: argparse.Namespace) -> Any:
 
 def _transport(kind: str, url: str) -> Transport:
     if kind == "mavsdk":
-        from ._mavsdk import MavsdkTransport
+        from ._mavsdk import MavsdkTransport, forward_native_log
 
+        forward_native_log()  # the library's own lines go to logging: --verbose shows them, stderr stays ours
         return MavsdkTransport(url)
     from ._mavlink import PymavlinkTransport
 
@@ -319,6 +337,41 @@ class MissingPlotExtra(RuntimeError):
     """``--plot`` without matplotlib (exit code 4)."""
 
 
+def check_lockstep(args: argparse.Namespace) -> None:
+    """``--fast`` (the vehicle steps in lockstep: the embedded mock, or one at ``--url``) and ``--transport``.
+
+    :func:`offboard.check_setpoint_clock` before anything is opened: ``ValueError`` (exit 2) for MAVSDK.
+    """
+    check_setpoint_clock(args.transport, lockstep=args.fast)
+
+
+def warn_link(args: argparse.Namespace, config: FlightConfig) -> None:
+    """Before the link is opened: ``offboard: warning: ...`` on stderr for a serial ``--url`` too slow for the
+    streams of a flight at ``config.rate_hz`` (:func:`offboard._linkload.serial_load_warning`)."""
+    if args.url is None:
+        return
+    from ._linkload import serial_load_warning
+
+    text = serial_load_warning(args.url, config.rate_hz, config.echo.rate_hz)
+    if text is not None:
+        print(f"offboard: warning: {text}", file=sys.stderr)
+
+
+def setpoint_rate_warning(summary: FlightSummary, rate_hz: float) -> str | None:
+    """The summary's warning when setpoints went out well above the telemetry rate asked of the vehicle.
+
+    The flight sends one setpoint per telemetry sample (or per missed period), so setpoints per second of the
+    vehicle's clock (``summary.setpoint_rate_hz``) above :data:`SETPOINT_RATE_LIMIT` times ``rate_hz`` (Hz)
+    mean that the vehicle's clock and the flight's disagree; ``None`` otherwise, and when nothing was tracked.
+    """
+    if summary.tracking_s <= 0 or not summary.setpoint_rate_hz > SETPOINT_RATE_LIMIT * rate_hz:
+        return None
+    return (f"setpoints went out at {summary.setpoint_rate_hz:.1f} Hz, well above the {rate_hz:g} Hz "
+            "telemetry rate asked of the vehicle (one setpoint per sample): the vehicle's clock and the "
+            "flight's disagree (a lockstep vehicle flown over MAVSDK, or a clock that runs fast), so the "
+            "errors above are not those of the trajectory as meant")
+
+
 async def start_embedded_mock(stack: contextlib.AsyncExitStack, args: argparse.Namespace,
                               vehicle: VehicleModel, limits: SetpointLimits) -> str:
     """Start the mock vehicle in this process (``--plant``, ``--alpha``, ``--seed``, ``--fast`` of ``args``).
@@ -357,6 +410,7 @@ async def _fly(args: argparse.Namespace) -> int:
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
                           abort=abort)
+    warn_link(args, config)
     log_path = args.log
     tmp = None
     if args.plot is not None and log_path is None:
@@ -375,18 +429,27 @@ async def _fly(args: argparse.Namespace) -> int:
             extra["vehicle"] = (f"embedded mock {vehicle.name} on the {args.plant} plant ({clock}, "
                                 f"alpha {args.alpha})")
         else:
+            if args.fast:
+                extra["vehicle"] = f"at {url}, in lockstep as --fast says"
             _preflight(args, vehicle, gain_note, traj, limits, abort, check)
         flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
         plot_error: str | None = None
+        refused = False
         try:
             await flight.run()
+        except ValueError:
+            refused = True  # found before anything was commanded (a lockstep vehicle over MAVSDK): one line
+            raise
         finally:
             progress.close()
             if getattr(args, "preflight", None):
                 extra["preflight"] = args.preflight
-            if args.plot is not None and log_path is not None and Path(log_path).exists():
+            warning = setpoint_rate_warning(flight.summary, args.rate)
+            if warning is not None:
+                extra["warning"] = warning
+            if not refused and args.plot is not None and log_path is not None and Path(log_path).exists():
                 from ._report import plot_flight
 
                 try:
@@ -394,7 +457,9 @@ async def _fly(args: argparse.Namespace) -> int:
                     extra["plot"] = f"written to {Path(args.plot).resolve()}"
                 except (OSError, ValueError) as exc:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
-            _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle, check=check)
+            if not refused:
+                _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle,
+                               check=check)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
     if plot_error is not None:
@@ -463,11 +528,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Take off, fly the trajectory with velocity setpoints u = u_ff + K x, "
                        "hold, land, disarm. Without --url an embedded mock vehicle is flown over loopback "
                        "UDP.")
-    f.add_argument("--url", help="udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, "
-                   "tcpout://HOST:PORT, tcpin://HOST:PORT or serial:///dev/DEVICE:BAUD (a telemetry radio "
-                   "or a companion computer's UART); default: the embedded mock vehicle")
-    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink",
-                   help="MAVLink library: pymavlink's codec on the shared link layer, or MAVSDK 4.x")
+    f.add_argument("--url", help=URL_HELP)
+    f.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink", help=TRANSPORT_HELP)
     f.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help=f"vehicle model: {', '.join(VEHICLES)} or a model file (default px4)")
     f.add_argument("--gain", type=Path, metavar="FILE", help="gain file from 'rrlqr design --format json' "
@@ -483,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--altitude", type=float, default=2.0, metavar="M",
                    help="flight altitude above the take-off point, m")
     f.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control and telemetry rate, Hz")
-    f.add_argument("--fast", action="store_true", help="embedded mock in lockstep: as fast as the loop runs")
+    f.add_argument("--fast", action="store_true", help=FAST_HELP)
     f.add_argument("--alpha", default="random",
                    help="embedded mock's uncertainty: random | fixed:a1,...,aV (simplex weights)")
     f.add_argument("--seed", type=int, default=0, metavar="N",
@@ -540,9 +602,7 @@ def _check(args: argparse.Namespace) -> None:
             raise ValueError(f"bad --url: {exc}") from None
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
-    check_setpoint_clock(args.transport, lockstep=args.fast)
-    if args.fast and args.url is not None:
-        raise ValueError("--fast applies to the embedded mock vehicle only (no --url)")
+    check_lockstep(args)
     if args.min_altitude >= args.altitude:
         raise ValueError(f"--min-altitude ({args.min_altitude:g} m) must be below --altitude "
                          f"({args.altitude:g} m)")

@@ -125,8 +125,8 @@ class Endpoint:
 
 _NET_URL = re.compile(r"^(udpin|udpout|tcpin|tcpout)://([^:/\s]+):(\d{1,5})$")
 _SERIAL_URL = re.compile(r"^(serial|serial_flowcontrol)://(/[^:\s]+|COM\d+)(?::(\d{1,8}))?$")
-_FORMS = ("udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT or "
-          "serial:///dev/DEVICE:BAUD")
+_FORMS = ("udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
+          "serial:///dev/DEVICE:BAUD or serial_flowcontrol:///dev/DEVICE:BAUD")
 
 
 def parse_url(url: str, *, allow_remote: bool = False) -> Endpoint:

@@ -12,8 +12,9 @@ Usage::
 
 ``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
 computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
-``serial:///dev/DEVICE:BAUD``. Prints one line saying where it talks, then runs. Bad input: one line on
-stderr, exit code 2; a missing optional extra (``--plant multirotor`` without ``sim``): exit code 4.
+``serial:///dev/DEVICE:BAUD`` (``serial_flowcontrol://`` with RTS/CTS). Prints one line saying where it
+talks, then runs. Bad input: one line on stderr, exit code 2; a missing optional extra (``--plant
+multirotor`` without ``sim``): exit code 4.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--url", action="append", default=None, metavar="URL",
                    help="a link, repeatable: udpout://HOST:PORT (send to a listening ground station; default "
                         "udpout://127.0.0.1:14540), udpin://HOST:PORT (listen), tcpin://HOST:PORT (TCP "
-                        "server), tcpout://HOST:PORT (TCP client) or serial:///dev/DEVICE:BAUD")
+                        "server), tcpout://HOST:PORT (TCP client), serial:///dev/DEVICE:BAUD (BAUD in bit/s, "
+                        "default 57600) or serial_flowcontrol:///dev/DEVICE:BAUD (with RTS/CTS)")
     p.add_argument("--model", default="px4", metavar="NAME|FILE",
                    help="vehicle model: px4, quadrotor, or a model file (JSON/TOML)")
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ",

@@ -98,3 +98,50 @@ async def test_a_vehicle_killed_in_flight_is_exit_4_within_a_second_of_the_recov
     assert len(lines) == 1 and lines[0].startswith("offboard: no link: telemetry lost"), lines
     assert "never came back" in lines[0], lines
     assert timeout_s <= took_s <= timeout_s + stale_s + 1.0, took_s
+
+
+async def test_mavsdk_is_refused_before_arming_by_an_external_lockstep_mock_in_one_line():
+    """sitl-mock --speed fast at --url with --transport mavsdk (MAVSDK's own re-send would step it): refused
+    when the link opens, exit 2, one line on stderr (MAVSDK's own lines go to logging, not to stderr) and no
+    flight summary; the vehicle never armed and got no setpoint."""
+    cfg = MockConfig(url="tcpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, speed="fast")
+    async with MockVehicle(cfg) as mock:
+        url = f"tcpout://127.0.0.1:{mock.address[1]}"
+        code, out, err = await run_cli("fly", "--url", url, "--transport", "mavsdk", "--quiet")
+        truth, counters = mock.truth(), mock.counters
+    assert code == 2, err
+    assert err.splitlines() == [err.strip()] and err.startswith(
+        "offboard: error: the mavsdk transport cannot fly a lockstep vehicle (the vehicle says so in its "
+        "AUTOPILOT_VERSION"), err
+    assert out.startswith("pre-flight summary (nothing sent yet):") and "\nflight " not in out
+    assert not truth.armed and truth.mode != "OFFBOARD" and counters["setpoints"] == 0
+
+
+async def test_fast_with_a_url_says_the_vehicle_there_steps_in_lockstep():
+    """--fast is no longer refused with --url: pymavlink flies an external lockstep mock, and says so."""
+    cfg = MockConfig(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=100.0, speed="fast", fast_idle_s=0.002)
+    async with MockVehicle(cfg) as mock:  # fast_idle_s: after the setpoints stop, a short landing
+        code, out, err = await run_cli("fly", "--url", f"udpout://127.0.0.1:{mock.address[1]}", "--fast",
+                                       "--quiet", "--json", "--trajectory", "hover", "--period", "1",
+                                       "--altitude", "1")
+        truth = mock.truth()
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["completed"] and s["vehicle"].endswith("in lockstep as --fast says") and "warning" not in s
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+
+
+def test_setpoints_well_above_the_telemetry_rate_are_warned():
+    """One setpoint goes out per sample: more per second of the vehicle's clock than the rate asked means the
+    clocks disagree (the issue's 486 Hz against 100 Hz); up to SETPOINT_RATE_LIMIT times the rate, nothing."""
+    from offboard import FlightSummary
+    from offboard.cli import SETPOINT_RATE_LIMIT, setpoint_rate_warning
+
+    rate = 100.0
+    text = setpoint_rate_warning(FlightSummary(tracking_s=20.9, setpoint_rate_hz=486.3), rate)
+    assert text is not None and text.startswith("setpoints went out at 486.3 Hz, well above the 100 Hz ")
+    assert setpoint_rate_warning(FlightSummary(tracking_s=20.9, setpoint_rate_hz=SETPOINT_RATE_LIMIT * rate),
+                                 rate) is None
+    assert setpoint_rate_warning(FlightSummary(tracking_s=20.9, setpoint_rate_hz=100.2), rate) is None
+    assert setpoint_rate_warning(FlightSummary(tracking_s=0.0, setpoint_rate_hz=0.0), rate) is None
+
