@@ -16,6 +16,7 @@ missing.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import re
@@ -36,8 +37,9 @@ from ._stability import robustness_margin, spectral_radius
 from ._validation import as_positive_scalar
 from .validation import MissingExtraError, closest
 
-__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "check_design", "main",
-           "name_options", "progress_bar", "resolve_settings", "warn_margins"]
+__all__ = ["HelpFormatter", "OneLineParser", "Settings", "add_model_arguments", "c_prefix", "check_c_prefix",
+           "check_design", "gain_digest", "main", "name_options", "progress_bar", "resolve_settings",
+           "warn_margins"]
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -333,14 +335,67 @@ def _text(payload: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _c_header(payload: dict[str, Any]) -> str:
-    """K as a C header: include guard, a comment with the order and units of x and u, dt, the model hash."""
+#: A prefix of the C header's names: a letter, then letters and digits with single underscores between them
+#: (no leading underscore: reserved in C; no trailing one: the names add ``_N``, ``_K``, ...).
+_C_PREFIX = re.compile(r"[A-Za-z](?:_?[A-Za-z0-9])*")
+
+
+def c_prefix(model_name: str) -> str:
+    """The default prefix of a C header's names: ``RRLQR_`` and the model name made a C identifier.
+
+    Every run of characters other than ASCII letters and digits becomes one ``_``, and letters are upper
+    case: model ``identified`` gives ``RRLQR_IDENTIFIED`` (names ``RRLQR_IDENTIFIED_K``, ...), model
+    ``my drone-2`` ``RRLQR_MY_DRONE_2``, a name with no letter or digit ``RRLQR``.
+
+    Examples
+    --------
+    >>> c_prefix("my drone-2")
+    'RRLQR_MY_DRONE_2'
+    """
+    core = re.sub(r"[^A-Za-z0-9]+", "_", str(model_name)).strip("_").upper()
+    return f"RRLQR_{core}" if core else "RRLQR"
+
+
+def check_c_prefix(prefix: str, *, option: str = "--prefix") -> str:
+    """``prefix`` if it can start the names of a C header (:data:`_C_PREFIX`), else a one-line ValueError."""
+    if not isinstance(prefix, str) or not _C_PREFIX.fullmatch(prefix):
+        raise ValueError(f"{option} must be a C identifier: a letter, then letters, digits and single "
+                         f"underscores, not ending in '_' (e.g. DRONE1), got {prefix!r}")
+    return prefix
+
+
+def gain_digest(K: np.ndarray, dt: float, model_sha256: str | None) -> str:
+    """SHA-256 of a gain ``K (m, n)``, its sample time ``dt`` (s) and its model's hash (a hex string)."""
+    K = np.atleast_2d(np.asarray(K, dtype=float)) + 0.0  # -0.0 is 0.0 (as the header prints it)
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(K, dtype="<f8").tobytes())
+    h.update(str(K.shape).encode())
+    h.update(repr(float(dt)).encode())
+    h.update(str(model_sha256 or "").encode())
+    return h.hexdigest()
+
+
+def _comment(text: str) -> str:
+    """``text`` safe inside a C block comment (no ``*/``, no line breaks)."""
+    return re.sub(r"[\x00-\x1f\x7f]", " ", str(text)).replace("*/", "* /")
+
+
+def _c_header(payload: dict[str, Any], prefix: str | None = None) -> str:
+    """K as a C header whose names start with ``prefix`` (default :func:`c_prefix` of the model name).
+
+    The names are ``PREFIX_N``, ``PREFIX_M`` (macros), ``PREFIX_DT`` (s) and ``PREFIX_K[m][n]`` (static
+    const double); the include guard holds the prefix and the gain's hash (:func:`gain_digest`), so that two
+    headers never share one unless they hold the same gain under the same names. A comment gives the
+    order and units of x and u, dt and the model's hash.
+    """
     K = np.atleast_2d(np.asarray(payload["K"], dtype=float))
     m, n = K.shape
     states, inputs = _labels(payload, "states", n, "x"), _labels(payload, "inputs", m, "u")
     name = str(payload.get("model") or "model")
-    guard = "RRLQR_GAIN_" + (re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper() or "MODEL") + "_H"
+    prefix = c_prefix(name) if prefix is None else check_c_prefix(prefix)
     dt = float(payload.get("dt") or 1.0)
+    digest = gain_digest(K, dt, payload.get("model_sha256"))
+    guard = f"{prefix}_GAIN_{digest[:16].upper()}_H"
     beta = payload.get("beta")
     rho = payload.get("rho")
     mu = payload.get("mu")
@@ -348,26 +403,30 @@ def _c_header(payload: dict[str, Any]) -> str:
         f"form {payload.get('form')}" if payload.get("form") else "",
         f"mu {mu:g}" if mu is not None else "", f"beta {beta:g}" if beta else "",
         f"rho {rho:g} (vertices F_i scaled)" if rho not in (None, 1.0) else "") if part) or "settings unknown"
-    lines = ["/*", f" * rrlqr gain for model '{name}': u = K x, K[i][j] is the gain from state j to input i.",
-             f" * {settings}; sample time dt = {dt:.17g} s ({1.0 / dt:g} Hz).",
-             f" * model sha256: {payload.get('model_sha256') or 'not recorded'}",
+    lines = ["/*", f" * rrlqr gain for model '{_comment(name)}': u = K x,",
+             " * K[i][j] is the gain from state j to input i.",
+             f" * {_comment(settings)}; sample time dt = {dt:.17g} s ({1.0 / dt:g} Hz).",
+             f" * model sha256: {_comment(payload.get('model_sha256') or 'not recorded')}",
+             f" * gain sha256: {digest} (K, dt and the model hash)",
+             f" * names: {prefix}_N (n), {prefix}_M (m), {prefix}_DT (s), {prefix}_K[m][n]",
+             " * (another prefix: rrlqr export --prefix NAME; each gain of a program needs its own).",
              " * Units are the suffixes of the names (_m, _m_s, _rad, _rad_s); plain x<i>, u<i> are in the",
              " * model's own units.",
              f" * state x, n = {n}, in order:"]
-    lines += [f" *   x[{j}] {label}" for j, label in enumerate(states)]
+    lines += [f" *   x[{j}] {_comment(label)}" for j, label in enumerate(states)]
     lines.append(f" * input u, m = {m}, in order:")
-    lines += [f" *   u[{i}] {label}" for i, label in enumerate(inputs)]
+    lines += [f" *   u[{i}] {_comment(label)}" for i, label in enumerate(inputs)]
     lines.append(" */")
     body = ",\n".join("    {" + ", ".join(f"{v + 0.0:.17g}" for v in row) + "}" for row in K)
     return ("\n".join(lines) + "\n"
             f"#ifndef {guard}\n#define {guard}\n\n"
-            f"#define RRLQR_N {n}\n#define RRLQR_M {m}\n"
-            f"static const double RRLQR_DT = {dt:.17g};\n"
-            f"static const double RRLQR_K[RRLQR_M][RRLQR_N] = {{\n{body}\n}};\n\n"
+            f"#define {prefix}_N {n}\n#define {prefix}_M {m}\n"
+            f"static const double {prefix}_DT = {dt:.17g};\n"
+            f"static const double {prefix}_K[{prefix}_M][{prefix}_N] = {{\n{body}\n}};\n\n"
             f"#endif /* {guard} */\n")
 
 
-def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
+def _write(payload: dict[str, Any], fmt: str, output: Path | None, prefix: str | None = None) -> None:
     if fmt == "npz":
         if output is None:
             raise ValueError("--format npz needs --output FILE (binary output)")
@@ -381,7 +440,7 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
     elif fmt == "csv":
         text = _csv(payload)
     elif fmt == "c":
-        text = _c_header(payload)
+        text = _c_header(payload, prefix)
     else:
         text = _text(payload)
     if output is None:
@@ -393,14 +452,26 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None) -> None:
             raise ValueError(f"cannot write {output}: {exc.strerror or exc}") from None
 
 
+def _check_prefix(args: argparse.Namespace) -> None:
+    """``--prefix`` names the C header's identifiers: refused with another format, checked before any work."""
+    if args.prefix is None:
+        return
+    if args.format != "c":
+        raise ValueError(f"--prefix applies to --format c (the names in the C header), not --format "
+                         f"{args.format}")
+    check_c_prefix(args.prefix)
+
+
 def _cmd_design(args: argparse.Namespace) -> int:
     if args.format == "npz" and args.output is None:
         raise ValueError("--format npz needs --output FILE (binary output)")
-    _write(_design_payload(args), args.format, args.output)
+    _check_prefix(args)
+    _write(_design_payload(args), args.format, args.output, args.prefix)
     return 0
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    _check_prefix(args)
     g = load_gain(args.gain)
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
                "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
@@ -408,7 +479,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     for key in ("margins", "knobs"):  # carried over when the gain file records them
         if getattr(g, key) is not None:
             payload[key] = getattr(g, key)
-    _write(payload, args.format, args.output)
+    _write(payload, args.format, args.output, args.prefix)
     return 0
 
 
@@ -462,6 +533,13 @@ def _cmd_margin(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------------------
 # parser
 # ---------------------------------------------------------------------------------------------------------
+def _add_prefix_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--prefix", metavar="NAME",
+                   help="--format c: the names in the header are NAME_N, NAME_M, NAME_DT and NAME_K, NAME "
+                   "a C identifier (default: RRLQR_ and the model name made one, e.g. RRLQR_PX4); give each "
+                   "gain of one program its own")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``rrlqr`` argument parser."""
     parser = OneLineParser(prog="rrlqr", description="Robust recursive regulator for polytopic systems "
@@ -485,6 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="json: the gain file other tools read; csv: K with a header; npz: K, P, L and the "
                    "metadata; text: a summary; c: a C header")
     d.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
+    _add_prefix_argument(d)
     d.set_defaults(func=_cmd_design)
 
     e = sub.add_parser("export", help="convert a gain file (from design --format json) to another format")
@@ -492,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", choices=("json", "csv", "npz", "text", "c"), default="c",
                    help="c: a C header with K; csv: K with a header; json, npz, text as for design")
     e.add_argument("--output", type=Path, metavar="FILE", help="write to FILE instead of stdout")
+    _add_prefix_argument(e)
     e.set_defaults(func=_cmd_export)
 
     mg = sub.add_parser("margin", help="robustness margin rho_bar (scan, then bisect)",

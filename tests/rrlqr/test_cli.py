@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rrlqr import design, examples
-from rrlqr.cli import main
+from rrlqr.cli import c_prefix, gain_digest, main
 
 
 def console_script(name):
@@ -259,30 +259,105 @@ def test_exported_gains_carry_their_labels(tmp_path):
     comment = header[:header.index("*/")]
     for text in ("dt = 0.01 s", data["model_sha256"], "u = K x", *states, *inputs):
         assert text in comment, text
-    assert header.index("*/") < header.index("#ifndef RRLQR_GAIN_QUADROTOR_H")
-    assert "#define RRLQR_GAIN_QUADROTOR_H" in header
-    assert header.rstrip().endswith("#endif /* RRLQR_GAIN_QUADROTOR_H */")
+    guard = f"RRLQR_QUADROTOR_GAIN_{gain_digest(K, data['dt'], data['model_sha256'])[:16].upper()}_H"
+    assert header.index("*/") < header.index(f"#ifndef {guard}")
+    assert f"#define {guard}" in header
+    assert header.rstrip().endswith(f"#endif /* {guard} */")
+    assert "static const double RRLQR_QUADROTOR_K[RRLQR_QUADROTOR_M][RRLQR_QUADROTOR_N]" in header
+
+
+def _c_compiler():
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    return cc
+
+
+def _print_gain(prefix):
+    """C statements printing PREFIX_K row by row, then PREFIX_DT, one number a line."""
+    return (f'for (int i = 0; i < {prefix}_M; i++) {{ for (int j = 0; j < {prefix}_N; j++) {{ '
+            f'printf("%.17g\\n", {prefix}_K[i][j]); }} }}\nprintf("%.17g\\n", {prefix}_DT);\n')
+
+
+def _build(cc, tmp_path, sources):
+    """Compile ``sources`` (name: text) with -Wall -Wextra -Werror, link them, run; (compiler, stdout)."""
+    for name, text in sources.items():
+        (tmp_path / name).write_text(text)
+    exe = tmp_path / "prog"
+    c = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-o", str(exe),
+                        *(str(tmp_path / name) for name in sources)], capture_output=True, text=True)
+    if c.returncode != 0:
+        return c, ""
+    return c, subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
 
 
 def test_the_c_header_compiles_and_holds_the_gain(tmp_path):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.skip("no C compiler")
+    cc = _c_compiler()
     gain = _gain_file(tmp_path, "p.json", "--example", "paper1", "--rho", "1.3")
     p = run("export", str(gain), "--format", "c", "--output", str(tmp_path / "gain.h"))
     assert p.returncode == 0, p.stderr
-    (tmp_path / "main.c").write_text(
-        '#include <stdio.h>\n#include "gain.h"\n#include "gain.h"\n'  # twice: the guard must hold
-        'int main(void) { for (int i = 0; i < RRLQR_M; i++) for (int j = 0; j < RRLQR_N; j++) '
-        'printf("%.17g\\n", RRLQR_K[i][j]); printf("%.17g\\n", RRLQR_DT); return 0; }\n')
-    exe = tmp_path / "main"
-    c = subprocess.run([cc, "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c")],
-                       capture_output=True, text=True)
+    c, out = _build(cc, tmp_path, {"main.c": '#include <stdio.h>\n#include "gain.h"\n#include "gain.h"\n'
+                                   # twice: the guard must hold
+                                   f'int main(void) {{ {_print_gain("RRLQR_PAPER1")} return 0; }}\n'})
     assert c.returncode == 0, c.stderr
-    values = [float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True).stdout.split()]
+    values = [float(v) for v in out.split()]
     data = json.loads(gain.read_text())
     np.testing.assert_array_equal(values[:-1], np.ravel(data["K"]))
     assert values[-1] == data["dt"] == 1.0
+
+
+def test_c_headers_of_several_gains_compile_and_link_in_one_program(tmp_path):
+    """Item 2: names from a prefix, a guard with the gain's hash: two models, and two gains of one name."""
+    cc = _c_compiler()
+    ex = examples.paper1()
+    named = {"Q": ex.weights.Q.tolist(), "R": ex.weights.R.tolist(), "form": "block", "name": "identified"}
+    # two models both named 'identified' (the default name of offboard identify), other gains
+    model_a = _write_model(tmp_path / "ma.json", ex.model, mu=1e3, **named)
+    model_b = _write_model(tmp_path / "mb.json", ex.model.scaled(0.5), mu=1e6, **named)
+    gains = {"paper": _gain_file(tmp_path, "paper.json", "--example", "paper1"),
+             "quad": _gain_file(tmp_path, "quad.json", "--example", "quadrotor", "--method", "doubling"),
+             "id_a": _gain_file(tmp_path, "a.json", "--model", str(model_a)),
+             "id_b": _gain_file(tmp_path, "b.json", "--model", str(model_b))}
+    data = {k: json.loads(g.read_text()) for k, g in gains.items()}
+    assert data["id_a"]["model"] == data["id_b"]["model"] == "identified"
+    assert np.abs(np.array(data["id_a"]["K"]) - np.array(data["id_b"]["K"])).max() > 1e-3
+    prefixes = {"paper": "RRLQR_PAPER1", "quad": "RRLQR_QUADROTOR", "id_a": "ID_A", "id_b": "ID_B"}
+    for key, gain in gains.items():
+        extra = ["--prefix", prefixes[key]] if key.startswith("id_") else []  # the others: the default
+        p = run("export", str(gain), "--format", "c", "--output", str(tmp_path / f"{key}.h"), *extra)
+        assert p.returncode == 0, p.stderr
+    includes = "#include <stdio.h>\n" + "".join(f'#include "{k}.h"\n' for k in gains) + '#include "id_a.h"\n'
+    c, out = _build(cc, tmp_path, {
+        "main.c": includes + "void other(void);\nint main(void) {\n"
+        + _print_gain("RRLQR_PAPER1") + _print_gain("ID_A") + "other();\nreturn 0;\n}\n",
+        "other.c": includes + "void other(void);\nvoid other(void) {\n"  # a second translation unit
+        + _print_gain("RRLQR_QUADROTOR") + _print_gain("ID_B") + "}\n"})
+    assert c.returncode == 0, c.stderr
+    values = np.array([float(v) for v in out.split()])
+    expected = np.concatenate([[*np.ravel(data[k]["K"]), data[k]["dt"]]
+                               for k in ("paper", "id_a", "quad", "id_b")])
+    np.testing.assert_array_equal(values, expected)
+    # with the default prefix, the two 'identified' gains are not silently one: the compiler refuses
+    for key in ("id_a", "id_b"):
+        p = run("export", str(gains[key]), "--format", "c", "--output", str(tmp_path / f"{key}.h"))
+        assert p.returncode == 0, p.stderr
+    c, _ = _build(cc, tmp_path, {"both.c": '#include "id_a.h"\n#include "id_b.h"\n'
+                                 "int main(void) { return 0; }\n"})
+    assert c.returncode != 0 and "RRLQR_IDENTIFIED_" in c.stderr
+
+
+def test_c_prefix_is_checked_and_applies_to_the_c_format_only(tmp_path):
+    gain = _gain_file(tmp_path, "p.json", "--example", "paper1")
+    for argv, message in ((["--prefix", "2x"], "--prefix must be a C identifier"),
+                          (["--prefix", "A-B"], "--prefix must be a C identifier"),
+                          (["--prefix", "AB_"], "not ending in '_'"),
+                          (["--prefix", "AB", "--format", "csv"], "--prefix applies to --format c")):
+        p = run("export", str(gain), *argv)
+        assert p.returncode == 2 and p.stderr.count("\n") == 1 and message in p.stderr, p.stderr
+        assert p.stdout == ""
+    p = run("design", "--example", "paper1", "--format", "json", "--prefix", "P")
+    assert p.returncode == 2 and "--prefix applies to --format c" in p.stderr and p.stdout == ""
+    assert c_prefix("my drone-2") == "RRLQR_MY_DRONE_2" and c_prefix("--") == "RRLQR"
 
 
 def _write_model(path, model, **extra):
