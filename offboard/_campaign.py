@@ -41,12 +41,10 @@ import asyncio
 import contextlib
 import csv
 import dataclasses
-import json
 import math
 import os
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -54,7 +52,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from rrlqr import design, nominal_lqr
+from rrlqr import design, nominal_lqr, read_mapping
+from rrlqr.validation import check_keys
 from rrlqr.vehicles import VehicleModel, px4
 from trajectories import Figure8
 
@@ -266,6 +265,10 @@ class Family:
         return px4(dt=1.0 / self.rate_hz)
 
 
+#: Other names of family-file keys, suggested when a file uses them (Theorem 1's mu_bar is the closed form's).
+_FAMILY_KEY_ALIASES = {"mu_bar": "mu_closed", "mu": "mu_closed"}
+
+
 def load_family(path: str | Path | None) -> Family:
     """A :class:`Family` from a JSON or TOML file (keys as its attributes; ``[trajectory]`` a table), or the
     defaults for ``None``.
@@ -273,34 +276,23 @@ def load_family(path: str | Path | None) -> Family:
     Raises
     ------
     ValueError
-        Unreadable file, unknown key, or a value out of range.
+        Unreadable file, a key that is not a :class:`Family` attribute (with the one it most likely
+        means: the rule of every file of settings, :func:`rrlqr.validation.check_keys`), or a value out of
+        range.
     """
     if path is None:
         return Family()
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read the family file {p}: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(raw.decode()) if p.suffix.lower() == ".toml" else json.loads(raw.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"the family file {p} is not valid {p.suffix.lstrip('.').upper() or 'JSON'}: "
-                         f"{exc}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"the family file {p} must hold a table at the top level")
-    known = {f.name for f in fields(Family)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"the family file {p} has unknown key {unknown[0]!r} "
-                         f"(known: {', '.join(sorted(known))})")
-    data = dict(data)
+    data = dict(read_mapping(p, what="family file"))
+    where = f"the family file {p}"
+    check_keys(data, [f.name for f in fields(Family)], where=where, aliases=_FAMILY_KEY_ALIASES)
     if "trajectory" in data:
         tr = data["trajectory"]
-        tknown = {f.name for f in fields(TrajectorySpec)}
-        if not isinstance(tr, dict) or set(tr) - tknown:
-            raise ValueError(f"the family file {p}: trajectory must be a table with keys "
-                             f"{', '.join(sorted(tknown))}")
+        if not isinstance(tr, dict):
+            raise ValueError(f"{where}: trajectory must be a table with keys "
+                             f"{', '.join(f.name for f in fields(TrajectorySpec))}")
+        check_keys(tr, [f.name for f in fields(TrajectorySpec)],
+                   where=f"the [trajectory] table of the family file {p}")
         data["trajectory"] = TrajectorySpec(**tr)
     for key in ("switch_interval_s", "process_noise_m_s", "mass_scale", "drag_scale", "motor_tau_scale",
                 "thrust_scale", "wind_mean_m_s"):

@@ -17,6 +17,10 @@ Model file (JSON or TOML), matrices as lists of rows::
     states = ["vn", ...]   # optional: names of the n states (the vehicle tools need the vocabulary of
     inputs = ["sp_vn", ...]  # rrlqr._layout unless the model is the built-in 8-state, 4-input layout)
     identification = {...}   # optional, written by ``offboard identify`` (ignored by the design)
+    tuning = {...}           # optional, written by ``offboard identify``: the knobs ``rrlqr tune`` chose
+
+Any other key is refused with the key it most likely means (``mu_bar``: did you mean ``mu``?), the rule of
+every file of settings (:func:`rrlqr.validation.check_keys`).
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
@@ -41,6 +45,7 @@ import numpy as np
 
 from ._model import PolytopicModel, Weights
 from ._validation import as_matrix
+from .validation import check_keys
 
 __all__ = ["DEFAULT_BETA", "DEFAULT_FORM", "DEFAULT_MU", "GainFile", "ModelFile", "check_gain_for_model",
            "load_gain", "load_model_file", "model_digest", "parse_model", "read_mapping"]
@@ -55,6 +60,12 @@ DEFAULT_MU = 1e10
 DEFAULT_BETA = 1.2
 #: Form used when a model file names none: Theorem 1.
 DEFAULT_FORM = "closed"
+
+#: The keys of a model file (module documentation); any other is refused.
+MODEL_KEYS = ("F0", "G0", "F", "G", "Q", "R", "P0", "mu", "beta", "form", "dt", "name", "states", "inputs",
+              "identification", "tuning")
+#: Other names of model-file keys, suggested when a file uses them: Theorem 1's ``mu_bar`` is ``mu``.
+MODEL_KEY_ALIASES = {"mu_bar": "mu", "mubar": "mu"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,8 +113,15 @@ class ModelFile:
         return form, mu, beta, note
 
 
-def read_mapping(path: str | Path) -> dict[str, Any]:
-    """The top-level table of a JSON or TOML file (model, gain or family file), as read.
+def read_mapping(path: str | Path, *, what: str = "") -> dict[str, Any]:
+    """The top-level table of a JSON or TOML file (model, gain, family or airframe file), as read.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file: TOML when its suffix is ``.toml``, else JSON.
+    what : str, optional
+        What the file is, for the messages (``"family file"``: ``cannot read the family file PATH``).
 
     Raises
     ------
@@ -111,10 +129,11 @@ def read_mapping(path: str | Path) -> dict[str, Any]:
         Unreadable file, invalid JSON/TOML, or a top level that is not a table (one line).
     """
     p = Path(path)
+    named = f"the {what} {p}" if what else str(p)
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+        raise ValueError(f"cannot read {named}: {exc.strerror or exc}") from None
     try:
         if p.suffix.lower() == ".toml":
             data = tomllib.loads(raw.decode("utf-8"))
@@ -122,17 +141,34 @@ def read_mapping(path: str | Path) -> dict[str, Any]:
             data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         kind = "TOML" if p.suffix.lower() == ".toml" else "JSON"
-        raise ValueError(f"{p} is not valid {kind}: {exc}") from None
+        raise ValueError(f"{named} is not valid {kind}: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{p} must hold an object/table at the top level")
+        raise ValueError(f"{named} must hold an object/table at the top level")
     return data
 
 
-def parse_model(data: dict[str, Any], *, name: str = "model") -> ModelFile:
-    """Build a :class:`ModelFile` from a mapping with the keys of the model file format."""
+def parse_model(data: dict[str, Any], *, name: str = "model", where: str = "the model") -> ModelFile:
+    """Build a :class:`ModelFile` from a mapping with the keys of the model file format.
+
+    Parameters
+    ----------
+    data : dict
+        The mapping (:data:`MODEL_KEYS`; matrices as lists of rows).
+    name : str
+        The model's name when ``data`` has no ``name``.
+    where : str
+        What ``data`` is, for the messages (``"model file m.json"``).
+
+    Raises
+    ------
+    ValueError
+        A key that is not a model-file key (with the key it most likely means), a missing matrix, or bad
+        values.
+    """
+    check_keys(data, MODEL_KEYS, where=where, aliases=MODEL_KEY_ALIASES)
     missing = [k for k in ("F0", "G0", "F", "G", "Q", "R") if k not in data]
     if missing:
-        raise ValueError(f"model file is missing key(s): {', '.join(missing)}")
+        raise ValueError(f"{where} is missing key(s): {', '.join(missing)}")
     model = PolytopicModel(data["F0"], data["G0"], data["F"], data["G"], dt=data.get("dt", 1.0),
                            name=str(data.get("name", name)))
     n, m = model.n, model.m
@@ -164,7 +200,8 @@ def _labels(data: dict[str, Any], key: str, count: int,
 
 def load_model_file(path: str | Path) -> ModelFile:
     """Read a JSON or TOML model file (format in the module documentation)."""
-    return parse_model(read_mapping(path), name=Path(path).stem)
+    return parse_model(read_mapping(path, what="model file"), name=Path(path).stem,
+                       where=f"the model file {path}")
 
 
 def model_digest(model: PolytopicModel) -> str:

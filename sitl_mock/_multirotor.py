@@ -94,9 +94,7 @@ generator, so it is not used.)
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,6 +102,9 @@ from typing import Any
 import numpy as np
 from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported only for this plant)
 from rotorpy.wind.default_winds import ConstantWind
+
+from rrlqr import read_mapping
+from rrlqr.validation import check_keys
 
 from ._plants import AIRFRAMES, AUTOPILOTS, PlantSetpoint, StepResult, check_autopilot, parse_wind, wrap_angle
 
@@ -166,19 +167,10 @@ class Airframe:
 
 
 def _read_airframe_file(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"cannot read airframe file {path}: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"airframe file {path} is not valid {path.suffix[1:].upper() or 'JSON'}: "
-                         f"{str(exc).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"airframe file {path} must hold one object of rotorpy parameters")
-    base = data.pop("base", None)
+    data = dict(read_mapping(path, what="airframe file"))
     presets = _presets()
+    check_keys(data, sorted({"base"}.union(*presets.values())), where=f"the airframe file {path}")
+    base = data.pop("base", None)
     if base is not None and base not in presets:
         raise ValueError(f"airframe file {path}: base must be one of {', '.join(AIRFRAMES)}, got {base!r}")
     params = dict(presets[base]) if base is not None else {}

@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -258,9 +259,15 @@ def test_family_file(tmp_path):
     p.write_text('alpha = "frozen"\ndirichlet = 0.2\n[trajectory]\nperiod_s = 15.0\n')
     fam = load_family(p)
     assert fam.alpha == "frozen" and fam.trajectory.period_s == 15.0
-    p.write_text('mass = 2.0\n')
-    with pytest.raises(ValueError, match="unknown key 'mass'"):
-        load_family(p)
+    # one rule with the model file's (rrlqr.validation.check_keys): refused, with the key meant
+    for text, message in (("mass = 2.0\n", "unknown key 'mass' (did you mean 'mass_scale'?); known keys: "),
+                          ("mu_bar = 2.0\n", f"the family file {p} has unknown key 'mu_bar' "
+                           "(did you mean 'mu_closed'?)"),
+                          ("[trajectory]\nperiod = 15.0\n", "the [trajectory] table of the family file "
+                           f"{p} has unknown key 'period' (did you mean 'period_s'?)")):
+        p.write_text(text)
+        with pytest.raises(ValueError, match=re.escape(message)):
+            load_family(p)
     p.write_text('process_noise_m_s = [0.1, 0.0]\n')
     with pytest.raises(ValueError, match="process_noise_m_s"):
         load_family(p)

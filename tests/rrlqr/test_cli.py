@@ -96,6 +96,25 @@ def test_model_file_json_and_toml(tmp_path, capsys):
     np.testing.assert_allclose(kj, design(ex.model, ex.weights, form="block", mu=1e5, beta=1.2).K)
 
 
+@pytest.mark.parametrize(("key", "meant"), [("mu_bar", "mu"), ("betta", "beta"), ("q", "Q"),
+                                            ("stats", "states")])
+def test_a_model_file_key_not_known_is_refused_with_the_key_meant(tmp_path, key, meant):
+    """Item 3: one rule for every file of settings: an unknown key is an error naming the likely key."""
+    ex = examples.paper1()
+    data = {"F0": ex.model.F0.tolist(), "G0": ex.model.G0.tolist(), "F": ex.model.F.tolist(),
+            "G": ex.model.G.tolist(), "Q": np.eye(4).tolist(), "R": [[1.0]], "form": "block", key: 1.0}
+    for f in (tmp_path / "m.json", tmp_path / "m.toml"):
+        f.write_text(json.dumps(data) if f.suffix == ".json"
+                     else "\n".join(f"{k} = {json.dumps(v)}" for k, v in data.items()))
+        p = run("design", "--model", str(f))
+        assert p.returncode == 2 and p.stdout == "" and p.stderr.count("\n") == 1, p.stderr
+        assert (f"the model file {f} has unknown key {key!r} (did you mean {meant!r}?); known keys: F, F0"
+                in p.stderr)
+    del data[key]
+    (tmp_path / "ok.json").write_text(json.dumps({**data, "identification": {}, "tuning": {}}))
+    assert run("design", "--model", str(tmp_path / "ok.json"), "--mu", "10").returncode == 0
+
+
 def test_margin_json_with_progress_on_stderr():
     p = run("margin", "--example", "paper1", "--mu", "1", "--format", "json")
     assert p.returncode == 0, p.stderr

@@ -274,6 +274,10 @@ def test_airframe_file_overrides_a_base(tmp_path) -> None:
     bad.write_text('{"mass": 1.0}')
     with pytest.raises(ValueError, match="lacks"):
         load_airframe(str(bad))
+    bad.write_text('{"base": "px4-sih", "Mass": 1.5}')  # a key rotorpy would ignore: the rule of every file
+    with pytest.raises(ValueError, match=r"^the airframe file .*bad.json has unknown key 'Mass' \(did "
+                       r"you mean 'mass'\?\); known keys: Ixx"):
+        load_airframe(str(bad))
     hexa = tmp_path / "hexa.json"
     hexa.write_text(json.dumps({"base": "px4-sih", "num_rotors": 6, "rotor_directions": [1, -1] * 3,
                                 "rotor_pos": {f"r{i}": [0.1, 0.0, 0.0] for i in range(6)}}))
