@@ -97,6 +97,23 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
 
 
+def _given(argv: Sequence[str], option: str) -> bool:
+    """Whether ``option`` is on the command line (options are never abbreviated: its exact spelling)."""
+    for token in argv:
+        if token == "--":
+            return False
+        if token == option or token.startswith(option + "="):
+            return True
+    return False
+
+
+def _check_model_for_plant(args: argparse.Namespace, argv: Sequence[str]) -> None:
+    """``--model`` is what the linear plant flies; the multirotor flies ``--airframe``: refused with it."""
+    if args.plant == "multirotor" and _given(argv, "--model"):
+        raise ValueError("--model applies to the linear plant: --plant multirotor flies --airframe (a "
+                         "built-in or a file of rotorpy parameters), leave --model out")
+
+
 async def _serve(vehicle: MockVehicle) -> None:
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
@@ -136,11 +153,13 @@ async def _run(cfg: MockConfig) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sitl-mock`` (``python -m sitl_mock``); returns the exit code."""
     parser = _parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     logging.basicConfig(level=(logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)],
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         _check(args)
+        _check_model_for_plant(args, argv)
         cfg = MockConfig(links=tuple(args.url or ()), model=args.model, rate_hz=args.rate, seed=args.seed,
                          alpha=args.alpha,
                          offboard_loss_timeout_s=args.offboard_loss_timeout, failsafe=args.failsafe,

@@ -37,6 +37,12 @@ ROOT = Path(__file__).resolve().parents[2]
     (["--url", "udpin://127.0.0.1:0", "--url", "tcpin://10.0.0.1:5760"], "loopback"),
     (["--url", "serial://ttyUSB0:57600"], "--url must be"),
     (["--bogus"], "unrecognized"),
+    # the multirotor flies --airframe: a --model would go unused, so it is refused, whatever it names
+    (["--plant", "multirotor", "--model", "quadrotor"], "--model applies to the linear plant"),
+    (["--plant", "multirotor", "--model=mr_model.json"], "--model applies to the linear plant"),
+    (["--model", "px4", "--plant", "multirotor"], "--model applies to the linear plant"),
+    # without --model the multirotor passes that check: the next one speaks
+    (["--plant", "multirotor", "--alpha", "fixed:1,2"], "entries"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(argv, words, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
