@@ -11,6 +11,13 @@ writes anything it designs the gain the model file asks for (closed form, ``mu =
 default margins (:func:`rrlqr.require_margins`): a model whose own gain may not fly is refused with one
 line and exit code 2. An axis refused for an implausible fit is one line on stderr with the reason; asked
 for with ``--axes``, it is the error.
+
+After the fit ``offboard identify`` says what comes next: the commands that turn the model file into a gain
+and fly it (``rrlqr design`` for the knobs the file holds, or ``rrlqr tune`` with ``--no-tune``; then
+``offboard fly``), that nothing was written without ``--output``, how to log faster when a log is slower
+than half the model's rate (PX4's logger topics, the MAVLink stream rate, or our own log), and that an
+axis's best held-out fit lies at the largest delay tried (the loop may lag more than ``--max-delay``
+reaches). In JSON they are the keys ``hints`` and ``next``.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import argparse
 import contextlib
 import json
 import math
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -116,7 +124,7 @@ def add_subcommands(sub: Any) -> None:
                    "mu 1, the identification's weights) instead of the knobs rrlqr tune chooses for the "
                    "model (default: tuned for the default figure-8, gain margin 2, delay margin 0.15 s)")
     i.add_argument("--plot", type=Path, metavar="FILE.png", help="measured and simulated velocity per axis "
-                   "with the polytope's envelope")
+                   "with the polytope's envelope (where it has one)")
     i.add_argument("--verbose", action="store_true", help="log everything")
     i.set_defaults(run=_identify)
 
@@ -248,6 +256,73 @@ def _text(result: Any, margins: Any = None, refusal: str | None = None,
     return "\n".join(lines) + "\n"
 
 
+#: How to log faster, per log type (a log slower than half the model's rate: :func:`_slow_log_hints`). PX4's
+#: logger writes vehicle_local_position and vehicle_local_position_setpoint every 100 ms and
+#: trajectory_setpoint every 200 ms; no SDLOG_PROFILE bit changes that (its high-rate and system
+#: identification bits add attitude, rate and actuator topics), the topic file on the SD card does.
+_LOG_FASTER = {
+    ".ulg": "PX4's logger writes vehicle_local_position and vehicle_local_position_setpoint at 10 Hz and "
+            "trajectory_setpoint at 5 Hz by default, and no SDLOG_PROFILE bit raises them (high rate and "
+            "system identification add attitude, rates and actuators); list them in "
+            "etc/logging/logger_topics.txt on the SD card, one '<topic> <interval ms>' a line: "
+            "'vehicle_local_position 10', 'vehicle_local_position_setpoint 10', 'trajectory_setpoint 10' "
+            "(older PX4 releases then log only the file's topics: list the others you need), or fly the "
+            "excitation with offboard excite --log, which logs at the control rate",
+    ".tlog": "LOCAL_POSITION_NED came at that rate: ask for it faster (MAV_CMD_SET_MESSAGE_INTERVAL, which "
+             "offboard excite sends for its --rate and --tlog records, or 'mavlink stream -u <port> -s "
+             "LOCAL_POSITION_NED -r 100' in the PX4 shell)",
+    ".csv": "telemetry came at that rate: offboard excite --rate sets the control, telemetry and log rate",
+}
+_LOG_FASTER[".ulog"] = _LOG_FASTER[".ulg"]
+
+
+def _slow_log_hints(paths: list[Path], series: list[Any], rate_hz: float) -> list[str]:
+    """A hint per log sampled slower than half ``rate_hz`` (Hz, the model's rate): how to log faster."""
+    out = []
+    for path, s in zip(paths, series, strict=True):
+        t = np.asarray(s.time_s, dtype=float)
+        if len(t) < 2:
+            continue
+        log_hz = 1.0 / float(np.median(np.diff(t)))
+        if log_hz < rate_hz / 2:
+            how = _LOG_FASTER.get(path.suffix.lower(), "log it faster")
+            out.append(f"{path.name} is sampled at {log_hz:.3g} Hz, the model runs at {rate_hz:g} Hz: {how}")
+    return out
+
+
+def _delay_hints(axes: dict[str, Any], bound_steps: int, dt: float) -> list[str]:
+    """A hint per axis whose best held-out fit (at its order) is at the largest delay tried, ``bound_steps``
+    (samples of ``dt`` s): the loop may lag more than the search reached."""
+    from rrlqr.identify import MAX_DELAY_STEPS
+
+    if bound_steps < 1:
+        return []
+    out = []
+    for axis, r in axes.items():
+        tried = [c for c in r.candidates if c[0] == r.order and math.isfinite(c[2])]
+        if not tried or max(tried, key=lambda c: (c[2], -c[1]))[1] < bound_steps:
+            continue
+        if bound_steps < MAX_DELAY_STEPS:
+            reach = f"try --max-delay {min(2 * bound_steps, MAX_DELAY_STEPS) * dt:g}"
+        else:
+            reach = f"that is the largest delay the fit can try ({MAX_DELAY_STEPS} samples)"
+        out.append(f"{axis}: the best held-out fit is at the largest delay tried, {bound_steps} sample(s) "
+                   f"({bound_steps * dt:g} s, --max-delay): the loop may lag more than that; {reach}")
+    return out
+
+
+def _next_commands(args: argparse.Namespace) -> list[str]:
+    """The commands after a model file was made: a gain from it, then the flight (shell-quoted)."""
+    model = args.output if args.output is not None else Path("MODEL.json")
+    gain = model.with_name(f"{model.stem}_gain.json")
+    m, g = shlex.quote(str(model)), shlex.quote(str(gain))
+    if args.no_tune:
+        first = f"rrlqr tune {m} --output {g}  (choose the knobs and design the gain)"
+    else:
+        first = f"rrlqr design --model {m} --format json --output {g}  (the gain of the tuned knobs in {m})"
+    return [first, f"offboard fly --model {m} --gain {g} --rate {args.rate:g}"]
+
+
 def _multipliers(option: str, text: str | None) -> tuple[float, float]:
     """``LOW,HIGH`` multipliers, ``0 < LOW <= 1 <= HIGH``; (1, 1) when not given."""
     if text is None:
@@ -261,10 +336,25 @@ def _multipliers(option: str, text: str | None) -> tuple[float, float]:
     return lo, hi
 
 
-def plot_identification(result: Any, png_path: str | Path) -> None:
-    """Measured and simulated velocity per axis, with the envelope of the polytope's vertices.
+def _once(named: set[str], text: str) -> str | None:
+    """``text`` the first time it labels a plot (added to ``named``), ``None`` after: one legend entry."""
+    if text in named:
+        return None
+    named.add(text)
+    return text
 
-    Needs the ``plot`` extra (matplotlib); uses the Agg backend.
+
+def plot_identification(result: Any, png_path: str | Path) -> dict[str, list[str]]:
+    """Measured and simulated velocity per axis, and the envelope of the polytope's vertices where it has one.
+
+    The envelope (min and max over the vertices' simulations) is drawn, and named in the legend, only where
+    the vertices' simulations differ: a polytope that is one point on an axis has no envelope there. Needs
+    the ``plot`` extra (matplotlib); uses the Agg backend.
+
+    Returns
+    -------
+    dict of str to list of str
+        Per axis, the labels of its legend.
     """
     import matplotlib
 
@@ -278,11 +368,13 @@ def plot_identification(result: Any, png_path: str | Path) -> None:
     axes = list(result.axes)
     fig, plots = plt.subplots(len(axes), 1, figsize=(11, 3.2 * len(axes)), squeeze=False)
     bounds = np.cumsum([0] + [s.n_coefficients for s in result.structures])
+    legends: dict[str, list[str]] = {}
     for k, (axis, ax) in enumerate(zip(axes, plots[:, 0], strict=True)):
         st = result.structures[k]
         sl = slice(bounds[k], bounds[k + 1])
         c = AXES.index(axis)
-        t0, first = 0.0, True
+        t0 = 0.0
+        named: set[str] = set()
         for segs in result.segments.values():
             for seg in segs:
                 u, y = seg.setpoint[:, c], seg.rates[:, c]
@@ -290,25 +382,27 @@ def plot_identification(result: Any, png_path: str | Path) -> None:
                 sims = np.array([simulate(v[sl], st.order, st.delay_steps, u, y[0])
                                  for v in result.polytope.vertices])
                 nom = simulate(result.polytope.nominal[sl], st.order, st.delay_steps, u, y[0])
-                labels = ("polytope envelope", "measured", "simulated (nominal)", "setpoint") if first \
-                    else (None,) * 4
-                ax.fill_between(t, sims.min(axis=0), sims.max(axis=0), color="tab:orange", alpha=0.3, lw=0,
-                                label=labels[0])
-                ax.plot(t, u, color="0.6", lw=0.5, label=labels[3])
-                ax.plot(t, y, color="tab:blue", lw=0.9, label=labels[1])
-                ax.plot(t, nom, color="tab:red", lw=0.9, ls="--", label=labels[2])
-                t0, first = t[-1] + 1.0, False
+                low, high = sims.min(axis=0), sims.max(axis=0)
+                if np.any(high - low > 1e-9 * max(1.0, float(np.max(np.abs(sims))))):
+                    ax.fill_between(t, low, high, color="tab:orange", alpha=0.3, lw=0,
+                                    label=_once(named, "polytope envelope"))
+                ax.plot(t, u, color="0.6", lw=0.5, label=_once(named, "setpoint"))
+                ax.plot(t, y, color="tab:blue", lw=0.9, label=_once(named, "measured"))
+                ax.plot(t, nom, color="tab:red", lw=0.9, ls="--", label=_once(named, "simulated (nominal)"))
+                t0 = t[-1] + 1.0
         r = result.axes[axis]
         poles = (f", damping {r.damping:.2f}, wn {r.natural_frequency_rad_s:.2f} rad/s" if r.complex_poles
                  else "")
         ax.set_title(f"{axis}: order {r.order}, delay {r.delay_steps}, gain {r.gain:.3f}, "
                      f"tau {r.time_constant_s:.3f} s{poles}, held-out fit {r.fit_percent:.1f} %", fontsize=9)
         ax.set_ylabel("m/s" if axis != "yaw_rate" else "rad/s")
-        ax.legend(fontsize=7, loc="upper right")
+        legend = ax.legend(fontsize=7, loc="upper right")
+        legends[axis] = [text.get_text() for text in legend.get_texts()]
     plots[-1, 0].set_xlabel("time in the airborne data (s, segments side by side)")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
+    return legends
 
 
 async def _identify(args: argparse.Namespace) -> int:
@@ -334,6 +428,12 @@ async def _identify(args: argparse.Namespace) -> int:
     gain_range = _multipliers("--gain-range", args.gain_range)
     tau_range = _multipliers("--tau-range", args.tau_range)
     dt = 1.0 / args.rate
+    from rrlqr.identify import MAX_DELAY_STEPS
+
+    max_delay_steps = round(args.max_delay / dt)
+    if max_delay_steps > MAX_DELAY_STEPS:
+        raise ValueError(f"--max-delay must be at most {MAX_DELAY_STEPS * dt:g} s ({MAX_DELAY_STEPS} samples "
+                         f"at --rate {args.rate:g}), got {args.max_delay:g}")
     axes = parse_axes(args.axes) if args.axes else None
     series = [read_log(p) for p in args.logs]
     from tqdm import tqdm
@@ -346,7 +446,7 @@ async def _identify(args: argparse.Namespace) -> int:
 
         def run(max_order: int) -> Any:
             return identify(series, dt=dt, axes=axes, max_order=max_order,
-                            max_delay_steps=round(args.max_delay / dt), windows=args.windows,
+                            max_delay_steps=max_delay_steps, windows=args.windows,
                             kind=args.polytope, max_vertices=args.vertices, confidence=confidence,
                             gain_range=gain_range, tau_range=tau_range, min_fit_percent=args.min_fit,
                             name=args.name, progress=progress)
@@ -386,16 +486,24 @@ async def _identify(args: argparse.Namespace) -> int:
             args.output.write_text(json.dumps(model_file, indent=1) + "\n")
         except OSError as exc:
             raise ValueError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    hints = [*_slow_log_hints(list(args.logs), series, args.rate),
+             *_delay_hints(result.axes, max_delay_steps, dt)]
+    steps = [] if refusal is not None else _next_commands(args)
+    if refusal is None and args.output is None:
+        hints.insert(0, "nothing written: add --output MODEL.json to write the model file the next commands "
+                     "read")
     if args.format == "json":
         out = {"identification": model_file["identification"], "states": model_file["states"],
                "inputs": model_file["inputs"], "dt": dt,
                "design_check": {"refused": refusal} if margins is None else margins.as_dict(),
                "tuning": tuning,
-               "output": None if args.output is None or refusal else str(args.output)}
+               "output": None if args.output is None or refusal else str(args.output),
+               "hints": hints, "next": steps}
         sys.stdout.write(json.dumps(out) + "\n")
     else:
         sys.stdout.write(_text(result, margins, refusal, tuning) +
-                         (f"model file: {args.output}\n" if args.output and not refusal else ""))
+                         (f"model file: {args.output}\n" if args.output and not refusal else "") +
+                         "".join(f"hint: {h}\n" for h in hints) + "".join(f"next: {c}\n" for c in steps))
     if args.plot is not None:
         plot_identification(result, args.plot)
     if refusal is not None:  # what was found is printed above; the refusal is the one error line

@@ -49,6 +49,7 @@ from .._layout import AXES, Layout
 from .._model import PolytopicModel, Weights
 from ._fit import (
     DAMPING_MIN,
+    MAX_DELAY_STEPS,
     TAU_MAX_S,
     AxisFit,
     NotExcitedError,
@@ -69,6 +70,7 @@ from ._realize import AxisStructure, layout_of, realize
 
 __all__ = [
     "DAMPING_MIN",
+    "MAX_DELAY_STEPS",
     "TAU_MAX_S",
     "AxisFit",
     "AxisReport",

@@ -200,6 +200,8 @@ def _stable(theta: np.ndarray, order: int) -> bool:
 
 
 _PAST = 24  # samples of history kept before a block: bounds delay + order
+#: Largest delay :func:`fit_axis` can try, samples (the history a block keeps, less the order's needs).
+MAX_DELAY_STEPS = _PAST - 3
 
 
 @functools.lru_cache(maxsize=256)
@@ -629,8 +631,8 @@ def fit_axis(u_segments: list[np.ndarray], y_segments: list[np.ndarray], *, dt: 
     """
     if max_order not in (1, 2):
         raise ValueError(f"max_order must be 1 or 2, got {max_order}")
-    if not 0 <= int(max_delay_steps) <= _PAST - 3:
-        raise ValueError(f"max_delay_steps must be in [0, {_PAST - 3}], got {max_delay_steps}")
+    if not 0 <= int(max_delay_steps) <= MAX_DELAY_STEPS:
+        raise ValueError(f"max_delay_steps must be in [0, {MAX_DELAY_STEPS}], got {max_delay_steps}")
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a positive number, got {dt}")
     if len(u_segments) != len(y_segments) or not u_segments:

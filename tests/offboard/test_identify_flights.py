@@ -151,6 +151,117 @@ def test_missing_pyulog_is_a_one_line_error_with_exit_4(capsys, monkeypatch):
     assert code == 4 and "pip install" in err and len(err.strip().splitlines()) == 1
 
 
+def test_identify_says_what_comes_next(capsys, tmp_path):
+    """Item 5: the next commands (valid for their parsers, the first one run), nothing written, 10 Hz."""
+    import shlex
+
+    from offboard.cli import build_parser as offboard_parser
+    from offboard.logs import read_ulog
+    from rrlqr import check_gain_for_model
+    from rrlqr import load_gain as read_gain
+    from rrlqr.cli import build_parser as rrlqr_parser
+    from rrlqr.cli import main as rrlqr_main
+    from rrlqr.vehicles import vehicle_from_file
+
+    code, out, err = _run(capsys, ["identify", str(ULOG)])
+    assert code == 0, err
+    hints = [line for line in out.splitlines() if line.startswith("hint: ")]
+    steps = [line.removeprefix("next: ").split("  (")[0] for line in out.splitlines()
+             if line.startswith("next: ")]
+    assert hints[0].startswith("hint: nothing written: add --output MODEL.json")
+    log_hz = 1.0 / np.median(np.diff(read_ulog(ULOG).time_s))  # the log's own rate, read independently
+    assert 5 < log_hz < 20
+    slow = [h for h in hints if "is sampled at" in h]
+    assert len(slow) == 1
+    assert f"{ULOG.name} is sampled at {log_hz:.3g} Hz, the model runs at 100 Hz" in slow[0]
+    for text in ("SDLOG_PROFILE", "logger_topics.txt", "vehicle_local_position 10", "trajectory_setpoint 10"):
+        assert text in slow[0], text
+    assert steps == ["rrlqr design --model MODEL.json --format json --output MODEL_gain.json",
+                     "offboard fly --model MODEL.json --gain MODEL_gain.json --rate 100"]
+    assert not any("largest delay tried" in h for h in hints)  # vd's delay is 0 of the 5 tried
+    # written: the commands name the file; they parse, and the first one gives a gain that fits the model
+    model = tmp_path / "px4 log.json"  # a name the shell must quote
+    code, out, err = _run(capsys, ["identify", str(ULOG), "--format", "json", "--output", str(model)])
+    assert code == 0, err
+    payload = json.loads(out)
+    assert not any(h.startswith("nothing written") for h in payload["hints"])
+    design_argv, fly_argv = (shlex.split(c.split("  (")[0]) for c in payload["next"])
+    assert design_argv[:2] == ["rrlqr", "design"] and fly_argv[:2] == ["offboard", "fly"]
+    fly = offboard_parser().parse_args(fly_argv[1:])
+    assert fly.model == str(model) and fly.rate == 100.0
+    assert rrlqr_parser().parse_args(design_argv[1:]).model == model
+    assert rrlqr_main(design_argv[1:]) == 0
+    capsys.readouterr()
+    check_gain_for_model(read_gain(fly.gain), vehicle_from_file(model).model, source=str(fly.gain))
+
+
+def _delayed_log(path: Path, delay_steps: int, *, hz: float = 100.0, seconds: float = 40.0) -> Path:
+    """Our CSV flight log of a vehicle whose vertical velocity answers a PRBS setpoint ``delay_steps``
+    samples late (first order, tau 0.2 s, gain 0.9); the other axes at rest."""
+    from offboard import LOG_COLUMNS
+
+    dt = 1.0 / hz
+    n = int(seconds * hz)
+    rng = np.random.default_rng(4)
+    sp = np.repeat(rng.choice([-0.5, 0.5], size=n // 40 + 1), 40)[:n]
+    a = math.exp(-dt / 0.2)
+    vd = np.zeros(n)
+    for k in range(n - 1):
+        vd[k + 1] = a * vd[k] + 0.9 * (1 - a) * (sp[k - delay_steps] if k >= delay_steps else 0.0)
+    vd += rng.normal(0.0, 0.005, n)
+    rows = [",".join(LOG_COLUMNS)]
+    for k in range(n):
+        row = dict.fromkeys(LOG_COLUMNS, "0")
+        row.update(vehicle_time_s=f"{k * dt:.6f}", phase="track", mode="OFFBOARD", landed_state="IN_AIR",
+                   event="", latency_ms="1.0", meas_vd_m_s=f"{vd[k]:.6f}", sp_vd_m_s=f"{sp[k]:.6f}",
+                   meas_down_m=f"{-2.0 + dt * vd[:k].sum():.6f}")
+        rows.append(",".join(row[c] for c in LOG_COLUMNS))
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_identify_notes_a_lag_the_max_delay_cannot_reach(capsys, tmp_path):
+    """A loop 8 samples late, searched up to 3: the best fit sits at the bound, and it is said."""
+    log = _delayed_log(tmp_path / "late.csv", 8, seconds=20.0)
+    model = tmp_path / "late.json"
+    argv = ["identify", str(log), "--axes", "down", "--max-order", "1", "--no-tune", "--format", "json",
+            "--output", str(model)]
+    code, out, err = _run(capsys, [*argv, "--max-delay", "0.03"])
+    payload = json.loads(out)
+    assert payload["identification"]["axes"]["vd"]["delay_steps"] == 3  # the bound, short of the true 8
+    lag = [h for h in payload["hints"] if h.startswith("vd: the best held-out fit is at the largest delay")]
+    assert len(lag) == 1, payload["hints"]
+    assert "3 sample(s) (0.03 s, --max-delay)" in lag[0] and "try --max-delay 0.06" in lag[0]
+    assert not any("is sampled at" in h for h in payload["hints"])  # a 100 Hz log: no hint to log faster
+    assert code == 0, err
+    assert payload["next"][0].startswith(f"rrlqr tune {model} --output {tmp_path / 'late_gain.json'}")
+    # searched far enough: the true delay, and no note
+    code, out, err = _run(capsys, [*argv, "--max-delay", "0.12"])
+    payload = json.loads(out)
+    assert payload["identification"]["axes"]["vd"]["delay_steps"] == 8
+    assert not any("largest delay" in h for h in payload["hints"]), payload["hints"]
+    code, _, err = _run(capsys, ["identify", str(log), "--max-delay", "0.5"])  # beyond what the fit can try
+    assert code == 2 and "--max-delay must be at most 0.21 s" in err and err.count("\n") == 1
+
+
+def test_the_plot_names_the_envelope_only_where_there_is_one(tmp_path):
+    pytest.importorskip("matplotlib")
+    import dataclasses
+
+    from offboard._identify_cli import plot_identification
+    from rrlqr.identify import identify
+
+    result = identify([read_csv_log(_delayed_log(tmp_path / "late.csv", 2, seconds=20.0))], dt=DT,
+                      axes=["vd"], max_delay_steps=3)
+    legends = plot_identification(result, tmp_path / "with.png")
+    assert legends["vd"][0] == "polytope envelope" and len(legends["vd"]) == 4
+    point = np.vstack([result.polytope.nominal] * 2)  # every vertex the nominal: no envelope
+    flat = dataclasses.replace(result, polytope=dataclasses.replace(result.polytope, vertices=point))
+    legends = plot_identification(flat, tmp_path / "without.png")
+    assert legends["vd"] == ["setpoint", "measured", "simulated (nominal)"]
+    assert (tmp_path / "with.png").stat().st_size > 0 and (tmp_path / "without.png").stat().st_size > 0
+
+
 def test_a_log_without_airborne_data_is_refused(capsys, tmp_path):
     log = tmp_path / "ground.csv"
     from offboard import LOG_COLUMNS
