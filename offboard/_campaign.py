@@ -421,13 +421,15 @@ class Gains:
 
     ``detail`` says how each was designed (one line per controller); ``position_gains`` the position
     feedback of each on the north axis (1/s, :func:`rrlqr.position_gains`); ``tuned`` whether the knobs were
-    chosen by the tuner.
+    chosen by the tuner; ``left_out`` the controllers whose design failed (name -> why; not in ``K``, and
+    not flown).
     """
 
     K: dict[str, tuple[tuple[float, ...], ...]]
     detail: dict[str, str]
     position_gains: dict[str, float] = field(default_factory=dict)
     tuned: bool = False
+    left_out: dict[str, str] = field(default_factory=dict)
 
 
 _TUNED_DESIGN = {"rrlqr-closed": "closed", "rrlqr-block": "block", "lqr": "lqr", "lmi": "lmi"}
@@ -446,16 +448,18 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
     line says so. Without
     ``family.tune``: the family's ``mu_closed``, ``mu_block``, ``beta`` and the vehicle's weights.
 
+    A design that fails (the LMI infeasible on the design polytope, ...) leaves its controller out of the
+    campaign rather than ending it: ``left_out`` and ``detail`` say why.
+
     Raises
     ------
     rrlqr.validation.MissingExtraError
         ``lmi`` without the ``lmi`` extra (cvxpy).
-    ValueError
-        A design that fails (LMI infeasible, ...).
     """
     vehicle = family.design_model() if vehicle is None else vehicle
     K: dict[str, tuple[tuple[float, ...], ...]] = {}
     detail: dict[str, str] = {}
+    left_out: dict[str, str] = {}
     for name in controllers:
         if name not in _GAIN_CONTROLLERS:
             continue
@@ -466,13 +470,18 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
         elif family.tune:
             gain, note = _tuned_gain(family, vehicle, name)
         if gain is None:
-            untuned, plain = _untuned_gain(family, vehicle, name)
+            try:
+                untuned, plain = _untuned_gain(family, vehicle, name)
+            except ValueError as exc:
+                left_out[name] = str(exc)
+                detail[name] = f"LEFT OUT, not flown: {exc}"
+                continue
             gain, note = untuned, (f"{plain}; {note}" if note else plain)
         K[name] = tuple(tuple(float(v) for v in row) for row in np.asarray(gain))
         detail[name] = note
         if progress is not None:
             progress(name)
-    return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune)
+    return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune, left_out=left_out)
 
 
 def _tuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.ndarray | None, str]:

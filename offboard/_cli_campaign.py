@@ -182,6 +182,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"offboard campaign: gain {name} designed", file=sys.stderr)
 
     gains = design_gains(family, controllers, design_vehicle, progress=designed)
+    for name, why in gains.left_out.items():
+        print(f"offboard campaign: {name} left out (not flown): {why}", file=sys.stderr)
+    controllers = [c for c in controllers if c not in gains.left_out]
+    if not controllers:
+        raise ValueError("no controller left to fly: every design failed (see above)")
     specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
                                  design_fraction=args.design_fraction, seed=args.seed, plant=args.plant,
                                  design_vehicle=design_vehicle)

@@ -331,3 +331,26 @@ def test_a_ratio_beyond_the_tolerance_fails_and_says_why():
     assert s["best"]["completed"]["controller"] == "rrlqr-closed"  # px4 crashed once
     line = next(ln for ln in to_text(res).splitlines() if ln.startswith("check rrlqr-closed vs lqr"))
     assert "FAILS" in line and "position feedback 3.30 1/s against 6.20 1/s" in line
+
+
+def test_a_design_that_fails_leaves_its_controller_out_not_the_campaign(monkeypatch, capsys):
+    """An LMI infeasible on the design polytope: the LMI is not flown, with the reason; the others are."""
+    import rrlqr.baselines
+    from rrlqr._baselines import BaselineResult
+
+    detail = "CLARABEL: margin t = -1.18e-09 <= eps = 1e-09"
+    monkeypatch.setattr(rrlqr.baselines, "extended_lmi",
+                        lambda model, **kw: BaselineResult(None, "infeasible", 0.0, detail=detail))
+    family = Family(trajectory=SHORT, tune=False)
+    gains = design_gains(family, ("rrlqr-closed", "lmi"))
+    assert set(gains.K) == {"rrlqr-closed"} and set(gains.left_out) == {"lmi"}
+    assert detail in gains.left_out["lmi"] and gains.detail["lmi"].startswith("LEFT OUT")
+    specs, _ = make_specs(family, gains, [c for c in ("rrlqr-closed", "lmi") if c not in gains.left_out],
+                          flights=4, design_fraction=0.25, seed=0, plant="linear")
+    assert {s.controller for s in specs} == {"rrlqr-closed"} and all(s.K is not None for s in specs)
+    # the command says so and flies the rest
+    code = main(["campaign", "--controllers", "rrlqr-closed,lmi", "--flights", "3", "--design-fraction",
+                 "0.34", "--no-tune", "--workers", "1", "--quiet", "--format", "json"])
+    out, err = capsys.readouterr()
+    assert code == 0 and "lmi left out (not flown): the extended LMI design failed" in err
+    assert json.loads(out.strip().splitlines()[-1])["controllers"] == ["rrlqr-closed"]
