@@ -21,7 +21,7 @@ from ._echo import EchoCheck, SetpointEchoMonitor
 from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
 from ._gaincheck import GainCheck, check_gain, declares_uncertainty
 from ._mavlink import PymavlinkTransport
-from ._supervisor import AbortLimits, TrackingMonitor
+from ._supervisor import AbortLimits, Geofence, TrackingMonitor
 from ._transport import (
     CommandError,
     LinkError,
@@ -46,6 +46,7 @@ __all__ = [
     "FlightConfig",
     "FlightSummary",
     "GainCheck",
+    "Geofence",
     "LinkError",
     "MavsdkTransport",
     "Phase",

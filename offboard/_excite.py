@@ -139,6 +139,8 @@ class ExcitationController:
     ----------
     trajectory : Hover
         The hover point (for the flight's take-off height and duration).
+    box_m, altitude_m : float
+        As given, m.
     """
 
     def __init__(self, axes: list[str], *, signal: Signal = "prbs", amplitude: float = 0.5,
@@ -162,6 +164,7 @@ class ExcitationController:
         self.amplitude = float(amplitude)
         self.duration_s = float(duration_s)
         self.box_m = float(box_m)
+        self.altitude_m = float(altitude_m)
         self.seed = int(seed)
         self.dt = float(dt)
         self.slots = [_Slot(AXES.index(a), gap_s + i * (duration_s + gap_s)) for i, a in enumerate(axes)]
@@ -169,6 +172,19 @@ class ExcitationController:
         self.trajectory = Hover(position_m=(0.0, 0.0, -altitude_m), duration_s=total)
         self.origin_ned_m = np.zeros(3)
         self.start_time_s = 0.0
+
+    def reach_m(self) -> tuple[float, float]:
+        """How far the excitation means to take the vehicle from the take-off point, m.
+
+        The box around the hover point (each axis is excited alone, the others held at the hover point):
+        ``box_m`` horizontally, and ``altitude_m + box_m`` of height.
+
+        Returns
+        -------
+        (horizontal_m, height_m) : tuple of float
+            For :meth:`offboard.Geofence.check_plan`.
+        """
+        return self.box_m, self.altitude_m + self.box_m
 
     def hold_gains(self, layout: Layout) -> dict[str, np.ndarray]:
         """The linear feedbacks the excitation switches between, as gains ``u = K x`` in ``layout``.

@@ -8,7 +8,9 @@ One :class:`asyncio.TaskGroup` owns the tasks of a flight:
   tracking it also watches every sample (:class:`~offboard._supervisor.TrackingMonitor`: altitude floor,
   error bound, divergence, saturation; the vehicle's armed state, landed state and mode; and the vehicle's
   echo of the setpoint it follows against the setpoints sent, :class:`~offboard._echo.SetpointEchoMonitor`,
-  which catches another sender): any of them, or telemetry older than ``stale_after_s``, ends the tracking;
+  which catches another sender): any of them, or a stale sample (:func:`~offboard._supervisor.stale_sample`),
+  ends the tracking; in every phase before the end of tracking it also keeps the vehicle inside the
+  geofence (:class:`~offboard._supervisor.Geofence`, around the take-off point): leaving it ends the flight;
 * the **supervisor** watches the heartbeat (its silence makes the mode seen stale);
 * the **sequence** is the script itself.
 
@@ -16,9 +18,12 @@ Commands are confirmed by the vehicle's state, not by their ACK alone (:meth:`Fl
 whose ACK was lost counts as done when the state shows it, it is retried with backoff within
 ``command_budget_s``, and it is reported failed only when the vehicle refused it and its state agrees.
 
-Clocks: staleness and latency use the local monotonic clock (``loop.time()``); the reference trajectory runs
-on the vehicle's clock (``time_boot_ms`` of the samples, extrapolated by the local clock between samples, and
-never backwards), so the same code flies in real time and against a lockstep simulator.
+Clocks: latency uses the local monotonic clock (``loop.time()``); the reference trajectory runs on the
+vehicle's clock (``time_boot_ms`` of the samples, extrapolated by the local clock between samples, and never
+backwards), so the same code flies in real time and against a lockstep simulator. A sample is stale when it
+is older than ``stale_after_s`` on the vehicle's clock, or, on a real-time vehicle, on the local clock; a
+lockstep vehicle (``FlightConfig.lockstep``) pauses its clock when the machine stalls, so there the local
+clock bounds only a dead link, and the reference is not extrapolated past the vehicle's clock.
 
 After tracking, whatever ended it, setpoints stop (after a short brake at zero velocity; MAVSDK's own re-send
 is stopped too), so that a vehicle still in OFFBOARD falls to its own offboard-loss failsafe, and
@@ -52,7 +57,7 @@ from rrlqr.vehicles import STATE_LABELS
 
 from ._controller import ControlOutput, PositionTargetNed, TrackingController, VelocitySetpointNed
 from ._echo import EchoCheck, SetpointEchoMonitor
-from ._supervisor import AbortLimits, TrackingMonitor
+from ._supervisor import AbortLimits, Geofence, TrackingMonitor, stale_sample
 from ._transport import CommandError, LinkError, Telemetry, Transport
 
 __all__ = ["LOG_COLUMNS", "LOG_TEXT_COLUMNS", "PASSING_REFUSALS", "PILOT_MODES", "Flight", "FlightAborted",
@@ -138,7 +143,8 @@ class FlightConfig:
     rate_hz : float
         Control and telemetry rate, Hz (the gain's model has ``dt = 1 / rate_hz``).
     stale_after_s : float
-        Telemetry older than this ends the tracking, s.
+        Telemetry older than this ends the tracking, s: on the vehicle's clock, and on a real-time vehicle
+        also on the local clock (:func:`offboard._supervisor.stale_sample`).
     connect_timeout_s, takeoff_timeout_s : float
         Bounds on the waits for the vehicle and for the climb, s (wall clock).
     command_timeout_s : float
@@ -170,6 +176,14 @@ class FlightConfig:
         The setpoint echo check (:mod:`offboard._echo`): the vehicle's POSITION_TARGET_LOCAL_NED against
         the setpoints sent; a sustained mismatch ends the tracking. A vehicle that does not stream it is
         flown without the check (``FlightSummary.setpoint_echo`` says which).
+    geofence : Geofence
+        The cylinder around the take-off point (for a vehicle already in the air: around where the flight
+        started, heights from the local origin) that the vehicle must not leave before tracking ends;
+        leaving it ends the flight (hold, then land).
+    lockstep : bool
+        The vehicle steps in lockstep with the setpoints (``sitl-mock --speed fast``, ``offboard fly
+        --fast``): its clock pauses when the loop or the machine stalls. A sample's age is then judged on the
+        vehicle's clock only, and no new sample for ``link_timeout_s`` of local time is a dead link.
     """
 
     rate_hz: float = 100.0
@@ -189,15 +203,21 @@ class FlightConfig:
     brake_s: float = 0.3
     abort: AbortLimits = field(default_factory=AbortLimits)
     echo: EchoCheck = field(default_factory=EchoCheck)
+    geofence: Geofence = field(default_factory=Geofence)
+    lockstep: bool = False
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if name not in ("abort", "echo"):
+            if name not in ("abort", "echo", "geofence", "lockstep"):
                 as_positive_scalar(name, value)
         if not isinstance(self.abort, AbortLimits):
             raise ValueError("abort must be an offboard.AbortLimits")
         if not isinstance(self.echo, EchoCheck):
             raise ValueError("echo must be an offboard.EchoCheck")
+        if not isinstance(self.geofence, Geofence):
+            raise ValueError("geofence must be an offboard.Geofence")
+        if not isinstance(self.lockstep, bool):
+            raise ValueError(f"lockstep must be True or False, got {self.lockstep!r}")
 
 
 @dataclass
@@ -316,6 +336,7 @@ class Flight:
         self._stream_started_vehicle: float | None = None
         self._last_vehicle_s = -math.inf
         self._ground_down: float | None = None  # down coordinate of the take-off point, m
+        self._fence_center: tuple[float, float] | None = None  # north, east of the geofence's axis, m
         self._errors: list[float] = []
         self._latencies: list[float] = []
         self._track_count = 0
@@ -352,9 +373,39 @@ class Flight:
 
     def _vehicle_now(self, tel: Telemetry, now: float, fresh: bool) -> float:
         # a fresh sample is answered at its own time (and exactly so in lockstep); an old one is re-sent
-        # at its time plus the local time elapsed since it arrived; the clock never runs backwards
-        t = tel.vehicle_time_s if fresh else tel.vehicle_time_s + max(0.0, now - tel.received_s)
+        # at its time plus the local time elapsed since it arrived (in lockstep: the newest time the vehicle
+        # showed, its clock may be paused); the clock never runs backwards
+        if fresh:
+            t = tel.vehicle_time_s
+        elif self.config.lockstep:
+            t = self._vehicle_clock(tel)
+        else:
+            t = tel.vehicle_time_s + max(0.0, now - tel.received_s)
         return max(t, self._last_vehicle_s)
+
+    def _vehicle_clock(self, tel: Telemetry) -> float:
+        """The newest time the vehicle's clock showed: the sample's, or a later setpoint echo's, s."""
+        echo = getattr(self.transport, "latest_target", None)
+        t = tel.vehicle_time_s
+        if echo is not None and echo.vehicle_time_s > t:
+            t = echo.vehicle_time_s
+        return t
+
+    def _stale(self, tel: Telemetry | None, now: float) -> str | None:
+        """The cause of a stale-telemetry abort at local time ``now``, or ``None`` (:func:`stale_sample`)."""
+        cfg = self.config
+        if tel is None:
+            return "telemetry lost: no sample from the vehicle"
+        return stale_sample(wall_age_s=now - tel.received_s, vehicle_age_s=self._vehicle_clock(tel) -
+                            tel.vehicle_time_s, stale_after_s=cfg.stale_after_s, lockstep=cfg.lockstep,
+                            dead_link_s=cfg.link_timeout_s)
+
+    def _check_fence(self, tel: Telemetry) -> str | None:
+        """The geofence abort this sample calls for, or ``None`` (also before the take-off point is known)."""
+        if self._fence_center is None:
+            return None
+        north, east = (tel.position_ned_m[i] - self._fence_center[i] for i in (0, 1))
+        return self.config.geofence.breach(math.hypot(north, east), self._height_m(tel))
 
     def _t_ref(self, vehicle_s: float) -> float:
         return 0.0 if self._t0_vehicle is None else vehicle_s - self._t0_vehicle
@@ -588,14 +639,11 @@ class Flight:
             if restart is not None:  # its position and clock are a new boot's: nothing to track against
                 self._end_tracking(restart)
                 raise FlightAborted(restart)
-            old = tel is None or now - tel.received_s > cfg.stale_after_s
-            if old and await self._fresh_after_io():
+            stale = self._stale(tel, now)
+            if stale is not None and await self._fresh_after_io():
                 continue  # the samples were waiting in the socket: the loop itself was late, not the link
-            if old or not tel.is_finite():
-                age = math.inf if tel is None else now - tel.received_s
-                cause = (f"telemetry lost: latest sample {age:.2f} s old "
-                         f"(--stale-after {cfg.stale_after_s:g} s)"
-                         if old else "telemetry with non-finite values")
+            if stale is not None or not tel.is_finite():
+                cause = stale or "telemetry with non-finite values"
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
             assert tel is not None
@@ -607,14 +655,16 @@ class Flight:
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
             measured = tel.state()
             out = self.controller.update(self.controller.start_time_s + t_ref, measured)
-            if phase is Phase.TRACK:
+            cause = self._check_fence(tel)
+            if cause is None and phase is Phase.TRACK:
                 cause = self._check_tracking(tel, out, vehicle_s)
-                if cause is not None:
+            if cause is not None:
+                if phase is Phase.TRACK:
                     self._errors.append(out.position_error_m)
-                    self._end_tracking(cause)
-                    with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
-                        await tr.send_velocity(VelocitySetpointNed.zero())
-                    raise FlightAborted(cause)
+                self._end_tracking(cause)
+                with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
+                    await tr.send_velocity(VelocitySetpointNed.zero())
+                raise FlightAborted(cause)
             if isinstance(out.setpoint, PositionTargetNed):
                 await tr.send_position_target(out.setpoint)
             else:
@@ -645,9 +695,7 @@ class Flight:
         """
         for _ in range(3):
             await asyncio.sleep(0)
-        tel = self.transport.latest
-        now = asyncio.get_running_loop().time()
-        return tel is not None and now - tel.received_s <= self.config.stale_after_s
+        return self._stale(self.transport.latest, asyncio.get_running_loop().time()) is None
 
     async def _after_tracking(self, tel: Telemetry | None, fresh: bool, now: float) -> None:
         """One period after tracking: brake at zero velocity, then stop setpoints; log the state."""
@@ -696,6 +744,7 @@ class Flight:
         alt = -float(traj.sample(0.0).position_m[2])  # the trajectory's height above its origin, m
         start = tr.latest
         assert start is not None
+        self._fence_center = (start.position_ned_m[0], start.position_ned_m[1])
         self._ground_down = 0.0  # already flying: heights are taken from the local origin (home, for PX4)
         if tr.status.landed_state != "IN_AIR" or not tr.status.armed:
             self._ground_down = start.position_ned_m[2]  # heights count from where the vehicle takes off

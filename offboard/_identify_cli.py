@@ -67,8 +67,9 @@ def add_subcommands(sub: Any) -> None:
     e.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
     e.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
     e.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
-    from .cli import add_gain_check_arguments
+    from .cli import add_gain_check_arguments, add_supervision_arguments
 
+    add_supervision_arguments(e, divergence_note=", counted only beyond --box")
     add_gain_check_arguments(e)
     e.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log at the control rate")
     e.add_argument("--tlog", type=Path, metavar="FILE.tlog", help="MAVLink telemetry log (pymavlink)")
@@ -135,6 +136,7 @@ async def _excite(args: argparse.Namespace) -> int:
         gain_check,
         show_preflight,
         start_embedded_mock,
+        supervision,
     )
 
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
@@ -149,17 +151,21 @@ async def _excite(args: argparse.Namespace) -> int:
     if args.tlog is not None and args.transport != "pymavlink":
         raise ValueError("--tlog needs --transport pymavlink (it records the packets of that link)")
     axes = parse_axes(args.axes)
+    fence, divergence = supervision(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = ExcitationController(axes, signal=args.signal, amplitude=args.amplitude,
                                       duration_s=args.duration, box_m=args.box, altitude_m=args.altitude,
                                       dt=1.0 / args.rate, limits=limits, seed=args.seed)
+    fence.check_plan(f"the excitation (--box {args.box:g} m around the hover point at --altitude "
+                     f"{args.altitude:g} m)", *controller.reach_m())
     # offboard fly's abort rules; the error is the distance from the hover point, which an excitation
     # moves by design: the divergence test counts only beyond the box
     abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=abort_error,
-                        saturation_timeout_s=args.saturation_timeout, divergence_floor_m=args.box)
+                        saturation_timeout_s=args.saturation_timeout, divergence_floor_m=args.box,
+                        **divergence)
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
-                          abort=abort)
+                          abort=abort, geofence=fence, lockstep=args.fast)
     vehicle, _, covers = _load_vehicle(args.model, args.rate)
     # the feedback this flight flies is the position hold: checked as a gain is, on a coarser sampling of
     # the simplex (vertices, edge midpoints, centroid and 21 samples) for its 1 + 2 * axes regimes

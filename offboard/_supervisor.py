@@ -16,7 +16,21 @@ Checks, in the order they are made:
   first half. An unstable closed loop grows geometrically (both halves alike), and passes that test well
   before it reaches the error bound; a loop that lags in a turn builds its error up and levels it off (its
   second half grows far less), and is left to the error bound;
+  The test can be switched off (``divergence=False``, ``--divergence off``): the error bound remains;
 * **saturation**: setpoints changed by the limits for longer than ``saturation_timeout_s`` without a break.
+
+Two more checks of the flight (:class:`offboard.Flight`) live here, pure as well:
+
+* :class:`Geofence`: a cylinder around the take-off point (``--geofence RADIUS,HEIGHT``). A plan (the
+  trajectory, the excitation's box) reaching out of it is refused before arming (:meth:`Geofence.check_plan`,
+  one line, exit 2); a vehicle found outside it in flight ends the flight (:meth:`Geofence.breach`: hold,
+  then land, reported as a geofence abort);
+* :func:`stale_sample`: whether the latest telemetry sample is too old to fly on. On a real-time vehicle a
+  sample is stale when older than ``stale_after_s`` on the wall clock (the vehicle flew on meanwhile) or on
+  the vehicle's own clock. On a lockstep vehicle (a simulator that steps once per setpoint, whose clock
+  pauses whenever the loop or the whole machine stalls) only the vehicle's clock judges the sample's age:
+  a paused simulated clock is not a stale sample; the wall clock there bounds a dead link only (no sample
+  for ``link_timeout_s``).
 """
 
 from __future__ import annotations
@@ -25,10 +39,14 @@ import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from rrlqr.validation import as_positive_scalar
 
-__all__ = ["AbortLimits", "TrackingMonitor"]
+__all__ = ["DIVERGENCE_DEFAULT", "AbortLimits", "Geofence", "TrackingMonitor", "divergence_limits",
+           "stale_sample"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +73,8 @@ class AbortLimits:
         In (0, 1]: the error's growth factor over the second half of the window must be at least the
         first half's raised to this power (1: geometric growth exactly; 0.7 lets a noisy unstable loop
         through while a lag that levels off is not taken for divergence).
+    divergence : bool
+        Whether the divergence test runs at all (``--divergence off``: no; the error bound still applies).
     """
 
     min_altitude_m: float = 0.5
@@ -65,6 +85,7 @@ class AbortLimits:
     divergence_growth: float = 2.0
     divergence_floor_m: float = 0.25
     divergence_sustain: float = 0.7
+    divergence: bool = True
 
     def __post_init__(self) -> None:
         for name in ("min_altitude_m", "abort_error_m", "saturation_timeout_s", "divergence_window_s",
@@ -76,6 +97,188 @@ class AbortLimits:
             raise ValueError(f"divergence_growth must be > 1, got {self.divergence_growth!r}")
         if not (math.isfinite(self.divergence_sustain) and 0.0 < self.divergence_sustain <= 1.0):
             raise ValueError(f"divergence_sustain must be in (0, 1], got {self.divergence_sustain!r}")
+        if not isinstance(self.divergence, bool):
+            raise ValueError(f"divergence must be True or False, got {self.divergence!r}")
+
+    def describe(self) -> str:
+        """The abort rules in words, e.g. ``"error > 1 m, height < 0.5 m, saturated > 1 s, diverging (error
+        rising at every check over 0.4 s to 2 times its value)"``."""
+        diverging = (f"diverging (error rising at every check over {self.divergence_window_s:g} s to "
+                     f"{self.divergence_growth:g} times its value)" if self.divergence
+                     else "divergence test off")
+        return (f"error > {self.abort_error_m:g} m, height < {self.min_altitude_m:g} m, saturated > "
+                f"{self.saturation_timeout_s:g} s, {diverging}")
+
+
+#: What ``--divergence`` takes (and its default, the :class:`AbortLimits` defaults).
+DIVERGENCE_DEFAULT = f"{AbortLimits.divergence_window_s:g},{AbortLimits.divergence_growth:g}"
+
+
+def divergence_limits(text: str) -> dict[str, Any]:
+    """The :class:`AbortLimits` fields that ``--divergence`` sets, from its text.
+
+    Parameters
+    ----------
+    text : str
+        ``"off"`` (no divergence test) or ``"WINDOW_S,GROWTH"``: the window in s (> 0) and the factor by
+        which the error must grow over it (> 1), e.g. ``"0.4,2"`` (the default).
+
+    Returns
+    -------
+    dict
+        ``{"divergence": False}`` or ``{"divergence_window_s": ..., "divergence_growth": ...}``.
+
+    Raises
+    ------
+    ValueError
+        Anything else (the message names ``--divergence``).
+    """
+    word = str(text).strip().lower()
+    if word == "off":
+        return {"divergence": False}
+    try:
+        window, growth = (float(v) for v in word.split(","))
+    except ValueError:
+        window = growth = math.nan
+    if not (math.isfinite(window) and window > 0 and math.isfinite(growth) and growth > 1):
+        raise ValueError(f"--divergence must be off or WINDOW_S,GROWTH (a window > 0 s and a growth factor "
+                         f"> 1, e.g. {DIVERGENCE_DEFAULT}), got {text!r}")
+    return {"divergence_window_s": window, "divergence_growth": growth}
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """A vertical cylinder around the take-off point that the vehicle must stay in (``--geofence``).
+
+    The default fits a small field: 20 m of radius and 10 m of height, ten times the default figure-8's
+    reach (2 m) and five times its height (2 m), with room for the default excitation's box (2 m around a
+    hover at 2 m). Size it below the clear space, by at least the stopping distance.
+
+    Attributes
+    ----------
+    radius_m : float
+        Largest horizontal distance from the take-off point, m.
+    height_m : float
+        Largest height above the take-off point, m.
+    """
+
+    radius_m: float = 20.0
+    height_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        as_positive_scalar("geofence radius_m", self.radius_m)
+        as_positive_scalar("geofence height_m", self.height_m)
+
+    @classmethod
+    def parse(cls, text: str) -> Geofence:
+        """``"RADIUS,HEIGHT"`` (m, both > 0) -> :class:`Geofence`; ``ValueError`` naming ``--geofence``."""
+        try:
+            radius, height = (float(v) for v in str(text).split(","))
+            return cls(radius, height)
+        except ValueError:
+            raise ValueError(f"--geofence must be RADIUS,HEIGHT in m, both > 0 (e.g. "
+                             f"{cls.radius_m:g},{cls.height_m:g}), got {text!r}") from None
+
+    def describe(self) -> str:
+        """``"geofence 20 m around and 10 m above the take-off point"``."""
+        return f"geofence {self.radius_m:g} m around and {self.height_m:g} m above the take-off point"
+
+    def check_plan(self, what: str, horizontal_m: float, height_m: float) -> None:
+        """Refuse, before arming, a plan that reaches out of the fence.
+
+        Parameters
+        ----------
+        what : str
+            The plan in words, with the options that set it (the start of the message).
+        horizontal_m : float
+            Farthest horizontal distance of the plan from the take-off point, m.
+        height_m : float
+            Greatest height of the plan above the take-off point, m.
+
+        Raises
+        ------
+        ValueError
+            One line: how far the plan reaches, the fence, and that nothing was sent.
+        """
+        fence = f"the geofence (--geofence {self.radius_m:g},{self.height_m:g})"
+        if not horizontal_m <= self.radius_m:
+            raise ValueError(f"{what} reaches {horizontal_m:g} m from the take-off point, beyond the "
+                             f"{self.radius_m:g} m radius of {fence}: refused before arming")
+        if not height_m <= self.height_m:
+            raise ValueError(f"{what} reaches {height_m:g} m above the take-off point, above the "
+                             f"{self.height_m:g} m height of {fence}: refused before arming")
+
+    def check_trajectory(self, trajectory: Any, what: str = "the trajectory", *, points: int = 2001) -> None:
+        """:meth:`check_plan` for a trajectory, sampled at ``points`` instants over its duration.
+
+        Parameters
+        ----------
+        trajectory : trajectories.Trajectory
+            Positions (NED, m) relative to the position after take-off, which is above the take-off point.
+        what : str
+            The plan in words.
+        points : int
+            Samples of the trajectory.
+        """
+        t = np.linspace(0.0, float(trajectory.duration_s), int(points))
+        p = np.asarray(trajectory.sample(t).position_m, dtype=float).reshape(-1, 3)
+        self.check_plan(what, float(np.hypot(p[:, 0], p[:, 1]).max()), float((-p[:, 2]).max()))
+
+    def breach(self, horizontal_m: float, height_m: float) -> str | None:
+        """The cause of a geofence abort, or ``None`` while the vehicle is inside (or its place unknown).
+
+        Parameters
+        ----------
+        horizontal_m : float
+            Horizontal distance of the vehicle from the take-off point, m (NaN: unknown).
+        height_m : float
+            Height above the take-off point, m (NaN: unknown).
+        """
+        if horizontal_m > self.radius_m:
+            return (f"left the geofence: {horizontal_m:.3f} m from the take-off point, beyond its radius "
+                    f"{self.radius_m:g} m (--geofence)")
+        if height_m > self.height_m:
+            return (f"left the geofence: {height_m:.3f} m above the take-off point, above its height "
+                    f"{self.height_m:g} m (--geofence)")
+        return None
+
+
+def stale_sample(*, wall_age_s: float, vehicle_age_s: float, stale_after_s: float, lockstep: bool,
+                 dead_link_s: float) -> str | None:
+    """The cause of a stale-telemetry abort, or ``None`` while the latest sample may be flown on.
+
+    Parameters
+    ----------
+    wall_age_s : float
+        Local (wall-clock, monotonic) time since the latest sample arrived, s; ``inf`` without a sample.
+    vehicle_age_s : float
+        The newest time on the vehicle's clock seen (its position samples and setpoint echoes) minus the
+        latest sample's, s.
+    stale_after_s : float
+        ``--stale-after``, s.
+    lockstep : bool
+        The vehicle steps in lockstep with the setpoints: its clock pauses when the machine stalls.
+    dead_link_s : float
+        Lockstep only: wall time without a new sample after which the link counts as dead, s (at least
+        ``stale_after_s`` is used).
+
+    Returns
+    -------
+    str or None
+        One line, ``"telemetry lost: ..."``, naming the clock that judged it.
+    """
+    if vehicle_age_s > stale_after_s:
+        return (f"telemetry lost: latest sample {vehicle_age_s:.2f} s old on the vehicle's clock "
+                f"(--stale-after {stale_after_s:g} s)")
+    if not lockstep:
+        if wall_age_s > stale_after_s:
+            return f"telemetry lost: latest sample {wall_age_s:.2f} s old (--stale-after {stale_after_s:g} s)"
+        return None
+    bound = max(stale_after_s, dead_link_s)
+    if wall_age_s > bound:
+        return (f"telemetry lost: no sample from the lockstep vehicle for {wall_age_s:.2f} s of wall time "
+                f"(a dead link after {bound:g} s)")
+    return None
 
 
 class TrackingMonitor:
@@ -126,7 +329,7 @@ class TrackingMonitor:
         hist.append((t_s, e))
         while len(hist) > 2 and hist[1][0] <= t_s - lim.divergence_window_s:
             hist.popleft()
-        if self._diverging(t_s):
+        if lim.divergence and self._diverging(t_s):
             t0, e0 = hist[0]
             return (f"position error diverging: {e0:.2f} m to {e:.2f} m in {t_s - t0:.2f} s, "
                     "growing at every check without slowing")

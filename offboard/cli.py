@@ -60,7 +60,7 @@ from trajectories import Figure8, Hover
 from ._controller import SetpointLimits, TrackingController
 from ._flight import Flight, FlightAborted, FlightConfig, FlightSummary
 from ._gaincheck import GainCheck, check_gain
-from ._supervisor import AbortLimits
+from ._supervisor import DIVERGENCE_DEFAULT, AbortLimits, Geofence, divergence_limits
 from ._transport import CommandError, LinkError, Transport, check_setpoint_clock, parse_url
 
 __all__ = ["build_parser", "load_vehicle", "main"]
@@ -162,6 +162,28 @@ def add_gain_check_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-unsafe-gain", action="store_true",
                         help="FAULT TESTING ONLY: fly a gain that fails these checks, an unstable one "
                         "included (said on stderr and in the summary)")
+
+
+def add_supervision_arguments(parser: argparse.ArgumentParser, *, divergence_note: str = "") -> None:
+    """``--geofence`` and ``--divergence`` (``offboard fly`` and ``excite``); read them with
+    :func:`supervision`. ``divergence_note`` is added to the divergence test's help."""
+    d = Geofence()
+    parser.add_argument("--geofence", default=f"{d.radius_m:g},{d.height_m:g}", metavar="RADIUS,HEIGHT",
+                        help="cylinder around the take-off point that the vehicle must stay in: horizontal "
+                        "radius and height, m. A plan reaching out of it is refused before arming (exit 2, "
+                        "nothing sent); leaving it in flight ends the flight (hold, then land; exit 1)")
+    parser.add_argument("--divergence", default=DIVERGENCE_DEFAULT, metavar="WINDOW_S,GROWTH|off",
+                        help="the divergence test: abort when the position error rises at every check over "
+                        "WINDOW_S seconds to GROWTH times its value without slowing (an unstable loop)"
+                        f"{divergence_note}; off: no divergence test (--abort-error still applies)")
+
+
+def supervision(args: argparse.Namespace) -> tuple[Geofence, dict[str, Any]]:
+    """The geofence of ``--geofence`` and the :class:`offboard.AbortLimits` fields of ``--divergence``.
+
+    Raises ``ValueError`` (exit 2, one line) naming the option on bad input.
+    """
+    return Geofence.parse(args.geofence), divergence_limits(args.divergence)
 
 
 def gain_check(args: argparse.Namespace, vehicle: VehicleModel, K: Any, *, what: str, weights: Any = None,
@@ -345,6 +367,9 @@ async def _fly(args: argparse.Namespace) -> int:
     vehicle, model_note, covers = _load_vehicle(args.model, args.rate)
     K, gain_note, weights, mu = _gain(args, vehicle)
     traj = _trajectory(args)
+    fence, divergence = supervision(args)
+    size = f"--size-x {args.size_x:g}, --size-y {args.size_y:g}, " if args.trajectory == "figure8" else ""
+    fence.check_trajectory(traj, f"the {args.trajectory} trajectory ({size}--altitude {args.altitude:g})")
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = TrackingController(vehicle, K, traj, limits=limits)
     controller.check_limits()
@@ -353,10 +378,10 @@ async def _fly(args: argparse.Namespace) -> int:
                        notes=notes)
     gain_note = "; ".join([gain_note, *notes])
     abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=args.abort_error,
-                        saturation_timeout_s=args.saturation_timeout)
+                        saturation_timeout_s=args.saturation_timeout, **divergence)
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
-                          abort=abort)
+                          abort=abort, geofence=fence, lockstep=args.fast)
     log_path = args.log
     tmp = None
     if args.plot is not None and log_path is None:
@@ -443,8 +468,8 @@ def show_preflight(args: argparse.Namespace, vehicle: VehicleModel, head: Sequen
         *(f"  {line}" for line in check.lines()),
         f"  setpoint limits: horizontal {limits.horizontal_speed_m_s:g} m/s, vertical "
         f"{limits.vertical_speed_m_s:g} m/s, yaw rate {limits.yaw_rate_rad_s:g} rad/s",
-        f"  aborts: error > {abort.abort_error_m:g} m, height < {abort.min_altitude_m:g} m, saturated > "
-        f"{abort.saturation_timeout_s:g} s, diverging; recovery up to {args.recovery_timeout:g} s",
+        f"  aborts: {abort.describe()}; {Geofence.parse(args.geofence).describe()}; recovery up to "
+        f"{args.recovery_timeout:g} s",
         *(f"  {line}" for line in tail),
     ]
     if args.json:
@@ -505,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vertical setpoint limit, m/s")
     f.add_argument("--max-yaw-rate", type=float, default=1.5, metavar="RAD_S",
                    help="yaw-rate setpoint limit, rad/s")
+    add_supervision_arguments(f)
     add_gain_check_arguments(f)
     f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per control period")
     f.add_argument("--plot", type=Path, metavar="FILE.png",

@@ -98,3 +98,81 @@ async def test_a_vehicle_killed_in_flight_is_exit_4_within_a_second_of_the_recov
     assert len(lines) == 1 and lines[0].startswith("offboard: no link: telemetry lost"), lines
     assert "never came back" in lines[0], lines
     assert timeout_s <= took_s <= timeout_s + stale_s + 1.0, took_s
+
+
+# --- the geofence before arming, and the divergence switch -------------------------------------------------
+class Listener:
+    """A UDP socket on 127.0.0.1 (free port) standing for a vehicle: what, if anything, was sent to it."""
+
+    def __enter__(self):
+        import socket
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.url = f"udpout://127.0.0.1:{self.sock.getsockname()[1]}"
+        return self
+
+    def received(self):
+        n = 0
+        while True:
+            try:
+                self.sock.recv(65536)
+            except BlockingIOError:
+                return n
+            n += 1
+
+    def __exit__(self, *exc):
+        self.sock.close()
+
+
+def test_plans_outside_the_geofence_are_refused_before_anything_is_sent(capsys):
+    from offboard.cli import main
+
+    box = "the excitation (--box 1000 m around the hover point at --altitude 2 m)"
+    cases = [
+        (["excite", "--box", "1000"],
+         f"{box} reaches 1000 m from the take-off point, beyond the 20 m radius of the geofence (--geofence "
+         "20,10): refused before arming"),
+        (["excite", "--altitude", "5000"], "reaches 5002 m above the take-off point, above the 10 m height"),
+        (["excite", "--box", "4", "--geofence", "3,10"], "reaches 4 m from the take-off point, beyond the 3"),
+        (["fly", "--size-x", "30"], "the figure8 trajectory (--size-x 30, --size-y 1, --altitude 2) reaches "
+         "30 m from the take-off point, beyond the 20 m radius"),
+        (["fly", "--trajectory", "hover", "--altitude", "12"], "reaches 12 m above the take-off point"),
+        (["fly", "--geofence", "1.5,10"], "reaches 2 m from the take-off point, beyond the 1.5 m radius"),
+        (["fly", "--geofence", "0,10"], "--geofence must be RADIUS,HEIGHT"),
+        (["fly", "--divergence", "0.4"], "--divergence must be off or WINDOW_S,GROWTH"),
+    ]
+    for argv, needle in cases:
+        with Listener() as vehicle:
+            code = main([*argv, "--url", vehicle.url, "--quiet"])
+            sent = vehicle.received()
+        out, err = capsys.readouterr()
+        assert code == 2 and sent == 0 and out == "", (argv, code, sent, out)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("offboard: error: "), (argv, err)
+        assert needle in lines[0], (argv, err)
+        assert ("reaches" in needle) == lines[0].endswith(": refused before arming"), err
+    # the same listener hears a command that is not refused (its heartbeat, before the wait for the vehicle)
+    with Listener() as vehicle:
+        code = main(["fly", "--url", vehicle.url, "--quiet", "--connect-timeout", "0.3"])
+        sent = vehicle.received()
+    assert code == 4 and sent > 0, (code, sent)
+
+
+def test_with_the_divergence_test_off_an_unstable_gain_is_caught_by_the_error_bound(tmp_path, capsys):
+    """Fault test: -K flown with --divergence off; the error bound (--abort-error) ends the flight."""
+    from offboard.cli import main
+
+    gain = tmp_path / "minus_k.json"
+    gain.write_text(json.dumps({"K": (-K).tolist(), "dt": VEHICLE.dt, "model": "px4",
+                                "model_sha256": model_digest(VEHICLE.model)}))
+    code = main(["fly", "--fast", "--quiet", "--json", "--gain", str(gain), "--allow-unsafe-gain",
+                 "--divergence", "off", "--log", str(tmp_path / "f.csv")])
+    out, err = capsys.readouterr()
+    assert code == 1, err
+    cause = err.strip().splitlines()[-1]
+    assert cause.startswith("offboard: flight aborted: position error ") and "beyond the bound 1 m" in cause
+    assert "diverging" not in cause and cause.endswith("vehicle confirmed landed and disarmed")
+    summary = json.loads(out)
+    assert summary["landed_confirmed"] and summary["max_position_error_m"] > 1.0

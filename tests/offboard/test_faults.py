@@ -128,11 +128,13 @@ async def wait_landed(mock, timeout_s=10.0):
 ONSET_GROWTH_M = 0.05
 
 
-@pytest.mark.parametrize("kind", TRANSPORTS)
-async def test_unstable_gain_is_caught_within_a_second_and_the_vehicle_lands(kind, tmp_path):
+@pytest.mark.parametrize(("kind", "lockstep"), [("pymavlink", False), ("pymavlink", True),
+                                                pytest.param("mavsdk", False, marks=pytest.mark.slow)])
+async def test_unstable_gain_is_caught_within_a_second_and_the_vehicle_lands(kind, lockstep, tmp_path):
+    """Also with staleness on the vehicle's clock (``lockstep``, as ``offboard fly --fast`` flies)."""
     async with MockVehicle(mock_config(kind)) as mock:
-        flight = Flight(transport(kind, mock.address[1]), TrackingController(VEHICLE, -K, F8), FlightConfig(),
-                        log_path=tmp_path / "f.csv")
+        flight = Flight(transport(kind, mock.address[1]), TrackingController(VEHICLE, -K, F8),
+                        FlightConfig(lockstep=lockstep), log_path=tmp_path / "f.csv")
         with pytest.raises(FlightAborted, match=r"position error (diverging|.* beyond the bound)") as info:
             await asyncio.wait_for(flight.run(), 90)
         truth = await wait_landed(mock)
@@ -143,6 +145,8 @@ async def test_unstable_gain_is_caught_within_a_second_and_the_vehicle_lands(kin
                  if float(r["position_error_m"]) > e0 + ONSET_GROWTH_M)
     abort = next(float(r["vehicle_time_s"]) for r in reversed(track))
     caught_after_s = abort - onset
+    print(f"\n-K ({kind}, lockstep {lockstep}): caught {caught_after_s:.2f} s after the onset, "
+          f"farthest from the path {farthest_from_path(flight, rows):.2f} m: {info.value}")
     assert 0 <= caught_after_s <= 1.0, caught_after_s
     phases = {r["phase"] for r in rows}
     assert {"hold", "land"} <= phases
