@@ -341,7 +341,8 @@ async def _identify(args: argparse.Namespace) -> int:
     tau_range = _multipliers("--tau-range", args.tau_range)
     dt = 1.0 / args.rate
     axes = parse_axes(args.axes) if args.axes else None
-    series = [read_log(p) for p in args.logs]
+    series = [read_log(p, report=lambda line: print(f"offboard identify: {line}", file=sys.stderr))
+              for p in args.logs]
     from tqdm import tqdm
 
     with tqdm(total=len(axes) if axes else 4, desc="identify", unit="step", leave=False,

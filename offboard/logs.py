@@ -10,7 +10,10 @@ measured velocity and position, yaw, airborne flag), that :func:`rrlqr.identify.
   setpoint from an old sample (no fresh telemetry in time: its latency is empty) has an estimated time and
   a stale measurement: it is kept out, and the airborne data is split there into separate segments; so is
   a sample whose setpoint went out more than one period after it (the vehicle flew the previous setpoint
-  meanwhile).
+  meanwhile). Damaged rows (:func:`csv_damage`: cut short, a number that is infinite or unreadable, or NaN
+  where our logger always writes a number) are dropped, and said so (one line per log, how many and why);
+  a log of which fewer than half the rows are intact is refused. The gaps they leave are bridged by the
+  fit's resampling up to 5 log periods, and longer ones end a segment (:func:`rrlqr.identify.resample`).
 * tlog (pymavlink's format: per packet an 8-byte big-endian time in microseconds since the Unix epoch, then
   the MAVLink packet): LOCAL_POSITION_NED is the measurement (its ``time_boot_ms`` the time),
   SET_POSITION_TARGET_LOCAL_NED (what the ground station sent; dated by the latest position received
@@ -32,6 +35,8 @@ import csv
 import math
 import struct
 import time
+from collections import Counter
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -41,12 +46,67 @@ from rrlqr.identify import FlightSeries
 from rrlqr.validation import MissingExtraError
 from rrlqr.vehicles import STATE_LABELS
 
-from ._flight import LOG_COLUMNS, Phase
+from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Phase
 
-__all__ = ["MissingExtraError", "TlogWriter", "read_csv_log", "read_log", "read_tlog", "read_ulog"]
+__all__ = ["MIN_INTACT_FRACTION", "MissingExtraError", "TlogWriter", "csv_damage", "read_csv_log", "read_log",
+           "read_tlog", "read_ulog"]
 
 _MEAS = tuple(f"meas_{n}" for n in STATE_LABELS)
+_REF = tuple(f"ref_{n}" for n in STATE_LABELS)
 _SP = tuple(c for c in LOG_COLUMNS if c.startswith("sp_"))
+#: A CSV log of which fewer than this share of the rows is intact is refused: too little of it is left.
+MIN_INTACT_FRACTION = 0.5
+#: The words of :func:`csv_damage`, in the order a report lists them.
+_DAMAGE = ("cut short", "with extra fields", "with an unreadable number", "with an infinite value",
+           "with NaN where a number belongs")
+
+
+def csv_damage(header: Sequence[str], fields: Sequence[str]) -> str | None:
+    """What is wrong with one row of a flight log CSV (``None``: intact), in the words of a report.
+
+    Our logger (:data:`offboard.LOG_COLUMNS`) writes ``nan`` only where a value is not known, and then for a
+    whole group: no telemetry yet (every ``meas_*`` and ``vehicle_time_s``), no reference and setpoint on an
+    event row (every ``ref_*``, every ``sp_*``). So a row is damaged when it has fewer fields than the
+    header (``"cut short"``, a file cut mid-row) or more, a number that does not parse or is infinite, or a
+    NaN that breaks that pattern: ``time_s`` NaN, a group partly NaN, a measurement without its vehicle time
+    (or the reverse), or a reference without its measurement, setpoint and error.
+
+    Parameters
+    ----------
+    header : sequence of str
+        The log's column names.
+    fields : sequence of str
+        The row's fields, as :mod:`csv` reads them.
+    """
+    if len(fields) < len(header):
+        return "cut short"
+    if len(fields) > len(header):
+        return "with extra fields"
+    values: dict[str, float] = {}
+    for name, text in zip(header, fields, strict=True):
+        if name not in LOG_COLUMNS or name in LOG_TEXT_COLUMNS:
+            continue
+        try:
+            v = float(text) if text.strip() else math.nan
+        except ValueError:
+            return "with an unreadable number"
+        if math.isinf(v):
+            return "with an infinite value"
+        values[name] = v
+
+    def known(names: Sequence[str]) -> bool | None:
+        """All finite: True; all NaN (or absent): False; a mix: None."""
+        got = [math.isfinite(values[n]) for n in names if n in values]
+        return True if got and all(got) else False if not any(got) else None
+
+    meas, ref, sp = known(_MEAS), known(_REF), known(_SP)
+    vehicle, t, error = (known((c,)) for c in ("vehicle_time_s", "time_s", "position_error_m"))
+    if ("time_s" in values and not t) or None in (meas, ref, sp) or ("vehicle_time_s" in values
+                                                                       and vehicle != meas):
+        return "with NaN where a number belongs"
+    if ref and not (meas and sp and (error or "position_error_m" not in values)):
+        return "with NaN where a number belongs"
+    return None
 
 
 def _column(name: str) -> str:
@@ -55,13 +115,21 @@ def _column(name: str) -> str:
     return name
 
 
-def read_csv_log(path: str | Path) -> FlightSeries:
+def read_csv_log(path: str | Path, *, report: Callable[[str], None] | None = None) -> FlightSeries:
     """Read a flight log written by ``offboard fly --log`` or ``offboard excite --log``.
+
+    Parameters
+    ----------
+    path : path
+    report : callable, optional
+        Called with one line when damaged rows (:func:`csv_damage`) were dropped: how many of how many, and
+        why (the line is also appended to the series' ``note``).
 
     Raises
     ------
     ValueError
-        Unreadable file, or not one of our flight logs (a column is missing).
+        Unreadable file, not one of our flight logs (a column is missing), or fewer than
+        :data:`MIN_INTACT_FRACTION` of its rows intact (the message says how many are damaged, and why).
     """
     p = Path(path)
     t_col, mode_col, landed_col, lat_col, phase_col = (
@@ -70,17 +138,32 @@ def read_csv_log(path: str | Path) -> FlightSeries:
         raise RuntimeError(f"expected 4 setpoint columns in LOG_COLUMNS, found {_SP}")
     try:
         with p.open(newline="") as f:
-            reader = csv.DictReader(f)
-            header = reader.fieldnames or []
+            reader = csv.reader(f)
+            header = next(reader, [])
             missing = [c for c in (t_col, mode_col, landed_col, lat_col, phase_col, *_MEAS, *_SP)
                        if c not in header]
             if missing:
                 raise ValueError(f"{p} is not a flight log of ours (no column {missing[0]!r})")
-            rows = list(reader)
+            lines = [fields for fields in reader if fields]
     except OSError as exc:
         raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
     except (UnicodeDecodeError, csv.Error) as exc:
         raise ValueError(f"{p} is not a CSV flight log: {exc}") from None
+    verdicts = [csv_damage(header, fields) for fields in lines]
+    damage = Counter(why for why in verdicts if why is not None)
+    dropped, total = sum(damage.values()), len(lines)
+    line = None
+    if dropped:
+        why = ", ".join(f"{damage[w]} {w}" for w in _DAMAGE if damage[w])
+        intact = total - dropped
+        if intact < MIN_INTACT_FRACTION * total:
+            raise ValueError(f"{p}: {dropped} of {total} rows damaged ({why}): too few intact rows remain "
+                             f"({intact}, fewer than {MIN_INTACT_FRACTION:.0%}); refused")
+        line = f"{p.name}: {dropped} of {total} rows dropped ({why}); {intact} kept"
+        if report is not None:
+            report(line)
+    rows = [dict(zip(header, fields, strict=True)) for fields, why in zip(lines, verdicts, strict=True)
+            if why is None]
 
     def num(row: dict[str, str], key: str) -> float:
         try:
@@ -117,8 +200,9 @@ def read_csv_log(path: str | Path) -> FlightSeries:
         t, meas, sp, air = t[ok], meas[ok], sp[ok], air[ok]
     air &= np.all(np.isfinite(sp), axis=1)
     rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+    note = f"{p.name}: flight log CSV, {len(t)} rows at {rate:.3g} Hz" + (f"; {line}" if line else "")
     return FlightSeries(t, sp, meas[:, 0:3], meas[:, 4:7], meas[:, 7], air, meas[:, 3], source=p.name,
-                        note=f"{p.name}: flight log CSV, {len(t)} rows at {rate:.3g} Hz")
+                        note=note)
 
 
 # --- tlog ------------------------------------------------------------------------------------------------
@@ -311,11 +395,14 @@ def read_ulog(path: str | Path) -> FlightSeries:
                         note=note)
 
 
-def read_log(path: str | Path) -> FlightSeries:
-    """Read a flight log by its suffix: ``.csv`` (ours), ``.tlog`` (MAVLink), ``.ulg`` (PX4 ULog)."""
+def read_log(path: str | Path, *, report: Callable[[str], None] | None = None) -> FlightSeries:
+    """Read a flight log by its suffix: ``.csv`` (ours), ``.tlog`` (MAVLink), ``.ulg`` (PX4 ULog).
+
+    ``report`` as for :func:`read_csv_log` (our CSV logs).
+    """
     suffix = Path(path).suffix.lower()
     if suffix == ".csv":
-        return read_csv_log(path)
+        return read_csv_log(path, report=report)
     if suffix == ".tlog":
         return read_tlog(path)
     if suffix in (".ulg", ".ulog"):
