@@ -1,18 +1,22 @@
 """``offboard campaign``: fly a vehicle family with several controllers and compare them.
 
-Exit codes: 0 the campaign ran (whatever its flights did: outcomes are results); 2 bad input (one line on
-stderr); 4 a missing optional extra (``cluster`` for ``--dask``, ``lmi`` for the ``lmi`` controller,
-``plot`` for ``--plot``) or no Dask scheduler at the address.
+Exit codes (:data:`EXIT_CODES`, also in ``offboard campaign --help``): 0 the campaign ran (whatever its
+flights did: outcomes are results); 2 bad input (one line on stderr); 4 a missing optional extra
+(``cluster`` for ``--dask``, ``lmi`` for the ``lmi`` controller, ``plot`` for ``--plot``, ``sim`` for
+``--plant multirotor``) or no Dask scheduler at the address: it must accept a connection within
+:data:`DASK_CONNECT_TIMEOUT_S`, checked before anything is designed or flown; 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import socket
 import sys
 import time
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from ._campaign import (
     CONTROLLERS,
@@ -31,8 +35,20 @@ from ._campaign import (
     to_text,
     write_csv,
 )
+from ._transport import LinkError
 
-__all__ = ["add_parser", "run"]
+__all__ = ["DASK_CONNECT_TIMEOUT_S", "EXIT_CODES", "add_parser", "run"]
+
+#: How long the Dask scheduler of ``--dask`` gets to accept a connection (and Dask's client to connect), s.
+DASK_CONNECT_TIMEOUT_S = 5.0
+#: Dask's default scheduler port, for an address that gives none.
+_DASK_PORT = 8786
+#: What the exit codes of ``offboard campaign`` mean (its ``--help`` prints it).
+EXIT_CODES = ("Exit codes: 0 the campaign ran (whatever its flights did: aborted flights are results, "
+              "not errors); 2 bad input (one line on stderr); 4 a missing optional extra (cluster for "
+              "--dask, lmi for the lmi controller, plot for --plot, sim for --plant multirotor) or no Dask "
+              f"scheduler at --dask (it must accept a connection within {DASK_CONNECT_TIMEOUT_S:g} s; one "
+              "line on stderr); 130 interrupted by Ctrl-C.")
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -43,7 +59,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "campaign", help="fly a vehicle family with several controllers and compare them",
         description="Fly the figure-8 on every held-out vehicle of a family with every controller (the same "
         "Flight code as 'offboard fly', on a simulated clock and link) and print per-controller median, 95th "
-        "percentile and worst case of the tracking metrics.")
+        "percentile and worst case of the tracking metrics.", epilog=EXIT_CODES)
     p.add_argument("--plant", choices=("linear", "multirotor"), default="linear",
                    help="linear: the mock flies the uncertain model (true polytope known); multirotor: the "
                    "nonlinear rigid body (default linear)")
@@ -107,6 +123,37 @@ def _check(args: argparse.Namespace) -> list[str]:
     return _controllers(args.controllers)
 
 
+def _check_scheduler(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
+    """Fail fast on ``--dask``: the scheduler at ``address`` must accept a TCP connection in ``timeout_s``.
+
+    ``tcp://HOST:PORT``, ``tls://HOST:PORT`` or ``HOST:PORT`` (port 8786 when left out) are tried; other
+    Dask transports are left to Dask's own connect, bounded by the same timeout (s).
+
+    Raises
+    ------
+    ValueError
+        An address without a host or with a bad port (exit 2).
+    LinkError
+        Nothing accepts the connection in time (exit 4; the line says why).
+    """
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme not in ("tcp", "tls"):
+        return
+    try:
+        host, port = parts.hostname, parts.port or _DASK_PORT
+    except ValueError as exc:
+        raise ValueError(f"bad --dask address {address!r}: {exc}") from None
+    if not host:
+        raise ValueError(f"bad --dask address {address!r}: no host (e.g. tcp://SCHEDULER:{_DASK_PORT})")
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise LinkError(f"no Dask scheduler at {address}: {why} (connecting for at most {timeout_s:g} s)"
+                        ) from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the campaign described by the parsed ``args``; returns the exit code (raises on bad input)."""
     from rrlqr.validation import MissingExtraError
@@ -121,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
             from ._campaign import missing_dask_hint
 
             raise MissingExtraError(missing_dask_hint()) from None
+        _check_scheduler(args.dask)
     if args.plot is not None:
         try:
             import matplotlib  # noqa: F401
@@ -153,9 +201,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             if args.dask is not None:
                 try:
-                    return run_dask(specs, address=args.dask, progress=progress, task=task)
+                    return run_dask(specs, address=args.dask, progress=progress, task=task,
+                                    timeout_s=DASK_CONNECT_TIMEOUT_S)
                 except OSError as exc:
-                    raise MissingExtraError(f"no Dask scheduler at {args.dask}: {exc}") from None
+                    raise LinkError(f"no Dask scheduler at {args.dask}: {exc}") from None
             return run_local(specs, workers=workers, progress=progress, task=task)
         finally:
             if bar is not None:

@@ -253,6 +253,34 @@ def test_campaign_cli_without_dask_is_exit_4_with_a_hint(monkeypatch, capsys):
     assert err.count("\n") == 1 and "pip install 'rrlqr[cluster]'" in err
 
 
+def test_campaign_cli_with_no_scheduler_at_the_dask_address_is_one_line_and_exit_4(capsys):
+    """A closed port: refused at once by the check made before anything is designed or flown."""
+    pytest.importorskip("distributed")
+    import socket
+
+    with socket.socket() as s:  # a free port, closed again: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["campaign", "--dask", f"tcp://127.0.0.1:{port}", "--quiet"]) == 4
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert captured.out == "" and len(lines) == 1, captured
+    assert lines[0].startswith(f"offboard: no link: no Dask scheduler at tcp://127.0.0.1:{port}: ")
+    assert main(["campaign", "--dask", "tcp://127.0.0.1:99999", "--quiet"]) == 2
+    assert "bad --dask address" in capsys.readouterr().err
+
+
+def test_campaign_help_says_what_the_exit_codes_mean(capsys):
+    from offboard._cli_campaign import EXIT_CODES
+
+    with pytest.raises(SystemExit) as info:
+        main(["campaign", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert info.value.code == 0 and " ".join(EXIT_CODES.split()) in out
+    for code in ("0 the campaign ran", "2 bad input", "4 a missing optional extra", "no Dask scheduler"):
+        assert code in out
+
+
 def test_family_file(tmp_path):
     p = tmp_path / "family.toml"
     p.write_text('alpha = "frozen"\ndirichlet = 0.2\n[trajectory]\nperiod_s = 15.0\n')
