@@ -176,8 +176,9 @@ class ExcitationController:
     def reach_m(self) -> tuple[float, float]:
         """How far the excitation means to take the vehicle from the take-off point, m.
 
-        The box around the hover point (each axis is excited alone, the others held at the hover point):
-        ``box_m`` horizontally, and ``altitude_m + box_m`` of height.
+        The box around the hover point, taken on every axis whether excited or not (each axis is excited
+        alone, so the box's half-width is the reach): ``box_m`` horizontally, and ``altitude_m + box_m`` of
+        height.
 
         Returns
         -------
