@@ -151,14 +151,16 @@ class PilotHandover(FlightAborted):
 
 #: Entry transient, the rule: from the start of tracking until the position error first falls to
 #: ``ENTRY_FRACTION`` of its value at the start (the take-off hand-over), and at most ``ENTRY_MAX_S`` s of
-#: vehicle time. The largest error after it is the flight's maximum error; the largest in it is reported
-#: apart (summary, ``--json``, campaign statistics and flight picture alike, all by :func:`split_entry`).
+#: vehicle time; an error that grows above its value at the start ends it at once (a diverging flight has
+#: no hand-over to set apart). The largest error after it is the flight's maximum error; the largest in it
+#: is reported apart (summary, ``--json``, campaign statistics and flight picture alike, all by
+#: :func:`split_entry`).
 ENTRY_FRACTION = 0.05
 #: Longest entry transient, s of vehicle time on the trajectory (see :data:`ENTRY_FRACTION`).
 ENTRY_MAX_S = 2.0
 #: The rule of :data:`ENTRY_FRACTION` in words (the summaries print it).
 ENTRY_RULE = (f"from the start of tracking until the error first falls to {ENTRY_FRACTION:.0%} of its value "
-              f"there, at most {ENTRY_MAX_S:g} s")
+              f"there, at most {ENTRY_MAX_S:g} s; over before it starts if the error grows above that value")
 
 
 @dataclass(frozen=True)
@@ -207,6 +209,9 @@ def split_entry(t_s: Any, error_m: Any) -> EntrySplit:
         return EntrySplit(0, 0.0, nan, nan)
     ends = (e <= ENTRY_FRACTION * e[0]) | (t - t[0] >= ENTRY_MAX_S)
     k = int(np.argmax(ends)) if ends.any() else e.size
+    grew = e > e[0]
+    if grew.any() and int(np.argmax(grew)) < k:  # it grew before it settled: no hand-over to set apart
+        return EntrySplit(0, 0.0, float(e[0]), float(e.max()))
     entry_s = float((t[k] if k < e.size else t[-1]) - t[0])
     return EntrySplit(k, entry_s, float(e[:max(k, 1)].max()), float(e[k:].max()) if k < e.size else nan)
 

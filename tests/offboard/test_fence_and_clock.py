@@ -166,9 +166,16 @@ async def test_a_stalled_lockstep_vehicle_is_not_stale_and_the_flight_completes(
     # a paused clock is not extrapolated: the setpoints re-sent while the vehicle was silent stay at the time
     # of the last sample it sent (on a real-time vehicle they run on with the local clock)
     track = [r for r in rows_of(tmp_path / "f.csv") if r["phase"] == "track" and not r["event"]]
-    resent = [(prev["t_ref_s"], r["t_ref_s"]) for prev, r in itertools.pairwise(track)
-              if r["latency_ms"] == "nan"]
-    assert resent and all(a == b for a, b in resent)
+    # (a setpoint echo may show the vehicle's clock one sample ahead of its last position: the reference may
+    # follow it, but never the local clock through the 0.3 s stall)
+    runs, run = [], 0.0
+    for prev, r in itertools.pairwise(track):
+        if r["latency_ms"] == "nan":
+            run += float(r["t_ref_s"]) - float(prev["t_ref_s"])
+        elif run:
+            runs.append(run)
+            run = 0.0
+    assert runs and max(runs) < 0.1, sorted(runs)[-3:]
 
 
 async def test_the_same_stall_is_stale_on_a_real_time_vehicle(tmp_path):

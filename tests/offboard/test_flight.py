@@ -231,7 +231,8 @@ async def test_cli_fly_against_the_embedded_mock(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 async def test_cli_a_signal_lands_and_exits_128_plus_its_number(sig):
     """Ctrl-C exits 130 and SIGTERM 143 (the shell's 128 + signal number), after the vehicle landed."""
-    code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=6.0,
+    # 12 s: in the air on a loaded machine too (start-up, connection and take-off take about 5 s when idle)
+    code, out, err = await run_cli("fly", "--period", "30", "--json", "--quiet", interrupt_after_s=12.0,
                                    sig=sig)
     assert code == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig], err
     lines = _errors(err)
@@ -311,9 +312,11 @@ async def test_lost_heartbeat_aborts_and_lands():
                 tr.deaf = True
 
         # Deaf to heartbeats, the flight cannot see the mode or the armed state: it lands on the ACKs and the
-        # landed state, and cannot confirm the disarm (so the recovery ends at its timeout).
+        # landed state, and cannot confirm the disarm (so the recovery ends at its timeout). The lockstep
+        # vehicle beats at 1 Hz of its own clock, which a loaded machine can slow below real time: a timeout
+        # of 3 s of wall time is only reached by the planted deafness.
         flight = Flight(tr, TrackingController(VEHICLE, K, F8),
-                        FlightConfig(heartbeat_timeout_s=0.5, recovery_timeout_s=10.0), progress=progress)
+                        FlightConfig(heartbeat_timeout_s=3.0, recovery_timeout_s=10.0), progress=progress)
         with pytest.raises(FlightAborted, match=r"no heartbeat.*not confirmed landed and disarmed"):
             await asyncio.wait_for(flight.run(), 60)
         await asyncio.sleep(0.5)

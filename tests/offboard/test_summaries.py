@@ -80,8 +80,11 @@ async def test_the_summaries_name_the_axes_the_gain_flies_and_those_held_by_posi
 
 
 def independent_split(t, e):
-    """The entry rule, written out: the first sample at or below 5 % of the first, or 2 s in."""
+    """The entry rule, written out: the first sample at or below 5 % of the first, or 2 s in; none at all
+    when the error grows above the first sample's before that."""
     for k in range(len(e)):
+        if e[k] > e[0]:
+            return 0
         if e[k] <= 0.05 * e[0] or t[k] - t[0] >= 2.0:
             return k
     return len(e)
@@ -93,11 +96,13 @@ def test_the_split_follows_the_stated_rule():
     decaying = 0.1 * np.exp(-t / 0.15) + 0.004 * np.abs(np.sin(3.0 * t))
     never = 0.1 + 0.0 * t  # never settles: 2 s of entry
     perfect = np.r_[0.0, 0.003 * np.ones(len(t) - 1)]  # a zero start: no entry at all
-    for e in (decaying, never, perfect):
+    diverging = 0.09 * np.exp(t / 0.3)  # an unstable gain: the error grows from the start
+    for e in (decaying, never, perfect, diverging):
         s, k = split_entry(t, e), independent_split(t, e)
         assert s.index == k
         assert s.entry_max_m == e[:max(k, 1)].max() and s.after_max_m == e[k:].max()
         assert s.entry_s == pytest.approx(t[k] - t[0])
+    assert split_entry(t, diverging).after_max_m == diverging.max()  # its largest error is never set apart
     short = split_entry(t[:50], never[:50])  # tracking ended within the entry
     assert short.index == 50 and math.isnan(short.after_max_m) and short.entry_max_m == 0.1
     assert math.isnan(split_entry([], []).entry_max_m)
