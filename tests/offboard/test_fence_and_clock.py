@@ -168,13 +168,13 @@ async def test_a_stalled_lockstep_vehicle_is_not_stale_and_the_flight_completes(
     track = [r for r in rows_of(tmp_path / "f.csv") if r["phase"] == "track" and not r["event"]]
     # (a setpoint echo may show the vehicle's clock one sample ahead of its last position: the reference may
     # follow it, but never the local clock through the 0.3 s stall)
-    runs, run = [], 0.0
+    runs, run = [], None
     for prev, r in itertools.pairwise(track):
         if r["latency_ms"] == "nan":
-            run += float(r["t_ref_s"]) - float(prev["t_ref_s"])
-        elif run:
+            run = (run or 0.0) + float(r["t_ref_s"]) - float(prev["t_ref_s"])
+        elif run is not None:
             runs.append(run)
-            run = 0.0
+            run = None
     assert runs and max(runs) < 0.1, sorted(runs)[-3:]
 
 

@@ -33,7 +33,9 @@ async def lossy_flight(up, down, *, seed, speed="fast", trajectory=SHORT, log_pa
     async with MockVehicle(cfg) as mock, \
             LossyProxy(("127.0.0.1", mock.address[1]), up=up, down=down, seed=seed) as proxy:
         flight = Flight(transport(kind, f"udpout://127.0.0.1:{proxy.port}"),
-                        TrackingController(VEHICLE, K, trajectory), FlightConfig(), log_path=log_path)
+                        TrackingController(VEHICLE, K, trajectory),
+                        FlightConfig(lockstep=speed == "fast"),  # as offboard fly --fast: the vehicle's clock
+                        log_path=log_path)
         exc = None
         try:
             await asyncio.wait_for(flight.run(), 120)
