@@ -85,12 +85,13 @@ def inside(point: np.ndarray, vertices: np.ndarray, *, tol: float = 1e-9) -> boo
     V = np.asarray(vertices, dtype=float)
     p = np.asarray(point, dtype=float)
     scale = max(1.0, float(np.abs(V).max(initial=0.0)))
-    A_eq = np.vstack([V.T, np.ones((1, len(V)))])
-    b_eq = np.concatenate([p, [1.0]])
-    res = optimize.linprog(np.zeros(len(V)), A_eq=A_eq / scale, b_eq=b_eq / scale, bounds=(0, None),
-                           method="highs")
+    # the coordinates scaled to at most 1, the weights' sum not: scaled with them, a sum off by far more
+    # than the solver's tolerance would pass for coordinates of large magnitude
+    A_eq = np.vstack([V.T / scale, np.ones((1, len(V)))])
+    b_eq = np.concatenate([p / scale, [1.0]])
+    res = optimize.linprog(np.zeros(len(V)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
     if res.status == 0:
-        return bool(np.linalg.norm(A_eq @ res.x - b_eq) <= 1e-6 * scale + tol)
+        return bool(np.linalg.norm(A_eq @ res.x - b_eq) <= 1e-6 + tol / scale)
     return False
 
 
@@ -217,8 +218,9 @@ def coefficient_polytope(estimates: np.ndarray, axis_slices: list[slice], *, kin
             need = [_scale_needed(e, center, kept) for e in E]
         inflation = max(1.0, max(need))
         if np.isfinite(inflation):
+            total = len(vertices) if kind == "hull" else count
             vertices = center + inflation * (kept - center)
-            reduction = (f"{len(kept)} of {len(vertices) if kind == 'hull' else count} vertices kept "
+            reduction = (f"{len(kept)} of {total} vertices kept "
                          f"(farthest points), inflated {inflation:.3g}x about the centroid")
         else:  # the kept vertices do not span the estimates: an outer box or simplex does
             inflation = 1.0
