@@ -179,7 +179,9 @@ def test_ulog_setpoint_in_force_from_its_stamp_yaw_rate_zero_when_not_set_landed
     u = ULog(str(ULOG))
     for d in u.data_list:
         if d.name == "vehicle_local_position_setpoint":
-            d.data = {key: v[5:] for key, v in d.data.items()}  # the first setpoints were not logged
+            # the first setpoints (those with a velocity, and three more) were not logged
+            first = int(np.flatnonzero(np.isfinite(d.data["vx"]))[0]) + 3
+            d.data = {key: v[first:] for key, v in d.data.items()}
             d.data["yawspeed"][::3] = np.nan  # yaw position controlled there
             sp_t, sp = d.data["timestamp"], np.column_stack([d.data[c] for c in ("vx", "vy", "vz",
                                                                                  "yawspeed")])
@@ -192,6 +194,7 @@ def test_ulog_setpoint_in_force_from_its_stamp_yaw_rate_zero_when_not_set_landed
     path = tmp_path / "edited.ulg"
     u.write_ulog(str(path))
     s = read_ulog(path)
+    assert np.sum(t_pos < sp_t[0]) > 3  # measurements before the first setpoint logged
     t0 = u.start_timestamp
     np.testing.assert_allclose(s.time_s, (t_pos - t0) / 1e6)
     for i, t in enumerate(t_pos):

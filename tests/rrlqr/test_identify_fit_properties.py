@@ -10,6 +10,7 @@ import pytest
 from scipy import signal
 
 from rrlqr.identify import (
+    TAU_MAX_S,
     NotExcitedError,
     estimate_structure,
     fit_axis,
@@ -92,6 +93,17 @@ def test_a_block_from_the_middle_of_a_motion_starts_from_the_samples_before_it(a
                     tuple(blk[2] for blk in blocks))
     r = seg.residual(np.r_[a, b], len(a), d)
     assert float(np.sqrt(np.mean(r ** 2))) < 0.06 * float(np.std(y))
+
+
+def test_blocks_cover_the_segment_and_a_short_tail_joins_the_last_block():
+    for n, stops in ((240, [100, 240]), (260, [100, 200, 260]), (300, [100, 200, 300])):
+        u = np.arange(n, dtype=float)
+        blocks = split_blocks([u], [u], block_steps=100)
+        assert [blk[5] for blk in blocks] == stops, n
+        assert [blk[4] for blk in blocks] == [0, *stops[:-1]]
+        np.testing.assert_array_equal(np.concatenate([blk[0] for blk in blocks]), u)  # every sample once
+        # the history before a block: the samples just before it, oldest first
+        np.testing.assert_array_equal(blocks[1][2][0], u[100 - 24:100])
 
 
 # --- excitation ---------------------------------------------------------------------------------------------
@@ -194,3 +206,13 @@ def test_a_pole_on_the_negative_real_axis_is_implausible_and_a_zero_outside_the_
     g = 1 - sum(a)
     assert implausibility(np.r_[a, 0.6 * g, 0.4 * g], 2, DT) is None  # zero at -2/3: inside
     assert "unstable" in implausibility(np.r_[a, -0.5 * g, 1.5 * g], 2, DT)  # zero at 3: outside
+
+
+def test_a_time_constant_is_plausible_just_inside_the_search_and_not_at_its_bounds():
+    for tau, plausible in ((0.95 * TAU_MAX_S, True), (0.995 * TAU_MAX_S, False), (3 * DT, True),
+                           (0.505 * DT, False)):
+        a, b = _first(tau, 0.9)
+        why = implausibility(np.r_[a, b], 1, DT)
+        assert (why is None) == plausible, (tau, why)
+        if not plausible:
+            assert "bound of the search" in why
