@@ -142,6 +142,22 @@ def test_the_mean_of_two_independent_logs_has_half_the_covariance_of_one():
     np.testing.assert_allclose(fit.covariance, 0.5 * fit.group_covariances[0])
 
 
+def test_a_simpler_structure_within_the_parsimony_margin_is_chosen():
+    """A slow pole and a fast one (0.3 per sample, about a sample's lag) with a delay of one sample: the
+    second order fits a little better on held-out data, by less than the 1 % margin; the first order with
+    its delay is chosen."""
+    p1, p2 = 0.97, 0.3
+    a = [p1 + p2, -p1 * p2]
+    u = _prbs(3000, 3, hold=40)
+    y = _loop(u, a, [1 - sum(a), 0.0], 1) + np.random.default_rng(1).normal(0, 0.01, len(u))
+    fit = fit_axis([u], [y], dt=DT, max_order=2, max_delay_steps=2)
+    best = max(f for _, _, f in fit.candidates)
+    assert fit.fit_percent < best <= fit.fit_percent + 1.0  # a more complex candidate is better, not enough
+    assert fit.order == 1
+    simpler = [(o, d) for o, d, f in fit.candidates if f >= best - 1.0]
+    assert (fit.order, fit.delay_steps) == min(simpler)
+
+
 # --- the initial state and the starts -----------------------------------------------------------------------
 def test_a_spike_on_the_first_sample_of_each_segment_does_not_bias_the_fit():
     a, b = _first(0.3, 0.9)
