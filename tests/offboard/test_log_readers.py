@@ -174,8 +174,7 @@ def test_tlog_writer_stamps_microseconds_since_the_epoch_and_reads_back(tmp_path
 
 # --- ULog ---------------------------------------------------------------------------------------------------
 def test_ulog_setpoint_in_force_from_its_stamp_yaw_rate_zero_when_not_set_landed_not_airborne(tmp_path):
-    from pyulog import ULog
-
+    ULog = pytest.importorskip("pyulog").ULog  # the 'logs' extra
     u = ULog(str(ULOG))
     for d in u.data_list:
         if d.name == "vehicle_local_position_setpoint":
