@@ -165,3 +165,21 @@ def test_axes_with_different_vertex_counts_keep_every_vertex_of_each():
         np.testing.assert_allclose(np.unique(both.vertices[:, sl], axis=0), np.unique(alone.vertices, axis=0))
     assert len(both.vertices) == max(len(np.unique(both.vertices[:, sl], axis=0))
                                      for sl in (slice(0, 2), slice(2, 6)))
+
+
+def test_an_implausible_vertex_is_pulled_only_to_the_edge_of_plausibility():
+    """A slow, poorly determined loop: its region crosses the unit circle. The vertices outside are pulled
+    toward the nominal to the farthest plausible point: a step further is implausible, and none collapses
+    onto the nominal (the polytope keeps the plausible part of the region)."""
+    from rrlqr.identify._polytope import _plausible
+
+    a = math.exp(-DT / 15.0)
+    theta = np.array([a, 1.0 * (1 - a)])
+    cov = np.diag([(0.5 * (1 - a)) ** 2, (0.8 * (1 - a)) ** 2])
+    poly = confidence_polytope([theta[None]], [cov[None]], [1], dt=DT, names=["vd"])
+    assert poly.clipped
+    at_edge = 0
+    for v in poly.vertices:
+        assert _plausible(v, 1, DT) and np.linalg.norm(v - poly.nominal) > 1e-9
+        at_edge += not _plausible(poly.nominal + 1.01 * (v - poly.nominal), 1, DT)
+    assert at_edge >= 1
