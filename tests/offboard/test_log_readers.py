@@ -18,6 +18,7 @@ from synthetic_log import (
     write_csv_log,
 )
 
+from offboard import LOG_COLUMNS
 from offboard.logs import TlogWriter, read_csv_log, read_log, read_tlog, read_ulog
 
 ULOG = Path(__file__).resolve().parents[1] / "data" / "sample_px4_events.ulg"
@@ -27,6 +28,10 @@ BOOT_S = 100.0  # the vehicle's clock at the first row; the local clock starts a
 
 
 # --- our CSV log --------------------------------------------------------------------------------------------
+#: The columns our logger leaves NaN as a group on a row without a setpoint (an event row): every ref_*, sp_*.
+NO_SETPOINT = {c: NAN for c in LOG_COLUMNS if c.startswith(("ref_", "sp_"))}
+
+
 def _csv_rows() -> tuple[list[dict], set[int], list[int]]:
     """Rows of a flight at 100 Hz (one per sample ``k``) with the cases the reader must tell apart; the
     samples that are airborne data, and the samples the series keeps (in order)."""
@@ -45,7 +50,7 @@ def _csv_rows() -> tuple[list[dict], set[int], list[int]]:
         elif k == 7:
             row["landed_state"] = "ON_GROUND"
         elif k == 9:
-            row |= {"sp_vn_m_s": NAN, "sp_ve_m_s": NAN, "sp_vd_m_s": NAN, "sp_yaw_rate_rad_s": NAN}
+            row |= NO_SETPOINT  # as the logger writes a period without one: no reference either
         elif k == 11:
             row["latency_ms"] = 1.5e3 * PERIOD_S  # its setpoint went out one and a half periods late
         elif k == 12:
@@ -57,7 +62,7 @@ def _csv_rows() -> tuple[list[dict], set[int], list[int]]:
             rows.append(row | {"vehicle_time_s": BOOT_S + PERIOD_S * (k + 0.5), "latency_ms": NAN,
                                "meas_vn_m_s": 0.01 * k})
         if k == 17:  # an event row at the same vehicle time, with the latest telemetry: the one kept
-            rows.append(row | {"event": "note", "meas_vn_m_s": 5.0, "sp_vn_m_s": NAN})
+            rows.append(row | NO_SETPOINT | {"event": "note", "meas_vn_m_s": 5.0})
     return rows, not_air, list(range(24))
 
 
