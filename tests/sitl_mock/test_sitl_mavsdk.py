@@ -40,7 +40,9 @@ def _ground_station() -> Mavsdk:
 
 
 async def test_mavsdk_discovers_arms_flies_offboard_and_reads_back(plant: str) -> None:
-    cfg = MockConfig(url="udpin://127.0.0.1:0", speed="fast", alpha="random", seed=2, plant=plant)
+    # real time: MAVSDK re-sends the setpoint at 20 Hz on its own clock, and a lockstep vehicle steps once per
+    # setpoint (the pairing offboard refuses), so its clock would run at a fifth of real time
+    cfg = MockConfig(url="udpin://127.0.0.1:0", speed="realtime", alpha="random", seed=2, plant=plant)
     async with MockVehicle(cfg) as vehicle, _ground_station() as mavsdk:
         t0 = time.monotonic()
         system = await _autopilot(mavsdk, vehicle.client_url)
