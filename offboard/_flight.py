@@ -389,9 +389,21 @@ class FlightSummary:
         return {k: clean(v) for k, v in self.__dict__.items()}
 
 
+#: A heartbeat older than this (s, local clock) no longer speaks for the vehicle's mode and armed state: PX4
+#: beats at 1 Hz, so this is several beats missed.
+HEARTBEAT_STALE_S = 3.0
+
+
 def _state_text(tr: Transport, height_m: float = math.nan) -> str:
+    """What the vehicle reports: mode, landed state, armed or not, height; a mode and armed state from a
+    heartbeat older than :data:`HEARTBEAT_STALE_S` are given as that heartbeat's, with its age."""
     st = tr.status
-    text = f"{st.mode}, {st.landed_state}, {'armed' if st.armed else 'disarmed'}"
+    armed = "armed" if st.armed else "disarmed"
+    text = f"{st.mode}, {st.landed_state}, {armed}"
+    if math.isfinite(st.heartbeat_s):
+        age = asyncio.get_running_loop().time() - st.heartbeat_s
+        if age > HEARTBEAT_STALE_S:
+            text = f"{st.landed_state} (no heartbeat for {age:.0f} s; the last said {st.mode}, {armed})"
     return text if not math.isfinite(height_m) else f"{text}, {height_m:.1f} m above the take-off point"
 
 
@@ -835,15 +847,28 @@ class Flight:
             await asyncio.sleep(0.02)
             if self._phase.after_tracking:
                 continue
-            silent = loop.time() - self.transport.status.heartbeat_s
+            silent, clock = self._heartbeat_silence(loop.time())
             if silent > self.config.heartbeat_timeout_s:
-                cause = f"no heartbeat from the vehicle for {silent:.1f} s"
+                cause = f"no heartbeat from the vehicle for {silent:.1f} s{clock}"
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
             cause = self._pilot_before_tracking()
             if cause is not None:
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
+
+    def _heartbeat_silence(self, now: float) -> tuple[float, str]:
+        """How long the vehicle has sent no heartbeat, s, and the clock it is counted on (``""`` for local).
+
+        A lockstep vehicle's clock pauses while this machine stalls (and runs ahead of real time when it
+        does not), so there, while samples still come, the silence is counted on the vehicle's clock; a
+        vehicle silent altogether is the dead-link check's (``link_timeout_s``, local clock).
+        """
+        st, tel = self.transport.status, self.transport.latest
+        if (self.config.lockstep and tel is not None and tel.received_s >= st.heartbeat_s
+                and math.isfinite(st.heartbeat_vehicle_s)):
+            return max(0.0, self._vehicle_clock(tel) - st.heartbeat_vehicle_s), " of its clock"
+        return now - st.heartbeat_s, ""
 
     def _pilot_before_tracking(self) -> str | None:
         """A switch to a pilot's mode before tracking (arming, take-off, OFFBOARD entry), or ``None``.

@@ -219,6 +219,7 @@ class PymavlinkTransport(Transport):
         mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
         st.mode = str(mode) if mode is not None else f"PX4({m.custom_mode:#x})"
         st.heartbeat_s = st.last_message_s = asyncio.get_running_loop().time()
+        st.heartbeat_vehicle_s = math.nan if self._latest is None else self._latest.vehicle_time_s
         self._heartbeat_seen.set()
 
     def _on_attitude(self, m: Any, addr: tuple[str, int]) -> None:

@@ -762,6 +762,7 @@ class MavsdkTransport(Transport):
         # MAVSDK reports the flight mode once per HEARTBEAT: this is the heartbeat clock.
         self._status.mode = px4_mode_name(mode)
         self._status.heartbeat_s = self._status.last_message_s = asyncio.get_running_loop().time()
+        self._status.heartbeat_vehicle_s = math.nan if self._latest is None else self._latest.vehicle_time_s
 
     def _on_landed_state(self, state: LandedState) -> None:
         self._status.landed_state = _LANDED_STATE_NAMES.get(state, "UNDEFINED")

@@ -166,6 +166,9 @@ class VehicleStatus:
         MAV_LANDED_STATE name without prefix (``"ON_GROUND"``, ``"IN_AIR"``, ...), from EXTENDED_SYS_STATE.
     heartbeat_s : float
         Local monotonic time of the last heartbeat, s.
+    heartbeat_vehicle_s : float
+        The vehicle's clock (``Telemetry.vehicle_time_s`` of the newest sample) when the last heartbeat came,
+        s; NaN before a sample. A lockstep vehicle's heartbeat silence is measured on this clock.
     last_message_s : float
         Local monotonic time of the last message of any kind from the vehicle (the link's liveness), s.
     restarts : int
@@ -178,6 +181,7 @@ class VehicleStatus:
     mode: str = "UNKNOWN"
     landed_state: str = "UNDEFINED"
     heartbeat_s: float = float("-inf")
+    heartbeat_vehicle_s: float = float("nan")
     last_message_s: float = float("-inf")
     restarts: int = 0
     restart: VehicleRestart | None = None

@@ -327,7 +327,9 @@ async def test_a_vehicle_that_never_comes_back_is_exit_4_with_its_last_state(tmp
     assert isinstance(exc, LinkError), exc  # the CLI's exit code 4
     text = str(exc)
     assert text.startswith("telemetry lost")
-    assert "never came back" in text and "last known state: OFFBOARD, IN_AIR, armed" in text
+    # silent, the vehicle's mode and armed state are only as its last heartbeat said
+    assert "never came back" in text and "last known state: IN_AIR (no heartbeat for" in text
+    assert "the last said OFFBOARD, armed" in text
     assert "not confirmed" in text and "commanded hold" not in text
     assert not flight.summary.landed_confirmed
     rows = rows_of(tmp_path / "f.csv")

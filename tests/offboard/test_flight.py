@@ -3,6 +3,7 @@
 import asyncio
 import csv
 import json
+import re
 import signal
 import sys
 
@@ -312,13 +313,21 @@ async def test_lost_heartbeat_aborts_and_lands():
                 tr.deaf = True
 
         # Deaf to heartbeats, the flight cannot see the mode or the armed state: it lands on the ACKs and the
-        # landed state, and cannot confirm the disarm (so the recovery ends at its timeout). The lockstep
-        # vehicle beats at 1 Hz of its own clock, which a loaded machine can slow below real time: a timeout
-        # of 3 s of wall time is only reached by the planted deafness.
+        # landed state, and cannot confirm the disarm (so the recovery ends at its timeout). The vehicle steps
+        # in lockstep (its clock runs ahead of real time, or behind on a loaded machine), so the silence is
+        # counted on its clock: 1.5 s of it pass at t = 2.5 s of the 12 s trajectory, whatever the machine.
         flight = Flight(tr, TrackingController(VEHICLE, K, F8),
-                        FlightConfig(heartbeat_timeout_s=3.0, recovery_timeout_s=10.0), progress=progress)
-        with pytest.raises(FlightAborted, match=r"no heartbeat.*not confirmed landed and disarmed"):
+                        FlightConfig(heartbeat_timeout_s=1.5, recovery_timeout_s=10.0, lockstep=True),
+                        progress=progress)
+        with pytest.raises(FlightAborted) as info:
             await asyncio.wait_for(flight.run(), 60)
+        text = str(info.value)
+        assert re.search(r"no heartbeat from the vehicle for 1\.[5-9] s of its clock.*"
+                         r"not confirmed landed and disarmed", text), text
+        # what it reports at the end is what it said: the mode and armed state only as the last heartbeat's
+        said = r"it reports ON_GROUND \(no heartbeat for \d+ s; the last said OFFBOARD, armed\)"
+        assert re.search(said, text), text
+        assert flight.summary.tracking_s < 4.0
         await asyncio.sleep(0.5)
         truth = mock.truth()
     assert truth.landed_state == "ON_GROUND"
