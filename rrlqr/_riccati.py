@@ -41,15 +41,18 @@ to 1e16. The literal 7x7 solve survives only in the tests, as an independent che
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack as _lapack
 
 from ._model import PolytopicModel, TimeVaryingModel, Weights
-from ._validation import as_positive_scalar
+from ._validation import as_positive_scalar, read_only
 
 __all__ = [
     "ConvergenceError",
@@ -128,6 +131,56 @@ class HorizonResult:
     beta: float
 
 
+# ---------------------------------------------------------------------------------------------------------
+# Small dense kernels. The matrices here are a few rows wide, so the cost of one design is the number of
+# calls, not the flops: LAPACK is called directly (``np.linalg.solve`` and ``scipy.linalg`` add 5-15 us of
+# argument handling per call) and ``np.dot`` is used for products (cheaper than ``@`` on small operands).
+# ---------------------------------------------------------------------------------------------------------
+_dot = np.dot
+_vdot = np.vdot
+_gesv = _lapack.dgesv
+_geqrf = _lapack.dgeqrf
+_trtrs = _lapack.dtrtrs
+_potrf = _lapack.dpotrf
+_TINY = np.finfo(float).tiny
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` by LAPACK ``dgesv`` (LU with partial pivoting, what :func:`numpy.linalg.solve` calls).
+
+    When ``dgesv`` reports a zero pivot (a singular or non-finite ``a``) the call is repeated by
+    :func:`numpy.linalg.solve`, so the outcome of those cases (its ``LinAlgError``, or NaN) is numpy's.
+    """
+    x, info = _gesv(a, b)[2:]
+    if info:
+        return np.linalg.solve(a, b)
+    return x
+
+
+def _symmetrized(a: np.ndarray) -> np.ndarray:
+    """``(a + a^T) / 2`` of a C-contiguous square ``a``, as a new array, entry for entry the same.
+
+    numpy adds a transposed view slowly on small arrays; copying it first into the result is cheaper.
+    """
+    s = np.empty(a.shape)
+    s[...] = a.T
+    s += a
+    s *= 0.5
+    return s
+
+
+@functools.lru_cache(maxsize=32)
+def _eye(n: int) -> np.ndarray:
+    """A read-only ``(n, n)`` identity, built once per size."""
+    return read_only(np.eye(n))
+
+
+@functools.lru_cache(maxsize=32)
+def _upper(n: int) -> np.ndarray:
+    """A read-only ``(n, n)`` mask of ones on and above the diagonal (``np.triu`` without its overhead)."""
+    return read_only(np.triu(np.ones((n, n))))
+
+
 def _check_form(form: str) -> str:
     if form not in _FORMS:
         raise ValueError(f"form must be one of {', '.join(_FORMS)}, got {form!r}")
@@ -176,24 +229,38 @@ def _penalized_lsq(Gv: np.ndarray, Fv: np.ndarray, weight: float, s: float, R: n
     Returns ``K2 (m, n)``, ``R_tilde = weight G_v^T G_v + s R`` and ``Q_tilde = s Q + residual Gram``.
     """
     m, n = Gv.shape[1], Fv.shape[1]
-    U = np.linalg.cholesky(R).T  # R = U^T U
-    sw = np.sqrt(weight)
+    U, info = _potrf(R)  # R = U^T U, U upper triangular (the strict lower part cleared)
+    if info:
+        raise np.linalg.LinAlgError("R is not positive definite")
     rows = Gv.shape[0]
-    stacked = np.zeros((rows + m, m + n))
-    stacked[:rows, :m] = sw * Gv
-    stacked[:rows, m:] = sw * Fv
-    stacked[rows:, :m] = np.sqrt(s) * U
-    T = np.linalg.qr(stacked, mode="r")  # (m + n) square: the stack has nV + m >= n + m rows
-    T11, T12, T22 = T[:m, :m], T[:m, m:], T[m:, m:]
-    K2 = sla.solve_triangular(T11, T12, check_finite=False)
-    return K2, T11.T @ T11, s * Q + T22.T @ T22
+    stacked = np.zeros((rows + m, m + n), order="F")
+    if weight == 1.0:
+        stacked[:rows, :m] = Gv
+        stacked[:rows, m:] = Fv
+    else:
+        sw = math.sqrt(weight)
+        stacked[:rows, :m] = sw * Gv
+        stacked[:rows, m:] = sw * Fv
+    stacked[rows:, :m] = math.sqrt(s) * U
+    # T = the (m + n) x (m + n) triangular factor (the stack has nV + m >= n + m rows): LAPACK's dgeqrf,
+    # which numpy.linalg.qr(mode="r") also calls
+    T, _, _, info = _geqrf(stacked, overwrite_a=1)
+    if info:  # pragma: no cover - dgeqrf reports only illegal arguments
+        raise np.linalg.LinAlgError(f"QR factorization failed (dgeqrf info {info})")
+    T11 = T[:m, :m] * _upper(m)
+    T12 = T[:m, m:]
+    T22 = T[m:m + n, m:] * _upper(n)
+    K2, info = _trtrs(T11, T12)
+    if info:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    return K2, _dot(T11.T, T11), s * Q + _dot(T22.T, T22)
 
 
 def _closed_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu_bar: float) -> _Data:
     Fv, Gv = _hat(model)
     s = 1.0 / mu_bar
     K2, Rt, Qt = _penalized_lsq(Gv, Fv, 1.0, s, R, Q)
-    return _Data(model.F0 - model.G0 @ K2, model.G0, Qt, Rt, K2, s, model.m)
+    return _Data(model.F0 - _dot(model.G0, K2), model.G0, Qt, Rt, K2, s, model.m)
 
 
 def _block_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, beta: float) -> _Data:
@@ -203,23 +270,27 @@ def _block_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, 
     n, m = model.n, model.m
     K2, Rt, Qt = _penalized_lsq(Gv, Fv, beta, s, R, Q)
     c = beta * model.V / (beta - 1.0)
-    B = np.hstack([model.G0, np.eye(n)])
-    Raug = sla.block_diag(Rt, c * np.eye(n))
-    return _Data(model.F0 - model.G0 @ K2, B, Qt, Raug, K2, s, m)
+    B = np.zeros((n, m + n))
+    B[:, :m] = model.G0
+    B[:, m:] = _eye(n)
+    Raug = np.zeros((m + n, m + n))
+    Raug[:m, :m] = Rt
+    Raug[m:, m:] = c * _eye(n)
+    return _Data(model.F0 - _dot(model.G0, K2), B, Qt, Raug, K2, s, m)
 
 
 def _data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, form: str, mu: float, beta: float) -> _Data:
     return _closed_data(model, Q, R, mu) if form == "closed" else _block_data(model, Q, R, mu, beta)
 
 
-def _data_step(d: _Data, Pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One scaled Riccati step: returns ``(Kb, P_tilde_k)``, the latter symmetric by construction."""
-    BtP = d.B.T @ Pt
-    H = d.R + BtP @ d.B
-    Kb = -np.linalg.solve(H, BtP @ d.A)
-    Acl = d.A + d.B @ Kb
-    Pn = d.Q + Kb.T @ d.R @ Kb + Acl.T @ Pt @ Acl
-    return Kb, 0.5 * (Pn + Pn.T)
+def _data_step(d: _Data, Pt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One scaled Riccati step: ``(Kb, A + B Kb, P_tilde_k)``, the last symmetric by construction."""
+    A, B, R, dot = d.A, d.B, d.R, _dot
+    BtP = dot(B.T, Pt)
+    Kb = -_solve(R + dot(BtP, B), dot(BtP, A))
+    Acl = A + dot(B, Kb)
+    Pn = d.Q + dot(Kb.T, dot(R, Kb)) + dot(Acl.T, dot(Pt, Acl))
+    return Kb, Acl, _symmetrized(Pn)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -295,8 +366,8 @@ def _scaled_step(d: _Data, model: PolytopicModel):
     m = model.m
 
     def step(P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        Kb, Pt = _data_step(d, d.s * P_next)
-        return d.A + d.B @ Kb, Kb[:m] - d.K2, Pt / d.s
+        Kb, L, Pt = _data_step(d, d.s * P_next)
+        return L, Kb[:m] - d.K2, Pt / d.s
 
     return step
 
@@ -335,7 +406,9 @@ def riccati_map(model: PolytopicModel, weights: Weights, *, form: Form = "closed
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), np.finfo(float).tiny))
+    """``||a - b||_F / ||b||_F`` (``b = 0`` counts as the smallest positive float)."""
+    D = a - b
+    return math.sqrt(float(_vdot(D, D))) / max(math.sqrt(float(_vdot(b, b))), _TINY)
 
 
 def _iterate_scaled(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
@@ -349,14 +422,14 @@ def _iterate_scaled(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tupl
     tol2 = tol * tol
     change2 = np.inf
     for it in range(1, max_iter + 1):
-        PA = Pt @ A
-        BtPA = Bt @ PA
-        Kb = -np.linalg.solve(R + Bt @ (Pt @ B), BtPA)
-        Pn = Q + At @ PA + BtPA.T @ Kb
-        Pn = 0.5 * (Pn + Pn.T)  # the skew part of this form is an unstable mode: remove it every step
+        PA = _dot(Pt, A)
+        BtPA = _dot(Bt, PA)
+        Kb = -_solve(R + _dot(Bt, _dot(Pt, B)), BtPA)
+        Pn = Q + _dot(At, PA) + _dot(BtPA.T, Kb)
+        Pn = _symmetrized(Pn)  # the skew part of this form is an unstable mode: remove it every step
         D = Pn - Pt
         Pt = Pn
-        change2 = float(np.vdot(D, D)) / (float(np.vdot(Pn, Pn)) + np.finfo(float).tiny)
+        change2 = float(_vdot(D, D)) / (float(_vdot(Pn, Pn)) + _TINY)
         if not change2 <= tol2:
             if not np.isfinite(change2):
                 raise ConvergenceError(f"Riccati iteration diverged (non-finite P) at iteration {it}",
@@ -377,24 +450,48 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     ``H_{k+1} = H_k + A_k^T H_k W^-1 A_k``. ``H_k`` is the Riccati recursion after ``2^k`` steps from zero
     terminal cost, so it converges quadratically to the stabilizing solution.
     """
+    # Every operand of a product below is C- or F-contiguous (numpy copies any other view before calling
+    # BLAS) and the sums are done in place; ``S[...] = D.T`` then ``S += D`` is numpy's cheapest ``D + D^T``.
+    # A_k and H_k are the two row blocks of one buffer AH, so that one product gives A_k V1, A_k V2 and
+    # H_k V1; AG = [A_k, G_k] is the right-hand side of each step's solve.
     n = d.A.shape[0]
-    Ak, Hk = d.A, d.Q
-    Gk = d.B @ np.linalg.solve(d.R, d.B.T)
-    Gk = 0.5 * (Gk + Gk.T)
-    eye = np.eye(n)
+    AH = np.empty((2 * n, n))
+    Ak, Hk = AH[:n], AH[n:]
+    Ak[...] = d.A
+    Gk = _dot(d.B, _solve(d.R, d.B.T))
+    S = np.empty((n, n))
+    S[...] = Gk.T
+    Gk += S
+    Gk *= 0.5
+    Hk[...] = d.Q.T
+    Hk += d.Q
+    Hk *= 0.5  # exactly symmetric, and so is every H_k below: H_k + (D + D^T) / 2
+    AG = np.empty((n, 2 * n))
+    eye = _eye(n)
+    tol2 = tol * tol
+    dot, vdot, gesv, isfinite = _dot, _vdot, _gesv, math.isfinite
     for _ in range(max_iter):
-        X = np.linalg.solve(eye + Gk @ Hk, np.hstack([Ak, Gk]))
-        V1, V2 = X[:, :n], X[:, n:]
-        Hn = Hk + Ak.T @ (Hk @ V1)
-        Gk = Gk + Ak @ V2 @ Ak.T
-        Ak = Ak @ V1
-        D = Hn - Hk
-        Hk = 0.5 * (Hn + Hn.T)
-        num, den = float(np.vdot(D, D)), float(np.vdot(Hk, Hk))
-        if not np.isfinite(num + den):
+        W = dot(Gk, Hk)
+        W += eye
+        AG[:, :n] = Ak
+        AG[:, n:] = Gk
+        X, info = gesv(W, AG)[2:]              # [V1, V2] = W^-1 [A_k, G_k]
+        if info:
+            X = np.linalg.solve(W, AG)         # numpy's outcome for a singular or non-finite W
+        Z = dot(AH, X)                         # [A_k V1, A_k V2; H_k V1, H_k V2]
+        AkT = Ak.T
+        D = dot(AkT, Z[n:, :n])                # H_{k+1} - H_k = A_k^T H_k V1
+        Gk += dot(Z[:n, n:], AkT)              # G_{k+1} = G_k + A_k V2 A_k^T
+        Ak[...] = Z[:n, :n]                    # A_{k+1} = A_k V1
+        S[...] = D.T
+        S += D
+        S *= 0.5
+        Hk += S
+        num, den = vdot(D, D), vdot(Hk, Hk)
+        if not isfinite(num + den):
             break
-        if num <= tol * tol * den:
-            return Hk
+        if num <= tol2 * den:
+            return Hk.copy()
     raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "
                            "(no stabilizing solution?)", iterations=max_iter, residual=float("inf"))
 
@@ -474,7 +571,7 @@ def design(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu
             P = 0.5 * (Pt + Pt.T) / d.s
         L, K, P1 = step(P)
     residual = _rel(P1, P)
-    if not np.isfinite(residual):
+    if not math.isfinite(residual):
         raise ConvergenceError("the Riccati solution is not finite", iterations=iterations, residual=residual)
     return RegulatorResult(K, P, L, iterations, residual, form, method, mu, beta_f)
 

@@ -6,6 +6,7 @@ argument, the expected shape and what was found.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -102,13 +103,12 @@ def as_positive_scalar(name: str, value: Any, *, greater_than: float = 0.0) -> f
 
     Booleans and strings are refused (``True`` is not a time constant, ``"1"`` is not a number).
     """
-    message = f"{name} must be a finite number > {greater_than:g}, got {value!r}"
-    if isinstance(value, bool | str | bytes):
-        raise ValueError(message)
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(message) from None
-    if not np.isfinite(x) or x <= greater_than:
-        raise ValueError(message)
-    return x
+    if not isinstance(value, bool | str | bytes):
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            pass
+        else:
+            if math.isfinite(x) and x > greater_than:
+                return x
+    raise ValueError(f"{name} must be a finite number > {greater_than:g}, got {value!r}")
