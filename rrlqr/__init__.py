@@ -8,9 +8,10 @@ Public surface
 --------------
 * Models and weights: :class:`PolytopicModel`, :class:`TimeVaryingModel`, :class:`Weights`; the paper's
   examples in :mod:`rrlqr.examples`; vehicle models with their state layout in :mod:`rrlqr.vehicles`.
-* Design: :func:`design` (infinite horizon), :func:`finite_horizon`, :func:`block_step`,
-  :func:`closed_step`, :func:`riccati_map`, :func:`nominal_lqr`; results :class:`RegulatorResult`,
-  :class:`HorizonResult`; :class:`ConvergenceError`.
+* Design: :func:`design` (infinite horizon), :func:`design_many` (many infinite-horizon designs at once,
+  vectorised), :func:`finite_horizon`, :func:`block_step`, :func:`closed_step`, :func:`riccati_map`,
+  :func:`nominal_lqr`; results :class:`RegulatorResult`, :class:`BatchResult`, :class:`HorizonResult`;
+  :class:`ConvergenceError`, :class:`BatchConvergenceError`.
 * Analysis: :func:`spectral_radius`, :func:`polytope_eigenvalues`, :func:`simplex_samples`,
   :func:`robustness_margin` (:class:`MarginResult`); the margins of one gain over the polytope (gain, delay,
   sensitivity peaks) :func:`stability_margins` (:class:`StabilityMargins`), the rule every tool applies
@@ -33,6 +34,7 @@ import importlib
 import warnings
 
 from . import examples, vehicles
+from ._batch import BatchConvergenceError, BatchResult, design_many
 from ._io import (
     DEFAULT_BETA,
     DEFAULT_FORM,
@@ -84,6 +86,8 @@ __all__ = [
     "DEFAULT_MU",
     "DEFAULT_REQUIREMENTS",
     "TUNING_DELAY_S",
+    "BatchConvergenceError",
+    "BatchResult",
     "ConvergenceError",
     "GainFile",
     "HorizonResult",
@@ -101,6 +105,7 @@ __all__ = [
     "check_gain_for_model",
     "closed_step",
     "design",
+    "design_many",
     "examples",
     "feedback_warnings",
     "finite_horizon",

@@ -45,6 +45,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ._batch import _RESIDUAL_TOL, _design_arrays, _lqr_many
 from ._margins import (
     MarginRequirements,
     StabilityMargins,
@@ -604,71 +605,26 @@ def polytope_points(V: int, samples: int = 20, *, seed: int = 0) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Batched designs (the doubling of rrlqr._riccati, over candidates).
+# Batched designs: rrlqr.design_many's computation (rrlqr._batch), over candidates.
 # ---------------------------------------------------------------------------------------------------------
-def _batched_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, design: str, mu: np.ndarray,
-                  beta: np.ndarray):
-    """Scaled Riccati data ``A, B, Q, R, K2`` (batched over C) of the closed form, block form or LQR."""
-    C, n, m, V = len(Q), model.n, model.m, model.V
-    if design == "lqr":
-        return (np.broadcast_to(model.F0, (C, n, n)), np.broadcast_to(model.G0, (C, n, m)), Q, R,
-                np.zeros((C, m, n)))
-    Fv = V * model.F.reshape(V * n, n)
-    Gv = V * model.G.reshape(V * n, m)
-    s = 1.0 / mu
-    w = np.ones(C) if design == "closed" else beta
-    U = np.swapaxes(np.linalg.cholesky(R), 1, 2)  # R = U^T U
-    rows = V * n
-    stacked = np.zeros((C, rows + m, m + n))
-    sw = np.sqrt(w)[:, None, None]
-    stacked[:, :rows, :m] = sw * Gv
-    stacked[:, :rows, m:] = sw * Fv
-    stacked[:, rows:, :m] = np.sqrt(s)[:, None, None] * U
-    T = np.linalg.qr(stacked, mode="r")
-    T11, T12, T22 = T[:, :m, :m], T[:, :m, m:], T[:, m:, m:]
-    K2 = np.linalg.solve(T11, T12)
-    Rt = np.swapaxes(T11, 1, 2) @ T11
-    Qt = s[:, None, None] * Q + np.swapaxes(T22, 1, 2) @ T22
-    A = model.F0 - model.G0 @ K2
-    if design == "closed":
-        return A, np.broadcast_to(model.G0, (C, n, m)), Qt, Rt, K2
-    c = beta * V / (beta - 1.0)
-    B = np.broadcast_to(np.hstack([model.G0, np.eye(n)]), (C, n, m + n))
-    Raug = np.zeros((C, m + n, m + n))
-    Raug[:, :m, :m] = Rt
-    Raug[:, m:, m:] = c[:, None, None] * np.eye(n)
-    return A, B, Qt, Raug, K2
-
-
 def _batched_gains(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, design: str, mu: np.ndarray,
-                   beta: np.ndarray, tol: float = 1e-13, max_iter: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """Gains ``(C, m, n)`` and a success mask ``(C,)``: the stabilizing DARE solution by doubling."""
-    A, B, Qd, Rd, K2 = _batched_data(model, Q, R, design, mu, beta)
-    C, n = A.shape[0], A.shape[1]
-    m = model.m
-    with np.errstate(all="ignore"):
-        Gk = B @ np.linalg.solve(Rd, np.swapaxes(B, 1, 2))
-        Gk = 0.5 * (Gk + np.swapaxes(Gk, 1, 2))
-        Ak, Hk = A.copy(), Qd.copy()
-        eye = np.eye(n)
-        done = np.zeros(C, dtype=bool)
-        for _ in range(max_iter):
-            X = np.linalg.solve(eye + Gk @ Hk, np.concatenate([Ak, Gk], axis=2))
-            V1, V2 = X[..., :n], X[..., n:]
-            Hn = Hk + np.swapaxes(Ak, 1, 2) @ (Hk @ V1)
-            Gk = Gk + Ak @ V2 @ np.swapaxes(Ak, 1, 2)
-            Ak = Ak @ V1
-            D = Hn - Hk
-            Hk = 0.5 * (Hn + np.swapaxes(Hn, 1, 2))
-            num = np.einsum("cij,cij->c", D, D)
-            den = np.einsum("cij,cij->c", Hk, Hk)
-            done = np.isfinite(num + den) & (num <= tol * tol * den)
-            if done.all() or not np.isfinite(num + den).any():
-                break
-        BtP = np.swapaxes(B, 1, 2) @ Hk
-        Kb = -np.linalg.solve(Rd + BtP @ B, BtP @ A)
-    K = Kb[:, :m] - K2
-    ok = done & np.isfinite(K).all(axis=(1, 2))
+                   beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gains ``(C, m, n)`` and a success mask ``(C,)`` for the weights ``Q (C, n, n)``, ``R (C, m, m)``.
+
+    ``"closed"`` and ``"block"``: what :func:`rrlqr.design_many` computes with ``method="doubling"`` (each
+    gain :func:`rrlqr.design`'s, checked by its Riccati residual), on the stacks the tuner builds from the
+    vehicle's validated weights. ``"lqr"``: the nominal LQR by the same doubling. A failed candidate's gain
+    is zero (and ``ok`` False).
+    """
+    if design == "lqr":
+        K, ok = _lqr_many(model.F0, model.G0, Q, R)
+    else:
+        V, n, m = model.V, model.n, model.m
+        Fv, Gv = V * model.F.reshape(1, V * n, n), V * model.G.reshape(1, V * n, m)
+        K, _, _, _, _, ok, _ = _design_arrays(
+            model.F0[None], model.G0[None], Fv, Gv, Q, R, None, design, np.asarray(mu, dtype=float),
+            np.asarray(beta, dtype=float), "doubling", 1e-12, 1, _RESIDUAL_TOL)
+    K = np.array(K)
     K[~ok] = 0.0
     return K, ok
 
