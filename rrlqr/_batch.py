@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._model import PolytopicModel, Weights
-from ._riccati import ConvergenceError, Form, RegulatorResult, _check_form
+from ._riccati import ConvergenceError, Form, RegulatorResult, _check_form, _hat
 from ._validation import as_positive_scalar, read_only
 
 __all__ = ["BatchConvergenceError", "BatchMethod", "BatchResult", "design_many"]
@@ -537,7 +537,7 @@ def design_many(model: PolytopicModel | Sequence[PolytopicModel], weights: Weigh
     max_iter = int(max_iter)
     residual_tol = as_positive_scalar("residual_tol", residual_tol)
     models = _models(model)
-    n, m, V = models[0].n, models[0].m, models[0].V
+    n, m = models[0].n, models[0].m
     ws = _weights(weights, n, m)
     mus = _values("mu", mu, greater_than=0.0)
     if form == "block":
@@ -549,8 +549,9 @@ def design_many(model: PolytopicModel | Sequence[PolytopicModel], weights: Weigh
     B = _batch_size(model=len(models), weights=len(ws), mu=len(mus), beta=len(betas))
     F0 = np.stack([mk.F0 for mk in models])
     G0 = np.stack([mk.G0 for mk in models])
-    Fv = np.stack([V * mk.F.reshape(V * n, n) for mk in models])
-    Gv = np.stack([V * mk.G.reshape(V * n, m) for mk in models])
+    hats = [_hat(mk) for mk in models]
+    Fv = np.stack([h[0] for h in hats])
+    Gv = np.stack([h[1] for h in hats])
     Q = np.stack([w.Q for w in ws])
     R = np.stack([w.R for w in ws])
     P0 = np.stack([w.P0 for w in ws]) if method == "iterate" else None

@@ -134,10 +134,10 @@ class HorizonResult:
 # ---------------------------------------------------------------------------------------------------------
 # Small dense kernels. The matrices here are a few rows wide, so the cost of one design is the number of
 # calls, not the flops: LAPACK is called directly (``np.linalg.solve`` and ``scipy.linalg`` add 5-15 us of
-# argument handling per call) and ``np.dot`` is used for products (cheaper than ``@`` on small operands).
+# argument handling per call) and products are the ``ndarray.dot`` method (``@`` and ``np.dot`` cost more
+# on small operands); ``x.dot(x)`` of a raveled ``x`` is the squared Frobenius norm (``np.vdot`` without
+# its dispatch).
 # ---------------------------------------------------------------------------------------------------------
-_dot = np.dot
-_vdot = np.vdot
 _gesv = _lapack.dgesv
 _geqrf = _lapack.dgeqrf
 _trtrs = _lapack.dtrtrs
@@ -223,24 +223,23 @@ class _Data:
     m: int
 
 
-def _penalized_lsq(Gv: np.ndarray, Fv: np.ndarray, weight: float, s: float, R: np.ndarray, Q: np.ndarray):
-    """Square-root solution of ``min_K weight ||F_v - G_v K||^2 + s ||R^1/2 K||^2``.
+def _penalized_lsq(model: PolytopicModel, weight: float, s: float, R: np.ndarray, Q: np.ndarray):
+    """Square-root solution of ``min_K weight ||F_hat_V - G_hat_V K||^2 + s ||R^1/2 K||^2``.
 
-    Returns ``K2 (m, n)``, ``R_tilde = weight G_v^T G_v + s R`` and ``Q_tilde = s Q + residual Gram``.
+    Returns ``K2 (m, n)``, ``R_tilde = weight G_hat_V^T G_hat_V + s R`` and ``Q_tilde = s Q + residual
+    Gram``; ``F_hat_V``, ``G_hat_V`` as :func:`_hat` gives them, written straight into the stack.
     """
-    m, n = Gv.shape[1], Fv.shape[1]
+    V, n, m = model.V, model.n, model.m
     U, info = _potrf(R)  # R = U^T U, U upper triangular (the strict lower part cleared)
     if info:
         raise np.linalg.LinAlgError("R is not positive definite")
-    rows = Gv.shape[0]
+    rows = V * n
     stacked = np.zeros((rows + m, m + n), order="F")
-    if weight == 1.0:
-        stacked[:rows, :m] = Gv
-        stacked[:rows, m:] = Fv
-    else:
-        sw = math.sqrt(weight)
-        stacked[:rows, :m] = sw * Gv
-        stacked[:rows, m:] = sw * Fv
+    top = stacked[:rows]
+    np.multiply(model.G.reshape(rows, m), V, out=top[:, :m])  # [G_hat_V, F_hat_V]
+    np.multiply(model.F.reshape(rows, n), V, out=top[:, m:])
+    if weight != 1.0:
+        top *= math.sqrt(weight)
     stacked[rows:, :m] = math.sqrt(s) * U
     # T = the (m + n) x (m + n) triangular factor (the stack has nV + m >= n + m rows): LAPACK's dgeqrf,
     # which numpy.linalg.qr(mode="r") also calls
@@ -253,22 +252,20 @@ def _penalized_lsq(Gv: np.ndarray, Fv: np.ndarray, weight: float, s: float, R: n
     K2, info = _trtrs(T11, T12)
     if info:
         raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
-    return K2, _dot(T11.T, T11), s * Q + _dot(T22.T, T22)
+    return K2, T11.T.dot(T11), s * Q + T22.T.dot(T22)
 
 
 def _closed_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu_bar: float) -> _Data:
-    Fv, Gv = _hat(model)
     s = 1.0 / mu_bar
-    K2, Rt, Qt = _penalized_lsq(Gv, Fv, 1.0, s, R, Q)
-    return _Data(model.F0 - _dot(model.G0, K2), model.G0, Qt, Rt, K2, s, model.m)
+    K2, Rt, Qt = _penalized_lsq(model, 1.0, s, R, Q)
+    return _Data(model.F0 - model.G0.dot(K2), model.G0, Qt, Rt, K2, s, model.m)
 
 
 def _block_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, beta: float) -> _Data:
     """The block form as an LQR with the fictitious input ``v = x_{k+1} - F0 x - G0 u`` (scaled by 1/mu)."""
-    Fv, Gv = _hat(model)
     s = 1.0 / mu
     n, m = model.n, model.m
-    K2, Rt, Qt = _penalized_lsq(Gv, Fv, beta, s, R, Q)
+    K2, Rt, Qt = _penalized_lsq(model, beta, s, R, Q)
     c = beta * model.V / (beta - 1.0)
     B = np.zeros((n, m + n))
     B[:, :m] = model.G0
@@ -276,7 +273,7 @@ def _block_data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, mu: float, 
     Raug = np.zeros((m + n, m + n))
     Raug[:m, :m] = Rt
     Raug[m:, m:] = c * _eye(n)
-    return _Data(model.F0 - _dot(model.G0, K2), B, Qt, Raug, K2, s, m)
+    return _Data(model.F0 - model.G0.dot(K2), B, Qt, Raug, K2, s, m)
 
 
 def _data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, form: str, mu: float, beta: float) -> _Data:
@@ -285,11 +282,11 @@ def _data(model: PolytopicModel, Q: np.ndarray, R: np.ndarray, form: str, mu: fl
 
 def _data_step(d: _Data, Pt: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One scaled Riccati step: ``(Kb, A + B Kb, P_tilde_k)``, the last symmetric by construction."""
-    A, B, R, dot = d.A, d.B, d.R, _dot
-    BtP = dot(B.T, Pt)
-    Kb = -_solve(R + dot(BtP, B), dot(BtP, A))
-    Acl = A + dot(B, Kb)
-    Pn = d.Q + dot(Kb.T, dot(R, Kb)) + dot(Acl.T, dot(Pt, Acl))
+    A, B, R = d.A, d.B, d.R
+    BtP = B.T.dot(Pt)
+    Kb = -_solve(R + BtP.dot(B), BtP.dot(A))
+    Acl = A + B.dot(Kb)
+    Pn = d.Q + Kb.T.dot(R.dot(Kb)) + Acl.T.dot(Pt.dot(Acl))
     return Kb, Acl, _symmetrized(Pn)
 
 
@@ -408,7 +405,8 @@ def riccati_map(model: PolytopicModel, weights: Weights, *, form: Form = "closed
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
     """``||a - b||_F / ||b||_F`` (``b = 0`` counts as the smallest positive float)."""
     D = a - b
-    return math.sqrt(float(_vdot(D, D))) / max(math.sqrt(float(_vdot(b, b))), _TINY)
+    d, e = D.ravel(), b.ravel()
+    return math.sqrt(d.dot(d)) / max(math.sqrt(e.dot(e)), _TINY)
 
 
 def _iterate_scaled(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, int, float]:
@@ -422,14 +420,15 @@ def _iterate_scaled(d: _Data, Pt: np.ndarray, tol: float, max_iter: int) -> tupl
     tol2 = tol * tol
     change2 = np.inf
     for it in range(1, max_iter + 1):
-        PA = _dot(Pt, A)
-        BtPA = _dot(Bt, PA)
-        Kb = -_solve(R + _dot(Bt, _dot(Pt, B)), BtPA)
-        Pn = Q + _dot(At, PA) + _dot(BtPA.T, Kb)
+        PA = Pt.dot(A)
+        BtPA = Bt.dot(PA)
+        Kb = -_solve(R + Bt.dot(Pt.dot(B)), BtPA)
+        Pn = Q + At.dot(PA) + BtPA.T.dot(Kb)
         Pn = _symmetrized(Pn)  # the skew part of this form is an unstable mode: remove it every step
         D = Pn - Pt
         Pt = Pn
-        change2 = float(_vdot(D, D)) / (float(_vdot(Pn, Pn)) + _TINY)
+        d, p = D.ravel(), Pn.ravel()
+        change2 = float(d.dot(d)) / (float(p.dot(p)) + _TINY)
         if not change2 <= tol2:
             if not np.isfinite(change2):
                 raise ConvergenceError(f"Riccati iteration diverged (non-finite P) at iteration {it}",
@@ -451,47 +450,47 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     terminal cost, so it converges quadratically to the stabilizing solution.
     """
     # Every operand of a product below is C- or F-contiguous (numpy copies any other view before calling
-    # BLAS) and the sums are done in place; ``S[...] = D.T`` then ``S += D`` is numpy's cheapest ``D + D^T``.
-    # A_k and H_k are the two row blocks of one buffer AH, so that one product gives A_k V1, A_k V2 and
-    # H_k V1; AG = [A_k, G_k] is the right-hand side of each step's solve.
+    # BLAS, and adds views of mixed layout slowly), the sums are done in place, and ``S[...] = D.T`` then
+    # ``S += D`` is numpy's cheapest ``D + D^T`` on small arrays.
     n = d.A.shape[0]
-    AH = np.empty((2 * n, n))
-    Ak, Hk = AH[:n], AH[n:]
-    Ak[...] = d.A
-    Gk = _dot(d.B, _solve(d.R, d.B.T))
+    Ak = d.A
+    Gk = d.B.dot(_solve(d.R, d.B.T))
     S = np.empty((n, n))
     S[...] = Gk.T
     Gk += S
     Gk *= 0.5
+    Hk = np.empty((n, n))
     Hk[...] = d.Q.T
     Hk += d.Q
     Hk *= 0.5  # exactly symmetric, and so is every H_k below: H_k + (D + D^T) / 2
-    AG = np.empty((n, 2 * n))
+    Hr = Hk.reshape(-1)  # a view: H_k raveled, updated with it
+    AG = np.empty((n, 2 * n))  # [A_k, G_k], the right-hand side of each step's solve
     eye = _eye(n)
     tol2 = tol * tol
-    dot, vdot, gesv, isfinite = _dot, _vdot, _gesv, math.isfinite
+    gesv, isfinite = _gesv, math.isfinite
     for _ in range(max_iter):
-        W = dot(Gk, Hk)
+        W = Gk.dot(Hk)
         W += eye
         AG[:, :n] = Ak
         AG[:, n:] = Gk
-        X, info = gesv(W, AG)[2:]              # [V1, V2] = W^-1 [A_k, G_k]
+        X, info = gesv(W, AG)[2:]              # [V1, V2] = W^-1 [A_k, G_k], F-contiguous halves
         if info:
             X = np.linalg.solve(W, AG)         # numpy's outcome for a singular or non-finite W
-        Z = dot(AH, X)                         # [A_k V1, A_k V2; H_k V1, H_k V2]
+        V1 = X[:, :n]
         AkT = Ak.T
-        D = dot(AkT, Z[n:, :n])                # H_{k+1} - H_k = A_k^T H_k V1
-        Gk += dot(Z[:n, n:], AkT)              # G_{k+1} = G_k + A_k V2 A_k^T
-        Ak[...] = Z[:n, :n]                    # A_{k+1} = A_k V1
+        D = AkT.dot(Hk.dot(V1))                # H_{k+1} - H_k = A_k^T H_k V1
+        Gk += Ak.dot(X[:, n:]).dot(AkT)        # G_{k+1} = G_k + A_k V2 A_k^T
+        Ak = Ak.dot(V1)                        # A_{k+1} = A_k V1
         S[...] = D.T
         S += D
         S *= 0.5
         Hk += S
-        num, den = vdot(D, D), vdot(Hk, Hk)
+        Dr = D.reshape(-1)
+        num, den = Dr.dot(Dr), Hr.dot(Hr)
         if not isfinite(num + den):
             break
         if num <= tol2 * den:
-            return Hk.copy()
+            return Hk
     raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "
                            "(no stabilizing solution?)", iterations=max_iter, residual=float("inf"))
 
