@@ -14,6 +14,9 @@
 3. one more step of the form's own map at the converged ``P``, batched, which gives ``K`` and ``L`` and the
    relative change ``||T(P) - P||_F / ||P||_F`` that :func:`rrlqr.design` reports as ``residual``.
 
+The members are independent, so a large batch is computed 1024 members at a time (stacks that stay in the
+processor's cache are faster than one stack of every member).
+
 A member fails, and is reported as failed with the reason (:attr:`BatchResult.errors`), when its
 iteration diverges or does not converge within the limit, when a solve meets an exactly singular matrix,
 when its solution is not finite, or when its residual exceeds ``residual_tol``; its ``K``, ``P`` and ``L``
@@ -44,6 +47,8 @@ _DOUBLING_TOL = 1e-13
 _DOUBLING_STEPS = 64
 #: Default largest relative Riccati residual of a member (design_many's residual_tol).
 _RESIDUAL_TOL = 1e-8
+#: Members computed together: (1024, 8, 16) stacks stay in cache, larger batches run chunk by chunk.
+_CHUNK = 1024
 
 
 class BatchConvergenceError(ConvergenceError):
@@ -557,10 +562,20 @@ def design_many(model: PolytopicModel | Sequence[PolytopicModel], weights: Weigh
     P0 = np.stack([w.P0 for w in ws]) if method == "iterate" else None
     mu_b = np.broadcast_to(mus, (B,)).copy()
     beta_b = np.broadcast_to(betas, (B,)).copy()
-    K, P, L, iterations, residual, ok, errors = _design_arrays(
-        F0, G0, Fv, Gv, Q, R, P0, form, mu_b, beta_b, method, tol, max_iter, residual_tol)
-    result = BatchResult(*(read_only(a) for a in (K, P, L, iterations, residual, ok)), tuple(errors), form,
-                         method, read_only(mu_b), read_only(beta_b), residual_tol)
+    parts = []
+    for lo in range(0, B, _CHUNK):  # chunks that stay in cache; the members are independent
+        hi = min(lo + _CHUNK, B)
+
+        def rows(a: np.ndarray, lo: int = lo, hi: int = hi) -> np.ndarray:
+            return a if a.shape[0] == 1 else a[lo:hi]
+
+        parts.append(_design_arrays(rows(F0), rows(G0), rows(Fv), rows(Gv), rows(Q), rows(R),
+                                    None if P0 is None else rows(P0), form, mu_b[lo:hi], beta_b[lo:hi],
+                                    method, tol, max_iter, residual_tol))
+    K, P, L, iterations, residual, ok = (np.concatenate([part[j] for part in parts]) for j in range(6))
+    errors = tuple(e for part in parts for e in part[6])
+    result = BatchResult(*(read_only(a) for a in (K, P, L, iterations, residual, ok)), errors, form, method,
+                         read_only(mu_b), read_only(beta_b), residual_tol)
     if on_failure == "raise":
         result.raise_failures()
     return result

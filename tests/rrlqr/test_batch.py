@@ -202,6 +202,21 @@ def test_a_residual_above_the_tolerance_is_reported():
         assert rel(r.K[i], design(model, ws[i], mu=mus[i], method="doubling").K) <= RTOL
 
 
+def test_a_batch_in_chunks_is_the_batch_at_once(monkeypatch):
+    """Large batches run chunk by chunk: members, failures and reasons do not depend on the chunking."""
+    import rrlqr._batch as batch
+
+    ex = examples.paper1()
+    models = [ex.model.scaled(rho) for rho in (0.5, 1.0, 1.5)] + [unstabilizable(ex.model)] * 2
+    models = models + models[:3]
+    whole = design_many(models, ex.weights, mu=np.geomspace(1.0, 1e12, 8))
+    monkeypatch.setattr(batch, "_CHUNK", 3)
+    chunked = design_many(models, ex.weights, mu=np.geomspace(1.0, 1e12, 8))
+    assert chunked.errors == whole.errors and whole.failed.tolist() == [3, 4]
+    for name in ("K", "P", "L", "residual", "ok", "iterations"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+
+
 # --- the result -------------------------------------------------------------------------------------------
 def test_the_result_is_read_only_and_indexable():
     ex = examples.paper1()
