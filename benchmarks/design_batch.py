@@ -51,17 +51,19 @@ def random_members(count: int, n: int = 8, m: int = 4, seed: int = 1):
 def batch_rows(sizes: list[int], repeat: int) -> None:
     model = random_polytope(4)
     print(f"design_many, n = {model.n}, m = {model.m}, V = {model.V}, doubling; own Weights, mu per member")
-    print(f"{'form':7s} {'B':>6s} {'batch_s':>8s} {'gains/s':>9s} {'failed':>7s} {'one-at-a-time/s':>16s} "
+    print("gains per second: wall (best run) / CPU of this thread (best run); one-at-a-time: wall, one run")
+    print(f"{'form':7s} {'B':>6s} {'batch_s':>8s} {'gains/s':>15s} {'failed':>7s} {'one-at-a-time/s':>16s} "
           f"{'max rel diff K':>15s}")
     for form in ("closed", "block"):
         for B in sizes:
             ws, mus, betas = random_members(B)
             design_many(model, ws[:8], mu=mus[:8], form=form, beta=betas[:8])  # warm up
-            times = []
+            times, cpu = [], []
             for _ in range(repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 r = design_many(model, ws, mu=mus, form=form, beta=betas)
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.thread_time() - c0)
             t0 = time.perf_counter()
             worst = 0.0
             for i in range(B):
@@ -69,42 +71,50 @@ def batch_rows(sizes: list[int], repeat: int) -> None:
                 worst = max(worst, float(np.linalg.norm(r.K[i] - K) / np.linalg.norm(K)))
             single = B / (time.perf_counter() - t0)
             best = min(times)
-            print(f"{form:7s} {B:6d} {best:8.3f} {B / best:9.0f} {len(r.failed):7d} {single:16.0f} "
-                  f"{worst:15.2e}")
+            rate = f"{B / best:.0f} / {B / min(cpu):.0f}"
+            print(f"{form:7s} {B:6d} {best:8.3f} {rate:>15s} {len(r.failed):7d} {single:16.0f} {worst:15.2e}")
 
 
-def median_time(fn, *, repeat: int, number: int) -> float:
-    """Median over ``repeat`` runs of the mean time of ``number`` calls, in seconds."""
+def call_times(fn, *, repeat: int, number: int) -> tuple[float, float]:
+    """Wall time (median over ``repeat`` runs) and CPU time of this thread (best run) per call, in seconds.
+
+    On a shared machine the wall time includes the time the process waited for a core; the thread's CPU time
+    does not, so the two bracket what the code costs.
+    """
     fn()
-    samples = []
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         for _ in range(number):
             fn()
-        samples.append((time.perf_counter() - t0) / number)
-    return statistics.median(samples)
+        wall.append((time.perf_counter() - t0) / number)
+        cpu.append((time.thread_time() - c0) / number)
+    return statistics.median(wall), min(cpu)
 
 
 def one_gain_rows(repeat: int, number: int) -> None:
     ex = examples.paper1()
-    print(f"\nOne gain, Example 1 (mu = {ex.mu:g}, beta = {ex.beta}), median of {repeat} x {number} calls")
-    print(f"{'form':7s} {'doubling_ms':>12s} {'dare_ms':>8s} {'scipy_DARE_alone_ms':>20s}")
+    print(f"\nOne gain, Example 1 (mu = {ex.mu:g}, beta = {ex.beta}), {repeat} runs of {number} calls: "
+          "ms per call, wall (median run) / CPU (best run)")
+    print(f"{'form':7s} {'doubling':>15s} {'dare':>15s} {'scipy DARE alone':>17s}")
     for form in ("closed", "block"):
         def run(method, form=form):
             return design(ex.model, ex.weights, form=form, mu=ex.mu, beta=ex.beta, method=method)
 
         d, _ = _setup(ex.model, ex.weights, form, ex.mu, ex.beta)
-        t_db = median_time(lambda: run("doubling"), repeat=repeat, number=number)
-        t_dare = median_time(lambda: run("dare"), repeat=repeat, number=number)
-        t_sp = median_time(lambda d=d: sla.solve_discrete_are(d.A, d.B, d.Q, d.R), repeat=repeat,
-                           number=number)
-        print(f"{form:7s} {t_db * 1e3:12.3f} {t_dare * 1e3:8.3f} {t_sp * 1e3:20.3f}")
+        rows = [call_times(lambda: run("doubling"), repeat=repeat, number=number),
+                call_times(lambda: run("dare"), repeat=repeat, number=number),
+                call_times(lambda d=d: sla.solve_discrete_are(d.A, d.B, d.Q, d.R), repeat=repeat,
+                           number=number)]
+        cells = [f"{w * 1e3:.3f} / {c * 1e3:.3f}" for w, c in rows]
+        print(f"{form:7s} {cells[0]:>15s} {cells[1]:>15s} {cells[2]:>17s}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000], help="batch sizes B")
-    ap.add_argument("--repeat", type=int, default=5, help="runs per figure (best batch, median single)")
+    ap.add_argument("--repeat", type=int, default=7,
+                    help="runs per figure (batch: best run; one gain: median wall, best CPU)")
     ap.add_argument("--number", type=int, default=400, help="calls per run of the one-gain timing")
     args = ap.parse_args()
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))

@@ -320,15 +320,10 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
     for k in range(1, max_iter + 1):
         if not len(idx):
             break
-        Ak, Gk = AG[..., :n], AG[..., n:]
-        W = Gk @ Hk
+        W = AG[..., n:] @ Hk
         W += eye
         X, singular = _solve(W, AG)
-        V1, V2 = X[..., :n], X[..., n:]
-        AkT = _T(Ak)
-        D = AkT @ (Hk @ V1)           # H_{k+1} - H_k
-        Gk += (Ak @ V2) @ AkT         # G_{k+1}
-        Ak[...] = Ak @ V1             # A_{k+1}
+        D = _T(AG[..., :n]) @ (Hk @ X[..., :n])  # H_{k+1} - H_k = A_k^T H_k V1
         Hk += _sym(D)
         num = np.einsum("bij,bij->b", D, D)
         den = np.einsum("bij,bij->b", Hk, Hk)
@@ -343,7 +338,11 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
                 status[idx[singular]] = _SINGULAR
             steps[idx[stop]] = k
             keep = ~stop
-            idx, AG, Hk = idx[keep], AG[keep], Hk[keep]
+            idx, AG, Hk, X = idx[keep], AG[keep], Hk[keep], X[keep]
+        Ak, Gk = AG[..., :n], AG[..., n:]    # the members still running:
+        AkT = _T(Ak)
+        Gk += (Ak @ X[..., n:]) @ AkT        # G_{k+1} = G_k + A_k V2 A_k^T
+        Ak[...] = Ak @ X[..., :n]            # A_{k+1} = A_k V1
     return H_out, status, steps
 
 

@@ -479,8 +479,6 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
         V1 = X[:, :n]
         AkT = Ak.T
         D = AkT.dot(Hk.dot(V1))                # H_{k+1} - H_k = A_k^T H_k V1
-        Gk += Ak.dot(X[:, n:]).dot(AkT)        # G_{k+1} = G_k + A_k V2 A_k^T
-        Ak = Ak.dot(V1)                        # A_{k+1} = A_k V1
         S[...] = D.T
         S += D
         S *= 0.5
@@ -490,7 +488,9 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
         if not isfinite(num + den):
             break
         if num <= tol2 * den:
-            return Hk
+            return Hk                          # (G_{k+1} and A_{k+1} are not needed)
+        Gk += Ak.dot(X[:, n:]).dot(AkT)        # G_{k+1} = G_k + A_k V2 A_k^T
+        Ak = Ak.dot(V1)                        # A_{k+1} = A_k V1
     raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "
                            "(no stabilizing solution?)", iterations=max_iter, residual=float("inf"))
 
