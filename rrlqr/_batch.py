@@ -507,7 +507,8 @@ def design_many(model: PolytopicModel | Sequence[PolytopicModel], weights: Weigh
     BatchResult
         ``K (B, m, n)``, ``P (B, n, n)``, ``L (B, n, n)``, ``iterations (B,)``, ``residual (B,)``,
         ``ok (B,)``, ``errors`` (B strings); ``result[i]`` is member ``i`` as a
-        :class:`~rrlqr.RegulatorResult`.
+        :class:`~rrlqr.RegulatorResult`. Units are the model's: ``K[i]`` maps the state's units to the
+        input's (``u = K[i] x``), ``P[i]`` is in the cost's units per squared state unit.
 
     Raises
     ------
