@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock import parse_url as parse_endpoint
+from mavwire import parse_url as parse_endpoint
 
 __all__ = ["SerialLoad", "frame_bytes", "serial_load", "serial_load_warning"]
 

@@ -1,4 +1,4 @@
-"""The default transport: pymavlink's MAVLink 2 codec over the link layer of :mod:`sitl_mock._links`.
+"""The default transport: pymavlink's MAVLink 2 codec over the link layer of :mod:`mavwire`.
 
 Only the generated codec (``pymavlink.dialects.v20.common``) is used; ``mavutil`` is not (it has module
 globals, selects its dialect through environment variables and swallows send errors). A malformed packet
@@ -10,7 +10,7 @@ binds an ephemeral port and speaks first (our heartbeat), so that a vehicle list
 where to send; ``tcpout://HOST:PORT`` connects to a vehicle's TCP server (and reconnects while the link is
 down), ``tcpin://HOST:PORT`` waits for the vehicle to connect; ``serial:///dev/DEVICE:BAUD`` a telemetry
 radio or a companion computer's UART. A byte stream is re-framed into whole MAVLink frames by the link.
-A :class:`sitl_mock.Link` object (one end of :func:`sitl_mock.link_pair`) may be given instead of a URL.
+A :class:`mavwire.Link` object (one end of :func:`mavwire.link_pair`) may be given instead of a URL.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock import FlightMode, Link, create_link, mode_from_px4
-from sitl_mock import parse_url as parse_link_url
+from mavwire import FlightMode, Link, create_link, interval_us, mode_from_custom_mode
+from mavwire import parse_url as parse_link_url
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
 from ._transport import (
@@ -59,10 +59,10 @@ class PymavlinkTransport(Transport):
 
     Parameters
     ----------
-    url : str or sitl_mock.Link
+    url : str or mavwire.Link
         ``udpin://HOST:PORT`` (listen), ``udpout://HOST:PORT`` (talk first), ``tcpout://HOST:PORT``
         (connect), ``tcpin://HOST:PORT`` (wait for the vehicle to connect), ``serial:///dev/DEVICE:BAUD``;
-        or a link object, e.g. one end of :func:`sitl_mock.link_pair` (the other given to the mock
+        or a link object, e.g. one end of :func:`mavwire.link_pair` (the other given to the mock
         vehicle) for a flight without a socket. Remote hosts are allowed (a real vehicle).
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
@@ -216,7 +216,7 @@ class PymavlinkTransport(Transport):
         self._target = (m.get_srcSystem(), m.get_srcComponent())
         st = self._status
         st.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
-        mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+        mode = mode_from_custom_mode(m.custom_mode)
         st.mode = str(mode) if mode is not None else f"PX4({m.custom_mode:#x})"
         st.heartbeat_s = st.last_message_s = asyncio.get_running_loop().time()
         st.heartbeat_vehicle_s = math.nan if self._latest is None else self._latest.vehicle_time_s
@@ -350,15 +350,14 @@ class PymavlinkTransport(Transport):
 
     async def set_telemetry_rate(self, rate_hz: float) -> None:
         """Ask for LOCAL_POSITION_NED and ATTITUDE at ``rate_hz`` (Hz) with SET_MESSAGE_INTERVAL."""
-        interval_us = 1e6 / float(rate_hz)
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
             await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
-                                interval_us)
+                                interval_us(rate_hz))
 
     async def set_target_rate(self, rate_hz: float) -> None:
         """Ask for POSITION_TARGET_LOCAL_NED (the setpoint the vehicle follows) at ``rate_hz`` (Hz)."""
         await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 1e6 / float(rate_hz))
+                            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, interval_us(rate_hz))
 
     async def set_param(self, name: str, value: float) -> None:
         """Set a float parameter and wait for the vehicle's PARAM_VALUE echo."""

@@ -51,8 +51,8 @@ from mavsdk.asyncio.plugins.offboard import (
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
+from mavwire import LOCKSTEP_MARK, interval_us
 from rrlqr.validation import as_positive_scalar
-from sitl_mock import LOCKSTEP_MARK
 
 from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
 from ._transport import (
@@ -72,7 +72,7 @@ logger = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
 
-#: MAVSDK flight mode -> PX4 mode name (``main`` or ``main.sub``, as PX4 and :mod:`sitl_mock` spell them).
+#: MAVSDK flight mode -> PX4 mode name (``main`` or ``main.sub``, as PX4 and :mod:`mavwire` spell them).
 _PX4_MODE_NAMES: dict[FlightMode, str] = {
     FlightMode.UNKNOWN: "UNKNOWN",
     FlightMode.READY: "AUTO.READY",
@@ -495,7 +495,7 @@ class MavsdkTransport(Transport):
         as_positive_scalar("rate_hz", rate_hz)
         direct = self._plugin(self._direct)
         fields = {"target_system": self._system_id, "target_component": 1, "command": 511, "confirmation": 0,
-                  "param1": 85.0, "param2": 1e6 / float(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
+                  "param1": 85.0, "param2": interval_us(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
                   "param6": 0.0, "param7": 0.0}  # MAV_CMD_SET_MESSAGE_INTERVAL, POSITION_TARGET_LOCAL_NED
         command = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._system_id,
                                  target_component_id=1, fields_json=json.dumps(fields))

@@ -1,7 +1,7 @@
 """What the flight loop needs from a link to a PX4-style autopilot, whatever carries it.
 
 Two implementations: :class:`offboard.PymavlinkTransport` (pymavlink's codec on the link layer of
-:mod:`sitl_mock._links`: UDP, TCP, serial or in process; the default) and
+:mod:`mavwire`: UDP, TCP, serial or in process; the default) and
 :class:`offboard.MavsdkTransport` (MAVSDK 4.x). Both keep only the latest telemetry sample (never a queue
 that can grow stale), bound every wait by a timeout, and raise :class:`CommandError` when the vehicle
 rejects or does not answer a command.
@@ -15,7 +15,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from sitl_mock import parse_url as parse_endpoint
+from mavwire import IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, IGNORE_YAW_RATE
+from mavwire import parse_url as parse_endpoint
 
 from ._controller import PositionTargetNed, VelocitySetpointNed
 
@@ -97,7 +98,8 @@ class VehicleRestart:
     landed_state: str
 
 #: POSITION_TARGET_TYPEMASK "ignore" bits: position x, y, z; velocity x, y, z; yaw; yaw rate.
-_IGNORE_POSITION, _IGNORE_VELOCITY, _IGNORE_YAW, _IGNORE_YAW_RATE = (1, 2, 4), (8, 16, 32), 1024, 2048
+_IGNORE_POSITION, _IGNORE_VELOCITY, _IGNORE_YAW, _IGNORE_YAW_RATE = (IGNORE_POSITION, IGNORE_VELOCITY,
+                                                                    IGNORE_YAW, IGNORE_YAW_RATE)
 
 
 @dataclass(frozen=True)
@@ -286,7 +288,7 @@ def check_setpoint_clock(transport: str, *, lockstep: bool, source: str = "--fas
     """The one rule on clocks: a transport that re-sends setpoints by itself must not fly a lockstep vehicle.
 
     A lockstep vehicle (``sitl-mock --speed fast``, which says so in its AUTOPILOT_VERSION ``uid``, see
-    :data:`sitl_mock.LOCKSTEP_MARK`) takes one physics step per setpoint received; re-sent setpoints step
+    :data:`mavwire.LOCKSTEP_MARK`) takes one physics step per setpoint received; re-sent setpoints step
     it behind the controller's back, and the flight's figures mean nothing. ``offboard fly`` checks it
     before starting (``--fast``), :class:`offboard.MavsdkTransport` when it opens (the vehicle's word).
 
@@ -318,13 +320,13 @@ def parse_url(url: str) -> tuple[str, str, int]:
     url : str
         ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcpin://HOST:PORT``, ``tcpout://HOST:PORT``,
         ``serial:///dev/DEVICE[:BAUD]`` or ``serial_flowcontrol:///dev/DEVICE[:BAUD]``. The grammar is the
-        link layer's (:func:`sitl_mock.parse_url`); a real vehicle may be remote.
+        link layer's (:func:`mavwire.parse_url`); a real vehicle may be remote.
 
     Returns
     -------
     (str, str, int)
         The scheme and, for a serial port, ``("serial", device, baud)`` (flow control is in
-        :func:`sitl_mock.parse_url`'s :class:`~sitl_mock.Endpoint`).
+        :func:`mavwire.parse_url`'s :class:`~mavwire.Endpoint`).
 
     Raises
     ------

@@ -42,6 +42,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from mavwire import IGNORE_VELOCITY, IGNORE_YAW_RATE, mode_from_custom_mode
 from rrlqr.identify import FlightSeries
 from rrlqr.validation import MissingExtraError
 from rrlqr.vehicles import STATE_LABELS
@@ -267,8 +268,6 @@ def read_tlog(path: str | Path) -> FlightSeries:
     ValueError
         Unreadable file, or no LOCAL_POSITION_NED with a setpoint in it.
     """
-    from sitl_mock import mode_from_px4
-
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -289,7 +288,7 @@ def read_tlog(path: str | Path) -> FlightSeries:
     for stamp, m in msgs:
         kind = m.get_type()
         if kind == "HEARTBEAT" and m.type != 6:  # not a ground station's (MAV_TYPE_GCS)
-            mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+            mode = mode_from_custom_mode(m.custom_mode)
             offboard = str(mode) == "OFFBOARD"
         elif kind == "EXTENDED_SYS_STATE":
             in_air = m.landed_state == 2  # MAV_LANDED_STATE_IN_AIR
@@ -298,8 +297,8 @@ def read_tlog(path: str | Path) -> FlightSeries:
         elif kind == sp_kind:
             mask = m.type_mask
             vel = [m.vx, m.vy, m.vz]
-            sp = [math.nan if mask & (8 << i) else float(v) for i, v in enumerate(vel)]
-            sp.append(math.nan if mask & 2048 else float(m.yaw_rate))
+            sp = [math.nan if mask & bit else float(v) for bit, v in zip(IGNORE_VELOCITY, vel, strict=True)]
+            sp.append(math.nan if mask & IGNORE_YAW_RATE else float(m.yaw_rate))
             if rows and (sent or m.time_boot_ms / 1e3 <= t_pos):
                 rows[-1][11:15] = sp  # in force from the latest measurement on
                 if sent and stamp - stamp_pos > period_us:

@@ -9,10 +9,11 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   step per setpoint received, telemetry due at the new simulated time sent at once, and a step of its own
   after one model period of wall time without a setpoint. Every timestamp and timeout (time_boot_ms,
   heartbeat, COM_OF_LOSS_T, the setpoint stream required before OFFBOARD) is in simulated time.
-* Links (:mod:`sitl_mock._links`, the link layer the pilot's pymavlink transport uses too): MAVSDK's URL
-  forms ``udpin``, ``udpout``, ``tcpin``, ``tcpout``, ``serial`` (:func:`parse_url`, :func:`create_link`),
-  and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without a socket. A vehicle
-  may have several links at once (``MockConfig(links=...)``), each with its own telemetry stream.
+* Links: the link layer of :mod:`mavwire`, which the pilot's pymavlink transport uses too (re-exported
+  here): MAVSDK's URL forms ``udpin``, ``udpout``, ``tcpin``, ``tcpout``, ``serial`` (:func:`parse_url`,
+  :func:`create_link`), and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without
+  a socket. A vehicle may have several links at once (``MockConfig(links=...)``), each with its own
+  telemetry stream. PX4's modes (:class:`FlightMode`) and the lockstep mark are :mod:`mavwire`'s too.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
 * Plants (:mod:`sitl_mock._plants`): ``MockConfig(plant="linear")`` (default) flies the model itself;
   ``plant="multirotor"`` or a :class:`PlantOptions` flies rotorpy's rigid-body quadrotor behind a PX4-style
@@ -23,12 +24,25 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
 ...     vehicle.address, vehicle.truth().mode
 """
 
+from mavwire import (
+    LOCKSTEP_MARK,
+    Channel,
+    Endpoint,
+    FlightMode,
+    InProcessLink,
+    LandedState,
+    Link,
+    StreamFramer,
+    create_link,
+    link_pair,
+    mode_from_px4,
+    parse_url,
+)
+
 from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
-from ._clock import LOCKSTEP_MARK, Lockstep, RealTime
+from ._clock import Lockstep, RealTime
 from ._config import Limits, MockConfig
-from ._links import Channel, Endpoint, InProcessLink, Link, StreamFramer, create_link, link_pair, parse_url
 from ._mock import MockVehicle, run_in_thread
-from ._modes import FlightMode, LandedState, mode_from_px4
 from ._plants import (
     AIRFRAMES,
     AUTOPILOTS,

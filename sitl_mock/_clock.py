@@ -26,12 +26,7 @@ import asyncio
 import logging
 from collections.abc import Callable
 
-__all__ = ["LOCKSTEP_MARK", "Clock", "Lockstep", "RealTime"]
-
-#: The high 4 bytes (big-endian) of a lockstep vehicle's AUTOPILOT_VERSION ``uid`` (a real-time mock has
-#: ``b"MOCK"``; the low bytes hold the system id), so that a client can tell: one whose library re-sends
-#: setpoints on its own clock (MAVSDK) would step it behind the controller's back.
-LOCKSTEP_MARK = b"LOCK"
+__all__ = ["Clock", "Lockstep", "RealTime"]
 
 logger = logging.getLogger(__name__)
 

@@ -9,14 +9,14 @@ from typing import Literal
 
 import numpy as np
 
+from mavwire import Endpoint, Link, parse_url
 from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
-from ._links import Endpoint, Link, parse_url
 from ._plants import PlantOptions
 
-__all__ = ["Endpoint", "Limits", "MockConfig", "parse_url"]
+__all__ = ["Limits", "MockConfig"]
 
 Speed = Literal["realtime", "fast"]
 Failsafe = Literal["hold", "land"]

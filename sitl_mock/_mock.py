@@ -13,7 +13,7 @@ Protocol (MAVLink 2, system id 1 by default, component id 1, PX4 conventions):
   HEARTBEAT can be changed with MAV_CMD_SET_MESSAGE_INTERVAL (interval -1 off, 0 default, otherwise at least
   4 ms; a new stream starts at once) and sent
   once with MAV_CMD_REQUEST_MESSAGE (also AUTOPILOT_VERSION, whose ``uid`` starts with ``b"MOCK"``, or with
-  :data:`sitl_mock.LOCKSTEP_MARK` in fast mode; and MESSAGE_INTERVAL). ``time_boot_ms`` is the
+  :data:`mavwire.LOCKSTEP_MARK` in fast mode; and MESSAGE_INTERVAL). ``time_boot_ms`` is the
   simulated time of the reported state (above 1/dt the same state is reported more than once).
 * Commands (COMMAND_LONG and COMMAND_INT), each answered with a COMMAND_ACK to its sender: ARM_DISARM (400;
   param2 = 21196 forces), NAV_TAKEOFF (22; param7 = altitude AMSL in m as PX4 reads it, i.e. home altitude +
@@ -33,7 +33,7 @@ Protocol (MAVLink 2, system id 1 by default, component id 1, PX4 conventions):
   clamped setpoints, malformed datagrams and refused commands are counted, logged and announced with a
   STATUSTEXT, all rate-limited so that a flood is not echoed back.
 
-Links: see :mod:`sitl_mock._links` and :class:`MockVehicle`; one or several, each with its own
+Links: see :mod:`mavwire._links` and :class:`MockVehicle`; one or several, each with its own
 telemetry schedule, commands answered on the link they came on.
 
 Time: see :mod:`sitl_mock._clock`. In fast mode every accepted setpoint advances the simulation by one
@@ -58,13 +58,23 @@ from typing import IO, Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavwire import (
+    FORCE_ARM_DISARM,
+    LOCKSTEP_MARK,
+    REALTIME_MARK,
+    Channel,
+    FlightMode,
+    Link,
+    create_link,
+    interval_from_request,
+    mode_from_px4,
+    reported_interval_us,
+)
 from rrlqr.vehicles import STATE_LABELS, VehicleModel
 
 from ._alpha import parse_alpha
-from ._clock import LOCKSTEP_MARK, Lockstep, RealTime
+from ._clock import Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
-from ._links import Channel, Link, create_link
-from ._modes import FlightMode, mode_from_px4
 from ._plants import make_plant
 from ._protocol import Address, MavlinkEndpoint, RateLimiter
 from ._vehicle import (
@@ -85,7 +95,6 @@ __all__ = ["MockVehicle", "run_in_thread"]
 logger = logging.getLogger(__name__)
 
 _EARTH_RADIUS_M = 6_378_137.0
-_FORCE_MAGIC = 21196
 _EPS_S = 1e-6
 
 _COUNTER_KEYS = (
@@ -180,7 +189,7 @@ class MockVehicle:
     ----------
     config : MockConfig
         What to fly and where to talk (``config.links``: URLs or link objects, see
-        :mod:`sitl_mock._links`). Each telemetry channel of each link (the ``udpout`` destination, the
+        :mod:`mavwire._links`). Each telemetry channel of each link (the ``udpout`` destination, the
         ``udpin`` peer that spoke first, every TCP client, the serial port, an in-process end) has its
         own stream schedule and sequence numbers; MAV_CMD_SET_MESSAGE_INTERVAL changes the schedule of the
         channel it came on, and a command, a parameter or a requested message is answered on that
@@ -259,7 +268,7 @@ class MockVehicle:
 
     @property
     def links(self) -> list[Link]:
-        """The vehicle's links (see :mod:`sitl_mock._links`), in the order of ``config.links``."""
+        """The vehicle's links (see :mod:`mavwire._links`), in the order of ``config.links``."""
         return list(self._links)
 
     @property
@@ -514,7 +523,7 @@ class MockVehicle:
             return mav.position_target_local_ned_encode(t_ms, mavlink.MAV_FRAME_LOCAL_NED, mask, *pos, *vel,
                                                         *acc, yaw, rate)
         if msg_id == _ID["AUTOPILOT_VERSION"]:
-            mark = LOCKSTEP_MARK if isinstance(self._clock, Lockstep) else b"MOCK"
+            mark = LOCKSTEP_MARK if isinstance(self._clock, Lockstep) else REALTIME_MARK
             uid = int.from_bytes(mark, "big") << 32 | self.config.system_id
             return mav.autopilot_version_encode(_CAPABILITIES, _FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
                                                 [0] * 8, 0, 0, uid)
@@ -664,7 +673,7 @@ class MockVehicle:
         sim = self._sim
         self._after_ack = []
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = math.isfinite(p[1]) and round(p[1]) == _FORCE_MAGIC
+            force = math.isfinite(p[1]) and round(p[1]) == FORCE_ARM_DISARM
             if p[0] == 1.0:
                 return sim.arm(force=force)
             if p[0] == 0.0:
@@ -695,7 +704,7 @@ class MockVehicle:
             streams = self._streams.get(self._current) if self._current is not None else None
             iv = (self._default_intervals if streams is None else streams.interval)[msg_id]
             self._after_ack_raw = self._endpoint.codec.message_interval_encode(
-                msg_id, round(iv * 1e6) if iv > 0 else -1)
+                msg_id, reported_interval_us(iv))
             return ACCEPTED
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             if not math.isfinite(p[0]):
@@ -725,12 +734,8 @@ class MockVehicle:
         if streams is None:  # a udpin peer that does not hold the link: its streams are another's
             self._notice("Stream rates: this link streams to another client")
             return DENIED
-        if interval_us == 0:
-            interval_s = self._default_intervals[msg_id]
-        elif interval_us < 0:
-            interval_s = 0.0
-        else:
-            interval_s = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
+        interval_s = interval_from_request(interval_us, default_s=self._default_intervals[msg_id],
+                                           min_s=1.0 / MAX_RATE_HZ)
         streams.set(msg_id, interval_s, self._clock.now_s())
         if interval_s > 0:
             self._after_ack = [msg_id]  # the new stream starts right away

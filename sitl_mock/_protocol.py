@@ -1,4 +1,4 @@
-"""MAVLink 2 for the vehicle: pymavlink's generated codec over the links of :mod:`sitl_mock._links`.
+"""MAVLink 2 for the vehicle: pymavlink's generated codec over the links of :mod:`mavwire`.
 
 Every packet (a datagram, or one frame re-framed out of a byte stream) is parsed on its own (the codec's
 buffer is reset after each), so a truncated or corrupt packet cannot poison the next one; bad framing, bad
@@ -15,6 +15,8 @@ from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from mavwire import reset_parser
 
 __all__ = ["MavlinkEndpoint", "RateLimiter"]
 
@@ -50,7 +52,7 @@ class MavlinkEndpoint:
     ----------
     on_message : callable(msg, source)
         Called for every decoded message (not for bad data) with the packet's source (the link
-        :class:`~sitl_mock.Channel` it came on); exceptions are counted and logged.
+        :class:`~mavwire.Channel` it came on); exceptions are counted and logged.
     counters : dict[str, int]
         Shared counters; this class updates ``rx_datagrams`` (packets: datagrams, or frames of a byte
         stream), ``rx_ok``, ``rx_malformed``, ``rx_unknown_msg``, ``rx_handler_errors``, ``tx_errors``.
@@ -80,7 +82,7 @@ class MavlinkEndpoint:
             msgs, leftover = [], 0
             self._malformed(source, f"codec error: {exc!r}")
         finally:
-            self._reset_decoder()
+            reset_parser(self._decoder)
         if leftover:
             self._malformed(source, f"{leftover} trailing/truncated bytes")
         for msg in msgs:
@@ -97,13 +99,6 @@ class MavlinkEndpoint:
                 self.counters["rx_handler_errors"] += 1
                 if self._log_limit.allow():
                     logger.exception("handling %s from %s failed", msg.get_type(), source)
-
-    def _reset_decoder(self) -> None:
-        dec = self._decoder
-        dec.buf = bytearray()
-        dec.buf_index = 0
-        dec.expected_length = mavlink.HEADER_LEN_V1 + 2
-        dec.have_prefix_error = False
 
     def _malformed(self, source: Any, why: str) -> None:
         self.counters["rx_malformed"] += 1

@@ -38,11 +38,21 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mavwire import (
+    IGNORE_ACCELERATION,
+    IGNORE_POSITION,
+    IGNORE_VELOCITY,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    TYPEMASK_BITS,
+    TYPEMASK_FORCE,
+    FlightMode,
+    LandedState,
+)
 from rrlqr.vehicles import VehicleModel, get_vehicle, vehicle_from_file
 
 from ._alpha import AlphaSource
 from ._config import Limits
-from ._modes import FlightMode, LandedState
 from ._plants import LinearPlant, Plant, PlantSetpoint, wrap_angle
 
 __all__ = ["HistoryEntry", "OffboardSetpoint", "SetpointVerdict", "SimVehicle", "Truth",
@@ -53,12 +63,6 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
 # MAV_FRAME values accepted by PX4 for SET_POSITION_TARGET_LOCAL_NED.
 FRAME_LOCAL_NED, FRAME_BODY_NED = 1, 8
-# POSITION_TARGET_TYPEMASK bits.
-_IGNORE_POS = (1, 2, 4)
-_IGNORE_VEL = (8, 16, 32)
-_IGNORE_ACC = (64, 128, 256)
-_FORCE, _IGNORE_YAW, _IGNORE_YAW_RATE = 512, 1024, 2048
-_KNOWN_BITS = 4095
 
 _GROUND_TOL_M = 0.02
 _CLIMB_TOL_M_S = 0.05
@@ -178,15 +182,15 @@ class OffboardSetpoint:
         for i in range(3):
             pos.append(float(self.position_ned_m[i]) if self.use_position[i] else nan)
             vel.append(float(self.velocity_ned_m_s[i]) if self.use_velocity[i] else nan)
-            mask |= 0 if self.use_position[i] else _IGNORE_POS[i]
-            mask |= 0 if self.use_velocity[i] else _IGNORE_VEL[i]
+            mask |= 0 if self.use_position[i] else IGNORE_POSITION[i]
+            mask |= 0 if self.use_velocity[i] else IGNORE_VELOCITY[i]
         acc = self.acceleration_ned_m_s2
         if acc is None:
-            mask |= sum(_IGNORE_ACC)
+            mask |= sum(IGNORE_ACCELERATION)
         yaw = nan if self.yaw_rad is None else float(self.yaw_rad)
         rate = nan if self.yaw_rate_rad_s is None else float(self.yaw_rate_rad_s)
-        mask |= _IGNORE_YAW if self.yaw_rad is None else 0
-        mask |= _IGNORE_YAW_RATE if self.yaw_rate_rad_s is None else 0
+        mask |= IGNORE_YAW if self.yaw_rad is None else 0
+        mask |= IGNORE_YAW_RATE if self.yaw_rate_rad_s is None else 0
         accel = (nan,) * 3 if acc is None else tuple(map(float, acc))
         return mask, tuple(pos), tuple(vel), accel, yaw, rate
 
@@ -234,17 +238,17 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
         Rejected (NaN/inf in a used field, bad frame or mask, nothing to fly) or accepted, perhaps clamped.
     """
     mask = int(type_mask)
-    if mask < 0 or mask & ~_KNOWN_BITS:
+    if mask < 0 or mask & ~TYPEMASK_BITS:
         return SetpointVerdict(None, False, f"unknown type_mask bits 0x{mask:04x}")
-    if mask & _FORCE:
+    if mask & TYPEMASK_FORCE:
         return SetpointVerdict(None, False, "force setpoints unsupported")
     if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
         return SetpointVerdict(None, False, f"frame {frame} unsupported (LOCAL_NED or BODY_NED)")
-    use_pos = np.array([not mask & b for b in _IGNORE_POS])
-    use_vel = np.array([not mask & b for b in _IGNORE_VEL])
-    use_acc = np.array([not mask & b for b in _IGNORE_ACC])
-    use_yaw_rate = not mask & _IGNORE_YAW_RATE
-    use_yaw = not mask & _IGNORE_YAW and not use_yaw_rate
+    use_pos = np.array([not mask & b for b in IGNORE_POSITION])
+    use_vel = np.array([not mask & b for b in IGNORE_VELOCITY])
+    use_acc = np.array([not mask & b for b in IGNORE_ACCELERATION])
+    use_yaw_rate = not mask & IGNORE_YAW_RATE
+    use_yaw = not mask & IGNORE_YAW and not use_yaw_rate
     if np.any(use_acc & ~use_pos & ~use_vel):
         return SetpointVerdict(None, False, "acceleration-only setpoints unsupported")
     if not (use_pos.any() or use_vel.any() or use_yaw or use_yaw_rate):

@@ -12,8 +12,9 @@ import tty
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavwire import Endpoint
+from mavwire._links import MAX_BACKLOG_BYTES, SerialLink, TcpClientLink, UdpLink
 from sitl_mock import create_link, link_pair, parse_url
-from sitl_mock._links import MAX_BACKLOG_BYTES, Endpoint, SerialLink, TcpClientLink, UdpLink
 
 QUICK_S = 0.02  # reconnect / reopen period of the links built here, s
 WAIT_S = 5.0  # a guard against a hang, never a measured duration

@@ -97,7 +97,7 @@ async def test_tcp_links_reframe_and_reconnect() -> None:
 
 
 async def test_udpin_link_belongs_to_its_first_peer_until_it_falls_silent() -> None:
-    from sitl_mock._links import UdpLink
+    from mavwire._links import UdpLink
 
     link = create_link("udpin://127.0.0.1:0", takeover_after_s=0.2)
     assert isinstance(link, UdpLink)

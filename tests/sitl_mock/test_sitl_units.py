@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavwire import mode_from_px4
 from rrlqr.vehicles import get_vehicle
 from sitl_mock import (
     FixedAlpha,
@@ -26,7 +27,6 @@ from sitl_mock import (
     parse_url,
     resolve_vehicle,
 )
-from sitl_mock._modes import mode_from_px4
 from sitl_mock._protocol import MavlinkEndpoint
 
 LIMITS = Limits()

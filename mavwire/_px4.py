@@ -1,4 +1,4 @@
-"""PX4 flight modes and landed states as the mock reports them.
+"""PX4 flight modes and landed states: the vehicle encodes them, the ground station decodes them.
 
 PX4 packs its mode into HEARTBEAT ``custom_mode`` as ``main_mode << 16 | sub_mode << 24`` and receives it in
 MAV_CMD_DO_SET_MODE as ``param2 = main_mode``, ``param3 = sub_mode`` (PX4 ``px4_custom_mode.h``). Main modes:
@@ -10,14 +10,14 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-__all__ = ["FlightMode", "LandedState", "mode_from_px4"]
+__all__ = ["FlightMode", "LandedState", "mode_from_custom_mode", "mode_from_px4"]
 
 _MAIN_MANUAL, _MAIN_ALTCTL, _MAIN_POSCTL, _MAIN_AUTO, _MAIN_OFFBOARD = 1, 2, 3, 4, 6
 _SUB_TAKEOFF, _SUB_LOITER, _SUB_LAND = 2, 3, 6
 
 
 class FlightMode(StrEnum):
-    """The PX4 modes the mock flies; the value is PX4's name for it (compares equal to that string)."""
+    """The PX4 modes the mock flies and the pilot commands; the value is PX4's name (equal to that string)."""
 
     MANUAL = "MANUAL"
     ALTCTL = "ALTCTL"
@@ -59,6 +59,16 @@ def mode_from_px4(main_mode: int, sub_mode: int) -> FlightMode | None:
         if main == main_mode and (main != _MAIN_AUTO or sub == sub_mode):
             return mode
     return None
+
+
+def mode_from_custom_mode(custom_mode: int) -> FlightMode | None:
+    """The mode of a HEARTBEAT's PX4 ``custom_mode`` (``main << 16 | sub << 24``), or ``None`` (another mode).
+
+    >>> mode_from_custom_mode(FlightMode.OFFBOARD.custom_mode)
+    <FlightMode.OFFBOARD: 'OFFBOARD'>
+    """
+    custom = int(custom_mode)
+    return mode_from_px4((custom >> 16) & 0xFF, (custom >> 24) & 0xFF)
 
 
 class LandedState(StrEnum):
