@@ -36,9 +36,12 @@ from ._constants import (
 from ._intervals import interval_from_request, interval_us, reported_interval_us
 from ._links import Channel, InProcessLink, Link, StreamFramer, create_link, link_pair, reset_parser
 from ._px4 import FlightMode, LandedState, mode_from_custom_mode, mode_from_px4
+from ._sim_args import AIRFRAMES, AUTOPILOTS, PLANTS, add_plant_arguments, plant_kind
 from ._urls import DEFAULT_BAUD, Endpoint, parse_url
 
 __all__ = [
+    "AIRFRAMES",
+    "AUTOPILOTS",
     "DEFAULT_BAUD",
     "FORCE_ARM_DISARM",
     "IGNORE_ACCELERATION",
@@ -47,6 +50,7 @@ __all__ = [
     "IGNORE_YAW",
     "IGNORE_YAW_RATE",
     "LOCKSTEP_MARK",
+    "PLANTS",
     "REALTIME_MARK",
     "TYPEMASK_BITS",
     "TYPEMASK_FORCE",
@@ -57,6 +61,7 @@ __all__ = [
     "LandedState",
     "Link",
     "StreamFramer",
+    "add_plant_arguments",
     "create_link",
     "interval_from_request",
     "interval_us",
@@ -64,6 +69,7 @@ __all__ = [
     "mode_from_custom_mode",
     "mode_from_px4",
     "parse_url",
+    "plant_kind",
     "reported_interval_us",
     "reset_parser",
 ]

@@ -15,9 +15,13 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   a socket. A vehicle may have several links at once (``MockConfig(links=...)``), each with its own
   telemetry stream. PX4's modes (:class:`FlightMode`) and the lockstep mark are :mod:`mavwire`'s too.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
-* Plants (:mod:`sitl_mock._plants`): ``MockConfig(plant="linear")`` (default) flies the model itself;
-  ``plant="multirotor"`` or a :class:`PlantOptions` flies rotorpy's rigid-body quadrotor behind a PX4-style
-  controller (:mod:`sitl_mock._multirotor`, extra ``sim``), with the same modes, rules and failsafes.
+* Plants: the physics behind the state machine, through the public protocol :class:`Plant` (what each
+  method means, units, frames, shapes: :mod:`sitl_mock._plant`). ``MockConfig(plant="linear")`` (default)
+  flies the model itself (:class:`LinearPlant`); ``plant="multirotor"`` or a :class:`PlantOptions` flies
+  rotorpy's rigid-body quadrotor behind a PX4-style controller (:mod:`sitl_mock._multirotor`, extra
+  ``sim``); ``plant="package.module:factory"`` (``sitl-mock --plant package.module:factory``) or
+  ``MockVehicle(config, plant=...)`` a plant of your own (an object, or a :data:`PlantFactory` called with
+  a :class:`PlantContext`). Every plant gets the same modes, rules, failsafes and landing detector.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
 >>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:
@@ -33,6 +37,7 @@ from mavwire import (
     LandedState,
     Link,
     StreamFramer,
+    add_plant_arguments,
     create_link,
     link_pair,
     mode_from_px4,
@@ -41,22 +46,13 @@ from mavwire import (
 
 from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
 from ._clock import Lockstep, RealTime
-from ._config import Limits, MockConfig
+from ._config import MockConfig
+from ._limits import Limits
+from ._linear import LinearPlant
 from ._mock import MockVehicle, run_in_thread
-from ._plants import (
-    AIRFRAMES,
-    AUTOPILOTS,
-    PLANTS,
-    LinearPlant,
-    MissingExtraError,
-    Plant,
-    PlantOptions,
-    PlantSetpoint,
-    StepResult,
-    add_plant_arguments,
-    make_plant,
-    plant_options_from_args,
-)
+from ._plant import Plant, PlantContext, PlantFactory, PlantSetpoint, StepResult, resting_on_ground
+from ._plant_options import AIRFRAMES, AUTOPILOTS, PLANTS, PlantOptions, plant_options_from_args
+from ._plants import MissingExtraError, load_plant_factory, make_plant
 from ._vehicle import (
     HistoryEntry,
     OffboardSetpoint,
@@ -88,6 +84,8 @@ __all__ = [
     "MockVehicle",
     "OffboardSetpoint",
     "Plant",
+    "PlantContext",
+    "PlantFactory",
     "PlantOptions",
     "PlantSetpoint",
     "RandomAlpha",
@@ -100,6 +98,7 @@ __all__ = [
     "add_plant_arguments",
     "create_link",
     "link_pair",
+    "load_plant_factory",
     "make_plant",
     "mode_from_px4",
     "parse_alpha",
@@ -107,5 +106,6 @@ __all__ = [
     "parse_url",
     "plant_options_from_args",
     "resolve_vehicle",
+    "resting_on_ground",
     "run_in_thread",
 ]

@@ -14,9 +14,10 @@ from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
-from ._plants import PlantOptions
+from ._limits import Limits
+from ._plant_options import PlantOptions
 
-__all__ = ["Limits", "MockConfig"]
+__all__ = ["MockConfig"]
 
 Speed = Literal["realtime", "fast"]
 Failsafe = Literal["hold", "land"]
@@ -27,46 +28,6 @@ DEFAULT_URL = "udpout://127.0.0.1:14540"
 
 #: Highest telemetry rate, Hz.
 MAX_RATE_HZ = 250.0
-
-
-@dataclass(frozen=True)
-class Limits:
-    """What the vehicle accepts from a setpoint; larger values are clamped to these and counted.
-
-    Attributes
-    ----------
-    horizontal_m_s : float
-        Largest horizontal speed (norm of north and east velocity), m/s.
-    vertical_m_s : float
-        Largest vertical speed, up or down, m/s.
-    yaw_rate_rad_s : float
-        Largest yaw rate, rad/s.
-    position_m : float
-        Largest distance of a position setpoint from the origin along each axis, m.
-    """
-
-    horizontal_m_s: float = 12.0
-    vertical_m_s: float = 5.0
-    yaw_rate_rad_s: float = 3.0
-    position_m: float = 10_000.0
-
-    def __post_init__(self) -> None:
-        for name in ("horizontal_m_s", "vertical_m_s", "yaw_rate_rad_s", "position_m"):
-            as_positive_scalar(f"limits.{name}", getattr(self, name))
-
-    def clamp(self, sp: np.ndarray) -> np.ndarray:
-        """A copy of the velocity setpoint ``sp`` (4,) (vn, ve, vd m/s, yaw rate rad/s) within the limits.
-
-        The horizontal speed is scaled down to its limit (direction kept); the vertical speed and the yaw
-        rate are clipped.
-        """
-        sp = np.array(sp, dtype=float)
-        h = math.hypot(sp[0], sp[1])
-        if h > self.horizontal_m_s:
-            sp[:2] *= self.horizontal_m_s / h
-        sp[2] = min(max(sp[2], -self.vertical_m_s), self.vertical_m_s)
-        sp[3] = min(max(sp[3], -self.yaw_rate_rad_s), self.yaw_rate_rad_s)
-        return sp
 
 
 def _noise(name: str, value: float | tuple[float, ...] | np.ndarray) -> np.ndarray:
@@ -139,10 +100,13 @@ class MockConfig:
         HOME_POSITION; altitude AMSL.
     system_id : int
         MAVLink system id (component id is always 1, the autopilot).
-    plant : PlantOptions or {"linear", "multirotor"}
-        What flies (:mod:`sitl_mock._plants`): the uncertain model itself (``"linear"``, default) or a
-        rigid-body multirotor behind a PX4-style controller, with its airframe, scalings and wind; a name
-        stands for ``PlantOptions(kind=name)``. Read back as a :class:`PlantOptions`.
+    plant : PlantOptions or str
+        What flies (:class:`sitl_mock.Plant`): the uncertain model itself (``"linear"``, default), a
+        rigid-body multirotor behind a PX4-style controller, with its airframe, scalings and wind
+        (``"multirotor"``), or a plant of your own (``"package.module:factory"``, the factory imported when
+        the vehicle is made and called with a :class:`sitl_mock.PlantContext`); a string stands for
+        ``PlantOptions(kind=string)``. Read back as a :class:`PlantOptions`. (A plant object, or a factory
+        that is not importable by name, goes to ``MockVehicle(config, plant=...)`` instead.)
     """
 
     url: str | None = None
@@ -172,7 +136,8 @@ class MockConfig:
         if isinstance(self.plant, str):
             object.__setattr__(self, "plant", PlantOptions(kind=self.plant))  # type: ignore[arg-type]
         elif not isinstance(self.plant, PlantOptions):
-            raise ValueError(f"plant must be 'linear', 'multirotor' or a PlantOptions, got {self.plant!r}")
+            raise ValueError(f"plant must be 'linear', 'multirotor', 'MODULE:FACTORY' or a PlantOptions, got "
+                             f"{self.plant!r}")
         if isinstance(self.links, str | Link):
             raise ValueError("links must be a sequence of URLs or links, not a single one")
         links = tuple(self.links)

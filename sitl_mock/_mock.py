@@ -75,7 +75,9 @@ from rrlqr.vehicles import STATE_LABELS, VehicleModel
 from ._alpha import parse_alpha
 from ._clock import Lockstep, RealTime
 from ._config import MAX_RATE_HZ, MockConfig
-from ._plants import make_plant
+from ._plant import Plant, PlantContext, PlantFactory
+from ._plant_options import PlantOptions
+from ._plants import describe_plant, make_plant, plant_from
 from ._protocol import Address, MavlinkEndpoint, RateLimiter
 from ._vehicle import (
     ACCEPTED,
@@ -194,6 +196,15 @@ class MockVehicle:
         own stream schedule and sequence numbers; MAV_CMD_SET_MESSAGE_INTERVAL changes the schedule of the
         channel it came on, and a command, a parameter or a requested message is answered on that
         channel. Heartbeats and STATUSTEXT go to every channel.
+    plant : Plant or PlantFactory, optional
+        What flies, in place of ``config.plant`` (which must then be left at its default): an object that
+        implements :class:`sitl_mock.Plant`, or a factory called once with a :class:`sitl_mock.PlantContext`
+        (a class is a factory). It is stepped at the model's ``dt`` (``config.model``).
+
+    Raises
+    ------
+    ValueError
+        A bad configuration, or a plant that does not implement :class:`sitl_mock.Plant`.
 
     Examples
     --------
@@ -203,7 +214,8 @@ class MockVehicle:
     ...         print(vehicle.address, vehicle.truth().mode)
     """
 
-    def __init__(self, config: MockConfig | None = None) -> None:
+    def __init__(self, config: MockConfig | None = None, *,
+                 plant: Plant | PlantFactory | None = None) -> None:
         cfg = config if config is not None else MockConfig()
         if not isinstance(cfg, MockConfig):
             raise ValueError(f"config must be a MockConfig, got {type(cfg).__name__}")
@@ -219,13 +231,22 @@ class MockVehicle:
                                             else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
                              limits=cfg.limits)
-        plant = make_plant(cfg.plant, self.vehicle_model, self.alpha_source, limits=cfg.limits,
-                           process_noise=cfg.process_noise, rng=np.random.default_rng(seeds[1]),
-                           wind_rng=np.random.default_rng(seeds[3]))
+        if plant is None:
+            physics = make_plant(cfg.plant, self.vehicle_model, self.alpha_source, limits=cfg.limits,
+                                 process_noise=cfg.process_noise, rng=np.random.default_rng(seeds[1]),
+                                 wind_rng=np.random.default_rng(seeds[3]))
+            options = cfg.plant
+        else:
+            if cfg.plant != PlantOptions():
+                raise ValueError("give the plant in the config or as plant=, not both")
+            context = PlantContext(self.dt, cfg.limits, self.vehicle_model, self.alpha_source,
+                                   np.random.default_rng(seeds[3]), cfg.process_noise)
+            physics, options = plant_from(plant, context), None
+        self._plant_description = describe_plant(physics, options, self.vehicle_model)  # type: ignore[arg-type]
         self._sim = SimVehicle(self.vehicle_model, self.alpha_source, limits=cfg.limits, params=self.params,
                                now=self._clock.now_s, process_noise=cfg.process_noise,
                                rng=np.random.default_rng(seeds[1]), history_len=cfg.history_len,
-                               preflight_failure=cfg.preflight_failure, plant=plant)
+                               preflight_failure=cfg.preflight_failure, plant=physics)
         self._counters: dict[str, int] = dict.fromkeys(_COUNTER_KEYS, 0)
         self._endpoint = MavlinkEndpoint(self._on_message, self._counters, system_id=cfg.system_id,
                                          on_malformed=self._notice_malformed)
@@ -287,6 +308,17 @@ class MockVehicle:
                         "tcpout": f"tcpin://{ep.host}:{ep.port}", "tcpin": f"tcpout://{here}:{port}"}
                        .get(ep.mode))
         return out
+
+    @property
+    def plant(self) -> Plant:
+        """The physics that flies (a :class:`sitl_mock.Plant`); read it, do not step it."""
+        return self._sim.plant
+
+    @property
+    def plant_description(self) -> str:
+        """What flies, in words, for a start line: ``"px4 model"`` (the linear plant), ``"multirotor
+        px4-sih, wind none, px4 autopilot"``, ``"point-mass plant from my_sims:factory"``."""
+        return self._plant_description
 
     def truth(self) -> Truth:
         """Snapshot of the true simulated state (thread-safe)."""

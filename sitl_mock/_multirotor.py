@@ -106,16 +106,8 @@ from rotorpy.wind.default_winds import ConstantWind
 from rrlqr import read_mapping
 from rrlqr.validation import check_keys
 
-from ._plants import (
-    AIRFRAMES,
-    AUTOPILOTS,
-    PlantSetpoint,
-    StepResult,
-    check_airframe,
-    check_autopilot,
-    parse_wind,
-    wrap_angle,
-)
+from ._plant import PlantSetpoint, StepResult, resting_on_ground, wrap_angle
+from ._plant_options import AIRFRAMES, AUTOPILOTS, check_airframe, check_autopilot, parse_wind
 
 __all__ = ["AIRFRAMES", "AUTOPILOTS", "Airframe", "DrydenWind", "MultirotorPlant", "load_airframe"]
 
@@ -794,5 +786,5 @@ class MultirotorPlant:
         return self.body_rates
 
     def on_ground(self) -> bool:
-        """Whether the rigid body touches the ground."""
-        return self._contact
+        """Down within 2 cm of the ground (``down = 0``), not climbing faster than 5 cm/s."""
+        return resting_on_ground(self.state)

@@ -1,10 +1,10 @@
 """The simulated vehicle: PX4-like state machine around the uncertain model, no I/O.
 
-Physics: each step the mode's setpoint goes to the plant (:mod:`sitl_mock._plants`) as a
-:class:`~sitl_mock._plants.PlantSetpoint` (PX4's ``trajectory_setpoint``: per axis a position target or
+Physics: each step the mode's setpoint goes to the plant (:mod:`sitl_mock._plant`) as a
+:class:`~sitl_mock.PlantSetpoint` (PX4's ``trajectory_setpoint``: per axis a position target or
 none, a velocity, an acceleration feed-forward, a yaw or a yaw rate), and the plant does its loops, its
 physics and the ground contact. The default plant is the uncertain model itself
-(:class:`~sitl_mock._plants.LinearPlant`); the state is the absolute state in the vehicle layout
+(:class:`~sitl_mock.LinearPlant`); the state is the absolute state in the vehicle layout
 ``rrlqr.vehicles.STATE_LABELS``. Where the setpoint comes from depends on the mode:
 
 * OFFBOARD: the last SET_POSITION_TARGET_LOCAL_NED (zero-order hold): velocity (and yaw rate) as given,
@@ -20,10 +20,10 @@ physics and the ground contact. The default plant is the uncertain model itself
 The position loop that tracks position targets is the plant's (the linear plant's P loop, or PX4's
 MPC_XY_P / MPC_Z_P for the multirotor).
 
-Landing detection: armed and on the ground (down within 2 cm of the ground, not climbing) for COM_DISARM_LAND
-seconds after a flight, or COM_DISARM_PRFLT seconds after arming without a takeoff, disarms the vehicle (as
-PX4 does); after an auto-disarm in AUTO.LAND or AUTO.TAKEOFF the mode becomes AUTO.LOITER, so that it can be
-armed again.
+Landing detection: armed and on the ground (as the plant says, :meth:`~sitl_mock.Plant.on_ground`: for the
+built-in plants down within 2 cm of the ground, not climbing) for COM_DISARM_LAND seconds after a flight,
+or COM_DISARM_PRFLT seconds after arming without a takeoff, disarms the vehicle (as PX4 does); after an
+auto-disarm in AUTO.LAND or AUTO.TAKEOFF the mode becomes AUTO.LOITER, so that it can be armed again.
 """
 
 from __future__ import annotations
@@ -52,8 +52,9 @@ from mavwire import (
 from rrlqr.vehicles import VehicleModel, get_vehicle, vehicle_from_file
 
 from ._alpha import AlphaSource
-from ._config import Limits
-from ._plants import LinearPlant, Plant, PlantSetpoint, wrap_angle
+from ._limits import Limits
+from ._linear import LinearPlant
+from ._plant import Plant, PlantSetpoint, wrap_angle
 
 __all__ = ["HistoryEntry", "OffboardSetpoint", "SetpointVerdict", "SimVehicle", "Truth",
            "parse_position_target", "resolve_vehicle"]
@@ -64,8 +65,6 @@ SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
 # MAV_FRAME values accepted by PX4 for SET_POSITION_TARGET_LOCAL_NED.
 FRAME_LOCAL_NED, FRAME_BODY_NED = 1, 8
 
-_GROUND_TOL_M = 0.02
-_CLIMB_TOL_M_S = 0.05
 _TAKEOFF_ACCEPT_M = 0.1
 _STREAM_GAP_S = 0.5  # setpoints must arrive faster than 2 Hz
 _STREAM_WARMUP_S = 1.0  # ... for about a second before OFFBOARD is allowed
@@ -369,7 +368,7 @@ class SimVehicle:
     preflight_failure : str or None
         A failed preflight check: arming is denied with this reason.
     plant : Plant or None
-        The physics (:mod:`sitl_mock._plants`); None (default): the :class:`~sitl_mock._plants.LinearPlant`
+        The physics (:class:`sitl_mock.Plant`); None (default): the :class:`~sitl_mock.LinearPlant`
         of ``vehicle``, ``alpha``, ``process_noise`` and ``rng``. It is stepped at ``vehicle.dt``.
     """
 
@@ -667,8 +666,7 @@ class SimVehicle:
         self._say(SEV_WARNING, f"Failsafe: data link lost {silence:.1f} s, {'Land' if land else 'Hold'}")
 
     def _update_landed(self, now: float) -> None:
-        s = self.state
-        on_ground = s[6] >= -_GROUND_TOL_M and s[2] >= -_CLIMB_TOL_M_S
+        on_ground = self.plant.on_ground()
         if on_ground and not (self.armed and self.mode == FlightMode.AUTO_TAKEOFF):
             new = LandedState.ON_GROUND
         elif self.mode == FlightMode.AUTO_TAKEOFF:

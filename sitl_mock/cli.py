@@ -6,15 +6,16 @@ Usage::
               [--alpha fixed:...|random|script:FILE] [--offboard-loss-timeout S] [--failsafe hold|land]
               [--datalink-loss-timeout S] [--datalink-loss-action land|hold|none] [--speed realtime|fast]
               [--log FILE] [--process-noise STD] [--measurement-noise STD] [--allow-remote] [-v]
-              [--plant linear|multirotor] [--airframe px4-sih|hummingbird|crazyflie|FILE] [--mass-scale X]
-              [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X] [--wind none|constant:N,E,D|dryden:M]
-              [--autopilot px4|pid]
+              [--plant linear|multirotor|MODULE:FACTORY] [--airframe px4-sih|hummingbird|crazyflie|FILE]
+              [--mass-scale X] [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X]
+              [--wind none|constant:N,E,D|dryden:M] [--autopilot px4|pid]
 
 ``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
 computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
 ``serial:///dev/DEVICE:BAUD`` (``serial_flowcontrol://`` with RTS/CTS). Prints one line saying where it
 talks, then runs. Bad input: one line on stderr, exit code 2; a missing optional extra (``--plant
-multirotor`` without ``sim``): exit code 4.
+multirotor`` without ``sim``): exit code 4. ``--plant MODULE:FACTORY`` flies a plant of your own
+(:class:`sitl_mock.Plant`), made by the factory ``FACTORY`` of the importable module ``MODULE``.
 """
 
 from __future__ import annotations
@@ -27,12 +28,13 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from mavwire import add_plant_arguments
 from rrlqr.cli import OneLineParser, name_options
-from rrlqr.validation import as_positive_scalar
+from rrlqr.validation import MissingExtraError, as_positive_scalar
 
 from ._config import MAX_RATE_HZ, MockConfig
 from ._mock import MockVehicle
-from ._plants import MissingExtraError, PlantOptions, add_plant_arguments, plant_options_from_args
+from ._plant_options import plant_options_from_args
 
 __all__ = ["main"]
 
@@ -145,10 +147,8 @@ async def _run(cfg: MockConfig) -> None:
                         f"{link.endpoint.host}:{link.endpoint.port}")
                  for link, local, client in zip(vehicle.links, vehicle.addresses, vehicle.client_urls,
                                                 strict=True)]
-        plant: PlantOptions = cfg.plant  # type: ignore[assignment]  # MockConfig makes it one
-        what = (f"{vehicle.vehicle_model.name} model" if plant.kind == "linear"
-                else f"multirotor {plant.airframe}, wind {plant.wind}, {plant.autopilot} autopilot")
-        print(f"sitl-mock: {what}, {'; '.join(parts)}; {cfg.speed}, {cfg.rate_hz:g} Hz", flush=True)
+        print(f"sitl-mock: {vehicle.plant_description}, {'; '.join(parts)}; {cfg.speed}, {cfg.rate_hz:g} Hz",
+              flush=True)
         await _serve(vehicle)
 
 

@@ -16,10 +16,9 @@ pytest.importorskip("rotorpy", reason="the multirotor plant needs the 'sim' extr
 
 from scipy import signal
 
-from sitl_mock import Limits
+from sitl_mock import Limits, PlantSetpoint
 from sitl_mock import _multirotor as multirotor
 from sitl_mock._multirotor import MultirotorPlant, load_airframe
-from sitl_mock._plants import PlantSetpoint
 
 DT = 0.01
 G = 9.80665

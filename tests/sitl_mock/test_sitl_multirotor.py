@@ -24,9 +24,10 @@ from sitl_mock import (
     MockConfig,
     MockVehicle,
     PlantOptions,
+    PlantSetpoint,
+    make_plant,
 )
 from sitl_mock._multirotor import PID_GAINS, DrydenWind, MultirotorPlant, _RigidBody, load_airframe
-from sitl_mock._plants import PlantSetpoint, make_plant
 from sitl_mock._vehicle import OffboardSetpoint, Params, SimVehicle
 
 DT = 0.01
