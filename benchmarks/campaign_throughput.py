@@ -14,7 +14,14 @@ import argparse
 import os
 import time
 
-from offboard._campaign import Family, FlightSpec, design_gains, family_vehicle, run_local, vehicle_seed
+from offboard.campaign._campaign import (
+    Family,
+    FlightSpec,
+    design_gains,
+    family_vehicle,
+    run_local,
+    vehicle_seed,
+)
 
 CONTROLLER = "rrlqr-closed"
 

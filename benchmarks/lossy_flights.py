@@ -37,7 +37,7 @@ async def one(seed: int, loss: float, kind: str) -> tuple[str, float, float, boo
                                                     seed=seed) as proxy:
         url = f"udpout://127.0.0.1:{proxy.port}"
         if kind == "mavsdk":
-            from offboard._mavsdk import MavsdkTransport
+            from offboard.transports._mavsdk import MavsdkTransport
 
             tr = MavsdkTransport(url)
         else:

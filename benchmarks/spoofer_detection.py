@@ -72,7 +72,7 @@ async def one(kind: str, rate_hz: float, echo_rate_hz: float, seed: int) -> tupl
     async with MockVehicle(cfg) as mock:
         url = f"udpout://127.0.0.1:{mock.address[1]}"
         if kind == "mavsdk":
-            from offboard._mavsdk import MavsdkTransport
+            from offboard.transports._mavsdk import MavsdkTransport
 
             transport = MavsdkTransport(url)
         else:

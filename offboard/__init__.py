@@ -5,33 +5,51 @@ The controller (:class:`TrackingController`) is pure: measured state in, velocit
 controller and the CSV log, under one asyncio TaskGroup with a supervisor and bounded shutdown. Before a
 gain flies, :func:`check_gain` (:class:`GainCheck`) refuses one that is not Schur stable over the polytope
 or is below the required margins, the rule of ``offboard fly`` and ``offboard excite``.
+
+Rooms: :mod:`offboard.flight` (the flight, its controllers, supervisor, echo check, gain check and report),
+:mod:`offboard.transports` (the Transport protocol, pymavlink, MAVSDK, a serial line's load),
+:mod:`offboard.logs` (CSV, tlog and ULog readers), :mod:`offboard.identify` (the excitation and
+identification commands), :mod:`offboard.campaign` (fly a family of vehicles with several controllers);
+the command line is :mod:`offboard.cli`. Nothing here imports :mod:`sitl_mock` but the embedded mock of the
+command line, when it is used.
 """
 
-from ._controller import (
+from .flight import (
+    LOG_COLUMNS,
+    LOG_TEXT_COLUMNS,
+    AbortLimits,
     ControlOutput,
-    PositionTargetNed,
+    EchoCheck,
+    Flight,
+    FlightAborted,
+    FlightConfig,
+    FlightSummary,
+    GainCheck,
+    Geofence,
+    Phase,
     PositionTrackingController,
     ReferenceVelocityController,
+    SetpointEchoMonitor,
     SetpointLimits,
     TrackingController,
-    VelocitySetpointNed,
-    wrap_angle,
+    TrackingMonitor,
+    check_gain,
+    declares_uncertainty,
 )
-from ._echo import EchoCheck, SetpointEchoMonitor
-from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Flight, FlightAborted, FlightConfig, FlightSummary, Phase
-from ._gaincheck import GainCheck, check_gain, declares_uncertainty
-from ._mavlink import PymavlinkTransport
-from ._supervisor import AbortLimits, Geofence, TrackingMonitor
-from ._transport import (
+from .transports import (
     CommandError,
     LinkError,
+    PositionTargetNed,
+    PymavlinkTransport,
     TargetEcho,
     Telemetry,
     Transport,
     VehicleRestart,
     VehicleStatus,
+    VelocitySetpointNed,
     check_setpoint_clock,
     parse_url,
+    wrap_angle,
 )
 
 __all__ = [
@@ -74,7 +92,7 @@ __all__ = [
 
 def __getattr__(name: str):  # MAVSDK loads a native library: only when asked for
     if name == "MavsdkTransport":
-        from ._mavsdk import MavsdkTransport
+        from .transports._mavsdk import MavsdkTransport
 
         return MavsdkTransport
     raise AttributeError(f"module 'offboard' has no attribute {name!r}")

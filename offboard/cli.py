@@ -1,6 +1,10 @@
 """``offboard fly``: take off, fly the figure-8 with the robust regulator's gains, land.
 
-Without ``--url`` the mock vehicle (:mod:`sitl_mock`) is started in this process and flown over loopback UDP.
+Without ``--url`` the mock vehicle (:mod:`sitl_mock`) is started in this process and flown over loopback UDP;
+with ``--url`` no module of the mock is loaded. This module parses the command line and calls the flight
+(:mod:`offboard.flight`) and the steps the flying commands share (:mod:`offboard._cli_common`);
+``offboard excite`` and ``offboard identify`` are :mod:`offboard.identify.cli`'s, ``offboard campaign``
+:mod:`offboard.campaign.cli`'s.
 
 Before anything is sent, the gain must be Schur stable over the model's polytope and reach the margins of
 :data:`rrlqr.DEFAULT_REQUIREMENTS` (``--gain-margin``, ``--delay-margin``; :func:`offboard.check_gain`), else
@@ -18,7 +22,7 @@ terminated by SIGTERM (128 + the signal number, the shell's convention), after h
 
 The summaries (the pre-flight one over ``--url``, and the one at the end) say which setpoint axes the gain
 flies and which are held by position hold, and by what law (``control``); the position error's maximum is
-taken after the entry transient (:data:`offboard._flight.ENTRY_RULE`), whose largest error is given apart.
+taken after the entry transient (:data:`offboard.flight.ENTRY_RULE`), whose largest error is given apart.
 """
 
 from __future__ import annotations
@@ -26,9 +30,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import json
 import logging
-import math
 import os
 import signal
 import sys
@@ -39,121 +41,51 @@ from typing import Any
 
 import numpy as np
 
-from rrlqr import (
-    DEFAULT_REQUIREMENTS,
-    MarginRequirements,
-    UnsafeGainError,
-    Weights,
-    check_gain_for_model,
-    design,
-    load_gain,
-    load_model_file,
-    read_mapping,
-)
+from mavwire import add_plant_arguments
+from rrlqr import Weights, check_gain_for_model, design, load_gain, read_mapping
 from rrlqr.cli import OneLineParser
 from rrlqr.validation import MissingExtraError, as_matrix, as_positive_scalar
-from rrlqr.vehicles import (
-    AXES,
-    DEFAULT_STATES,
-    POSITION_OF,
-    STATE_LABELS,
-    VEHICLES,
-    VehicleModel,
-    get_vehicle,
-    px4,
-    vehicle_from_file,
-)
-from sitl_mock import add_plant_arguments
+from rrlqr.vehicles import VEHICLES, VehicleModel
 from trajectories import Figure8, Hover
 
-from ._controller import SetpointLimits, TrackingController
-from ._flight import ENTRY_RULE, Flight, FlightAborted, FlightConfig, FlightSummary, PilotHandover
-from ._gaincheck import GainCheck, check_gain
-from ._supervisor import DIVERGENCE_DEFAULT, AbortLimits, Geofence, divergence_limits
-from ._transport import CommandError, LinkError, Transport, check_setpoint_clock, parse_url
+from ._cli_common import (
+    EXIT_CODES,
+    FAST_HELP,
+    TRANSPORT_HELP,
+    URL_HELP,
+    Progress,
+    add_gain_check_arguments,
+    add_supervision_arguments,
+    check_lockstep,
+    gain_check,
+    load_vehicle,
+    load_vehicle_and_notes,
+    print_summary,
+    setpoint_rate_warning,
+    show_preflight,
+    start_embedded_mock,
+    supervision,
+    warn_link,
+    written_log,
+)
+from .campaign.cli import add_parser as add_campaign_parser
+from .flight import (
+    AbortLimits,
+    Flight,
+    FlightAborted,
+    FlightConfig,
+    FlightSummary,
+    GainCheck,
+    PilotHandover,
+    SetpointLimits,
+    TrackingController,
+    describe_control,
+    plot_flight,
+)
+from .identify.cli import add_subcommands as add_identify_subcommands
+from .transports import CommandError, LinkError, open_transport, parse_url
 
 __all__ = ["EXIT_CODES", "build_parser", "describe_control", "load_vehicle", "main"]
-
-#: The exit codes of ``offboard fly`` and ``offboard excite`` in words (their ``--help`` shows it).
-EXIT_CODES = ("exit codes: 0 flown, vehicle confirmed landed and disarmed; 1 aborted (the line: the cause, "
-              "then what the vehicle confirmed); 2 bad input or an unsafe gain; 3 a command refused or not "
-              "confirmed; 4 no link, or a link that never came back; 5 handed over to a pilot (the vehicle "
-              "switched to a pilot's mode such as POSCTL or ALTCTL: setpoints stopped at once, no command "
-              "sent; the line gives its mode, landed state, armed state and height as it reports them); 130 "
-              "Ctrl-C, 143 SIGTERM")
-
-#: The ``--url`` help of the commands that fly a vehicle (``offboard fly``, ``offboard excite``).
-URL_HELP = ("udpin://0.0.0.0:14540 (listen, as for PX4 SITL), udpout://HOST:PORT, tcpout://HOST:PORT, "
-            "tcpin://HOST:PORT, serial:///dev/DEVICE:BAUD (a telemetry radio or a companion computer's UART; "
-            "BAUD in bit/s, default 57600, too slow for 100 Hz: use 921600 on a UART) or "
-            "serial_flowcontrol:///dev/DEVICE:BAUD (the same with RTS/CTS); default: the embedded mock "
-            "vehicle")
-#: The ``--transport`` help of the commands that fly a vehicle.
-TRANSPORT_HELP = "MAVLink library: pymavlink's codec on the shared link layer, or MAVSDK 4.x"
-#: The ``--fast`` help of the commands that fly a vehicle.
-FAST_HELP = ("lockstep: the embedded mock steps once per setpoint, as fast as the loop runs; with --url, "
-             "says that the vehicle there does (sitl-mock --speed fast), which only the pymavlink transport "
-             "flies")
-#: Setpoints per second of the vehicle's clock above this many times the telemetry rate asked of it: the
-#: vehicle's clock and the flight's disagree (one setpoint goes out per sample, or per missed period, so a
-#: vehicle that keeps the rate gives the rate or less; lockstep under MAVSDK gave 1.3 to 6 times it).
-SETPOINT_RATE_LIMIT = 1.25
-
-
-def load_vehicle(spec: str, rate_hz: float) -> VehicleModel:
-    """A built-in vehicle model (``px4`` at ``dt = 1/rate_hz``, ``quadrotor`` at 100 Hz) or a model file.
-
-    A model file (:func:`rrlqr.vehicles.vehicle_from_file`) has the built-in layout of
-    :data:`rrlqr.vehicles.STATE_LABELS` or names its states and inputs; setpoints in m/s;
-    ``dt = 1 / rate_hz`` (s); design settings it leaves out take the defaults of
-    :meth:`rrlqr.ModelFile.design_settings` (the same rule as ``rrlqr design``).
-
-    Parameters
-    ----------
-    spec : str
-        ``px4``, ``quadrotor`` or the path of a model file.
-    rate_hz : float
-        Control rate, Hz.
-    """
-    return _load_vehicle(spec, rate_hz)[0]
-
-
-def _load_vehicle(spec: str, rate_hz: float) -> tuple[VehicleModel, str | None, str | None]:
-    """:func:`load_vehicle`, the note on the defaults a model file left to the design (or ``None``) and
-    what the file's polytope covers (:func:`_polytope_covers`, or ``None``)."""
-    note = covers = None
-    if spec == "px4":
-        return px4(dt=1.0 / rate_hz), None, None
-    looks_like_file = Path(spec).suffix.lower() in (".json", ".toml") or Path(spec).is_file()
-    if spec in VEHICLES or not looks_like_file:
-        vehicle = get_vehicle(spec)  # an unknown name says so, with the closest built-in
-    else:
-        data = read_mapping(spec)
-        mf = load_model_file(spec)
-        note = mf.design_settings()[3]
-        vehicle = vehicle_from_file(spec, model_file=mf)
-        covers = _polytope_covers(data)
-    if not math.isclose(vehicle.dt * rate_hz, 1.0, rel_tol=1e-9):
-        raise ValueError(f"model {vehicle.name!r} has dt = {vehicle.dt:g} s: "
-                         f"fly it at --rate {1 / vehicle.dt:g}")
-    return vehicle, note, covers
-
-
-def _polytope_covers(data: dict[str, Any]) -> str | None:
-    """What a model file's ``identification.polytope`` says it covers (``covers``, ``confidence``), if any."""
-    ident = data.get("identification")
-    poly = ident.get("polytope") if isinstance(ident, dict) else None
-    if not isinstance(poly, dict):
-        return None
-    parts = []
-    if isinstance(poly.get("covers"), str) and poly["covers"].strip():
-        parts.append(poly["covers"].strip())
-    conf = poly.get("confidence")
-    if isinstance(conf, str) and conf.strip():
-        parts.append(f"confidence {conf.strip()}")
-    elif isinstance(conf, (int, float)) and not isinstance(conf, bool):
-        parts.append(f"confidence {conf:g}")
-    return "; ".join(parts) or None
 
 
 def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str, Weights | None,
@@ -184,223 +116,11 @@ def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
         raise ValueError(f"--gain {path}: {exc}") from None
 
 
-def add_gain_check_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--gain-margin``, ``--delay-margin``, ``--allow-unsafe-gain`` (``offboard fly`` and ``excite``)."""
-    d = DEFAULT_REQUIREMENTS
-    parser.add_argument("--gain-margin", type=float, default=d.gain_margin, metavar="G",
-                        help="refuse, before arming, a gain that is not Schur stable over the polytope for "
-                        f"every input-gain factor in [1/G, G] (dimensionless, default {d.gain_margin:g})")
-    parser.add_argument("--delay-margin", type=int, default=d.delay_margin_steps, metavar="N",
-                        help="refuse, before arming, a gain that is not stable with N extra control periods "
-                        f"of delay (integer number of periods, default {d.delay_margin_steps})")
-    parser.add_argument("--allow-unsafe-gain", action="store_true",
-                        help="FAULT TESTING ONLY: fly a gain that fails these checks, an unstable one "
-                        "included (said on stderr and in the summary)")
-
-
-def add_supervision_arguments(parser: argparse.ArgumentParser, *, divergence_note: str = "") -> None:
-    """``--geofence`` and ``--divergence`` (``offboard fly`` and ``excite``); read them with
-    :func:`supervision`. ``divergence_note`` is added to the divergence test's help."""
-    d = Geofence()
-    parser.add_argument("--geofence", default=f"{d.radius_m:g},{d.height_m:g}", metavar="RADIUS,HEIGHT",
-                        help="cylinder around the take-off point that the vehicle must stay in: horizontal "
-                        "radius and height, m. A plan reaching out of it is refused before arming (exit 2, "
-                        "nothing sent); leaving it in flight ends the flight (hold, then land; exit 1)")
-    parser.add_argument("--divergence", default=DIVERGENCE_DEFAULT, metavar="WINDOW_S,GROWTH|off",
-                        help="the divergence test: abort when the position error rises at every check over "
-                        "WINDOW_S seconds to GROWTH times its value without slowing (an unstable loop)"
-                        f"{divergence_note}; off: no divergence test (--abort-error still applies)")
-
-
-def supervision(args: argparse.Namespace) -> tuple[Geofence, dict[str, Any]]:
-    """The geofence of ``--geofence`` and the :class:`offboard.AbortLimits` fields of ``--divergence``.
-
-    Raises ``ValueError`` (exit 2, one line) naming the option on bad input.
-    """
-    return Geofence.parse(args.geofence), divergence_limits(args.divergence)
-
-
-def gain_check(args: argparse.Namespace, vehicle: VehicleModel, K: Any, *, what: str, weights: Any = None,
-               mu: float | None = None, covers: str | None = None, points: int = 201,
-               notes: Sequence[str] = ()) -> GainCheck:
-    """:func:`offboard.check_gain` with the command line's requirements; then ``notes`` and the warnings
-    go to stderr (``offboard: note: ...``, ``offboard: warning: ...``).
-
-    Raises :class:`rrlqr.UnsafeGainError` (exit 2, the one line on stderr) with the options that change the
-    outcome. Call it before anything is opened or sent.
-    """
-    if not (math.isfinite(args.gain_margin) and args.gain_margin >= 1.0):
-        raise ValueError(f"--gain-margin must be a factor >= 1, got {args.gain_margin:g}")
-    if args.delay_margin < 0:
-        raise ValueError(f"--delay-margin must be a whole number of periods >= 0, got {args.delay_margin}")
-    req = MarginRequirements(args.gain_margin, args.delay_margin, DEFAULT_REQUIREMENTS.sensitivity_peak)
-    try:
-        check = check_gain(vehicle, K, requirements=req, weights=weights, mu=mu, what=what,
-                           allow_unsafe=args.allow_unsafe_gain, covers=covers, points=points)
-    except UnsafeGainError as exc:
-        raise UnsafeGainError(f"{exc}; refused before arming (required margins: --gain-margin, "
-                              "--delay-margin; --allow-unsafe-gain flies it anyway, for fault testing only)"
-                              ) from None
-    for line in notes:
-        print(f"offboard: note: {line}", file=sys.stderr)
-    for line in check.warnings:
-        print(f"offboard: warning: {line}", file=sys.stderr)
-    if check.overridden:
-        print(f"offboard: warning: SAFETY CHECK OVERRIDDEN (--allow-unsafe-gain): {what} fails: "
-              + "; ".join(check.failures), file=sys.stderr)
-    return check
-
-
 def _trajectory(args: argparse.Namespace) -> Any:
     if args.trajectory == "hover":
         return Hover(position_m=(0.0, 0.0, -args.altitude), duration_s=args.period * args.laps)
     return Figure8(period_s=args.period, amplitude_x_m=args.size_x, amplitude_y_m=args.size_y,
                    altitude_m=args.altitude, laps=args.laps)
-
-
-def _transport(kind: str, url: str) -> Transport:
-    if kind == "mavsdk":
-        from ._mavsdk import MavsdkTransport, forward_native_log
-
-        forward_native_log()  # the library's own lines go to logging: --verbose shows them, stderr stays ours
-        return MavsdkTransport(url)
-    from ._mavlink import PymavlinkTransport
-
-    return PymavlinkTransport(url)
-
-
-class _Progress:
-    """Live line on stderr: lap, time on the trajectory, position error."""
-
-    def __init__(self, laps: int, period_s: float, enabled: bool) -> None:
-        self.laps, self.period_s, self.enabled = laps, period_s, enabled
-        self.tty = sys.stderr.isatty()
-        self._last_line = -math.inf
-
-    def __call__(self, t: float, duration: float, err: float) -> None:
-        if not self.enabled:
-            return
-        lap = min(self.laps, int(max(t, 0.0) // self.period_s) + 1)
-        line = f"lap {lap}/{self.laps}  t {t:6.2f}/{duration:.2f} s  |e_p| {err:.3f} m"
-        if self.tty:
-            sys.stderr.write("\r" + line)
-            sys.stderr.flush()
-        elif t - self._last_line >= 5.0:
-            self._last_line = t
-            sys.stderr.write(line + "\n")
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
-
-
-def _gain_lines(K: np.ndarray, states: Sequence[str], inputs: Sequence[str]) -> list[str]:
-    """The gain as text: one row per input (setpoint axis), one column per tracking-error state."""
-    head = "  gain K (u = u_ff + K x; x = measured - reference, columns " + ", ".join(states) + "):"
-    width = max(len(name) for name in inputs)
-    rows = [f"    {name:>{width}s}: " + " ".join(f"{v + 0.0:9.4f}" for v in row)
-            for name, row in zip(inputs, K, strict=True)]
-    return [head, *rows]
-
-
-def describe_control(controller: TrackingController) -> dict[str, Any]:
-    """Which setpoint axes the gain flies and which are held, and by what law (the summaries' ``control``).
-
-    Parameters
-    ----------
-    controller : TrackingController
-        The axes of its model's layout are flown by the gain (``u = u_ff + K x``); the others are held on the
-        reference by position hold, ``v_ref + k (p_ref - p)`` with ``k = controller.hold_gain_1_s`` (1/s).
-
-    Returns
-    -------
-    dict
-        ``gain_axes`` and ``held_axes`` (lists of ``north``, ``east``, ``down``, ``yaw``),
-        ``hold_gain_1_s`` (1/s; ``None`` when no axis is held) and ``text``, the line the summaries print.
-    """
-    gain = [POSITION_OF[a] for a in controller.layout.axes]
-    held = [POSITION_OF[a] for a in AXES if POSITION_OF[a] not in gain]
-    k = float(controller.hold_gain_1_s)
-    text = f"gain K on {', '.join(gain)} (u = u_ff + K x)"
-    if held:
-        text += (f"; {', '.join(held)} not in the model: held on the reference by position hold, not by the "
-                 f"gain: v_ref + k (p_ref - p), k = {k:g} 1/s")
-        if "yaw" in held:
-            text += " (yaw: yaw_rate_ref + k (yaw_ref - yaw))"
-    else:
-        text += "; no axis held"
-    return {"gain_axes": gain, "held_axes": held, "hold_gain_1_s": k if held else None, "text": text}
-
-
-def written_log(flight: Flight, path: Path | None) -> str | None:
-    """``"written to PATH (N rows)"`` when ``flight`` wrote its log to ``path`` (``--log``), else ``None``."""
-    if path is None or flight.log_rows == 0:
-        return None
-    return f"written to {Path(path).resolve()} ({flight.log_rows} rows)"
-
-
-def _print_summary(s: FlightSummary, *, as_json: bool, extra: dict[str, Any], K: np.ndarray | None = None,
-                   vehicle: VehicleModel | None = None, check: GainCheck | None = None,
-                   control: dict[str, Any] | None = None) -> None:
-    """The summary of what happened: parts of the flight that never took place are left out.
-
-    With ``K`` (and the ``vehicle`` whose layout names its columns and rows) the gain flown is shown too;
-    with ``check`` its margins, its polytope and whether the safety check passed or was overridden (in JSON:
-    ``margins``, an object, and ``safety_check``); with ``control`` (:func:`describe_control`) which axes
-    the gain flies and which are held (in JSON: ``control``, that object). The maximum position error is
-    the one after the entry transient (``max_position_error_m``); the entry's own is given apart
-    (``entry_position_error_m``, over ``entry_transient_s``; :data:`offboard._flight.ENTRY_RULE`).
-    """
-    builtin = vehicle is None or tuple(vehicle.layout.states) == DEFAULT_STATES
-    states: Sequence[str] = STATE_LABELS if builtin else vehicle.layout.states  # with units when built in
-    inputs: Sequence[str] = ("north m/s", "east m/s", "down m/s", "yaw rad/s") if builtin \
-        else vehicle.layout.inputs
-    if as_json:
-        gain = {} if K is None else {"K": np.asarray(K, dtype=float).tolist(), "K_states": list(states),
-                                     "K_inputs": list(inputs)}
-        if check is not None:
-            gain.update(margins=check.as_dict(), safety_check=check.safety_text())
-        if control is not None:
-            gain["control"] = control
-        sys.stdout.write(json.dumps({**extra, **gain, **s.as_dict()}) + "\n")
-        return
-    reached = s.setpoints_sent > 0 or s.final_mode not in ("", "UNKNOWN")
-    if not reached and not s.completed:
-        return  # the vehicle was never reached: the one-line error says it all
-    head = f"flight {'completed' if s.completed else 'NOT completed'}"
-    lines = [f"{head}: {s.reason}" if s.reason else head]
-    if s.tracking_s > 0 and math.isfinite(s.rms_position_error_m):
-        after = (f"max {s.max_position_error_m:.4f} m after the entry transient"
-                 if math.isfinite(s.max_position_error_m) else "tracking ended within the entry transient")
-        lines.append(f"  position error: RMS {s.rms_position_error_m:.4f} m over {s.tracking_s:.2f} s of "
-                     f"tracking, {after}")
-        lines.append(f"  entry transient: max {s.entry_position_error_m:.4f} m over its "
-                     f"{s.entry_transient_s:.2f} s ({ENTRY_RULE})")
-    else:
-        lines.append("  no tracking: the trajectory was not started")
-    if s.setpoints_sent > 0:
-        rate = f"{s.setpoint_rate_hz:.1f} Hz while tracking, " if s.tracking_s > 0 else ""
-        lines.append(f"  setpoints: {s.setpoints_sent} sent, {rate}{s.missed_periods} missed periods, "
-                     f"{s.saturated} limited")
-    if s.telemetry_duplicates or s.telemetry_reordered:
-        lines.append(f"  telemetry: {s.telemetry_duplicates} duplicate and {s.telemetry_reordered} reordered "
-                     "samples dropped (by the vehicle's time_boot_ms)")
-    lat = s.latency_ms
-    if lat:
-        lines.append(f"  receive-to-send latency: p50 {lat['p50']:.3f} ms, p90 {lat['p90']:.3f} ms, "
-                     f"p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
-    if s.final_mode not in ("", "UNKNOWN"):
-        lines.append(f"  vehicle at the end: {s.final_mode}, {s.final_landed_state}, "
-                     f"{'armed' if s.armed_at_end else 'disarmed'}")
-    if control is not None:
-        lines.append(f"  control: {control['text']}")
-    for k, v in extra.items():
-        lines.append(f"  {k}: {v}")
-    if check is not None:
-        lines.extend(f"  {line}" for line in check.lines())
-    if K is not None:
-        lines.extend(_gain_lines(K, states, inputs))
-    sys.stdout.write("\n".join(lines) + "\n")
 
 
 def _check_plot_target(path: Path) -> None:
@@ -424,65 +144,10 @@ class MissingPlotExtra(RuntimeError):
     """``--plot`` without matplotlib (exit code 4)."""
 
 
-def check_lockstep(args: argparse.Namespace) -> None:
-    """``--fast`` (the vehicle steps in lockstep: the embedded mock, or one at ``--url``) and ``--transport``.
-
-    :func:`offboard.check_setpoint_clock` before anything is opened: ``ValueError`` (exit 2) for MAVSDK.
-    """
-    check_setpoint_clock(args.transport, lockstep=args.fast)
-
-
-def warn_link(args: argparse.Namespace, config: FlightConfig) -> None:
-    """Before the link is opened: ``offboard: warning: ...`` on stderr for a serial ``--url`` too slow for the
-    streams of a flight at ``config.rate_hz`` (:func:`offboard._linkload.serial_load_warning`)."""
-    if args.url is None:
-        return
-    from ._linkload import serial_load_warning
-
-    text = serial_load_warning(args.url, config.rate_hz, config.echo.rate_hz)
-    if text is not None:
-        print(f"offboard: warning: {text}", file=sys.stderr)
-
-
-def setpoint_rate_warning(summary: FlightSummary, rate_hz: float) -> str | None:
-    """The summary's warning when setpoints went out well above the telemetry rate asked of the vehicle.
-
-    The flight sends one setpoint per telemetry sample (or per missed period), so setpoints per second of the
-    vehicle's clock (``summary.setpoint_rate_hz``) above :data:`SETPOINT_RATE_LIMIT` times ``rate_hz`` (Hz)
-    mean that the vehicle's clock and the flight's disagree; ``None`` otherwise, and when nothing was tracked.
-    """
-    if summary.tracking_s <= 0 or not summary.setpoint_rate_hz > SETPOINT_RATE_LIMIT * rate_hz:
-        return None
-    return (f"setpoints went out at {summary.setpoint_rate_hz:.1f} Hz, well above the {rate_hz:g} Hz "
-            "telemetry rate asked of the vehicle (one setpoint per sample): the vehicle's clock and the "
-            "flight's disagree (a lockstep vehicle flown over MAVSDK, or a clock that runs fast), so the "
-            "errors above are not those of the trajectory as meant")
-
-
-async def start_embedded_mock(stack: contextlib.AsyncExitStack, args: argparse.Namespace,
-                              vehicle: VehicleModel, limits: SetpointLimits) -> str:
-    """Start the mock vehicle in this process (``--plant``, ``--alpha``, ``--seed``, ``--fast`` of ``args``).
-
-    It accepts at least the setpoints the controller may send (``limits``); in lockstep, once setpoints stop
-    (after tracking), it steps on its own in real time. Stopped when ``stack`` closes. Returns the URL that
-    reaches it.
-    """
-    from sitl_mock import Limits, MockConfig, MockVehicle, plant_options_from_args
-
-    d = Limits()
-    accept = Limits(max(d.horizontal_m_s, limits.horizontal_speed_m_s),
-                    max(d.vertical_m_s, limits.vertical_speed_m_s),
-                    max(d.yaw_rate_rad_s, limits.yaw_rate_rad_s))
-    mock = await stack.enter_async_context(MockVehicle(MockConfig(
-        url="udpin://127.0.0.1:0", model=vehicle, rate_hz=args.rate, seed=args.seed, alpha=args.alpha,
-        speed="fast" if args.fast else "realtime", limits=accept, plant=plant_options_from_args(args))))
-    return f"udpout://127.0.0.1:{mock.address[1]}"
-
-
 async def _fly(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _check_plot_target(args.plot)
-    vehicle, model_note, covers = _load_vehicle(args.model, args.rate)
+    vehicle, model_note, covers = load_vehicle_and_notes(args.model, args.rate)
     K, gain_note, weights, mu = _gain(args, vehicle)
     traj = _trajectory(args)
     fence, divergence = supervision(args)
@@ -508,22 +173,19 @@ async def _fly(args: argparse.Namespace) -> int:
         tmp = tempfile.NamedTemporaryFile(suffix=".csv", delete=False)  # noqa: SIM115 - removed below
         tmp.close()
         log_path = Path(tmp.name)
-    progress = _Progress(args.laps, args.period, not args.quiet)
+    progress = Progress(args.laps, args.period, not args.quiet)
     extra: dict[str, Any] = {"model": vehicle.name, "gain": gain_note, "transport": args.transport,
                              "trajectory": f"{args.trajectory}, {traj.duration_s:.2f} s, peak speed "
                              f"{traj.peak_speed_m_s:.2f} m/s"}
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            url = await start_embedded_mock(stack, args, vehicle, limits)
-            clock = "fast lockstep" if args.fast else "real time"
-            extra["vehicle"] = (f"embedded mock {vehicle.name} on the {args.plant} plant ({clock}, "
-                                f"alpha {args.alpha})")
+            url, extra["vehicle"] = await start_embedded_mock(stack, args, vehicle, limits)
         else:
             if args.fast:
                 extra["vehicle"] = f"at {url}, in lockstep as --fast says"
             _preflight(args, vehicle, gain_note, traj, limits, abort, check, control)
-        flight = Flight(_transport(args.transport, url), controller, config, log_path=log_path,
+        flight = Flight(open_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
         plot_error: str | None = None
@@ -543,15 +205,13 @@ async def _fly(args: argparse.Namespace) -> int:
             if (written := written_log(flight, args.log)) is not None:
                 extra["log"] = written
             if not refused and args.plot is not None and log_path is not None and Path(log_path).exists():
-                from ._report import plot_flight
-
                 try:
                     plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
                     extra["plot"] = f"written to {Path(args.plot).resolve()}"
                 except (OSError, ValueError) as exc:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
             if not refused:
-                _print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle,
+                print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle,
                                check=check, control=control)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
@@ -587,32 +247,6 @@ def _preflight(args: argparse.Namespace, vehicle: VehicleModel, gain_note: str, 
         f"{traj.peak_speed_m_s:.2f} m/s; north {p[:, 0].min():+.2f} to {p[:, 0].max():+.2f} m, east "
         f"{p[:, 1].min():+.2f} to {p[:, 1].max():+.2f} m, height {-p[:, 2].max():.2f} to "
         f"{-p[:, 2].min():.2f} m, relative to the position after take-off"])
-
-
-def show_preflight(args: argparse.Namespace, vehicle: VehicleModel, head: Sequence[str], check: GainCheck,
-                   limits: SetpointLimits, abort: AbortLimits, tail: Sequence[str]) -> None:
-    """The pre-flight summary of ``offboard fly`` and ``offboard excite`` (a vehicle over ``--url``).
-
-    On stdout, before the flight (with ``--json`` it goes into the summary object as ``preflight``, a list of
-    lines); stderr stays for the one line of an error and the warnings. Lines: the vehicle, ``head`` (what
-    flies), the gain's margins, polytope and safety check, the setpoint and abort limits, ``tail``.
-    """
-    lines = [
-        "pre-flight summary (nothing sent yet):",
-        f"  vehicle: {args.url} over {args.transport}; model {vehicle.name!r} at {args.rate:g} Hz",
-        *(f"  {line}" for line in head),
-        *(f"  {line}" for line in check.lines()),
-        f"  setpoint limits: horizontal {limits.horizontal_speed_m_s:g} m/s, vertical "
-        f"{limits.vertical_speed_m_s:g} m/s, yaw rate {limits.yaw_rate_rad_s:g} rad/s",
-        f"  aborts: {abort.describe()}; {Geofence.parse(args.geofence).describe()}; recovery up to "
-        f"{args.recovery_timeout:g} s",
-        *(f"  {line}" for line in tail),
-    ]
-    if args.json:
-        args.preflight = lines
-        return
-    sys.stdout.write("\n".join(lines) + "\n")
-    sys.stdout.flush()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -671,14 +305,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     f.add_argument("--quiet", action="store_true", help="no live progress line")
     f.add_argument("--verbose", action="store_true", help="log everything (vehicle messages, debug)")
-    from ._cli_campaign import add_parser as add_campaign_parser
-
     add_campaign_parser(sub)
     add_plant_arguments(f)  # the embedded mock's plant
     f.set_defaults(run=_fly)
-    from ._identify_cli import add_subcommands  # offboard excite, offboard identify
-
-    add_subcommands(sub)
+    add_identify_subcommands(sub)  # offboard excite, offboard identify
     return parser
 
 

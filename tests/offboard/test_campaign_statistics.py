@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from synthetic_log import write_csv_log
 
-from offboard._campaign import (
+from offboard.campaign._campaign import (
     CampaignResult,
     Family,
     FlightRecord,

@@ -135,7 +135,7 @@ def test_setpoints_well_above_the_telemetry_rate_are_warned():
     """One setpoint goes out per sample: more per second of the vehicle's clock than the rate asked means the
     clocks disagree (the issue's 486 Hz against 100 Hz); up to SETPOINT_RATE_LIMIT times the rate, nothing."""
     from offboard import FlightSummary
-    from offboard.cli import SETPOINT_RATE_LIMIT, setpoint_rate_warning
+    from offboard._cli_common import SETPOINT_RATE_LIMIT, setpoint_rate_warning
 
     rate = 100.0
     text = setpoint_rate_warning(FlightSummary(tracking_s=20.9, setpoint_rate_hz=486.3), rate)

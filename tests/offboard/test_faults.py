@@ -43,7 +43,7 @@ def mock_config(kind="pymavlink", **kw):
 def transport(kind, port):
     url = f"udpout://127.0.0.1:{port}"
     if kind == "mavsdk":
-        from offboard._mavsdk import MavsdkTransport
+        from offboard.transports._mavsdk import MavsdkTransport
 
         return MavsdkTransport(url)
     return PymavlinkTransport(url)

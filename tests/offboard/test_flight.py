@@ -48,7 +48,7 @@ def mock_config(**kw):
 def link(mock, kind="pymavlink"):
     url = f"udpout://127.0.0.1:{mock.address[1]}"
     if kind == "mavsdk":
-        from offboard._mavsdk import MavsdkTransport
+        from offboard.transports._mavsdk import MavsdkTransport
 
         return MavsdkTransport(url)
     return PymavlinkTransport(url)

@@ -48,8 +48,8 @@ async def _fly(transport, mock: MockVehicle):
                                  "tcpin://0.0.0.0:5760", "serial:///dev/ttyUSB0:57600",
                                  "serial_flowcontrol:///dev/ttyACM0:921600", "serial:///dev/ttyAMA0"])
 def test_both_transports_take_every_url_form(url: str) -> None:
-    from offboard._mavsdk import MavsdkTransport
-    from offboard._transport import parse_url
+    from offboard.transports import parse_url
+    from offboard.transports._mavsdk import MavsdkTransport
 
     assert PymavlinkTransport(url).url == url and MavsdkTransport(url).url == url  # nothing opened yet
     scheme, where, number = parse_url(url)
@@ -59,7 +59,7 @@ def test_both_transports_take_every_url_form(url: str) -> None:
 @pytest.mark.parametrize("url", ["tcpout://0.0.0.0:5760", "tcp://127.0.0.1:5760", "serial://ttyUSB0:57600",
                                  "serial:///dev/ttyUSB0:abc"])
 def test_both_transports_refuse_other_forms(url: str) -> None:
-    from offboard._mavsdk import MavsdkTransport
+    from offboard.transports._mavsdk import MavsdkTransport
 
     for kind in (PymavlinkTransport, MavsdkTransport):
         with pytest.raises(ValueError):

@@ -15,7 +15,7 @@ from offboard import (
     PymavlinkTransport,
     TrackingController,
 )
-from offboard._report import read_log
+from offboard.flight._report import read_log
 from rrlqr import design
 from rrlqr.vehicles import px4
 from sitl_mock import MockConfig, MockVehicle

@@ -155,7 +155,7 @@ def test_a_gain_for_another_rho_is_refused_with_what_differs(tmp_path):
 def test_the_flight_picture_has_what_engineers_look_for(tmp_path):
     """Item 10, on a synthetic log built from LOG_COLUMNS: path, altitude, per-axis errors and velocities."""
     pytest.importorskip("matplotlib")
-    from offboard._report import _phase_spans, flight_figure
+    from offboard.flight._report import _phase_spans, flight_figure
 
     phases = ["takeoff"] * 50 + ["offboard"] * 5 + ["track"] * 100 + ["hold"] * 20 + ["land"] * 30
     n = len(phases)

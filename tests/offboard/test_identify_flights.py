@@ -248,7 +248,7 @@ def test_the_plot_names_the_envelope_only_where_there_is_one(tmp_path):
     pytest.importorskip("matplotlib")
     import dataclasses
 
-    from offboard._identify_cli import plot_identification
+    from offboard.identify import plot_identification
     from rrlqr.identify import identify
 
     result = identify([read_csv_log(_delayed_log(tmp_path / "late.csv", 2, seconds=20.0))], dt=DT,

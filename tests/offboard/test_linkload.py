@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from offboard import EchoCheck, FlightConfig
-from offboard._linkload import PX4_SHARE, frame_bytes, serial_load, serial_load_warning
+from offboard.transports._linkload import PX4_SHARE, frame_bytes, serial_load, serial_load_warning
 
 
 def _packed(name):

@@ -20,7 +20,7 @@ SHORT = Figure8(period_s=6.0, amplitude_x_m=1.0, amplitude_y_m=0.5, altitude_m=2
 
 def transport(kind, url):
     if kind == "mavsdk":
-        from offboard._mavsdk import MavsdkTransport
+        from offboard.transports._mavsdk import MavsdkTransport
 
         return MavsdkTransport(url)
     return PymavlinkTransport(url)

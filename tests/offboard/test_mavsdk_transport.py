@@ -13,9 +13,8 @@ from collections.abc import AsyncIterator, Callable
 import numpy as np
 import pytest
 
-from offboard._controller import VelocitySetpointNed
-from offboard._mavsdk import MavsdkTransport, body_from_ned, forward_native_log, px4_mode_name
-from offboard._transport import CommandError, LinkError, Transport
+from offboard.transports import CommandError, LinkError, Transport, VelocitySetpointNed
+from offboard.transports._mavsdk import MavsdkTransport, body_from_ned, forward_native_log, px4_mode_name
 from sitl_mock import MockConfig, MockVehicle, run_in_thread
 
 OPEN_TIMEOUT_S = 5.0

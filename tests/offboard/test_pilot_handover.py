@@ -16,7 +16,7 @@ import sys
 import pytest
 
 from offboard import Flight, FlightConfig, PymavlinkTransport, TrackingController
-from offboard._flight import FlightAborted, PilotHandover
+from offboard.flight import FlightAborted, PilotHandover
 from rrlqr import design
 from rrlqr.vehicles import px4
 from sitl_mock import FlightMode, MockConfig, MockVehicle

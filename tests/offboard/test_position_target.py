@@ -15,7 +15,7 @@ TARGET = PositionTargetNed(1.5, -2.0, -3.0, 0.4, -0.2, 0.1, 0.05, 0.0, -0.02, 0.
 
 def _transport(kind: str, url: str):
     if kind == "mavsdk":
-        from offboard._mavsdk import MavsdkTransport
+        from offboard.transports._mavsdk import MavsdkTransport
 
         return MavsdkTransport(url)
     return PymavlinkTransport(url)

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from offboard._campaign import _metrics
-from offboard._flight import ENTRY_FRACTION, ENTRY_MAX_S, split_entry
-from offboard._report import flight_figure, read_log
+from offboard.campaign._campaign import _metrics
+from offboard.flight._flight import ENTRY_FRACTION, ENTRY_MAX_S, split_entry
+from offboard.flight._report import flight_figure, read_log
 from rrlqr.identify import AxisStructure, realize
 from rrlqr.vehicles import AXES, POSITION_OF
 from sitl_mock import MockConfig, MockVehicle

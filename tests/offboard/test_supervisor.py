@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from offboard import AbortLimits, Geofence, TrackingMonitor
-from offboard._supervisor import DIVERGENCE_DEFAULT, divergence_limits, stale_sample
+from offboard.flight._supervisor import DIVERGENCE_DEFAULT, divergence_limits, stale_sample
 from trajectories import Figure8
 
 DT = 0.01

@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mavwire import FlightMode, Link, create_link, interval_us, mode_from_custom_mode
 from mavwire import parse_url as parse_link_url
 
-from ._controller import PositionTargetNed, VelocitySetpointNed
+from ._setpoints import PositionTargetNed, VelocitySetpointNed
 from ._transport import (
     CommandError,
     LinkError,

@@ -18,7 +18,7 @@ import numpy as np
 from mavwire import IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, IGNORE_YAW_RATE
 from mavwire import parse_url as parse_endpoint
 
-from ._controller import PositionTargetNed, VelocitySetpointNed
+from ._setpoints import PositionTargetNed, VelocitySetpointNed
 
 __all__ = ["CommandError", "LinkError", "TargetEcho", "Telemetry", "Transport",
            "VehicleRestart", "VehicleStatus", "check_setpoint_clock", "parse_url"]

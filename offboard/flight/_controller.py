@@ -22,90 +22,19 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from rrlqr.tuning import SetpointLimits
 from rrlqr.validation import as_positive_scalar
-from rrlqr.vehicles import VehicleModel, trajectory_states
+from rrlqr.vehicles import AXES, POSITION_OF, VehicleModel, trajectory_states
 from trajectories import Trajectory
 
-__all__ = ["ControlOutput", "PositionTargetNed", "PositionTrackingController", "ReferenceVelocityController",
-           "SetpointLimits", "TrackingController", "VelocitySetpointNed", "wrap_angle"]
+from ..transports._setpoints import PositionTargetNed, VelocitySetpointNed, wrap_angle
 
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap an angle (rad) to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@dataclass(frozen=True)
-class VelocitySetpointNed:
-    """A velocity setpoint in the local NED frame, as SET_POSITION_TARGET_LOCAL_NED carries it."""
-
-    north_m_s: float
-    east_m_s: float
-    down_m_s: float
-    yaw_rate_rad_s: float
-
-    @classmethod
-    def zero(cls) -> VelocitySetpointNed:
-        """Zero velocity and yaw rate (what a hover command sends)."""
-        return cls(0.0, 0.0, 0.0, 0.0)
-
-    def as_array(self) -> np.ndarray:
-        """``(4,)`` array (north, east, down m/s, yaw rate rad/s)."""
-        return np.array([self.north_m_s, self.east_m_s, self.down_m_s, self.yaw_rate_rad_s])
-
-    def is_finite(self) -> bool:
-        """True when every field is finite."""
-        return all(math.isfinite(v) for v in (self.north_m_s, self.east_m_s, self.down_m_s,
-                                               self.yaw_rate_rad_s))
-
-
-@dataclass(frozen=True)
-class PositionTargetNed:
-    """A position setpoint with velocity and acceleration feed-forward and an absolute yaw, local NED.
-
-    What SET_POSITION_TARGET_LOCAL_NED carries when the autopilot's own position controller is to track a
-    trajectory (PX4: position, velocity and acceleration used, yaw absolute, yaw rate ignored). The velocity
-    fields carry the same names as :class:`VelocitySetpointNed` (they are the feed-forward velocity), so a
-    flight log writes either kind the same way.
-
-    Attributes
-    ----------
-    north_m, east_m, down_m : float
-        Position, m.
-    north_m_s, east_m_s, down_m_s : float
-        Velocity feed-forward, m/s.
-    north_m_s2, east_m_s2, down_m_s2 : float
-        Acceleration feed-forward, m/s^2.
-    yaw_rad : float
-        Heading, rad (clockwise from north).
-    yaw_rate_rad_s : float
-        The reference's yaw rate, rad/s (logged; not sent, the yaw is absolute).
-    """
-
-    north_m: float
-    east_m: float
-    down_m: float
-    north_m_s: float
-    east_m_s: float
-    down_m_s: float
-    north_m_s2: float
-    east_m_s2: float
-    down_m_s2: float
-    yaw_rad: float
-    yaw_rate_rad_s: float
-
-    def is_finite(self) -> bool:
-        """True when every field is finite."""
-        return all(math.isfinite(v) for v in self.__dict__.values())
-
-    def as_array(self) -> np.ndarray:
-        """``(4,)`` array of the velocity feed-forward (north, east, down m/s) and the yaw rate (rad/s), the
-        fields a flight log keeps of any setpoint."""
-        return np.array([self.north_m_s, self.east_m_s, self.down_m_s, self.yaw_rate_rad_s])
+__all__ = ["ControlOutput", "PositionTrackingController", "ReferenceVelocityController", "SetpointLimits",
+           "TrackingController", "describe_control"]
 
 
 @dataclass(frozen=True)
@@ -383,3 +312,32 @@ class PositionTrackingController(TrackingController):
         target = PositionTargetNed(float(ref[4]), float(ref[5]), float(ref[6]), *map(float, vel[:3]),
                                    *map(float, acc), float(wrap_angle(ref[7])), float(vel[3]))
         return ControlOutput(target, ref, x, self.vehicle.input_from_setpoint(vel), saturated)
+
+
+def describe_control(controller: TrackingController) -> dict[str, Any]:
+    """Which setpoint axes the gain flies and which are held, and by what law (the summaries' ``control``).
+
+    Parameters
+    ----------
+    controller : TrackingController
+        The axes of its model's layout are flown by the gain (``u = u_ff + K x``); the others are held on the
+        reference by position hold, ``v_ref + k (p_ref - p)`` with ``k = controller.hold_gain_1_s`` (1/s).
+
+    Returns
+    -------
+    dict
+        ``gain_axes`` and ``held_axes`` (lists of ``north``, ``east``, ``down``, ``yaw``),
+        ``hold_gain_1_s`` (1/s; ``None`` when no axis is held) and ``text``, the line the summaries print.
+    """
+    gain = [POSITION_OF[a] for a in controller.layout.axes]
+    held = [POSITION_OF[a] for a in AXES if POSITION_OF[a] not in gain]
+    k = float(controller.hold_gain_1_s)
+    text = f"gain K on {', '.join(gain)} (u = u_ff + K x)"
+    if held:
+        text += (f"; {', '.join(held)} not in the model: held on the reference by position hold, not by the "
+                 f"gain: v_ref + k (p_ref - p), k = {k:g} 1/s")
+        if "yaw" in held:
+            text += " (yaw: yaw_rate_ref + k (yaw_ref - yaw))"
+    else:
+        text += "; no axis held"
+    return {"gain_axes": gain, "held_axes": held, "hold_gain_1_s": k if held else None, "text": text}

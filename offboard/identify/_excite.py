@@ -27,7 +27,8 @@ import numpy as np
 from rrlqr.vehicles import AXES, POSITION_OF, Layout
 from trajectories import Hover
 
-from ._controller import ControlOutput, SetpointLimits, VelocitySetpointNed, wrap_angle
+from ..flight._controller import ControlOutput, SetpointLimits
+from ..transports._setpoints import VelocitySetpointNed, wrap_angle
 
 __all__ = ["AXIS_NAMES", "ExcitationController", "excitation_signal", "parse_axes"]
 

@@ -18,17 +18,17 @@ than what I would use otherwise? The pieces:
 * **A flight** (:func:`run_flight`) is a pure task: a :class:`FlightSpec` in (vehicle, controller, gain,
   trajectory, seeds), a :class:`FlightRecord` out. It runs the same :class:`~offboard.Flight`,
   :class:`~offboard.PymavlinkTransport` and :class:`sitl_mock.MockVehicle` code as ``offboard fly --fast``,
-  on a :class:`~offboard._simnet.SimulatedLoop` (simulated clock, in-memory loopback UDP carrying the real
-  MAVLink bytes), so the same spec gives the same record, bit for bit, in any process: which executor runs
-  it does not matter. ``link="udp"`` flies the same spec over real loopback UDP in lockstep instead (the
-  check that the simulated link changes nothing that matters).
+  on a :class:`~offboard.campaign._simnet.SimulatedLoop` (simulated clock, in-memory loopback UDP carrying
+  the real MAVLink bytes), so the same spec gives the same record, bit for bit, in any process: which
+  executor runs it does not matter. ``link="udp"`` flies the same spec over real loopback UDP in lockstep
+  instead (the check that the simulated link changes nothing that matters).
 * **Executors**: a local process pool (:func:`run_local`) or a Dask cluster (:func:`run_dask`).
 * **Statistics** (:func:`summarize`): per controller, the median, 95th percentile and worst case of each
   metric over the scored flights, the outcomes, and the checks the campaign is meant to answer.
 
 Per flight, over the tracking phase (from OFFBOARD to the end of the trajectory and its hold): RMS 3-D
 position error (m), its maximum after the entry transient and its maximum in it apart (m; the rule of
-:data:`offboard._flight.ENTRY_RULE`, :func:`offboard._flight.split_entry`, as in ``offboard fly``'s
+:data:`offboard.flight.ENTRY_RULE`, :func:`offboard.flight.split_entry`, as in ``offboard fly``'s
 summary and picture), RMS 3-D velocity error (m/s), setpoint effort (RMS of the norm of the
 velocity setpoint sent, m/s; for ``px4`` the velocity feed-forward, the position loop's correction being
 inside the vehicle), fraction of setpoints changed by the limits, the outcome (``completed``; ``aborted`` with
@@ -59,16 +59,16 @@ from rrlqr.validation import check_keys
 from rrlqr.vehicles import VehicleModel, px4
 from trajectories import Figure8
 
-from ._controller import (
+from ..flight._controller import (
     PositionTrackingController,
     ReferenceVelocityController,
     SetpointLimits,
     TrackingController,
 )
-from ._flight import ENTRY_RULE, Flight, FlightAborted, FlightConfig, split_entry
+from ..flight._flight import ENTRY_RULE, Flight, FlightAborted, FlightConfig, split_entry
+from ..flight._supervisor import AbortLimits
+from ..transports._transport import CommandError, LinkError
 from ._simnet import run_simulated
-from ._supervisor import AbortLimits
-from ._transport import CommandError, LinkError
 
 __all__ = [
     "CONTROLLERS", "METRICS", "CampaignResult", "Family", "FlightRecord", "FlightSpec", "Gains",
@@ -652,7 +652,7 @@ class FlightRecord:
     rms_position_m : float
         m (NaN when no tracking happened).
     max_position_m : float
-        Largest position error after the entry transient (:func:`offboard._flight.split_entry`), m (NaN when
+        Largest position error after the entry transient (:func:`offboard.flight.split_entry`), m (NaN when
         no tracking happened after it).
     rms_velocity_m_s, effort_m_s : float
         m/s.
@@ -726,7 +726,7 @@ async def _fly_controller(controller: Any, vehicle: LinearVehicle | MultirotorVe
     """Fly ``controller`` on ``vehicle``; return (outcome, cause, tracking_s, physics_diverged)."""
     from sitl_mock import MockVehicle
 
-    from ._mavlink import PymavlinkTransport
+    from ..transports._mavlink import PymavlinkTransport
 
     # tracking starts from a settled hover (within 2 cm of the take-off height), so that the start
     # transient does not depend on how soon the take-off is noticed
@@ -752,7 +752,7 @@ def _run_on(link: str, rate_hz: float, coro: Any) -> Any:
 
 
 def _metrics(log_path: Path) -> dict[str, float]:
-    from ._report import read_log
+    from ..flight._report import read_log
 
     d = read_log(log_path)
     rows = np.isfinite(d["sp_vn_m_s"]) & np.isfinite(d["meas_north_m"])  # rows of a control period
@@ -871,8 +871,8 @@ def run_excite(spec: ExciteSpec) -> ExciteRecord:
     ValueError
         Settings the excitation refuses (an amplitude beyond half a limit).
     """
-    from ._excite import ExcitationController
-    from .logs import read_csv_log
+    from ..identify._excite import ExcitationController
+    from ..logs import read_csv_log
 
     t0 = time.perf_counter()
     fam = spec.family
@@ -1266,7 +1266,7 @@ def plot_campaign(result: CampaignResult, specs: Sequence[FlightSpec], directory
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ._report import read_log
+    from ..flight._report import read_log
 
     out_dir = Path(directory)
     try:

@@ -40,8 +40,8 @@ from typing import NamedTuple
 
 from rrlqr.validation import as_positive_scalar
 
-from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
-from ._transport import TargetEcho
+from ..transports._setpoints import PositionTargetNed, VelocitySetpointNed, wrap_angle
+from ..transports._transport import TargetEcho
 
 __all__ = ["EchoCheck", "SetpointEchoMonitor"]
 

@@ -54,7 +54,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavwire import LOCKSTEP_MARK, interval_us
 from rrlqr.validation import as_positive_scalar
 
-from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
+from ._setpoints import PositionTargetNed, VelocitySetpointNed, wrap_angle
 from ._transport import (
     CommandError,
     LinkError,
@@ -117,13 +117,18 @@ _NATIVE_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, Lo
                   LogLevel.ERROR: logging.ERROR}
 
 
+#: The logger of the MAVSDK library's own lines (:func:`forward_native_log`): a name logging set-ups refer
+#: to, kept as it was before the transports had a room of their own.
+NATIVE_LOGGER = "offboard._mavsdk.native"
+
+
 def forward_native_log(enabled: bool = True) -> None:
     """Send the MAVSDK library's own log lines to :mod:`logging` instead of the terminal (opt-in).
 
     The native library prints its messages (discovery, timeouts, ...) to the terminal by default. Once
-    enabled, each line goes to the logger ``offboard._mavsdk.native`` at the matching level (DEBUG, INFO,
-    WARNING, ERROR), from MAVSDK's own threads, so handlers must be quick. The hook is process-wide;
-    ``enabled=False`` gives the terminal output back. Nothing calls this implicitly.
+    enabled, each line goes to the logger :data:`NATIVE_LOGGER` (``offboard._mavsdk.native``) at the
+    matching level (DEBUG, INFO, WARNING, ERROR), from MAVSDK's own threads, so handlers must be quick. The
+    hook is process-wide; ``enabled=False`` gives the terminal output back. Nothing calls this implicitly.
 
     Parameters
     ----------
@@ -133,7 +138,7 @@ def forward_native_log(enabled: bool = True) -> None:
     if not enabled:
         log_unsubscribe()
         return
-    native = logging.getLogger(f"{__name__}.native")
+    native = logging.getLogger(NATIVE_LOGGER)
 
     def on_line(level: LogLevel, message: str, file: str | None, line: int) -> bool:
         native.log(_NATIVE_LEVELS.get(level, logging.INFO), "%s", message)

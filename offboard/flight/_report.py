@@ -30,7 +30,7 @@ def read_log(path: str | Path) -> dict[str, np.ndarray]:
 
 def log_entry_split(d: dict[str, np.ndarray]) -> tuple[np.ndarray, EntrySplit]:
     """The tracking rows of a flight log (as :func:`read_log` gives it) split at the end of the entry
-    transient, by the rule of the flight's summary (:func:`offboard._flight.split_entry`).
+    transient, by the rule of the flight's summary (:func:`offboard.flight.split_entry`).
 
     Returns
     -------
@@ -101,7 +101,7 @@ def flight_figure(log_path: str | Path, *, title: str = ""):
     Left column: the path seen from above (east to the right, north up) over the reference, the height
     above the take-off point, and the position error per axis (measured minus reference) with its 3-D norm,
     the entry transient shaded and the maxima after it and in it in the title (:func:`log_entry_split`, the
-    rule of the flight's summary: :data:`offboard._flight.ENTRY_RULE`). Right column: the
+    rule of the flight's summary: :data:`offboard.flight.ENTRY_RULE`). Right column: the
     velocity setpoint sent against the measured velocity, per axis (north, east, down) and for the yaw rate.
     Every time plot shades the flight's phases (connect ... disarm) and uses the vehicle's clock, s.
 

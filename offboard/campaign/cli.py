@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
+from ..transports._transport import LinkError
 from ._campaign import (
     CONTROLLERS,
     CampaignResult,
@@ -35,7 +36,6 @@ from ._campaign import (
     to_text,
     write_csv,
 )
-from ._transport import LinkError
 
 __all__ = ["DASK_CONNECT_TIMEOUT_S", "EXIT_CODES", "add_parser", "run"]
 

@@ -47,7 +47,7 @@ from rrlqr.identify import FlightSeries
 from rrlqr.validation import MissingExtraError
 from rrlqr.vehicles import STATE_LABELS
 
-from ._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Phase
+from ..flight._flight import LOG_COLUMNS, LOG_TEXT_COLUMNS, Phase
 
 __all__ = ["MIN_INTACT_FRACTION", "MissingExtraError", "TlogWriter", "csv_damage", "read_csv_log", "read_log",
            "read_tlog", "read_ulog"]

@@ -1,6 +1,6 @@
-"""``offboard excite`` and ``offboard identify``: fly an excitation, then turn flight logs into a model file.
+"""``offboard excite`` and ``offboard identify`` once parsed: fly an excitation, turn logs into a model.
 
-``offboard excite`` flies :class:`offboard._excite.ExcitationController` through :class:`offboard.Flight`
+``offboard excite`` flies :class:`offboard.identify.ExcitationController` through :class:`offboard.Flight`
 (the machinery of ``offboard fly``, every safety rule included) and logs at the control rate (``--log``, our
 CSV; ``--tlog``, the MAVLink telemetry log in pymavlink's format).
 
@@ -35,132 +35,30 @@ import numpy as np
 
 from rrlqr.validation import as_positive_scalar
 
-__all__ = ["add_subcommands"]
+from .._cli_common import (
+    Progress,
+    check_lockstep,
+    gain_check,
+    load_vehicle_and_notes,
+    print_summary,
+    setpoint_rate_warning,
+    show_preflight,
+    start_embedded_mock,
+    supervision,
+    warn_link,
+    written_log,
+)
+from ..flight import AbortLimits, Flight, FlightConfig, SetpointLimits
+from ..logs import TlogWriter, read_log
+from ..transports import open_transport
+from ._excite import ExcitationController, parse_axes
 
-
-def add_subcommands(sub: Any) -> None:
-    """Register ``excite`` and ``identify`` on the ``offboard`` sub-parsers (each sets ``run``)."""
-    from .cli import EXIT_CODES
-
-    e = sub.add_parser("excite", help="from a hover, excite the velocity loop axis by axis, land",
-                       description="Take off, hover, send per axis velocity setpoints that excite the "
-                       "velocity loop (kept in a box around the hover point by a gentle position "
-                       "correction), land. Every safety rule of 'offboard fly' applies. Without --url an "
-                       "embedded mock vehicle is flown.", epilog=EXIT_CODES)
-    from .cli import FAST_HELP, TRANSPORT_HELP, URL_HELP
-
-    e.add_argument("--url", help=URL_HELP)
-    e.add_argument("--transport", choices=("pymavlink", "mavsdk"), default="pymavlink", help=TRANSPORT_HELP)
-    e.add_argument("--axes", default="north,east,down,yaw", help="axes to excite, in order "
-                   "(north,east,down,yaw; default all four)")
-    e.add_argument("--signal", choices=("chirp", "prbs", "steps"), default="prbs",
-                   help="excitation per axis, of --amplitude: chirp (a logarithmic sine sweep), prbs (a "
-                   "pseudo-random binary sequence, seeded by --seed) or steps (+, -, -, +)")
-    e.add_argument("--amplitude", type=float, default=0.5, help="signal amplitude, m/s (rad/s on yaw); "
-                   "default 0.5")
-    e.add_argument("--duration", type=float, default=20.0, help="signal per axis, s (default 20)")
-    e.add_argument("--box", type=float, default=2.0, help="half-width of the box around the hover point, m")
-    e.add_argument("--altitude", type=float, default=2.0, help="hover height above the take-off point, m")
-    e.add_argument("--rate", type=float, default=100.0, help="control and log rate, Hz (default 100)")
-    e.add_argument("--model", default="px4", metavar="NAME|FILE",
-                   help="vehicle model: the embedded mock flies it, and the excitation's position hold is "
-                   "checked on it before arming (default px4)")
-    e.add_argument("--fast", action="store_true", help=FAST_HELP)
-    e.add_argument("--alpha", default="random", help="embedded mock: random | fixed:a1,...,aV")
-    e.add_argument("--seed", type=int, default=0, help="embedded mock's seed, and the PRBS's")
-    e.add_argument("--stale-after", type=float, default=0.2, help="telemetry age that stops the flight, s")
-    e.add_argument("--connect-timeout", type=float, default=15.0, help="wait for the vehicle, s")
-    e.add_argument("--min-altitude", type=float, default=0.5, metavar="M",
-                   help="abort below this height above the take-off point, m (default 0.5)")
-    e.add_argument("--abort-error", type=float, metavar="M", help="abort when the vehicle is this far from "
-                   "the hover point, m (default 1.5 times --box)")
-    e.add_argument("--saturation-timeout", type=float, default=1.0, metavar="S",
-                   help="abort when setpoints stay saturated this long, s (default 1)")
-    e.add_argument("--recovery-timeout", type=float, default=60.0, metavar="S",
-                   help="after an abort or an outage, keep trying hold, land, disarm this long, s")
-    e.add_argument("--max-speed", type=float, default=5.0, help="horizontal setpoint limit, m/s")
-    e.add_argument("--max-vertical-speed", type=float, default=2.0, help="vertical setpoint limit, m/s")
-    e.add_argument("--max-yaw-rate", type=float, default=1.5, help="yaw-rate setpoint limit, rad/s")
-    from .cli import add_gain_check_arguments, add_supervision_arguments
-
-    add_supervision_arguments(e, divergence_note=", counted only beyond --box")
-    add_gain_check_arguments(e)
-    e.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log at the control rate")
-    e.add_argument("--tlog", type=Path, metavar="FILE.tlog", help="MAVLink telemetry log (pymavlink)")
-    e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    e.add_argument("--quiet", action="store_true", help="no live progress line")
-    e.add_argument("--verbose", action="store_true", help="log everything")
-    from sitl_mock import add_plant_arguments
-
-    add_plant_arguments(e)  # the embedded mock's plant
-    e.set_defaults(run=_excite)
-
-    i = sub.add_parser("identify", help="identify the velocity loop and its polytope from flight logs",
-                       description="Fit setpoint -> velocity per axis (first order with delay, second "
-                       "order with real or complex poles; output error, order and delay by held-out "
-                       "simulation fit), refuse fits that cannot be a velocity loop, build the uncertainty "
-                       "polytope covering the confidence region of every estimate (one per log or window) "
-                       "plus declared variation, check that its gain may fly, and write a model file.")
-    i.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="flight logs: .csv (ours), .tlog, .ulg")
-    i.add_argument("--axes", help="axes to identify (north,east,down,yaw); default: every excited axis, "
-                   "the others refused")
-    i.add_argument("--max-order", type=int, choices=(1, 2), default=2,
-                   help="highest model order tried per axis: 1 (first order with delay) or 2 (second order, "
-                   "real or complex poles)")
-    i.add_argument("--max-delay", type=float, default=0.05, metavar="S", help="largest delay tried, s "
-                   "(default 0.05)")
-    i.add_argument("--vertex-cap", "--vertices", dest="vertices", type=int, default=16, metavar="N",
-                   help="cap on the polytope's vertices; more are reduced to an outer approximation "
-                   "(default 16)")
-    i.add_argument("--polytope", choices=("hull", "box"), default="hull",
-                   help="vertices: the convex hull of the regions when it fits the cap, or always the box "
-                   "in their principal coordinates (default hull)")
-    i.add_argument("--confidence", type=float, default=0.95, metavar="C", help="confidence level of each "
-                   "estimate's region the polytope covers, per axis: a fraction or a percentage "
-                   "(default 0.95)")
-    i.add_argument("--gain-range", metavar="LOW,HIGH", help="declared variation: multipliers of the static "
-                   "gain added to the estimates' regions (e.g. 0.8,1.2)")
-    i.add_argument("--tau-range", metavar="LOW,HIGH", help="declared variation: multipliers of the time "
-                   "constants (e.g. 0.8,1.25)")
-    i.add_argument("--min-fit", type=float, default=50.0, metavar="PERCENT", help="refuse an axis whose "
-                   "held-out simulation fit is below this (default 50)")
-    i.add_argument("--windows", type=int, default=1, help="estimates per log (default 1)")
-    i.add_argument("--rate", type=float, default=100.0, help="the model's rate (control rate), Hz")
-    i.add_argument("--name", default="identified", help="model name")
-    i.add_argument("--format", choices=("json", "text"), default="text",
-                   help="text: one line per axis, the polytope and the design check; json: the "
-                   "identification, layout, design check and tuning as one object")
-    i.add_argument("--output", type=Path, metavar="MODEL.json", help="write the model file")
-    i.add_argument("--no-tune", action="store_true", help="write the default design settings (closed form, "
-                   "mu 1, the identification's weights) instead of the knobs rrlqr tune chooses for the "
-                   "model (default: tuned for the default figure-8, gain margin 2, delay margin 0.15 s)")
-    i.add_argument("--plot", type=Path, metavar="FILE.png", help="measured and simulated velocity per axis "
-                   "with the polytope's envelope (where it has one)")
-    i.add_argument("--verbose", action="store_true", help="log everything")
-    i.set_defaults(run=_identify)
+__all__ = ["plot_identification", "run_excite", "run_identify"]
 
 
 # --- excite ------------------------------------------------------------------------------------------------
-async def _excite(args: argparse.Namespace) -> int:
-    from ._controller import SetpointLimits
-    from ._excite import ExcitationController, parse_axes
-    from ._flight import Flight, FlightConfig
-    from ._supervisor import AbortLimits
-    from .cli import (
-        _load_vehicle,
-        _print_summary,
-        _Progress,
-        _transport,
-        check_lockstep,
-        gain_check,
-        setpoint_rate_warning,
-        show_preflight,
-        start_embedded_mock,
-        supervision,
-        warn_link,
-        written_log,
-    )
-
+async def run_excite(args: argparse.Namespace) -> int:
+    """``offboard excite`` once parsed: check, fly the excitation (embedded mock or ``--url``), summarize."""
     for name in ("rate", "stale_after", "connect_timeout", "min_altitude", "saturation_timeout",
                  "recovery_timeout", "box"):
         as_positive_scalar(f"--{name.replace('_', '-')}", getattr(args, name))
@@ -187,14 +85,14 @@ async def _excite(args: argparse.Namespace) -> int:
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
                           abort=abort, geofence=fence, lockstep=args.fast)
-    vehicle, _, covers = _load_vehicle(args.model, args.rate)
+    vehicle, _, covers = load_vehicle_and_notes(args.model, args.rate)
     # the feedback this flight flies is the position hold: checked as a gain is, on a coarser sampling of
     # the simplex (vertices, edge midpoints, centroid and 21 samples) for its 1 + 2 * axes regimes
     check = gain_check(args, vehicle, controller.hold_gains(vehicle.layout),
                        what="the excitation's position hold", covers=covers, points=21)
     warn_link(args, config)
     duration = float(controller.trajectory.duration_s)
-    progress = _Progress(1, duration, not args.quiet)
+    progress = Progress(1, duration, not args.quiet)
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
                              f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m",
                              "position hold": controller.hold_text()}
@@ -203,9 +101,7 @@ async def _excite(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            url = await start_embedded_mock(stack, args, vehicle, limits)
-            extra["vehicle"] = f"embedded mock {vehicle.name} on the {args.plant} plant " \
-                               f"({'lockstep' if args.fast else 'real time'}, alpha {args.alpha})"
+            url, extra["vehicle"] = await start_embedded_mock(stack, args, vehicle, limits)
         else:
             if args.fast:
                 extra["vehicle"] = f"at {url}, in lockstep as --fast says"
@@ -213,10 +109,8 @@ async def _excite(args: argparse.Namespace) -> int:
                                            f"control: {control['text']}"], check, limits, abort,
                            [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
                             f"{args.altitude:g} m above the take-off point"])
-        transport = _transport(args.transport, url)
+        transport = open_transport(args.transport, url)
         if args.tlog is not None:
-            from .logs import TlogWriter
-
             tlog = TlogWriter(args.tlog)
             transport.packet_sink = tlog  # type: ignore[attr-defined]
         flight = Flight(transport, controller, config,  # type: ignore[arg-type]
@@ -240,7 +134,7 @@ async def _excite(args: argparse.Namespace) -> int:
             if (written := written_log(flight, args.log)) is not None:
                 extra["log"] = written
             if not refused:
-                _print_summary(flight.summary, as_json=args.json, extra=extra, check=check, control=control)
+                print_summary(flight.summary, as_json=args.json, extra=extra, check=check, control=control)
     return 0 if flight.summary.completed else 1
 
 
@@ -439,11 +333,10 @@ def plot_identification(result: Any, png_path: str | Path) -> dict[str, list[str
     return legends
 
 
-async def _identify(args: argparse.Namespace) -> int:
+async def run_identify(args: argparse.Namespace) -> int:
+    """``offboard identify`` once parsed: read the logs, fit, check the gain, write the model file, say what
+    comes next."""
     from rrlqr.identify import identify
-
-    from ._excite import parse_axes
-    from .logs import read_log
 
     as_positive_scalar("--rate", args.rate)
     if not (math.isfinite(args.max_delay) and args.max_delay >= 0):

@@ -5,12 +5,12 @@ One :class:`asyncio.TaskGroup` owns the tasks of a flight:
 * the **streamer** runs the controller once per telemetry sample (the vehicle streams position at the
   control rate, set with SET_MESSAGE_INTERVAL), so the receive-to-send path is one controller update; when a
   period passes with no new sample it re-sends from the latest one and counts a missed period. While
-  tracking it also watches every sample (:class:`~offboard._supervisor.TrackingMonitor`: altitude floor,
-  error bound, divergence, saturation; the vehicle's armed state, landed state and mode; and the vehicle's
-  echo of the setpoint it follows against the setpoints sent, :class:`~offboard._echo.SetpointEchoMonitor`,
-  which catches another sender): any of them, or a stale sample (:func:`~offboard._supervisor.stale_sample`),
-  ends the tracking; in every phase before the end of tracking it also keeps the vehicle inside the
-  geofence (:class:`~offboard._supervisor.Geofence`, around the take-off point): leaving it ends the flight;
+  tracking it also watches every sample (:class:`~offboard.TrackingMonitor`: altitude floor, error bound,
+  divergence, saturation; the vehicle's armed state, landed state and mode; and the vehicle's echo of the
+  setpoint it follows against the setpoints sent, :class:`~offboard.SetpointEchoMonitor`, which catches
+  another sender): any of them, or a stale sample (:func:`~offboard.flight._supervisor.stale_sample`), ends
+  the tracking; in every phase before the end of tracking it also keeps the vehicle inside the
+  geofence (:class:`~offboard.Geofence`, around the take-off point): leaving it ends the flight;
 * the **supervisor** watches the heartbeat (its silence makes the mode seen stale);
 * the **sequence** is the script itself.
 
@@ -61,10 +61,11 @@ import numpy as np
 from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
-from ._controller import ControlOutput, PositionTargetNed, TrackingController, VelocitySetpointNed
+from ..transports._setpoints import PositionTargetNed, VelocitySetpointNed
+from ..transports._transport import CommandError, LinkError, Telemetry, Transport
+from ._controller import ControlOutput, TrackingController
 from ._echo import EchoCheck, SetpointEchoMonitor
 from ._supervisor import AbortLimits, Geofence, TrackingMonitor, stale_sample
-from ._transport import CommandError, LinkError, Telemetry, Transport
 
 __all__ = ["ENTRY_FRACTION", "ENTRY_MAX_S", "ENTRY_RULE", "LOG_COLUMNS", "LOG_TEXT_COLUMNS",
            "PASSING_REFUSALS", "PILOT_MODES", "EntrySplit", "Flight", "FlightAborted", "FlightConfig",
@@ -226,7 +227,7 @@ class FlightConfig:
         Control and telemetry rate, Hz (the gain's model has ``dt = 1 / rate_hz``).
     stale_after_s : float
         Telemetry older than this ends the tracking, s: on the vehicle's clock, and on a real-time vehicle
-        also on the local clock (:func:`offboard._supervisor.stale_sample`).
+        also on the local clock (:func:`offboard.flight._supervisor.stale_sample`).
     connect_timeout_s, takeoff_timeout_s : float
         Bounds on the waits for the vehicle and for the climb, s (wall clock).
     command_timeout_s : float
@@ -255,9 +256,9 @@ class FlightConfig:
     abort : AbortLimits
         The tracking checks (altitude floor, error bound, divergence, saturation).
     echo : EchoCheck
-        The setpoint echo check (:mod:`offboard._echo`): the vehicle's POSITION_TARGET_LOCAL_NED against
-        the setpoints sent; a sustained mismatch ends the tracking. A vehicle that does not stream it is
-        flown without the check (``FlightSummary.setpoint_echo`` says which).
+        The setpoint echo check (:mod:`offboard.flight._echo`): the vehicle's POSITION_TARGET_LOCAL_NED
+        against the setpoints sent; a sustained mismatch ends the tracking. A vehicle that does not stream it
+        is flown without the check (``FlightSummary.setpoint_echo`` says which).
     geofence : Geofence
         The cylinder around the take-off point (for a vehicle already in the air: around where the flight
         started, heights from the local origin) that the vehicle must not leave before tracking ends;
