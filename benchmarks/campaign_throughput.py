@@ -14,7 +14,7 @@ import argparse
 import os
 import time
 
-from offboard.campaign._campaign import (
+from offboard.campaign import (
     Family,
     FlightSpec,
     design_gains,

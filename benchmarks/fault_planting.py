@@ -5,17 +5,18 @@
 
 A fault file (TOML) names the module, the tests that exercise it, and the faults:
 
-    file = "offboard/_supervisor.py"
+    file = "offboard/flight/_supervisor.py"
     tests = ["tests/offboard/test_supervisor.py"]
     [[fault]]
     what = "abort error doubled"
     old = "abort_error_m: float = 1.0"
     new = "abort_error_m: float = 2.0"
 
-``old`` must occur exactly once in the file. Each fault runs in a fresh copy of the tracked files (so the
-working tree is never touched), with ``PYTHONPATH`` pointing at the copy; the tests run first unmodified
-(they must pass), then once per fault with ``pytest -x``: a fault is caught when they fail. Prints one line
-per fault and the catch rate per file.
+A fault may name a file of its own (``file = "..."`` next to its ``what``), for a module split into
+several files; ``old`` must occur exactly once in the fault's file. Each fault runs in a fresh copy of the
+tracked files (so the working tree is never touched), with ``PYTHONPATH`` pointing at the copy; the tests
+run first unmodified (they must pass), then once per fault with ``pytest -x``: a fault is caught when they
+fail. Prints one line per fault and the catch rate per file.
 """
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def _one(spec: dict, fault: dict | None, files: list[str], timeout_s: float) -> 
         tree = Path(tmp)
         _copy(tree, files)
         if fault is not None:
-            path = tree / spec["file"]
+            path = tree / fault.get("file", spec["file"])
             text = path.read_text()
             count = text.count(fault["old"])
             if count != 1:

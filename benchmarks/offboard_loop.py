@@ -11,7 +11,7 @@ import asyncio
 import time
 
 from offboard import Flight, FlightConfig, TrackingController
-from offboard.cli import _transport
+from offboard.transports import open_transport
 from rrlqr import design
 from rrlqr.vehicles import px4
 from sitl_mock import MockConfig, MockVehicle
@@ -27,7 +27,7 @@ async def fly(speed: str, seconds: float, transport: str, *, plant=None,
     cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random", speed=speed,
                      seed=seed, plant="linear" if plant is None else plant)
     async with MockVehicle(cfg) as mock:
-        flight = Flight(_transport(transport, f"udpout://127.0.0.1:{mock.address[1]}"),
+        flight = Flight(open_transport(transport, f"udpout://127.0.0.1:{mock.address[1]}"),
                         TrackingController(vehicle, K, traj), FlightConfig(rate_hz=100.0))
         t0, sim0 = time.perf_counter(), mock.truth().time_s
         summary = await flight.run()

@@ -11,38 +11,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import sys
-import time
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
 
-from ..transports._transport import LinkError
-from ._campaign import (
-    CONTROLLERS,
-    CampaignResult,
-    design_gains,
-    identify_family,
-    load_family,
-    make_excite_specs,
-    make_specs,
-    plot_campaign,
-    run_dask,
-    run_excite,
-    run_flight,
-    run_local,
-    to_json,
-    to_text,
-    write_csv,
-)
+from ._designs import CONTROLLERS
+from ._executors import DASK_CONNECT_TIMEOUT_S, check_scheduler, default_workers, executor, missing_dask_hint
+from ._family import load_family
+from ._output import plot_campaign, to_json, to_text, write_csv
+from ._run import run_campaign
 
 __all__ = ["DASK_CONNECT_TIMEOUT_S", "EXIT_CODES", "add_parser", "run"]
 
-#: How long the Dask scheduler of ``--dask`` gets to accept a connection (and Dask's client to connect), s.
-DASK_CONNECT_TIMEOUT_S = 5.0
-#: Dask's default scheduler port, for an address that gives none.
-_DASK_PORT = 8786
 #: What the exit codes of ``offboard campaign`` mean (its ``--help`` prints it).
 EXIT_CODES = ("Exit codes: 0 the campaign ran (whatever its flights did: aborted flights are results, "
               "not errors); 2 bad input (one line on stderr); 4 a missing optional extra (cluster for "
@@ -53,8 +33,6 @@ EXIT_CODES = ("Exit codes: 0 the campaign ran (whatever its flights did: aborted
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``campaign`` on the ``offboard`` subparsers ``sub``; returns its parser."""
-    from ._campaign import default_workers
-
     p = sub.add_parser(
         "campaign", help="fly a vehicle family with several controllers and compare them",
         description="Fly the figure-8 on every held-out vehicle of a family with every controller (the same "
@@ -125,52 +103,17 @@ def _check(args: argparse.Namespace) -> list[str]:
     return _controllers(args.controllers)
 
 
-def _check_scheduler(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
-    """Fail fast on ``--dask``: the scheduler at ``address`` must accept a TCP connection in ``timeout_s``.
-
-    ``tcp://HOST:PORT``, ``tls://HOST:PORT`` or ``HOST:PORT`` (port 8786 when left out) are tried; other
-    Dask transports are left to Dask's own connect, bounded by the same timeout (s).
-
-    Raises
-    ------
-    ValueError
-        An address without a host or with a bad port (exit 2).
-    LinkError
-        Nothing accepts the connection in time (exit 4; the line says why).
-    """
-    parts = urlsplit(address if "://" in address else f"tcp://{address}")
-    if parts.scheme not in ("tcp", "tls"):
-        return
-    try:
-        host, port = parts.hostname, parts.port or _DASK_PORT
-    except ValueError as exc:
-        raise ValueError(f"bad --dask address {address!r}: {exc}") from None
-    if not host:
-        raise ValueError(f"bad --dask address {address!r}: no host (e.g. tcp://SCHEDULER:{_DASK_PORT})")
-    try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        why = exc.strerror or str(exc) or type(exc).__name__
-        raise LinkError(f"no Dask scheduler at {address}: {why} (connecting for at most {timeout_s:g} s)"
-                        ) from None
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the campaign described by the parsed ``args``; returns the exit code (raises on bad input)."""
     from rrlqr.validation import MissingExtraError
-
-    from ._campaign import default_workers
 
     controllers = _check(args)
     if args.dask is not None:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            from ._campaign import missing_dask_hint
-
             raise MissingExtraError(missing_dask_hint()) from None
-        _check_scheduler(args.dask)
+        check_scheduler(args.dask)
     if args.plot is not None:
         try:
             import matplotlib  # noqa: F401
@@ -190,58 +133,26 @@ def run(args: argparse.Namespace) -> int:
     from rrlqr.cli import progress_bar
 
     workers = args.workers or default_workers()
-    executor = f"dask {args.dask}" if args.dask is not None else \
+    where = f"dask {args.dask}" if args.dask is not None else \
         f"{workers} local worker{'s' if workers > 1 else ''}"
-
-    def execute(specs: list[Any], task: Any, what: str) -> list[Any]:
-        bar = None if args.quiet else progress_bar(len(specs), what)
-
-        def progress(rec: Any) -> None:
-            if bar is not None:
-                bar.update(1)
-
-        try:
-            if args.dask is not None:
-                try:
-                    return run_dask(specs, address=args.dask, progress=progress, task=task,
-                                    timeout_s=DASK_CONNECT_TIMEOUT_S)
-                except OSError as exc:
-                    raise LinkError(f"no Dask scheduler at {args.dask}: {exc}") from None
-            return run_local(specs, workers=workers, progress=progress, task=task)
-        finally:
-            if bar is not None:
-                bar.close()
-
-    t0 = time.perf_counter()
-    design_flights: list[Any] = []
-    identification = None
-    design_vehicle = None
     if args.plant == "multirotor":
         try:
             import rotorpy  # noqa: F401 - the 'sim' extra, checked before anything is flown
         except ImportError:
             raise MissingExtraError("--plant multirotor needs rotorpy: install the 'sim' extra "
                                     "(pip install 'rrlqr[sim]')") from None
-        excite = make_excite_specs(family, flights=args.flights, design_fraction=args.design_fraction,
-                                   seed=args.seed, plant=args.plant)
-        design_flights = execute(excite, run_excite, "design flights")
-        design_vehicle, identification = identify_family(design_flights, family)
+
     def designed(name: str) -> None:
         if not args.quiet:
             print(f"offboard campaign: gain {name} designed", file=sys.stderr)
 
-    gains = design_gains(family, controllers, design_vehicle, progress=designed)
-    for name, why in gains.left_out.items():
+    def left_out(name: str, why: str) -> None:
         print(f"offboard campaign: {name} left out (not flown): {why}", file=sys.stderr)
-    controllers = [c for c in controllers if c not in gains.left_out]
-    if not controllers:
-        raise ValueError("no controller left to fly: every design failed (see above)")
-    specs, n_design = make_specs(family, gains, controllers, flights=args.flights,
-                                 design_fraction=args.design_fraction, seed=args.seed, plant=args.plant,
-                                 design_vehicle=design_vehicle)
-    records = execute(specs, run_flight, "flights")
-    result = CampaignResult(args.plant, args.seed, args.flights, n_design, controllers, family, gains,
-                            records, time.perf_counter() - t0, executor, design_flights, identification)
+
+    execute = executor(workers=workers, dask=args.dask, progress_bar=None if args.quiet else progress_bar)
+    result, specs = run_campaign(family, controllers, plant=args.plant, flights=args.flights,
+                                 design_fraction=args.design_fraction, seed=args.seed, execute=execute,
+                                 executor=where, designed=designed, left_out=left_out)
     if args.csv is not None:
         write_csv(result, args.csv)
     if args.plot is not None:

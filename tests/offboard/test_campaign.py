@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from offboard import PositionTargetNed, PositionTrackingController, ReferenceVelocityController
-from offboard.campaign._campaign import (
+from offboard.campaign import (
     CONTROLLERS,
     Family,
     FlightSpec,
@@ -304,7 +304,7 @@ def test_family_file(tmp_path):
 
 # --- statistics and the text table (known inputs, known statistics) --------------------------------------
 def _records(rms_by_controller: dict[str, list[float]], *, crashed: tuple[str, ...] = ()) -> list:
-    from offboard.campaign._campaign import FlightRecord
+    from offboard.campaign import FlightRecord
 
     out = []
     for c, values in rms_by_controller.items():
@@ -316,7 +316,7 @@ def _records(rms_by_controller: dict[str, list[float]], *, crashed: tuple[str, .
 
 
 def _result(records, controllers, *, tuned=True, pg=None):
-    from offboard.campaign._campaign import CampaignResult, Gains
+    from offboard.campaign import CampaignResult, Gains
 
     held = max(r.vehicle for r in records) + 1
     return CampaignResult("linear", 0, held, 0, list(controllers), Family(),
@@ -324,7 +324,7 @@ def _result(records, controllers, *, tuned=True, pg=None):
 
 
 def test_summary_statistics_best_controller_and_checks_from_known_flights():
-    from offboard.campaign._campaign import summarize, to_text
+    from offboard.campaign import summarize, to_text
 
     rms = {"rrlqr-closed": [0.01, 0.02, 0.04, 0.03], "lqr": [0.01, 0.02, 0.04, 0.03],
            "px4": [0.1, 0.2, 0.05, 0.09]}
@@ -346,7 +346,7 @@ def test_summary_statistics_best_controller_and_checks_from_known_flights():
 
 
 def test_a_ratio_beyond_the_tolerance_fails_and_says_why():
-    from offboard.campaign._campaign import RATIO_TOLERANCE, summarize, to_text
+    from offboard.campaign import RATIO_TOLERANCE, summarize, to_text
 
     worse = 0.04 * (1 + 3 * RATIO_TOLERANCE)
     rms = {"rrlqr-closed": [0.01, worse], "lqr": [0.01, 0.04], "px4": [0.02, 0.05]}

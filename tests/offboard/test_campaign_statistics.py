@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 from synthetic_log import write_csv_log
 
-from offboard.campaign._campaign import (
+from offboard.campaign import (
     CampaignResult,
     Family,
     FlightRecord,
     Gains,
-    _metrics,
     classify,
     make_specs,
     split,
@@ -23,6 +22,7 @@ from offboard.campaign._campaign import (
     to_text,
     worst_flights,
 )
+from offboard.campaign._flights import _metrics
 
 NAN = float("nan")
 

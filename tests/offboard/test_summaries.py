@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from offboard.campaign._campaign import _metrics
+from offboard.campaign._flights import _metrics
 from offboard.flight._flight import ENTRY_FRACTION, ENTRY_MAX_S, split_entry
 from offboard.flight._report import flight_figure, read_log
 from rrlqr.identify import AxisStructure, realize
