@@ -408,6 +408,37 @@ def _state_text(tr: Transport, height_m: float = math.nan) -> str:
     return text if not math.isfinite(height_m) else f"{text}, {height_m:.1f} m above the take-off point"
 
 
+async def retry_with_backoff(attempt: Callable[[], Awaitable[bool]], *, pause_s: float = 0.1,
+                             max_pause_s: float = 1.0) -> None:
+    """Call ``attempt`` until it returns True, with a pause between tries that doubles up to ``max_pause_s``.
+
+    The one retry rule of the flight's commands (:meth:`Flight._confirmed`, the telemetry rate): ``attempt``
+    decides when to give up (it raises) and what to log; this waits ``pause_s``, ``2 pause_s``, ... (s).
+    """
+    pause = pause_s
+    while not await attempt():
+        await asyncio.sleep(pause)
+        pause = min(pause * 2, max_pause_s)
+
+
+@dataclass
+class _BringDown:
+    """Where a bring-down stands: its deadline (local monotonic time, s), what the outcome's reason starts
+    with, the backoff while the link is silent, the Hold tried, and what was said already."""
+
+    prefix: str
+    deadline: float
+    pause_s: float = 0.25
+    hold_since: float | None = None
+    hold_tries: int = 0
+    silent_logged: bool = False
+    pilot_logged: bool = False
+
+    def may_hold(self) -> bool:
+        """Hold not reached yet and tried less than twice (then it lands)."""
+        return self.hold_since is None and self.hold_tries < 2
+
+
 class Flight:
     """Fly one trajectory with one controller over one transport.
 
@@ -603,13 +634,20 @@ class Flight:
         """
         cfg, loop = self.config, asyncio.get_running_loop()
         deadline = loop.time() + (cfg.command_budget_s if budget_s is None else budget_s)
-        pause, attempts = 0.1, 0
+        attempts = 0
         last: CommandError | None = None
-        while True:
+
+        def confirmed() -> bool:
             if done():
                 self._event(f"{name} confirmed by the vehicle" + (f" (attempt {attempts})" if attempts > 1
                                                                      else ""))
-                return
+                return True
+            return False
+
+        async def attempt() -> bool:
+            nonlocal attempts, last
+            if confirmed():
+                return True
             attempts += 1
             refused: CommandError | None = None
             try:
@@ -624,7 +662,7 @@ class Flight:
                 last = CommandError(name, "TIMEOUT")
             wait_s = cfg.confirm_wait_s if refused is None else min(cfg.confirm_wait_s, 0.5)
             if await self._until(done, wait_s):
-                continue
+                return confirmed()
             if refused is not None:
                 self._event(f"{name} refused ({refused.result}); the vehicle's state agrees: "
                             f"{_state_text(self.transport)}")
@@ -637,20 +675,21 @@ class Flight:
                     raise CommandError(name, last.result, detail) from last
                 raise CommandError(name, "TIMEOUT", detail) from last
             log.info("%s not confirmed yet (attempt %d: %s); retrying", name, attempts, last)
-            await asyncio.sleep(pause)
-            pause = min(pause * 2, 1.0)
+            return False
+
+        await retry_with_backoff(attempt)
 
     async def _set_rate(self) -> None:
         """Ask for telemetry at ``rate_hz``; an unanswered request passes if the samples already come."""
         cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
         deadline = loop.time() + cfg.command_budget_s
-        pause = 0.1
-        while True:
+
+        async def attempt() -> bool:
             try:
                 async with asyncio.timeout(cfg.command_timeout_s):
                     await tr.set_telemetry_rate(cfg.rate_hz)
                 self._event(f"telemetry rate {cfg.rate_hz:g} Hz accepted")
-                return
+                return True
             except (CommandError, TimeoutError) as exc:
                 result = exc.result if isinstance(exc, CommandError) else "TIMEOUT"
                 if result != "TIMEOUT" or loop.time() >= deadline:
@@ -658,10 +697,11 @@ class Flight:
                     if rate >= 0.5 * cfg.rate_hz:
                         self._event(f"telemetry rate request not acknowledged ({result}); samples arrive at "
                                     f"{rate:.0f} Hz")
-                        return
+                        return True
                     raise
-            await asyncio.sleep(pause)
-            pause = min(pause * 2, 1.0)
+            return False
+
+        await retry_with_backoff(attempt)
 
     async def _set_target_rate(self) -> None:
         """Ask for the setpoint echo at ``echo.rate_hz``, once: a refusal leaves it at the vehicle's rate."""
@@ -1168,112 +1208,156 @@ class Flight:
             The vehicle did not confirm landed and disarmed in time (the message gives its state), or it
             restarted (the message gives where the vehicle we flew was last seen).
         """
-        cfg, tr, loop = self.config, self.transport, asyncio.get_running_loop()
-        if deadline is None:
-            deadline = loop.time() + cfg.recovery_timeout_s
-        pause = 0.25
-        hold_since: float | None = None
-        hold_tries = 0
-        silent_logged = pilot_logged = False
-        prefix = "trajectory flown" if cause is None else cause
+        cfg, loop = self.config, asyncio.get_running_loop()
+        down = _BringDown("trajectory flown" if cause is None else cause,
+                          loop.time() + cfg.recovery_timeout_s if deadline is None else deadline)
         while True:
             now = loop.time()
-            st = tr.status
-            live = self._live()
             if not self._streaming and now - self._last_state_row >= 1.0 / cfg.rate_hz:
                 self._last_state_row = now  # the streamer is gone (a failure ended it): log the state here
                 self._state_row()
-            if live:
-                if silent_logged:
-                    note = self._changed_while_silent()
-                    self._silent_state = None
-                    self._event(f"telemetry back: vehicle reports {_state_text(tr)}"
-                                + (f" ({note})" if note else ""))
-                    silent_logged, pause = False, 0.25
-                restart = self._restart_text()
-                if restart is not None and not st.armed:
-                    text = restart if restart == prefix else f"{prefix}; {restart}"
-                    text += f"; after the restart it reports {_state_text(tr)}"
-                    self._event(text, phase=Phase.DISARM)
-                    raise self._give_up(FlightAborted(text))
-                if not st.armed and st.landed_state == "ON_GROUND" and self._state_current():
-                    fall = self._fall_text()
-                    if fall is not None:
-                        self._event(f"vehicle on the ground and disarmed after a fall: {fall}",
-                                    phase=Phase.DISARM)
-                        self.summary.reason = f"{prefix}; {fall}"
-                        return
-                    self.summary.landed_confirmed = True
-                    self._event("vehicle confirmed landed and disarmed", phase=Phase.DISARM)
-                    own = f"; {self._failsafe_note}" if self._failsafe_note else ""
-                    self.summary.reason = f"{prefix}{own}; vehicle confirmed landed and disarmed"
+            if self._live():
+                if await self._bring_down_step(down, now):
                     return
-                if st.mode in PILOT_MODES:
-                    if self._state_current():
-                        await self._hand_over(prefix, deadline)
-                    if not pilot_logged:
-                        self._event(f"a pilot flies the vehicle ({st.mode}): no command sent")
-                        pilot_logged = True
-                elif st.armed and st.landed_state == "ON_GROUND":
-                    self._phase = Phase.DISARM
-                    await self._attempt("disarm", tr.disarm, lambda: not tr.status.armed, deadline=deadline)
-                elif st.mode == "AUTO.LAND" or not st.armed:
-                    self._phase = Phase.LAND if st.armed else Phase.DISARM  # wait for the ground
-                elif st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
-                    self._phase = Phase.HOLD
-                    hold_tries += 1
-                    if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
-                                           deadline=deadline):
-                        hold_since = loop.time()
-                else:  # in Hold (or Hold could not be confirmed twice): land
-                    if hold_since is None:
-                        hold_since = now
-                        self._event("vehicle in Hold" if st.mode == "AUTO.LOITER"
-                                    else f"Hold not confirmed (vehicle reports {st.mode}): landing")
-                    if now - hold_since >= cfg.hold_before_land_s or st.mode != "AUTO.LOITER":
-                        self._phase = Phase.LAND
-                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
-                                            or tr.status.landed_state in ("LANDING", "ON_GROUND"),
-                                            deadline=deadline)
-                if self._streaming:
-                    await asyncio.sleep(max(0.0, min(0.05, deadline - loop.time())))
-                else:
-                    await self._next_sample(min(0.05, deadline - loop.time()))
             else:
-                silent = now - st.last_message_s
-                if not silent_logged:
-                    self._event(f"no message from the vehicle for {silent:.1f} s; "
-                                "still trying hold, then land")
-                    silent_logged = True
-                    self._silent_state = (st.mode, st.armed, st.landed_state)
-                # keep trying what the last known state calls for, with backoff
-                if st.armed and st.mode not in ("AUTO.LAND", *PILOT_MODES):
-                    # as when live: Hold at most twice (it cannot be confirmed while silent), then Land, so
-                    # that a vehicle that still hears us comes down instead of hovering
-                    if st.mode != "AUTO.LOITER" and hold_since is None and hold_tries < 2:
-                        hold_tries += 1
-                        await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
-                                            deadline=deadline)
-                    else:
-                        await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND",
-                                            deadline=deadline)
-                await asyncio.sleep(max(0.0, min(pause, deadline - loop.time())))
-                pause = min(pause * 2, 4.0)
-            if loop.time() >= deadline:
-                st = tr.status
-                height = self._height_m(tr.latest)
-                if not self._live():  # silent now (also when the recovery's first try outlasted the link)
-                    silent = loop.time() - st.last_message_s
-                    raise self._give_up(LinkError(
-                        f"{prefix}; no message from the vehicle for {silent:.0f} s, the link never came back "
-                        f"within --recovery-timeout {cfg.recovery_timeout_s:g} s; last known state: "
-                        f"{_state_text(tr, height)}; hold and land sent, not confirmed"))
-                restart = self._restart_text()
-                fall = self._fall_text()
-                known = f"; {restart}" if restart else f"; {fall}" if fall else ""
-                raise self._give_up(FlightAborted(
-                    f"{prefix}{known}; vehicle not confirmed landed and disarmed within --recovery-timeout "
-                    f"{cfg.recovery_timeout_s:g} s: it reports {_state_text(tr, height)}"))
+                await self._command_into_silence(down, now)
+            if loop.time() >= down.deadline:
+                raise self._give_up(self._not_brought_down(down.prefix))
+
+    async def _bring_down_step(self, down: _BringDown, now: float) -> bool:
+        """One turn of the bring-down while the vehicle is heard: True once it is down and disarmed.
+
+        Raises as :meth:`_bring_down` does (a restart, a pilot who holds the vehicle).
+        """
+        if down.silent_logged:
+            self._telemetry_back(down)
+        self._check_restart(down.prefix)
+        if self._down_and_disarmed(down.prefix):
+            return True
+        await self._next_command(down, now)
+        loop = asyncio.get_running_loop()
+        if self._streaming:
+            await asyncio.sleep(max(0.0, min(0.05, down.deadline - loop.time())))
+        else:
+            await self._next_sample(min(0.05, down.deadline - loop.time()))
+        return False
+
+    def _telemetry_back(self, down: _BringDown) -> None:
+        """The link speaks again: say what the vehicle did meanwhile, and retry at once from now on."""
+        note = self._changed_while_silent()
+        self._silent_state = None
+        self._event(f"telemetry back: vehicle reports {_state_text(self.transport)}"
+                    + (f" ({note})" if note else ""))
+        down.silent_logged, down.pause_s = False, 0.25
+
+    def _check_restart(self, prefix: str) -> None:
+        """A vehicle that restarted and is disarmed confirms nothing: the bring-down ends (FlightAborted)."""
+        restart = self._restart_text()
+        if restart is None or self.transport.status.armed:
+            return
+        text = restart if restart == prefix else f"{prefix}; {restart}"
+        text += f"; after the restart it reports {_state_text(self.transport)}"
+        self._event(text, phase=Phase.DISARM)
+        raise self._give_up(FlightAborted(text))
+
+    def _down_and_disarmed(self, prefix: str) -> bool:
+        """Whether the vehicle we flew is on the ground and disarmed (the outcome then said: landed, or a
+        fall)."""
+        st = self.transport.status
+        if st.armed or st.landed_state != "ON_GROUND" or not self._state_current():
+            return False
+        fall = self._fall_text()
+        if fall is not None:
+            self._event(f"vehicle on the ground and disarmed after a fall: {fall}", phase=Phase.DISARM)
+            self.summary.reason = f"{prefix}; {fall}"
+            return True
+        self.summary.landed_confirmed = True
+        self._event("vehicle confirmed landed and disarmed", phase=Phase.DISARM)
+        own = f"; {self._failsafe_note}" if self._failsafe_note else ""
+        self.summary.reason = f"{prefix}{own}; vehicle confirmed landed and disarmed"
+        return True
+
+    async def _next_command(self, down: _BringDown, now: float) -> None:
+        """What the vehicle's state calls for: leave a pilot alone, disarm on the ground, wait while it lands
+        (or falls), else Hold (at most twice), then Land after ``hold_before_land_s``."""
+        tr = self.transport
+        st = tr.status
+        if st.mode in PILOT_MODES:
+            await self._leave_to_pilot(down)
+        elif st.armed and st.landed_state == "ON_GROUND":
+            self._phase = Phase.DISARM
+            await self._attempt("disarm", tr.disarm, lambda: not tr.status.armed, deadline=down.deadline)
+        elif st.mode == "AUTO.LAND" or not st.armed:
+            self._phase = Phase.LAND if st.armed else Phase.DISARM  # wait for the ground
+        elif st.mode != "AUTO.LOITER" and down.may_hold():
+            self._phase = Phase.HOLD
+            down.hold_tries += 1
+            if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
+                                   deadline=down.deadline):
+                down.hold_since = asyncio.get_running_loop().time()
+        else:  # in Hold (or Hold could not be confirmed twice): land
+            await self._land_after_hold(down, now)
+
+    async def _leave_to_pilot(self, down: _BringDown) -> None:
+        """A pilot's mode: handed over once the state is current (PilotHandover); no command meanwhile."""
+        if self._state_current():
+            await self._hand_over(down.prefix, down.deadline)
+        if not down.pilot_logged:
+            self._event(f"a pilot flies the vehicle ({self.transport.status.mode}): no command sent")
+            down.pilot_logged = True
+
+    async def _land_after_hold(self, down: _BringDown, now: float) -> None:
+        """Land once the vehicle held for ``hold_before_land_s``, or at once when Hold was not confirmed."""
+        tr = self.transport
+        mode = tr.status.mode
+        if down.hold_since is None:
+            down.hold_since = now
+            self._event("vehicle in Hold" if mode == "AUTO.LOITER"
+                        else f"Hold not confirmed (vehicle reports {mode}): landing")
+        if now - down.hold_since >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
+            self._phase = Phase.LAND
+            await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
+                                or tr.status.landed_state in ("LANDING", "ON_GROUND"), deadline=down.deadline)
+
+    async def _command_into_silence(self, down: _BringDown, now: float) -> None:
+        """The link is silent: keep sending what the last known state calls for, with a growing pause."""
+        tr, loop = self.transport, asyncio.get_running_loop()
+        st = tr.status
+        if not down.silent_logged:
+            silent = now - st.last_message_s
+            self._event(f"no message from the vehicle for {silent:.1f} s; still trying hold, then land")
+            down.silent_logged = True
+            self._silent_state = (st.mode, st.armed, st.landed_state)
+        if st.armed and st.mode not in ("AUTO.LAND", *PILOT_MODES):
+            # as when live: Hold at most twice (it cannot be confirmed while silent), then Land, so that a
+            # vehicle that still hears us comes down instead of hovering
+            if st.mode != "AUTO.LOITER" and down.may_hold():
+                down.hold_tries += 1
+                await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
+                                    deadline=down.deadline)
+            else:
+                await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND",
+                                    deadline=down.deadline)
+        await asyncio.sleep(max(0.0, min(down.pause_s, down.deadline - loop.time())))
+        down.pause_s = min(down.pause_s * 2, 4.0)
+
+    def _not_brought_down(self, prefix: str) -> FlightAborted | LinkError:
+        """The bring-down's deadline passed: the link never came back, or the vehicle did not confirm."""
+        cfg, tr = self.config, self.transport
+        st = tr.status
+        height = self._height_m(tr.latest)
+        if not self._live():  # silent now (also when the recovery's first try outlasted the link)
+            silent = asyncio.get_running_loop().time() - st.last_message_s
+            return LinkError(
+                f"{prefix}; no message from the vehicle for {silent:.0f} s, the link never came back "
+                f"within --recovery-timeout {cfg.recovery_timeout_s:g} s; last known state: "
+                f"{_state_text(tr, height)}; hold and land sent, not confirmed")
+        restart = self._restart_text()
+        fall = self._fall_text()
+        known = f"; {restart}" if restart else f"; {fall}" if fall else ""
+        return FlightAborted(
+            f"{prefix}{known}; vehicle not confirmed landed and disarmed within --recovery-timeout "
+            f"{cfg.recovery_timeout_s:g} s: it reports {_state_text(tr, height)}")
 
     async def _hand_over(self, prefix: str, deadline: float) -> None:
         """A pilot holds the vehicle (a mode of :data:`PILOT_MODES`, reported by its current state): stop the

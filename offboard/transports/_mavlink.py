@@ -19,7 +19,8 @@ import asyncio
 import contextlib
 import logging
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -52,6 +53,10 @@ POSITION_VELOCITY_ACCELERATION_YAW_MASK = 0x0800
 #: samples has restarted; a datagram reordered on the way is late by far less, and comes alone.
 RESTART_CLOCK_BACK_S = 1.0
 RESTART_SAMPLES = 3
+#: Sends of a command (or a parameter) within ``command_timeout_s`` before it counts as unanswered.
+SEND_ATTEMPTS = 5
+
+_T = TypeVar("_T")
 
 
 class PymavlinkTransport(Transport):
@@ -310,22 +315,25 @@ class PymavlinkTransport(Transport):
         self._returned = self._latest
         return self._latest
 
+    async def _answered(self, name: str, answer: asyncio.Future[_T], send: Callable[[int], None]) -> _T:
+        """Send (``send(attempt)``, attempt 0, 1, ...) until ``answer`` is set: :data:`SEND_ATTEMPTS` sends
+        within ``command_timeout_s``, so that a lossy link gets several chances; then CommandError TIMEOUT."""
+        for attempt in range(SEND_ATTEMPTS):
+            send(attempt)
+            try:
+                return await asyncio.wait_for(asyncio.shield(answer), self._command_timeout_s / SEND_ATTEMPTS)
+            except TimeoutError:
+                continue
+        raise CommandError(name, "TIMEOUT")
+
     async def _command(self, name: str, command: int, *params: float) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
-        attempts = 5  # within command_timeout_s: a lossy link gets several chances
         try:
-            for confirmation in range(attempts):
-                self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
-                try:
-                    result = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / attempts)
-                    break
-                except TimeoutError:
-                    continue
-            else:
-                raise CommandError(name, "TIMEOUT")
+            result = await self._answered(name, fut, lambda confirmation: self._send(
+                self._mav.command_long_encode(*self._target, command, confirmation, *p)))
         finally:
             self._acks.pop(command, None)
         if result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -364,16 +372,9 @@ class PymavlinkTransport(Transport):
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            for _ in range(5):
-                self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
-                                                      mavlink2.MAV_PARAM_TYPE_REAL32))
-                try:
-                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 5)
-                    break
-                except TimeoutError:
-                    continue
-            else:
-                raise CommandError(f"set parameter {name}", "TIMEOUT")
+            echoed = await self._answered(f"set parameter {name}", fut, lambda _: self._send(
+                self._mav.param_set_encode(*self._target, name.encode(), float(value),
+                                           mavlink2.MAV_PARAM_TYPE_REAL32)))
         finally:
             self._param_waits.pop(name, None)
         if not math.isclose(echoed, float(value), rel_tol=1e-6, abs_tol=1e-6):
