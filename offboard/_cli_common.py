@@ -15,7 +15,7 @@ import contextlib
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -39,9 +39,10 @@ from .flight._supervisor import DIVERGENCE_DEFAULT, AbortLimits, Geofence, diver
 from .transports._transport import check_setpoint_clock
 
 __all__ = ["EXIT_CODES", "FAST_HELP", "SETPOINT_RATE_LIMIT", "TRANSPORT_HELP", "URL_HELP", "EmbeddedMock",
-           "Progress", "add_gain_check_arguments", "add_supervision_arguments", "check_lockstep",
+           "Progress", "add_gain_check_arguments", "add_supervision_arguments", "check_lockstep", "fly_then",
            "gain_check", "load_vehicle", "load_vehicle_and_notes", "print_summary", "setpoint_rate_warning",
-           "show_preflight", "start_embedded_mock", "supervision", "warn_link", "written_log"]
+           "show_preflight", "start_embedded_mock", "summary_extras", "supervision", "warn_link",
+           "written_log"]
 
 
 #: The exit codes of ``offboard fly`` and ``offboard excite`` in words (their ``--help`` shows it).
@@ -323,6 +324,35 @@ def warn_link(args: argparse.Namespace, config: FlightConfig) -> None:
     text = serial_load_warning(args.url, config.rate_hz, config.echo.rate_hz)
     if text is not None:
         print(f"offboard: warning: {text}", file=sys.stderr)
+
+
+async def fly_then(flight: Flight, progress: Progress, finish: Callable[[bool], None]) -> None:
+    """Run ``flight``; whatever happens, close the progress line and call ``finish(refused)`` (the summary).
+
+    ``refused`` is true when the flight refused to start (a ``ValueError`` before anything was commanded,
+    such as a lockstep vehicle over MAVSDK): the error line says it all, no summary follows.
+    """
+    refused = False
+    try:
+        await flight.run()
+    except ValueError:
+        refused = True
+        raise
+    finally:
+        progress.close()
+        finish(refused)
+
+
+def summary_extras(args: argparse.Namespace, flight: Flight, extra: dict[str, Any]) -> None:
+    """Add to the summary's ``extra`` lines what the flight left to say: the pre-flight summary (with
+    ``--json``), a setpoint rate that disagrees with the telemetry rate, the log written."""
+    if getattr(args, "preflight", None):
+        extra["preflight"] = args.preflight
+    warning = setpoint_rate_warning(flight.summary, args.rate)
+    if warning is not None:
+        extra["warning"] = warning
+    if (written := written_log(flight, args.log)) is not None:
+        extra["log"] = written
 
 
 def setpoint_rate_warning(summary: FlightSummary, rate_hz: float) -> str | None:

@@ -57,16 +57,16 @@ from ._cli_common import (
     add_gain_check_arguments,
     add_supervision_arguments,
     check_lockstep,
+    fly_then,
     gain_check,
     load_vehicle,
     load_vehicle_and_notes,
     print_summary,
-    setpoint_rate_warning,
     show_preflight,
     start_embedded_mock,
+    summary_extras,
     supervision,
     warn_link,
-    written_log,
 )
 from .campaign.cli import add_parser as add_campaign_parser
 from .flight import (
@@ -189,21 +189,10 @@ async def _fly(args: argparse.Namespace) -> int:
                         progress=progress)
         args.summary = flight.summary
         plot_error: str | None = None
-        refused = False
-        try:
-            await flight.run()
-        except ValueError:
-            refused = True  # found before anything was commanded (a lockstep vehicle over MAVSDK): one line
-            raise
-        finally:
-            progress.close()
-            if getattr(args, "preflight", None):
-                extra["preflight"] = args.preflight
-            warning = setpoint_rate_warning(flight.summary, args.rate)
-            if warning is not None:
-                extra["warning"] = warning
-            if (written := written_log(flight, args.log)) is not None:
-                extra["log"] = written
+
+        def finish(refused: bool) -> None:
+            nonlocal plot_error
+            summary_extras(args, flight, extra)
             if not refused and args.plot is not None and log_path is not None and Path(log_path).exists():
                 try:
                     plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
@@ -212,9 +201,11 @@ async def _fly(args: argparse.Namespace) -> int:
                     plot_error = f"cannot write --plot {args.plot}: {getattr(exc, 'strerror', None) or exc}"
             if not refused:
                 print_summary(flight.summary, as_json=args.json, extra=extra, K=K, vehicle=vehicle,
-                               check=check, control=control)
+                              check=check, control=control)
             if tmp is not None:
                 Path(tmp.name).unlink(missing_ok=True)
+
+        await fly_then(flight, progress, finish)
     if plot_error is not None:
         raise ValueError(plot_error)
     return 0 if flight.summary.completed else 1

@@ -37,6 +37,7 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -113,8 +114,12 @@ class ModelFile:
         return form, mu, beta, note
 
 
-def read_mapping(path: str | Path, *, what: str = "") -> dict[str, Any]:
+def read_mapping(path: str | Path, *, what: str = "", known: Iterable[str] | None = None,
+                 aliases: Mapping[str, str] | None = None) -> dict[str, Any]:
     """The top-level table of a JSON or TOML file (model, gain, family or airframe file), as read.
+
+    The one reader of every file of settings: with ``known`` it also applies their one rule on keys
+    (:func:`rrlqr.validation.check_keys`), naming the file.
 
     Parameters
     ----------
@@ -122,11 +127,16 @@ def read_mapping(path: str | Path, *, what: str = "") -> dict[str, Any]:
         The file: TOML when its suffix is ``.toml``, else JSON.
     what : str, optional
         What the file is, for the messages (``"family file"``: ``cannot read the family file PATH``).
+    known : iterable of str, optional
+        The top-level keys the reader understands; another is refused, with the key it most likely means.
+    aliases : mapping of str to str, optional
+        Other names of known keys, suggested first (with ``known``).
 
     Raises
     ------
     ValueError
-        Unreadable file, invalid JSON/TOML, or a top level that is not a table (one line).
+        Unreadable file, invalid JSON/TOML, a top level that is not a table, or (with ``known``) an
+        unknown key (one line).
     """
     p = Path(path)
     named = f"the {what} {p}" if what else str(p)
@@ -144,6 +154,8 @@ def read_mapping(path: str | Path, *, what: str = "") -> dict[str, Any]:
         raise ValueError(f"{named} is not valid {kind}: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
         raise ValueError(f"{named} must hold an object/table at the top level")
+    if known is not None:
+        check_keys(data, known, where=named, aliases=aliases)
     return data
 
 

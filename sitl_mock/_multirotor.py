@@ -104,7 +104,6 @@ from rotorpy.vehicles.multirotor import Multirotor  # the 'sim' extra (imported 
 from rotorpy.wind.default_winds import ConstantWind
 
 from rrlqr import read_mapping
-from rrlqr.validation import check_keys
 
 from ._plant import PlantSetpoint, StepResult, resting_on_ground, wrap_angle
 from ._plant_options import AIRFRAMES, AUTOPILOTS, check_airframe, check_autopilot, parse_wind
@@ -168,9 +167,8 @@ class Airframe:
 
 
 def _read_airframe_file(path: Path) -> dict[str, Any]:
-    data = dict(read_mapping(path, what="airframe file"))
     presets = _presets()
-    check_keys(data, sorted({"base"}.union(*presets.values())), where=f"the airframe file {path}")
+    data = read_mapping(path, what="airframe file", known=sorted({"base"}.union(*presets.values())))
     base = data.pop("base", None)
     if base is not None and base not in presets:
         raise ValueError(f"airframe file {path}: base must be one of {', '.join(AIRFRAMES)}, got {base!r}")

@@ -217,9 +217,9 @@ def load_family(path: str | Path | None) -> Family:
     if path is None:
         return Family()
     p = Path(path)
-    data = dict(read_mapping(p, what="family file"))
+    data = read_mapping(p, what="family file", known=[f.name for f in fields(Family)],
+                        aliases=_FAMILY_KEY_ALIASES)
     where = f"the family file {p}"
-    check_keys(data, [f.name for f in fields(Family)], where=where, aliases=_FAMILY_KEY_ALIASES)
     if "trajectory" in data:
         tr = data["trajectory"]
         if not isinstance(tr, dict):

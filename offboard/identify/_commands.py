@@ -35,19 +35,7 @@ import numpy as np
 
 from rrlqr.validation import as_positive_scalar
 
-from .._cli_common import (
-    Progress,
-    check_lockstep,
-    gain_check,
-    load_vehicle_and_notes,
-    print_summary,
-    setpoint_rate_warning,
-    show_preflight,
-    start_embedded_mock,
-    supervision,
-    warn_link,
-    written_log,
-)
+from .. import _cli_common as common
 from ..flight import AbortLimits, Flight, FlightConfig, SetpointLimits
 from ..logs import TlogWriter, read_log
 from ..transports import open_transport
@@ -66,11 +54,11 @@ async def run_excite(args: argparse.Namespace) -> int:
                                                                                       args.abort_error)
     if args.rate > 250:
         raise ValueError("--rate must be at most 250 Hz")
-    check_lockstep(args)
+    common.check_lockstep(args)
     if args.tlog is not None and args.transport != "pymavlink":
         raise ValueError("--tlog needs --transport pymavlink (it records the packets of that link)")
     axes = parse_axes(args.axes)
-    fence, divergence = supervision(args)
+    fence, divergence = common.supervision(args)
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
     controller = ExcitationController(axes, signal=args.signal, amplitude=args.amplitude,
                                       duration_s=args.duration, box_m=args.box, altitude_m=args.altitude,
@@ -85,14 +73,14 @@ async def run_excite(args: argparse.Namespace) -> int:
     config = FlightConfig(rate_hz=args.rate, stale_after_s=args.stale_after,
                           connect_timeout_s=args.connect_timeout, recovery_timeout_s=args.recovery_timeout,
                           abort=abort, geofence=fence, lockstep=args.fast)
-    vehicle, _, covers = load_vehicle_and_notes(args.model, args.rate)
+    vehicle, _, covers = common.load_vehicle_and_notes(args.model, args.rate)
     # the feedback this flight flies is the position hold: checked as a gain is, on a coarser sampling of
     # the simplex (vertices, edge midpoints, centroid and 21 samples) for its 1 + 2 * axes regimes
-    check = gain_check(args, vehicle, controller.hold_gains(vehicle.layout),
-                       what="the excitation's position hold", covers=covers, points=21)
-    warn_link(args, config)
+    check = common.gain_check(args, vehicle, controller.hold_gains(vehicle.layout),
+                              what="the excitation's position hold", covers=covers, points=21)
+    common.warn_link(args, config)
     duration = float(controller.trajectory.duration_s)
-    progress = Progress(1, duration, not args.quiet)
+    progress = common.Progress(1, duration, not args.quiet)
     extra: dict[str, Any] = {"excitation": f"{args.signal}, {args.amplitude:g} per axis for "
                              f"{args.duration:g} s on {', '.join(axes)}, box {args.box:g} m",
                              "position hold": controller.hold_text()}
@@ -101,40 +89,31 @@ async def run_excite(args: argparse.Namespace) -> int:
     async with contextlib.AsyncExitStack() as stack:
         url = args.url
         if url is None:
-            url, extra["vehicle"] = await start_embedded_mock(stack, args, vehicle, limits)
+            url, extra["vehicle"] = await common.start_embedded_mock(stack, args, vehicle, limits)
         else:
             if args.fast:
                 extra["vehicle"] = f"at {url}, in lockstep as --fast says"
-            show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}",
-                                           f"control: {control['text']}"], check, limits, abort,
-                           [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
-                            f"{args.altitude:g} m above the take-off point"])
+            common.show_preflight(args, vehicle, [f"position hold: {controller.hold_text()}",
+                                                  f"control: {control['text']}"], check, limits, abort,
+                                  [f"excitation: {extra['excitation']}, {duration:.1f} s in all, at "
+                                   f"{args.altitude:g} m above the take-off point"])
         transport = open_transport(args.transport, url)
         if args.tlog is not None:
             tlog = TlogWriter(args.tlog)
             transport.packet_sink = tlog  # type: ignore[attr-defined]
         flight = Flight(transport, controller, config,  # type: ignore[arg-type]
                         log_path=args.log, progress=progress)
-        refused = False
-        try:
-            await flight.run()
-        except ValueError:
-            refused = True  # found before anything was commanded (a lockstep vehicle over MAVSDK): one line
-            raise
-        finally:
-            progress.close()
+
+        def finish(refused: bool) -> None:
             if tlog is not None:
                 tlog.close()
                 extra["tlog"] = f"{args.tlog} ({tlog.packets} packets)"
-            if getattr(args, "preflight", None):
-                extra["preflight"] = args.preflight
-            warning = setpoint_rate_warning(flight.summary, args.rate)
-            if warning is not None:
-                extra["warning"] = warning
-            if (written := written_log(flight, args.log)) is not None:
-                extra["log"] = written
+            common.summary_extras(args, flight, extra)
             if not refused:
-                print_summary(flight.summary, as_json=args.json, extra=extra, check=check, control=control)
+                common.print_summary(flight.summary, as_json=args.json, extra=extra, check=check,
+                                     control=control)
+
+        await common.fly_then(flight, progress, finish)
     return 0 if flight.summary.completed else 1
 
 

@@ -24,23 +24,9 @@ from ._transport import (
     parse_url,
 )
 
-__all__ = [
-    "CommandError",
-    "LinkError",
-    "MavsdkTransport",
-    "PositionTargetNed",
-    "PymavlinkTransport",
-    "TargetEcho",
-    "Telemetry",
-    "Transport",
-    "VehicleRestart",
-    "VehicleStatus",
-    "VelocitySetpointNed",
-    "check_setpoint_clock",
-    "open_transport",
-    "parse_url",
-    "wrap_angle",
-]
+__all__ = ["CommandError", "LinkError", "MavsdkTransport", "PositionTargetNed", "PymavlinkTransport",
+           "TargetEcho", "Telemetry", "Transport", "VehicleRestart", "VehicleStatus", "VelocitySetpointNed",
+           "check_setpoint_clock", "open_transport", "parse_url", "wrap_angle"]
 
 
 def open_transport(kind: str, url: str) -> Transport:
