@@ -132,9 +132,9 @@ def run(args: argparse.Namespace) -> int:
     """
     from trajectories import Figure8
 
+    from ._cli_output import jsonable, progress_bar
     from ._margins import MarginRequirements, position_gains, tuning_requirements
     from ._tune import SetpointLimits, TuneGrid, tune
-    from .cli import _jsonable, progress_bar
 
     vehicle = _vehicle(args.model)
     if args.delay_margin is None:
@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     gains = position_gains(res.K, lay.states, lay.inputs)
     chosen = res.candidates[res.chosen]
     if args.output is not None:
-        text = json.dumps(_jsonable(gain_payload(res, vehicle.name))) + "\n"
+        text = json.dumps(jsonable(gain_payload(res, vehicle.name))) + "\n"
         try:
             args.output.write_text(text)
         except OSError as exc:
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
                "tradeoff": [c.as_dict() for c in res.tradeoff(args.tradeoff)],
                "candidates": [c.as_dict() for c in res.candidates],
                "output": None if args.output is None else str(args.output)}
-        sys.stdout.write(json.dumps(_jsonable(out)) + "\n")
+        sys.stdout.write(json.dumps(jsonable(out)) + "\n")
         return 0
     where = ("vertex " + str(chosen.worst_point + 1) if chosen.worst_point < vehicle.model.V
              else f"simplex point {chosen.worst_point + 1}")

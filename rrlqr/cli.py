@@ -29,6 +29,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from . import examples, vehicles
+from ._cli_output import json_number, jsonable, progress_bar
 from ._io import DEFAULT_BETA, DEFAULT_MU, load_gain, load_model_file, model_digest
 from ._margins import DEFAULT_REQUIREMENTS, UnsafeGainError, feedback_warnings, stability_margins
 from ._model import PolytopicModel, Weights
@@ -238,30 +239,8 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
     return Settings(model, weights, form, float(mu), beta, label, tuple(states), tuple(inputs))
 
 
-def progress_bar(total: int, desc: str):
-    """A tqdm progress bar on stderr."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True, mininterval=0.2)
-
-
 def _rows(a: np.ndarray) -> list:
     return np.asarray(a, dtype=float).tolist()
-
-
-def _json_number(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
-def _jsonable(obj: Any) -> Any:
-    """``obj`` with every non-finite float (at any depth) replaced by ``None``: strict JSON."""
-    if isinstance(obj, float):
-        return _json_number(obj)
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
 
 
 def check_design(model: PolytopicModel, K: np.ndarray, *, what: str = "the gain") -> Any:
@@ -515,10 +494,10 @@ def _write(payload: dict[str, Any], fmt: str, output: Path | None, prefix: str |
         keys = ("K", "P", "L", "K_sequence")
         arrays = {k: np.asarray(v, dtype=float) for k, v in payload.items() if k in keys}
         meta = {k: v for k, v in payload.items() if k not in arrays}
-        np.savez(output, **arrays, meta=json.dumps(_jsonable(meta)))
+        np.savez(output, **arrays, meta=json.dumps(jsonable(meta)))
         return
     if fmt == "json":
-        text = json.dumps(_jsonable({k: v for k, v in payload.items() if k != "margins_text"})) + "\n"
+        text = json.dumps(jsonable({k: v for k, v in payload.items() if k != "margins_text"})) + "\n"
     elif fmt == "csv":
         text = _csv(payload)
     elif fmt == "c":
@@ -596,7 +575,7 @@ def _cmd_margin(args: argparse.Namespace) -> int:
         print(f"rrlqr: warning: rho_bar = {res.rho_bar:.5f} < 1: the model as given (rho = 1) is beyond the "
               "margin of its own design", file=sys.stderr)
     payload = {"model": st.label, "form": st.form, "mu": st.mu, "beta": st.beta, "rho_bar": res.rho_bar,
-               "radius": res.radius, "rho_unstable": _json_number(res.rho_unstable),
+               "radius": res.radius, "rho_unstable": json_number(res.rho_unstable),
                "reached_limit": res.reached_limit, "evaluations": res.evaluations, "rho_step": args.rho_step,
                "tol": args.tol, "points": args.points}
     if args.format == "json":
