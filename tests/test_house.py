@@ -175,3 +175,22 @@ def test_a_flight_over_url_loads_no_mock_module_and_the_embedded_one_does():
 
 def test_the_mock_and_the_protocol_room_load_no_ground_station():
     assert not [m for m in _loaded("import sitl_mock, sitl_mock.cli, mavwire") if m.startswith("offboard")]
+
+
+ROOMS = ("mavwire", "offboard.flight", "offboard.transports", "offboard.logs", "offboard.identify",
+         "offboard.campaign")
+
+
+@pytest.mark.parametrize("room", ROOMS)
+def test_every_room_says_what_it_owns_and_documents_its_names(room):
+    import importlib
+    import inspect
+
+    mod = importlib.import_module(room)
+    doc = inspect.getdoc(mod)
+    assert doc and len(doc.splitlines()[0]) > 20, f"{room} has no module docstring saying what it owns"
+    assert len(set(mod.__all__)) == len(mod.__all__)
+    for name in mod.__all__:
+        obj = getattr(mod, name)
+        if inspect.isclass(obj) or inspect.isfunction(obj):
+            assert inspect.getdoc(obj), f"{room}.{name} has no docstring"
