@@ -74,7 +74,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
                    metavar="linear|multirotor|MODULE:FACTORY",
                    help="linear: the uncertain model itself (default); multirotor: a rigid-body quadrotor "
                         "behind a PX4-style controller (extra 'sim'); MODULE:FACTORY: a plant of your own, "
-                        "the factory NAME in the importable MODULE (the sitl_mock.Plant protocol)")
+                        "made by FACTORY of the importable MODULE (the sitl_mock.Plant protocol)")
     g.add_argument("--airframe", default="px4-sih", metavar="NAME|FILE",
                    help=f"multirotor airframe: {', '.join(AIRFRAMES)} (default px4-sih) or a JSON/TOML "
                         "file of rotorpy parameters")
