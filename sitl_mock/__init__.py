@@ -9,40 +9,50 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   step per setpoint received, telemetry due at the new simulated time sent at once, and a step of its own
   after one model period of wall time without a setpoint. Every timestamp and timeout (time_boot_ms,
   heartbeat, COM_OF_LOSS_T, the setpoint stream required before OFFBOARD) is in simulated time.
-* Links (:mod:`sitl_mock._links`, the link layer the pilot's pymavlink transport uses too): MAVSDK's URL
-  forms ``udpin``, ``udpout``, ``tcpin``, ``tcpout``, ``serial`` (:func:`parse_url`, :func:`create_link`),
-  and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without a socket. A vehicle
-  may have several links at once (``MockConfig(links=...)``), each with its own telemetry stream.
+* Links: the link layer of :mod:`mavwire`, which the pilot's pymavlink transport uses too (re-exported
+  here): MAVSDK's URL forms ``udpin``, ``udpout``, ``tcpin``, ``tcpout``, ``serial`` (:func:`parse_url`,
+  :func:`create_link`), and :func:`link_pair`, two connected in-process ends carrying MAVLink bytes without
+  a socket. A vehicle may have several links at once (``MockConfig(links=...)``), each with its own
+  telemetry stream. PX4's modes (:class:`FlightMode`) and the lockstep mark are :mod:`mavwire`'s too.
 * Protocol, modes and physics: :mod:`sitl_mock._mock`, :mod:`sitl_mock._vehicle`, :mod:`sitl_mock._clock`.
-* Plants (:mod:`sitl_mock._plants`): ``MockConfig(plant="linear")`` (default) flies the model itself;
-  ``plant="multirotor"`` or a :class:`PlantOptions` flies rotorpy's rigid-body quadrotor behind a PX4-style
-  controller (:mod:`sitl_mock._multirotor`, extra ``sim``), with the same modes, rules and failsafes.
+* Plants: the physics behind the state machine, through the public protocol :class:`Plant` (what each
+  method means, units, frames, shapes: :mod:`sitl_mock._plant`). ``MockConfig(plant="linear")`` (default)
+  flies the model itself (:class:`LinearPlant`); ``plant="multirotor"`` or a :class:`PlantOptions` flies
+  rotorpy's rigid-body quadrotor behind a PX4-style controller (:mod:`sitl_mock._multirotor`, extra
+  ``sim``); ``plant="package.module:factory"`` (``sitl-mock --plant package.module:factory``) or
+  ``MockVehicle(config, plant=...)`` a plant of your own (an object, or a :data:`PlantFactory` called with
+  a :class:`PlantContext`). Every plant gets the same modes, rules, failsafes and landing detector.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
 >>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:
 ...     vehicle.address, vehicle.truth().mode
 """
 
-from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
-from ._clock import LOCKSTEP_MARK, Lockstep, RealTime
-from ._config import Limits, MockConfig
-from ._links import Channel, Endpoint, InProcessLink, Link, StreamFramer, create_link, link_pair, parse_url
-from ._mock import MockVehicle, run_in_thread
-from ._modes import FlightMode, LandedState, mode_from_px4
-from ._plants import (
-    AIRFRAMES,
-    AUTOPILOTS,
-    PLANTS,
-    LinearPlant,
-    MissingExtraError,
-    Plant,
-    PlantOptions,
-    PlantSetpoint,
-    StepResult,
+from mavwire import (
+    LOCKSTEP_MARK,
+    Channel,
+    Endpoint,
+    FlightMode,
+    InProcessLink,
+    LandedState,
+    Link,
+    StreamFramer,
     add_plant_arguments,
-    make_plant,
-    plant_options_from_args,
+    create_link,
+    link_pair,
+    mode_from_px4,
+    parse_url,
 )
+
+from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
+from ._clock import Lockstep, RealTime
+from ._config import MockConfig
+from ._limits import Limits
+from ._linear import LinearPlant
+from ._mock import MockVehicle, run_in_thread
+from ._plant import Plant, PlantContext, PlantFactory, PlantSetpoint, StepResult, resting_on_ground
+from ._plant_options import AIRFRAMES, AUTOPILOTS, PLANTS, PlantOptions, plant_options_from_args
+from ._plants import MissingExtraError, load_plant_factory, make_plant
 from ._vehicle import (
     HistoryEntry,
     OffboardSetpoint,
@@ -74,6 +84,8 @@ __all__ = [
     "MockVehicle",
     "OffboardSetpoint",
     "Plant",
+    "PlantContext",
+    "PlantFactory",
     "PlantOptions",
     "PlantSetpoint",
     "RandomAlpha",
@@ -86,6 +98,7 @@ __all__ = [
     "add_plant_arguments",
     "create_link",
     "link_pair",
+    "load_plant_factory",
     "make_plant",
     "mode_from_px4",
     "parse_alpha",
@@ -93,5 +106,6 @@ __all__ = [
     "parse_url",
     "plant_options_from_args",
     "resolve_vehicle",
+    "resting_on_ground",
     "run_in_thread",
 ]

@@ -1,4 +1,4 @@
-"""The default transport: pymavlink's MAVLink 2 codec over the link layer of :mod:`sitl_mock._links`.
+"""The default transport: pymavlink's MAVLink 2 codec over the link layer of :mod:`mavwire`.
 
 Only the generated codec (``pymavlink.dialects.v20.common``) is used; ``mavutil`` is not (it has module
 globals, selects its dialect through environment variables and swallows send errors). A malformed packet
@@ -10,7 +10,7 @@ binds an ephemeral port and speaks first (our heartbeat), so that a vehicle list
 where to send; ``tcpout://HOST:PORT`` connects to a vehicle's TCP server (and reconnects while the link is
 down), ``tcpin://HOST:PORT`` waits for the vehicle to connect; ``serial:///dev/DEVICE:BAUD`` a telemetry
 radio or a companion computer's UART. A byte stream is re-framed into whole MAVLink frames by the link.
-A :class:`sitl_mock.Link` object (one end of :func:`sitl_mock.link_pair`) may be given instead of a URL.
+A :class:`mavwire.Link` object (one end of :func:`mavwire.link_pair`) may be given instead of a URL.
 """
 
 from __future__ import annotations
@@ -19,14 +19,15 @@ import asyncio
 import contextlib
 import logging
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock import FlightMode, Link, create_link, mode_from_px4
-from sitl_mock import parse_url as parse_link_url
+from mavwire import FlightMode, Link, create_link, interval_us, mode_from_custom_mode
+from mavwire import parse_url as parse_link_url
 
-from ._controller import PositionTargetNed, VelocitySetpointNed
+from ._setpoints import PositionTargetNed, VelocitySetpointNed
 from ._transport import (
     CommandError,
     LinkError,
@@ -52,6 +53,10 @@ POSITION_VELOCITY_ACCELERATION_YAW_MASK = 0x0800
 #: samples has restarted; a datagram reordered on the way is late by far less, and comes alone.
 RESTART_CLOCK_BACK_S = 1.0
 RESTART_SAMPLES = 3
+#: Sends of a command (or a parameter) within ``command_timeout_s`` before it counts as unanswered.
+SEND_ATTEMPTS = 5
+
+_T = TypeVar("_T")
 
 
 class PymavlinkTransport(Transport):
@@ -59,10 +64,10 @@ class PymavlinkTransport(Transport):
 
     Parameters
     ----------
-    url : str or sitl_mock.Link
+    url : str or mavwire.Link
         ``udpin://HOST:PORT`` (listen), ``udpout://HOST:PORT`` (talk first), ``tcpout://HOST:PORT``
         (connect), ``tcpin://HOST:PORT`` (wait for the vehicle to connect), ``serial:///dev/DEVICE:BAUD``;
-        or a link object, e.g. one end of :func:`sitl_mock.link_pair` (the other given to the mock
+        or a link object, e.g. one end of :func:`mavwire.link_pair` (the other given to the mock
         vehicle) for a flight without a socket. Remote hosts are allowed (a real vehicle).
     system_id, component_id : int
         Our MAVLink identity (a ground station: 255 / MAV_COMP_ID_MISSIONPLANNER 190 by default).
@@ -216,7 +221,7 @@ class PymavlinkTransport(Transport):
         self._target = (m.get_srcSystem(), m.get_srcComponent())
         st = self._status
         st.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
-        mode = mode_from_px4((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF)
+        mode = mode_from_custom_mode(m.custom_mode)
         st.mode = str(mode) if mode is not None else f"PX4({m.custom_mode:#x})"
         st.heartbeat_s = st.last_message_s = asyncio.get_running_loop().time()
         st.heartbeat_vehicle_s = math.nan if self._latest is None else self._latest.vehicle_time_s
@@ -310,22 +315,25 @@ class PymavlinkTransport(Transport):
         self._returned = self._latest
         return self._latest
 
+    async def _answered(self, name: str, answer: asyncio.Future[_T], send: Callable[[int], None]) -> _T:
+        """Send (``send(attempt)``, attempt 0, 1, ...) until ``answer`` is set: :data:`SEND_ATTEMPTS` sends
+        within ``command_timeout_s``, so that a lossy link gets several chances; then CommandError TIMEOUT."""
+        for attempt in range(SEND_ATTEMPTS):
+            send(attempt)
+            try:
+                return await asyncio.wait_for(asyncio.shield(answer), self._command_timeout_s / SEND_ATTEMPTS)
+            except TimeoutError:
+                continue
+        raise CommandError(name, "TIMEOUT")
+
     async def _command(self, name: str, command: int, *params: float) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
         loop = asyncio.get_running_loop()
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
-        attempts = 5  # within command_timeout_s: a lossy link gets several chances
         try:
-            for confirmation in range(attempts):
-                self._send(self._mav.command_long_encode(*self._target, command, confirmation, *p))
-                try:
-                    result = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / attempts)
-                    break
-                except TimeoutError:
-                    continue
-            else:
-                raise CommandError(name, "TIMEOUT")
+            result = await self._answered(name, fut, lambda confirmation: self._send(
+                self._mav.command_long_encode(*self._target, command, confirmation, *p)))
         finally:
             self._acks.pop(command, None)
         if result != mavlink2.MAV_RESULT_ACCEPTED:
@@ -350,31 +358,23 @@ class PymavlinkTransport(Transport):
 
     async def set_telemetry_rate(self, rate_hz: float) -> None:
         """Ask for LOCAL_POSITION_NED and ATTITUDE at ``rate_hz`` (Hz) with SET_MESSAGE_INTERVAL."""
-        interval_us = 1e6 / float(rate_hz)
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_ATTITUDE):
             await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id,
-                                interval_us)
+                                interval_us(rate_hz))
 
     async def set_target_rate(self, rate_hz: float) -> None:
         """Ask for POSITION_TARGET_LOCAL_NED (the setpoint the vehicle follows) at ``rate_hz`` (Hz)."""
         await self._command("set message interval", mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
-                            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 1e6 / float(rate_hz))
+                            mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, interval_us(rate_hz))
 
     async def set_param(self, name: str, value: float) -> None:
         """Set a float parameter and wait for the vehicle's PARAM_VALUE echo."""
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            for _ in range(5):
-                self._send(self._mav.param_set_encode(*self._target, name.encode(), float(value),
-                                                      mavlink2.MAV_PARAM_TYPE_REAL32))
-                try:
-                    echoed = await asyncio.wait_for(asyncio.shield(fut), self._command_timeout_s / 5)
-                    break
-                except TimeoutError:
-                    continue
-            else:
-                raise CommandError(f"set parameter {name}", "TIMEOUT")
+            echoed = await self._answered(f"set parameter {name}", fut, lambda _: self._send(
+                self._mav.param_set_encode(*self._target, name.encode(), float(value),
+                                           mavlink2.MAV_PARAM_TYPE_REAL32)))
         finally:
             self._param_waits.pop(name, None)
         if not math.isclose(echoed, float(value), rel_tol=1e-6, abs_tol=1e-6):

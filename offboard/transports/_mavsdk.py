@@ -51,10 +51,10 @@ from mavsdk.asyncio.plugins.offboard import (
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
+from mavwire import LOCKSTEP_MARK, interval_us
 from rrlqr.validation import as_positive_scalar
-from sitl_mock import LOCKSTEP_MARK
 
-from ._controller import PositionTargetNed, VelocitySetpointNed, wrap_angle
+from ._setpoints import PositionTargetNed, VelocitySetpointNed, wrap_angle
 from ._transport import (
     CommandError,
     LinkError,
@@ -72,7 +72,7 @@ logger = logging.getLogger(__name__)
 
 _T = TypeVar("_T")
 
-#: MAVSDK flight mode -> PX4 mode name (``main`` or ``main.sub``, as PX4 and :mod:`sitl_mock` spell them).
+#: MAVSDK flight mode -> PX4 mode name (``main`` or ``main.sub``, as PX4 and :mod:`mavwire` spell them).
 _PX4_MODE_NAMES: dict[FlightMode, str] = {
     FlightMode.UNKNOWN: "UNKNOWN",
     FlightMode.READY: "AUTO.READY",
@@ -117,13 +117,18 @@ _NATIVE_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, Lo
                   LogLevel.ERROR: logging.ERROR}
 
 
+#: The logger of the MAVSDK library's own lines (:func:`forward_native_log`): a name logging set-ups refer
+#: to, kept as it was before the transports had a room of their own.
+NATIVE_LOGGER = "offboard._mavsdk.native"
+
+
 def forward_native_log(enabled: bool = True) -> None:
     """Send the MAVSDK library's own log lines to :mod:`logging` instead of the terminal (opt-in).
 
     The native library prints its messages (discovery, timeouts, ...) to the terminal by default. Once
-    enabled, each line goes to the logger ``offboard._mavsdk.native`` at the matching level (DEBUG, INFO,
-    WARNING, ERROR), from MAVSDK's own threads, so handlers must be quick. The hook is process-wide;
-    ``enabled=False`` gives the terminal output back. Nothing calls this implicitly.
+    enabled, each line goes to the logger :data:`NATIVE_LOGGER` (``offboard._mavsdk.native``) at the
+    matching level (DEBUG, INFO, WARNING, ERROR), from MAVSDK's own threads, so handlers must be quick. The
+    hook is process-wide; ``enabled=False`` gives the terminal output back. Nothing calls this implicitly.
 
     Parameters
     ----------
@@ -133,7 +138,7 @@ def forward_native_log(enabled: bool = True) -> None:
     if not enabled:
         log_unsubscribe()
         return
-    native = logging.getLogger(f"{__name__}.native")
+    native = logging.getLogger(NATIVE_LOGGER)
 
     def on_line(level: LogLevel, message: str, file: str | None, line: int) -> bool:
         native.log(_NATIVE_LEVELS.get(level, logging.INFO), "%s", message)
@@ -495,7 +500,7 @@ class MavsdkTransport(Transport):
         as_positive_scalar("rate_hz", rate_hz)
         direct = self._plugin(self._direct)
         fields = {"target_system": self._system_id, "target_component": 1, "command": 511, "confirmation": 0,
-                  "param1": 85.0, "param2": 1e6 / float(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
+                  "param1": 85.0, "param2": interval_us(rate_hz), "param3": 0.0, "param4": 0.0, "param5": 0.0,
                   "param6": 0.0, "param7": 0.0}  # MAV_CMD_SET_MESSAGE_INTERVAL, POSITION_TARGET_LOCAL_NED
         command = MavlinkMessage(message_name="COMMAND_LONG", target_system_id=self._system_id,
                                  target_component_id=1, fields_json=json.dumps(fields))
