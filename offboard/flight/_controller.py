@@ -126,6 +126,13 @@ class TrackingController:
         self._sp_table = vehicle.feedforward_table(self._table)
         self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
+        self._grid: tuple[tuple[float, ...], np.ndarray, np.ndarray, np.ndarray] | None = None
+        # the model state as one gather from [telemetry rows (H + 1, 8); setpoint rows (H, 4)], flattened:
+        # the indices of Layout.form's mapping (telemetry j samples ago is row H - j, a setpoint j ago H - j)
+        H = self._H
+        self._gather = np.array([(H - p.lag) * 8 + 4 + p.index if p.kind == "position" else
+                                 (H - p.lag) * 8 + p.index if p.kind == "velocity" else
+                                 (H + 1) * 8 + (H - p.lag) * 4 + p.index for p in lay.parsed], dtype=int)
 
     # -- the reference ------------------------------------------------------------------------------------
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
@@ -139,6 +146,32 @@ class TrackingController:
             s = trajectory_states(self.trajectory, np.maximum(t, 0.0))
         s[..., 4:7] += self.origin_ned_m
         return s
+
+    def _grid_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` on the control grid, or ``None`` off it.
+
+        The same numbers as :meth:`update`'s evaluation at that time (the reference, the model state of the
+        reference with its history, the feedforward input), computed for the whole grid at once when first
+        asked for and again whenever ``origin_ned_m`` changes: the 100 Hz path of a vehicle whose samples
+        fall on the grid (lockstep, the mock, a vehicle timed at the model's rate) is a look-up.
+        """
+        H, tab = self._H, self._table
+        k = round(t / self._dt)
+        if abs(t - k * self._dt) > 1e-9 or k < H or k + int(self._preview.max(initial=0)) >= len(tab):
+            return None
+        origin = tuple(map(float, self.origin_ned_m))
+        if self._grid is None or self._grid[0] != origin:
+            refs = tab.copy()
+            refs[:, 4:7] += self.origin_ned_m
+            x_ref = self.layout.form_series(refs, self._sp_table)
+            if H == 0:
+                rows = np.minimum(np.arange(len(tab))[:, None] + self._preview, len(tab) - 1)
+                u_ff = self.vehicle.inverse_input(x_ref, tab[rows, self._axes])
+            else:
+                u_ff = self.vehicle.input_from_setpoint(self._sp_table)
+            self._grid = (origin, refs, x_ref, u_ff)
+        _, refs, x_ref, u_ff = self._grid
+        return refs[k].copy(), x_ref[k], u_ff[k]
 
     def _feedforward_setpoints(self, t: np.ndarray) -> np.ndarray:
         """Tabulated feedforward setpoints at trajectory times ``t (k,)``, interpolated off the grid."""
@@ -194,7 +227,7 @@ class TrackingController:
             If ``measured`` is not 8 finite numbers (the caller then holds instead of tracking).
         """
         s = np.asarray(measured, dtype=float)
-        if s.shape != (8,) or not np.all(np.isfinite(s)):
+        if s.shape != (8,) or not math.isfinite(s @ s):  # a non-finite entry (or one near overflow)
             raise ValueError("measured state must be 8 finite numbers")
         H, dt = self._H, self._dt
         t = float(t_s) - self.start_time_s
@@ -203,20 +236,23 @@ class TrackingController:
             self._sent.extend([np.r_[s[:4]]] * max(H, 1))
         else:
             self._tel.append(s)
-        lags = t + dt * np.arange(-H, 1)
-        refs = self.reference_state(self.start_time_s + lags)
-        ref = refs[-1]
-        sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
-        tel = np.array(self._tel)
-        sent = np.array(self._sent)[-H:] if H else np.zeros((0, 4))
-        x_ref = self.layout.form(refs, sp_ref)
-        x = self.layout.form(tel, sent) - x_ref
+        grid = self._grid_terms(t)
+        if grid is not None:
+            ref, x_ref, u_ff = grid
+        else:
+            lags = t + dt * np.arange(-H, 1)
+            refs = self.reference_state(self.start_time_s + lags)
+            ref = refs[-1]
+            sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
+            x_ref = self.layout.form(refs, sp_ref)
+            fut = self.reference_state(self.start_time_s + t + dt * self._preview)[np.arange(len(self._axes)),
+                                                                                  self._axes]
+            # feedforward: the inversion itself without history states (exact at any time), else the table
+            u_ff = (self.vehicle.inverse_input(x_ref, fut) if H == 0 else
+                    self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0]))
+        history = np.concatenate([*self._tel, *list(self._sent)[-H:]]) if H else s
+        x = history[self._gather] - x_ref
         x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
-        fut = self.reference_state(self.start_time_s + t + dt * self._preview)[np.arange(len(self._axes)),
-                                                                              self._axes]
-        # feedforward: the inversion itself without history states (exact at any time), else the table
-        u_ff = (self.vehicle.inverse_input(x_ref, fut) if H == 0 else
-                self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0]))
         u = u_ff + self.K @ x
         sp = np.empty(4)
         sp[self._axes] = self.vehicle.setpoint_from_input(u)

@@ -250,9 +250,10 @@ class FlightConfig:
         How long hold, land and disarm are retried until the vehicle confirms it landed and disarmed, s:
         counted from the failure (or the end of the trajectory), a bound on the whole recovery.
     hold_before_land_s : float
-        Time in a confirmed Hold before landing is requested, s.
+        Time in a confirmed Hold before landing is requested, s (on the vehicle's clock in lockstep).
     brake_s : float
-        Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s.
+        Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s (on the
+        vehicle's clock in lockstep: there each setpoint is one step of the vehicle).
     abort : AbortLimits
         The tracking checks (altitude floor, error bound, divergence, saturation).
     echo : EchoCheck
@@ -483,7 +484,7 @@ class Flight:
         self._errors: list[tuple[float, float]] = []  # (t_ref s, position error m) of each tracking period
         self._latencies: list[float] = []
         self._track_count = 0
-        self._tracking_ended_s: float | None = None  # local time when tracking stopped
+        self._tracking_ended_s: float | None = None  # when tracking stopped (:meth:`_pace_s`)
         self._setpoints_stopped = False
         self._commanded = False  # something that moves the vehicle was sent
         self._bring_down_failed = False
@@ -732,7 +733,7 @@ class Flight:
     def _end_tracking(self, cause: str) -> None:
         """Stop tracking now (log the cause); the streamer brakes, then setpoints stop."""
         if self._tracking_ended_s is None:
-            self._tracking_ended_s = asyncio.get_running_loop().time()
+            self._tracking_ended_s = self._pace_s()
         if not self._phase.after_tracking:
             self._event(cause, phase=Phase.HOLD)
 
@@ -857,9 +858,10 @@ class Flight:
         """One period after tracking: brake at zero velocity, then stop setpoints; log the state."""
         tr = self.transport
         if self._tracking_ended_s is None:
-            self._tracking_ended_s = now
+            self._tracking_ended_s = self._pace_s()
         if not self._setpoints_stopped:
-            braking = now - self._tracking_ended_s < self.config.brake_s and tr.status.mode == "OFFBOARD"
+            braking = (self._pace_s() - self._tracking_ended_s < self.config.brake_s
+                       and tr.status.mode == "OFFBOARD")
             if braking:
                 await tr.send_velocity(VelocitySetpointNed.zero())
                 self._row(vehicle_s=math.nan if tel is None else tel.vehicle_time_s,
@@ -897,6 +899,15 @@ class Flight:
             if cause is not None:
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
+
+    def _pace_s(self) -> float:
+        """The clock of the flight's own waits (the brake, the hold before landing), s: the vehicle's in
+        lockstep (the newest time it showed: it steps only as fast as it is answered, or idles), else
+        local."""
+        tel = self.transport.latest
+        if self.config.lockstep and tel is not None:
+            return self._vehicle_clock(tel)
+        return asyncio.get_running_loop().time()
 
     def _heartbeat_silence(self, now: float) -> tuple[float, str]:
         """How long the vehicle has sent no heartbeat, s, and the clock it is counted on (``""`` for local).
@@ -1294,7 +1305,7 @@ class Flight:
             down.hold_tries += 1
             if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
                                    deadline=down.deadline):
-                down.hold_since = asyncio.get_running_loop().time()
+                down.hold_since = self._pace_s()
         else:  # in Hold (or Hold could not be confirmed twice): land
             await self._land_after_hold(down, now)
 
@@ -1311,10 +1322,10 @@ class Flight:
         tr = self.transport
         mode = tr.status.mode
         if down.hold_since is None:
-            down.hold_since = now
+            down.hold_since = self._pace_s()
             self._event("vehicle in Hold" if mode == "AUTO.LOITER"
                         else f"Hold not confirmed (vehicle reports {mode}): landing")
-        if now - down.hold_since >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
+        if self._pace_s() - down.hold_since >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
             self._phase = Phase.LAND
             await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
                                 or tr.status.landed_state in ("LANDING", "ON_GROUND"), deadline=down.deadline)

@@ -1,5 +1,6 @@
 """The tracking controller alone (no network): convention, feedforward, limits, NaN safety."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -98,3 +99,44 @@ def test_reference_lookup_on_the_grid_equals_the_analytic_reference():
     for t in (0.0, 0.37, 5.0, F8.duration_s, F8.duration_s + 1.0, 3.14159):
         expected = trajectory_states(F8, np.array([t, t + VEHICLE.dt])) + np.r_[0, 0, 0, 0, 1.0, -2.0, 0, 0]
         np.testing.assert_allclose(c.reference_state(np.array([t, t + VEHICLE.dt])), expected, atol=1e-12)
+
+
+def _history_vehicle():
+    """A realized model with history states (a delayed second-order north loop, a first-order down loop)."""
+    from rrlqr.identify._realize import AxisStructure, realize
+    from rrlqr.vehicles import VehicleModel
+
+    th_n, th_d = np.array([1.6, -0.64, 0.02, 0.01]), np.array([0.95, 0.05])
+    st = [AxisStructure("vn", 2, 2), AxisStructure("vd", 1, 1)]
+    model, layout, weights = realize(st, np.r_[th_n, th_d], np.r_[th_n, th_d][None], dt=0.01)
+    return VehicleModel("history", model, weights, "closed", 0.1, None, "m/s", np.ones(model.m), "test",
+                        layout)
+
+
+def _numbers(value) -> np.ndarray:
+    return np.array(dataclasses.astuple(value) if dataclasses.is_dataclass(value) else value, dtype=float)
+
+
+@pytest.mark.parametrize("make", [px4, quadrotor, _history_vehicle], ids=["px4", "quadrotor", "history"])
+def test_the_grid_lookup_is_the_evaluation(make):
+    """On the control grid the reference terms come from tables built once; off it they are evaluated. Both
+    give the same setpoints, whatever the origin (which rebuilds the tables): to rounding (the evaluation
+    interpolates the history's feedforward at times a rounding off the grid)."""
+    v = make()
+    K = design(v.model, v.weights, form="closed", mu=v.mu, method="doubling").K
+    traj = Figure8(period_s=6.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
+    looked_up, evaluated = TrackingController(v, K, traj), TrackingController(v, K, traj)
+    evaluated._grid_terms = lambda t: None  # the evaluation only
+    rng = np.random.default_rng(3)
+    hits = 0
+    for origin in (np.zeros(3), np.array([0.4, -0.3, -0.2])):
+        for c in (looked_up, evaluated):
+            c.origin_ned_m = origin
+        for k in range(0, 650, 3):
+            s = rng.normal(scale=0.2, size=8)
+            hits += looked_up._grid_terms(k * v.dt) is not None
+            a, b = looked_up.update(k * v.dt, s), evaluated.update(k * v.dt, s)
+            for got, want in ((a.setpoint, b.setpoint), (a.reference, b.reference), (a.error, b.error),
+                              (a.u, b.u)):
+                np.testing.assert_allclose(_numbers(got), _numbers(want), rtol=1e-12, atol=1e-14)
+    assert hits > 300  # the look-up served most calls (not those before the history fills or past the end)
