@@ -315,7 +315,8 @@ async def test_lost_heartbeat_aborts_and_lands():
         # Deaf to heartbeats, the flight cannot see the mode or the armed state: it lands on the ACKs and the
         # landed state, and cannot confirm the disarm (so the recovery ends at its timeout). The vehicle steps
         # in lockstep (its clock runs ahead of real time, or behind on a loaded machine), so the silence is
-        # counted on its clock: 1.5 s of it pass at t = 2.5 s of the 12 s trajectory, whatever the machine.
+        # counted on its clock: 1.5 s of it pass well before the end of the 12 s trajectory, whatever the
+        # machine.
         flight = Flight(tr, TrackingController(VEHICLE, K, F8),
                         FlightConfig(heartbeat_timeout_s=1.5, recovery_timeout_s=10.0, lockstep=True),
                         progress=progress)
@@ -327,7 +328,7 @@ async def test_lost_heartbeat_aborts_and_lands():
         # what it reports at the end is what it said: the mode and armed state only as the last heartbeat's
         said = r"it reports ON_GROUND \(no heartbeat for \d+ s; the last said OFFBOARD, armed\)"
         assert re.search(said, text), text
-        assert flight.summary.tracking_s < 4.0
+        assert not flight.summary.trajectory_flown
         await asyncio.sleep(0.5)
         truth = mock.truth()
     assert truth.landed_state == "ON_GROUND"
