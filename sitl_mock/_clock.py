@@ -15,11 +15,9 @@ offboard loss timeout, the setpoint-before-offboard rule).
     simulated time runs as fast as the controller answers, and waits for it: a controller that is late (a
     loaded machine, a stalled process) finds the vehicle where it left it. Only when no setpoint has arrived
     for ``hold_s`` of wall time (0.5 s by default: the controller stopped, or there is none) does the clock
-    step on its own, every ``idle_s`` of wall time (a tenth of the model period by default: ten times real
-    time), so that a vehicle without a controller (arming before the stream, landing, a client that
-    stopped) lands fast and its failsafes still fire. While a client streams, nothing steps but its
-    setpoints: one sample, one answer, one step (stepping faster on its own would queue samples and
-    setpoints, and every queued answer would step the vehicle from an old state). ``now_s()`` is ``k dt``.
+    step on its own, every ``idle_s`` of wall time (one model period by default), so that a vehicle without
+    a controller (arming before the stream, landing, a client that stopped) never runs slower than real time
+    and its failsafes still fire. ``now_s()`` is ``k dt``.
 """
 
 from __future__ import annotations
@@ -102,19 +100,17 @@ class Lockstep:
     dt : float
         Model sample time, s (simulated time per step).
     idle_s : float or None
-        Wall time per step while the clock steps by itself, s. Default: ``dt / IDLE_SPEEDUP``.
+        Wall time per step while the clock steps by itself, s. Default: ``dt``.
     hold_s : float
         Wall time without a setpoint after which the clock starts stepping by itself, s (the vehicle waits
         that long for a late controller). At least ``idle_s``.
     """
 
     kind = "fast"
-    #: Steps on its own run this many times faster than real time by default.
-    IDLE_SPEEDUP = 10.0
 
     def __init__(self, dt: float, *, idle_s: float | None = None, hold_s: float = 0.5) -> None:
         self.dt = float(dt)
-        self.idle_s = float(self.dt / self.IDLE_SPEEDUP if idle_s is None else idle_s)
+        self.idle_s = float(dt if idle_s is None else idle_s)
         if not self.idle_s > 0:
             raise ValueError(f"idle_s must be > 0, got {idle_s}")
         self.hold_s = max(float(hold_s), self.idle_s)

@@ -75,10 +75,9 @@ class MockConfig:
     speed : {"realtime", "fast"}
         Wall-clock physics or lockstep (see :mod:`sitl_mock._clock`).
     fast_idle_s : float or None
-        Fast mode: wall time per step while the vehicle steps by itself, s (default a tenth of the model
-        period). It steps by itself only once no setpoint has come for 0.5 s of wall time (or
-        ``fast_idle_s`` if longer): until then it waits for a late controller (see
-        :class:`sitl_mock.Lockstep`).
+        Fast mode: wall time per step while the vehicle steps by itself, s (default one model period). It
+        steps by itself only once no setpoint has come for 0.5 s of wall time (or ``fast_idle_s`` if
+        longer): until then it waits for a late controller (see :class:`sitl_mock.Lockstep`).
     process_noise_std : float or 8 floats
         Standard deviation of the noise added to the state after each step, per state (units of the state,
         per step). A single number applies to the four velocity states only. Linear plant only (the

@@ -252,8 +252,7 @@ class FlightConfig:
     hold_before_land_s : float
         Time in a confirmed Hold before landing is requested, s (on the vehicle's clock in lockstep).
     brake_s : float
-        Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s (on the
-        vehicle's clock in lockstep: there each setpoint is one step of the vehicle).
+        Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s.
     abort : AbortLimits
         The tracking checks (altitude floor, error bound, divergence, saturation).
     echo : EchoCheck
@@ -484,7 +483,7 @@ class Flight:
         self._errors: list[tuple[float, float]] = []  # (t_ref s, position error m) of each tracking period
         self._latencies: list[float] = []
         self._track_count = 0
-        self._tracking_ended_s: float | None = None  # when tracking stopped (:meth:`_pace_s`)
+        self._tracking_ended_s: float | None = None  # local time when tracking stopped
         self._setpoints_stopped = False
         self._commanded = False  # something that moves the vehicle was sent
         self._bring_down_failed = False
@@ -733,7 +732,7 @@ class Flight:
     def _end_tracking(self, cause: str) -> None:
         """Stop tracking now (log the cause); the streamer brakes, then setpoints stop."""
         if self._tracking_ended_s is None:
-            self._tracking_ended_s = self._pace_s()
+            self._tracking_ended_s = asyncio.get_running_loop().time()
         if not self._phase.after_tracking:
             self._event(cause, phase=Phase.HOLD)
 
@@ -858,10 +857,9 @@ class Flight:
         """One period after tracking: brake at zero velocity, then stop setpoints; log the state."""
         tr = self.transport
         if self._tracking_ended_s is None:
-            self._tracking_ended_s = self._pace_s()
+            self._tracking_ended_s = now
         if not self._setpoints_stopped:
-            braking = (self._pace_s() - self._tracking_ended_s < self.config.brake_s
-                       and tr.status.mode == "OFFBOARD")
+            braking = now - self._tracking_ended_s < self.config.brake_s and tr.status.mode == "OFFBOARD"
             if braking:
                 await tr.send_velocity(VelocitySetpointNed.zero())
                 self._row(vehicle_s=math.nan if tel is None else tel.vehicle_time_s,
@@ -901,7 +899,7 @@ class Flight:
                 raise FlightAborted(cause)
 
     def _pace_s(self) -> float:
-        """The clock of the flight's own waits (the brake, the hold before landing), s: the vehicle's in
+        """The clock of the flight's wait in Hold before landing, s: the vehicle's in
         lockstep (the newest time it showed: it steps only as fast as it is answered, or idles), else
         local."""
         tel = self.transport.latest
