@@ -116,6 +116,7 @@ class TrackingController:
         self._yaw_rows = lay.yaw_rows()
         self._H = lay.history
         self._preview = vehicle.relative_degrees
+        self._preview_max = int(self._preview.max(initial=0))
         # The reference on the control grid t = k dt, evaluated once: in lockstep (and whenever the clock
         # falls on the grid) the 100 Hz path looks it up instead of evaluating the trajectory.
         self._dt = float(vehicle.dt)
@@ -157,7 +158,7 @@ class TrackingController:
         """
         H, tab = self._H, self._table
         k = round(t / self._dt)
-        if abs(t - k * self._dt) > 1e-9 or k < H or k + int(self._preview.max(initial=0)) >= len(tab):
+        if abs(t - k * self._dt) > 1e-9 or k < H or k + self._preview_max >= len(tab):
             return None
         origin = tuple(map(float, self.origin_ned_m))
         if self._grid is None or self._grid[0] != origin:

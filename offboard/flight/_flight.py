@@ -250,7 +250,7 @@ class FlightConfig:
         How long hold, land and disarm are retried until the vehicle confirms it landed and disarmed, s:
         counted from the failure (or the end of the trajectory), a bound on the whole recovery.
     hold_before_land_s : float
-        Time in a confirmed Hold before landing is requested, s (on the vehicle's clock in lockstep).
+        Time in a confirmed Hold before landing is requested, s.
     brake_s : float
         Zero-velocity setpoints are sent for this long after tracking ends, then setpoints stop, s.
     abort : AbortLimits
@@ -898,15 +898,6 @@ class Flight:
                 self._end_tracking(cause)
                 raise FlightAborted(cause)
 
-    def _pace_s(self) -> float:
-        """The clock of the flight's wait in Hold before landing, s: the vehicle's in
-        lockstep (the newest time it showed: it steps only as fast as it is answered, or idles), else
-        local."""
-        tel = self.transport.latest
-        if self.config.lockstep and tel is not None:
-            return self._vehicle_clock(tel)
-        return asyncio.get_running_loop().time()
-
     def _heartbeat_silence(self, now: float) -> tuple[float, str]:
         """How long the vehicle has sent no heartbeat, s, and the clock it is counted on (``""`` for local).
 
@@ -1303,7 +1294,7 @@ class Flight:
             down.hold_tries += 1
             if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
                                    deadline=down.deadline):
-                down.hold_since = self._pace_s()
+                down.hold_since = asyncio.get_running_loop().time()
         else:  # in Hold (or Hold could not be confirmed twice): land
             await self._land_after_hold(down, now)
 
@@ -1320,10 +1311,10 @@ class Flight:
         tr = self.transport
         mode = tr.status.mode
         if down.hold_since is None:
-            down.hold_since = self._pace_s()
+            down.hold_since = now
             self._event("vehicle in Hold" if mode == "AUTO.LOITER"
                         else f"Hold not confirmed (vehicle reports {mode}): landing")
-        if self._pace_s() - down.hold_since >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
+        if now - down.hold_since >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
             self._phase = Phase.LAND
             await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"
                                 or tr.status.landed_state in ("LANDING", "ON_GROUND"), deadline=down.deadline)
