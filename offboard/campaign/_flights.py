@@ -328,7 +328,9 @@ def identify_family(records: Sequence[ExciteRecord], family: Family) -> tuple[Ve
     """
     from rrlqr.identify import identify
 
-    series = [r.series for r in records if r.outcome == "completed"]
+    # every excitation log is read from a file of the same name: each estimate is named by its vehicle
+    series = [dataclasses.replace(r.series, source=f"design vehicle {r.index}") for r in records
+              if r.outcome == "completed"]
     if not series:
         raise ValueError("no excitation flight of the design share completed: nothing to identify")
     dt = 1.0 / family.rate_hz

@@ -78,7 +78,8 @@ def add_subcommands(sub: Any) -> None:
                        description="Fit setpoint -> velocity per axis (first order with delay, second "
                        "order with real or complex poles; output error, order and delay by held-out "
                        "simulation fit), refuse fits that cannot be a velocity loop, build the uncertainty "
-                       "polytope covering the confidence region of every estimate (one per log or window) "
+                       "polytope covering the confidence region of every estimate (one per log or window; a "
+                       "direction its covariance does not resolve held at the estimate, and said so) "
                        "plus declared variation, check that its gain may fly, and write a model file.")
     i.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="flight logs: .csv (ours), .tlog, .ulg")
     i.add_argument("--axes", help="axes to identify (north,east,down,yaw); default: every excited axis, "

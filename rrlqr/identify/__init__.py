@@ -19,7 +19,10 @@ Pipeline of :func:`identify`:
    (:func:`estimate_structure`): one estimate per source; an implausible one is left out with a note.
 5. :func:`confidence_polytope`: vertices covering every estimate's ``confidence`` region plus the declared
    ``gain_range`` / ``tau_range``, under the cap ``max_vertices`` (an outer approximation when needed, never
-   an error), clipped to stable models with positive gains. One estimate gives a polytope too.
+   an error), clipped to stable models with positive gains. One estimate gives a polytope too. A direction
+   of an estimate's region that its covariance does not resolve (a relative standard deviation beyond
+   :data:`rrlqr.identify.UNRESOLVED_SD`) is held at the estimate; the polytope's description and a note name
+   the estimate.
 6. :func:`realize`: the polytopic model with named states (:mod:`rrlqr._layout`), its nominal at the mean of
    the logs' whole-data estimates.
 
@@ -65,13 +68,14 @@ from ._fit import (
     step_overshoot_percent,
     time_constant_s,
 )
-from ._polytope import PolytopeFit, coefficient_polytope, confidence_polytope, inside
+from ._polytope import UNRESOLVED_SD, PolytopeFit, coefficient_polytope, confidence_polytope, inside
 from ._realize import AxisStructure, layout_of, realize
 
 __all__ = [
     "DAMPING_MIN",
     "MAX_DELAY_STEPS",
     "TAU_MAX_S",
+    "UNRESOLVED_SD",
     "AxisFit",
     "AxisReport",
     "AxisStructure",
@@ -603,11 +607,11 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
         raise cls("no axis could be identified: " + "; ".join(refused.values()))
     structures = [AxisStructure(a, fits[a].order, fits[a].delay_steps) for a in fits]
     tail_steps = round(2.0 / dt)
-    E_axes, C_axes, nominals, left_out = [], [], [], {}
+    E_axes, C_axes, L_axes, nominals, left_out = [], [], [], [], {}
     for st in structures:
         c = AXES.index(st.axis)
         f = fits[st.axis]
-        E, C, dropped = [], [], []
+        E, C, L, dropped = [], [], [], []
         whole = [g for g in f.group_thetas]
         for g, segs in enumerate(per_source):
             if g not in f.group_thetas:
@@ -630,6 +634,7 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
                 if why is None:
                     E.append(est.theta)
                     C.append(est.covariance)
+                    L.append(label)
                     kept += 1
                 else:
                     dropped.append(f"{label}: {why}")
@@ -638,6 +643,7 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
                 if why is None:
                     E.append(f.group_thetas[g])
                     C.append(f.group_covariances[g])
+                    L.append(src)
                     dropped.append(f"{src}: no window gave a plausible estimate, the whole log's stands")
         if not E:
             msg = f"axis {st.axis}: no plausible estimate ({'; '.join(dropped)})"
@@ -650,6 +656,7 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
         nominals.append(np.mean(plausible, axis=0) if plausible else np.mean(E, axis=0))
         E_axes.append(np.array(E))
         C_axes.append(np.array(C))
+        L_axes.append(L)
         left_out[st.axis] = tuple(dropped)
         notes.extend(f"{st.axis}: estimate left out: {d}" for d in dropped)
     structures = [st for st in structures if st.axis in left_out]
@@ -658,7 +665,8 @@ def identify(series: Sequence[FlightSeries], *, dt: float, axes: Sequence[str] |
     poly = confidence_polytope(E_axes, C_axes, [st.order for st in structures], dt=dt, confidence=confidence,
                                kind=kind, max_vertices=max_vertices,  # type: ignore[arg-type]
                                gain_range=gain_range, tau_range=tau_range, nominal=nominals,
-                               names=[st.axis for st in structures])
+                               names=[st.axis for st in structures], labels=L_axes)
+    notes.extend(f"region not resolved: {u}" for u in poly.unresolved)
     model, layout, weights = realize(structures, poly.nominal, poly.vertices, dt=dt, name=name)
     bounds = np.cumsum([0] + [s.n_coefficients for s in structures])
     reports = {}

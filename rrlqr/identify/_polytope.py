@@ -36,6 +36,15 @@ axis:
    samples do not resolve it (its variance is large and honest), and its extremes are zeros near ``z = -1``,
    a Nyquist-frequency artefact no velocity loop has, on which a designed gain would lean. Its ``2^k``
    corners, mapped to the coefficients, are the region's points.
+   Directions the data do not resolve: the box is drawn along the eigenvectors of the boxed block of
+   ``C_phi``; a direction whose standard deviation exceeds :data:`UNRESOLVED_SD` (a standard deviation of a
+   logarithm: a relative one, 50 %) is held at the estimate, as the numerator's shape is, and the box is
+   over the others (``h`` for their number, so that the truth's coordinates along them lie in it with
+   probability ``c``). Such a region is no confidence region: first-order propagation over a factor of
+   ``exp(h sigma)`` is no longer valid, and its corners (a fast pole that the data do not see, moved by a
+   factor of hundreds, turning into a slow one) say nothing about the loop and swamp every other region. A
+   region none of whose directions is resolved is the estimate itself. The description names every estimate
+   so treated (the ``unresolved`` attribute, one entry per estimate).
 2. Declared variation (``gain_range``, ``tau_range``, multipliers as :func:`rrlqr.vehicles.px4` takes them)
    maps each region point: the numerator scaled by the gain multiplier, each continuous-time pole
    ``s = ln(z) / dt`` divided by the time-constant multiplier (damping kept, static gain kept); the
@@ -75,9 +84,15 @@ from scipy import optimize, spatial, stats
 
 from ._fit import TAU_MAX_S, _stable, static_gain, time_constant_s
 
-__all__ = ["PolytopeFit", "coefficient_polytope", "coefficients", "confidence_polytope", "inside", "physical"]
+__all__ = ["UNRESOLVED_SD", "PolytopeFit", "coefficient_polytope", "coefficients", "confidence_polytope",
+           "inside", "physical"]
 
 PolytopeKind = Literal["hull", "box"]
+
+#: Largest standard deviation of a direction of an estimate's confidence box in :func:`physical`
+#: coordinates (logarithms: a relative standard deviation) that is boxed; beyond it the direction is not
+#: resolved by the data and is held at the estimate (module documentation).
+UNRESOLVED_SD = 0.5
 
 
 def inside(point: np.ndarray, vertices: np.ndarray, *, tol: float = 1e-9) -> bool:
@@ -131,6 +146,9 @@ class PolytopeFit:
         approximation)", ... .
     clipped : str
         What the plausibility clip did ("" when nothing).
+    unresolved : tuple of str
+        One entry per estimate whose region has a direction the data do not resolve (held at the estimate;
+        module documentation): which estimate, its largest standard deviation, what was boxed.
     """
 
     nominal: np.ndarray
@@ -143,6 +161,7 @@ class PolytopeFit:
     description: str = ""
     construction: dict[int, str] = field(default_factory=dict)
     clipped: str = ""
+    unresolved: tuple[str, ...] = ()
 
     @property
     def coverage(self) -> float:
@@ -352,23 +371,32 @@ def coefficients(phi: np.ndarray, order: int, dt: float) -> np.ndarray:
     return np.array([a1, a2, b1, r * b1])
 
 
-def _box_corners(centre: np.ndarray, cov: np.ndarray, confidence: float) -> np.ndarray:
-    """Corners of the box ``centre + L z``, ``|z_i| <= h``, holding a Gaussian ``N(centre, cov)`` with
-    probability ``confidence`` (``L`` the symmetric square root of ``cov``): ``(2^P, P)``."""
-    P = len(centre)
-    h = float(stats.norm.ppf(0.5 * (1.0 + confidence ** (1.0 / P))))
+def _box_corners(centre: np.ndarray, cov: np.ndarray, confidence: float,
+                 max_sd: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of the box ``centre + U W^(1/2) z``, ``|z_i| <= h``, over the eigenvectors ``U`` of ``cov``
+    whose standard deviation is at most ``max_sd`` (the others held at ``centre``), holding the
+    coordinates along them of a Gaussian ``N(centre, cov)`` with probability ``confidence``:
+    ``(2^r, P)``, and the standard deviations of the directions held (largest first)."""
     w, U = np.linalg.eigh(0.5 * (cov + cov.T))
-    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=P)))
-    return centre + h * signs @ (U * np.sqrt(np.clip(w, 0.0, None))).T
+    sd = np.sqrt(np.clip(w, 0.0, None))
+    boxed = sd <= max_sd
+    r = int(boxed.sum())
+    if r == 0:
+        return centre[None].copy(), np.sort(sd)[::-1]
+    h = float(stats.norm.ppf(0.5 * (1.0 + confidence ** (1.0 / r))))
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=r)))
+    return centre + h * signs @ (U[:, boxed] * sd[boxed]).T, np.sort(sd[~boxed])[::-1]
 
 
 def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float,
-                    confidence: float) -> np.ndarray:
-    """The corners of an estimate's confidence box, mapped to the coefficients (module documentation).
+                    confidence: float) -> tuple[np.ndarray, str]:
+    """The corners of an estimate's confidence box, mapped to the coefficients (module documentation), and
+    what was held for want of resolution ("" when nothing).
 
     Built in :func:`physical` coordinates (covariance by first-order propagation); for order 2 the
-    numerator's shape is held at its estimate (the box is over the other three). In the coefficients
-    themselves when those coordinates are not defined.
+    numerator's shape is held at its estimate (the box is over the other three), and so is every direction
+    whose standard deviation exceeds :data:`UNRESOLVED_SD`. In the coefficients themselves when those
+    coordinates are not defined.
     """
     phi0 = physical(theta, order, dt)
     P = len(theta)
@@ -383,13 +411,19 @@ def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float,
     if ok:
         M = J @ cov @ J.T
         k = 2 if order == 1 else 3  # ln alpha_0, [ln alpha_1,] ln gain
-        boxed = _box_corners(phi0[:k], M[:k, :k], confidence)
+        boxed, held = _box_corners(phi0[:k], M[:k, :k], confidence, UNRESOLVED_SD)
         corners = np.column_stack([boxed, np.tile(phi0[k:], (len(boxed), 1))])
         with np.errstate(over="ignore", invalid="ignore"):
             out = np.array([coefficients(c, order, dt) for c in corners])
         if np.all(np.isfinite(out)):
-            return out
-    return _box_corners(theta, cov, confidence)
+            if not len(held):
+                return out, ""
+            sd = ", ".join(f"{v:.2g}" for v in held)
+            what = ("its point estimate only" if len(held) == k else
+                    f"its region over the other {k - len(held)} of {k} directions")
+            return out, (f"standard deviation {sd} of ln(alpha, gain) beyond {UNRESOLVED_SD:g}: "
+                         f"{len(held)} direction(s) not resolved, held at the estimate; {what}")
+    return _box_corners(theta, cov, confidence)[0], ""
 
 
 def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
@@ -475,7 +509,8 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
                         tau_range: tuple[float, float] = (1.0, 1.0),
                         nominal: Sequence[np.ndarray] | None = None,
                         method: str = "covariance of the fit",
-                        names: Sequence[str] | None = None) -> PolytopeFit:
+                        names: Sequence[str] | None = None,
+                        labels: Sequence[Sequence[str]] | None = None) -> PolytopeFit:
     """Vertices covering the confidence regions of per-axis estimates plus declared variation.
 
     Module documentation for the construction.
@@ -503,6 +538,9 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
         How the covariances were obtained (for the description).
     names : sequence of str, optional
         Axis names for the description (default: ``axis 0``, ``axis 1``, ...).
+    labels : sequence of sequence of str, optional
+        Per axis, a name for each estimate (its log or window) for the description (default:
+        ``estimate 1``, ``estimate 2``, ...).
 
     Returns
     -------
@@ -528,22 +566,31 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
     cap = int(max_vertices)
     gains = (g_lo, g_hi) if g_lo < g_hi else (1.0,)
     taus = tuple(np.geomspace(t_lo, t_hi, 5)) if t_lo < t_hi else (1.0,)
-    per_axis, nominals, construction, clips, covered, counts = [], [], {}, [], [], []
-    labels = list(names) if names is not None else [f"axis {i}" for i in range(len(orders))]
+    per_axis, nominals, construction, clips, covered, counts, unresolved = [], [], {}, [], [], [], []
+    n_regions = n_points = 0
+    labels_axis = list(names) if names is not None else [f"axis {i}" for i in range(len(orders))]
     for a, (E, C, order) in enumerate(zip(estimates, covariances, orders, strict=True)):
         P = 2 * int(order)
         E = np.atleast_2d(np.asarray(E, dtype=float))
         C = np.asarray(C, dtype=float).reshape(len(E), P, P) if np.size(C) == len(E) * P * P else None
         if E.shape[1] != P or C is None or not (np.all(np.isfinite(E)) and np.all(np.isfinite(C))):
-            raise ValueError(f"{labels[a]}: estimates must be (S, {P}) and covariances (S, {P}, {P}), finite")
+            raise ValueError(f"{labels_axis[a]}: estimates must be (S, {P}) and covariances (S, {P}, {P}), "
+                             "finite")
         nom = E.mean(axis=0) if nominal is None else np.asarray(nominal[a], dtype=float)
         for th in (*E, nom):
             if not _plausible(th, int(order), dt):
-                raise ValueError(f"{labels[a]}: estimate {np.round(th, 6).tolist()} is not a plausible "
+                raise ValueError(f"{labels_axis[a]}: estimate {np.round(th, 6).tolist()} is not a plausible "
                                  "velocity loop")
         pts = [nom[None]]
-        for th, cov in zip(E, C, strict=True):
-            pts.append(_region_corners(th, cov, int(order), dt, float(confidence)))
+        names_a = (list(labels[a]) if labels is not None and len(labels[a]) == len(E)
+                   else [f"estimate {i + 1}" for i in range(len(E))])
+        for th, cov, label in zip(E, C, names_a, strict=True):
+            corners, held = _region_corners(th, cov, int(order), dt, float(confidence))
+            pts.append(corners)
+            if held:
+                unresolved.append(f"{labels_axis[a]} {label}: {held}")
+                n_points += held.endswith("point estimate only")
+            n_regions += 1
         region = np.vstack(pts)
         if len(gains) > 1 or len(taus) > 1:
             region = np.array([_declared(p, int(order), dt, gm, tm) for p in region for gm in gains
@@ -564,7 +611,7 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
         else:
             verts, bad, scale_min = _clip(verts, nom, int(order), dt)
         if bad:
-            clips.append(f"{labels[a]}: {bad} of {len(verts)} vertices pulled toward the nominal (to "
+            clips.append(f"{labels_axis[a]}: {bad} of {len(verts)} vertices pulled toward the nominal (to "
                          f"{scale_min:.2f} of their distance at the least) to stay stable with a positive "
                          "gain")
         construction[a] = how
@@ -582,9 +629,19 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
         declared.append(f"declared time constant x[{t_lo:g}, {t_hi:g}]")
     n_est = sorted(set(counts))
     est = f"{n_est[0]}" if len(n_est) == 1 else f"{n_est[0]}-{n_est[-1]}"
-    hows = [f"{labels[a]}: {how}" for a, how in construction.items()]
+    hows = [f"{labels_axis[a]}: {how}" for a, how in construction.items()]
+    held = ""
+    if unresolved:
+        n_part = len(unresolved) - n_points
+        held = (f" (not a confidence region for {len(unresolved)} of the {n_regions} estimate(s) of all axes,"
+                f" whose covariance does not resolve every direction: "
+                + ", ".join(p for p in (f"{n_part} over the resolved directions only" if n_part else "",
+                                         f"{n_points} as the point estimate" if n_points else "") if p)
+                + ")")
     description = (f"{100 * float(confidence):g} % confidence region (per axis) of {est} estimate(s) "
-                   f"({method})" + "".join(f" plus {d}" for d in declared) + f"; V = {V} ("
-                   + "; ".join(hows) + ")" + ("; clipped: " + "; ".join(clips) if clips else ""))
+                   f"({method})" + held + "".join(f" plus {d}" for d in declared) + f"; V = {V} ("
+                   + "; ".join(hows) + ")" + ("; clipped: " + "; ".join(clips) if clips else "")
+                   + ("; not resolved: " + "; ".join(unresolved) if unresolved else ""))
     return PolytopeFit(np.concatenate(nominals), vertices, kind, np.array(covered, dtype=bool), 1.0,
-                       "; ".join(hows), float(confidence), description, construction, "; ".join(clips))
+                       "; ".join(hows), float(confidence), description, construction, "; ".join(clips),
+                       tuple(unresolved))

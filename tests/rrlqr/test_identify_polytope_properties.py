@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rrlqr.identify import coefficient_polytope, confidence_polytope, inside, static_gain, time_constant_s
+from rrlqr.identify import (
+    UNRESOLVED_SD,
+    coefficient_polytope,
+    confidence_polytope,
+    inside,
+    static_gain,
+    time_constant_s,
+)
+from rrlqr.identify._polytope import physical
 
 DT = 0.01
 
@@ -175,11 +183,96 @@ def test_an_implausible_vertex_is_pulled_only_to_the_edge_of_plausibility():
 
     a = math.exp(-DT / 15.0)
     theta = np.array([a, 1.0 * (1 - a)])
-    cov = np.diag([(0.5 * (1 - a)) ** 2, (0.8 * (1 - a)) ** 2])
+    # relative standard deviations of 30 % of 1 - a and of b: every direction resolved (UNRESOLVED_SD), the
+    # region reaching time constants beyond the plausible ones
+    cov = np.diag([(0.3 * (1 - a)) ** 2, (0.3 * (1 - a)) ** 2])
     poly = confidence_polytope([theta[None]], [cov[None]], [1], dt=DT, names=["vd"])
-    assert poly.clipped
+    assert poly.clipped and not poly.unresolved
     at_edge = 0
     for v in poly.vertices:
         assert _plausible(v, 1, DT) and np.linalg.norm(v - poly.nominal) > 1e-9
         at_edge += not _plausible(poly.nominal + 1.01 * (v - poly.nominal), 1, DT)
     assert at_edge >= 1
+
+
+# --- estimates whose covariance does not resolve every direction --------------------------------------------
+def _cov_in_physical(theta: np.ndarray, sd: tuple[float, float]) -> np.ndarray:
+    """The coefficients' covariance of a first-order estimate whose :func:`physical` coordinates
+    ``(ln alpha_0, ln gain)`` have independent standard deviations ``sd`` (inverse Jacobian)."""
+    J = np.empty((2, 2))
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = 1e-8
+        J[:, i] = (physical(theta + e, 1, DT) - physical(theta - e, 1, DT)) / 2e-8
+    Ji = np.linalg.inv(J)
+    return Ji @ np.diag(np.square(sd)) @ Ji.T
+
+
+def _good_and_one_unresolved(sd_bad: tuple[float, float]):
+    good = [_first_order(tau, gain) for tau, gain in ((0.50, 1.10), (0.55, 1.15), (0.60, 1.12))]
+    good_cov = [_cov_in_physical(t, (0.03, 0.02)) for t in good]
+    bad = _first_order(0.80, 1.25)
+    E = np.array([*good, bad])
+    C = np.array([*good_cov, _cov_in_physical(bad, sd_bad)])
+    labels = ["log a", "log b", "log c", "log d"]
+    return E, C, labels, bad
+
+
+def test_an_unresolved_direction_is_held_and_the_polytope_stays_near_the_good_estimates():
+    """One estimate of four with a time constant the data do not resolve (a relative standard deviation of
+    its pole beyond the bound): its region is drawn over the gain only, at its time constant, so that the
+    polytope's time constants stay within the good estimates' regions and that estimate's own; its gain is
+    still covered at the stated level; the description and ``unresolved`` name it."""
+    E, C, labels, bad = _good_and_one_unresolved((4 * UNRESOLVED_SD, 0.02))
+    poly = confidence_polytope([E], [C], [1], dt=DT, confidence=0.95, names=["vn"], labels=[labels])
+    alone = confidence_polytope([E[:3]], [C[:3]], [1], dt=DT, confidence=0.95, nominal=[poly.nominal])
+    taus = [time_constant_s(v, 1, DT) for v in poly.vertices]
+    good_taus = [time_constant_s(v, 1, DT) for v in alone.vertices]
+    tau_bad = time_constant_s(bad, 1, DT)
+    assert min(taus) >= min(min(good_taus), tau_bad) * (1 - 1e-6)
+    assert max(taus) <= max(max(good_taus), tau_bad) * (1 + 1e-6)
+    # the resolved direction of the unresolved estimate: its gain band at 95 % (one boxed direction)
+    h = float(stats.norm.ppf(0.975))
+    g = [static_gain(v, 1) for v in poly.vertices]
+    assert min(g) <= static_gain(bad, 1) * math.exp(-h * 0.02) * (1 + 1e-6)
+    assert max(g) >= static_gain(bad, 1) * math.exp(h * 0.02) * (1 - 1e-6)
+    assert poly.covered.all()
+    assert len(poly.unresolved) == 1 and poly.unresolved[0].startswith("vn log d:")
+    assert "not resolved: vn log d" in poly.description
+    assert "not a confidence region for 1 of the 4" in poly.description
+
+
+def test_without_the_bound_the_unresolved_region_would_swamp_the_others(monkeypatch):
+    """The reason for the bound: boxed, the unresolved direction stretches the time constants by a factor
+    of about exp(h sigma) (clipped only by plausibility), far beyond the estimates."""
+    from rrlqr.identify import _polytope
+
+    E, C, labels, _ = _good_and_one_unresolved((4 * UNRESOLVED_SD, 0.02))
+    held = confidence_polytope([E], [C], [1], dt=DT, labels=[labels])
+    monkeypatch.setattr(_polytope, "UNRESOLVED_SD", math.inf)
+    boxed = confidence_polytope([E], [C], [1], dt=DT, labels=[labels])
+
+    def tau_span(p):
+        taus = [time_constant_s(v, 1, DT) for v in p.vertices]
+        return max(taus) / min(taus)
+
+    span = [tau_span(held), tau_span(boxed)]
+    assert span[1] > 5 * span[0]
+    assert not boxed.unresolved and "not resolved" not in boxed.description
+
+
+def test_an_estimate_with_no_resolved_direction_contributes_its_point():
+    E, C, labels, bad = _good_and_one_unresolved((4 * UNRESOLVED_SD, 4 * UNRESOLVED_SD))
+    poly = confidence_polytope([E], [C], [1], dt=DT, labels=[labels])
+    assert inside(bad, poly.vertices, tol=1e-7)
+    assert len(poly.unresolved) == 1 and "point estimate only" in poly.unresolved[0]
+    assert "1 as the point estimate" in poly.description
+    g = [static_gain(v, 1) for v in poly.vertices]
+    assert max(g) <= static_gain(bad, 1) * (1 + 1e-6)  # the bad estimate's gain is the largest, as a point
+
+
+def test_resolved_estimates_are_reported_as_before():
+    E, C, labels, _ = _good_and_one_unresolved((0.03, 0.02))
+    poly = confidence_polytope([E], [C], [1], dt=DT, labels=[labels])
+    assert poly.unresolved == () and "not resolved" not in poly.description
+    assert "not a confidence region" not in poly.description
