@@ -198,6 +198,7 @@ def test_multirotor_design_share_is_excited_identified_and_the_rest_flown():
     assert rec.outcome == "completed", rec.cause
     vehicle, section = identify_family([rec], fam)
     assert set(section["axes"]) == {"vn", "ve", "vd"}
+    assert section["sources"] == ["design vehicle 0"]  # its estimates named by the vehicle, not the log file
     for axis in section["axes"].values():  # a velocity loop: gain near 1, time constant of tenths of a second
         assert 0.5 < axis["nominal"]["gain"] < 2.0 and 0.02 < axis["nominal"]["time_constant_s"] < 2.0
         assert axis["fit_percent"] > 50
