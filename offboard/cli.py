@@ -31,6 +31,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import signal
 import sys
@@ -42,8 +43,17 @@ from typing import Any
 import numpy as np
 
 from mavwire import add_plant_arguments
-from rrlqr import Weights, check_gain_for_model, design, load_gain, read_mapping
+from rrlqr import (
+    DEFAULT_REQUIREMENTS,
+    MarginRequirements,
+    Weights,
+    check_gain_for_model,
+    design,
+    load_gain,
+    read_mapping,
+)
 from rrlqr.cli import OneLineParser
+from rrlqr.online import OnlineDesigner, OnlineSettings
 from rrlqr.validation import MissingExtraError, as_matrix, as_positive_scalar
 from rrlqr.vehicles import VEHICLES, VehicleModel
 from trajectories import Figure8, Hover
@@ -82,6 +92,7 @@ from .flight import (
     describe_control,
     plot_flight,
 )
+from .flight._online import EXECUTORS, OnlineTrackingController
 from .identify.cli import add_subcommands as add_identify_subcommands
 from .transports import CommandError, LinkError, open_transport, parse_url
 
@@ -114,6 +125,22 @@ def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
                        np.eye(n))
     except ValueError as exc:
         raise ValueError(f"--gain {path}: {exc}") from None
+
+
+def _online_designer(args: argparse.Namespace, vehicle: VehicleModel) -> OnlineDesigner:
+    """The re-design of ``--online`` with the command line's settings and margins (``ValueError``, exit 2,
+    for a model it cannot follow)."""
+    settings = OnlineSettings(forgetting=args.forgetting, redesign_every_s=args.redesign_every,
+                              min_excitation=args.min_excitation)
+    req = MarginRequirements(args.gain_margin, args.delay_margin, DEFAULT_REQUIREMENTS.sensitivity_peak)
+    return OnlineDesigner(vehicle, requirements=req, settings=settings)
+
+
+def _online_executor(args: argparse.Namespace) -> str:
+    """``--online-executor``, ``auto`` resolved: inline for a lockstep vehicle, else a process."""
+    if args.online_executor != "auto":
+        return str(args.online_executor)
+    return "inline" if args.fast else "process"
 
 
 def _trajectory(args: argparse.Namespace) -> Any:
@@ -149,17 +176,20 @@ async def _fly(args: argparse.Namespace) -> int:
         _check_plot_target(args.plot)
     vehicle, model_note, covers = load_vehicle_and_notes(args.model, args.rate)
     K, gain_note, weights, mu = _gain(args, vehicle)
+    designer = _online_designer(args, vehicle) if args.online else None  # bad input before the gain check
     traj = _trajectory(args)
     fence, divergence = supervision(args)
     size = f"--size-x {args.size_x:g}, --size-y {args.size_y:g}, " if args.trajectory == "figure8" else ""
     fence.check_trajectory(traj, f"the {args.trajectory} trajectory ({size}--altitude {args.altitude:g})")
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
-    controller = TrackingController(vehicle, K, traj, limits=limits)
-    controller.check_limits()
-    control = describe_control(controller)
     notes = [model_note] if model_note is not None and args.gain is None else []
     check = gain_check(args, vehicle, K, what=f"the gain {gain_note}", weights=weights, mu=mu, covers=covers,
                        notes=notes)
+    controller = (TrackingController(vehicle, K, traj, limits=limits) if designer is None else
+                  OnlineTrackingController(vehicle, K, traj, designer=designer, limits=limits,
+                                           executor=_online_executor(args)))
+    controller.check_limits()
+    control = describe_control(controller)
     gain_note = "; ".join([gain_note, *notes])
     abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=args.abort_error,
                         saturation_timeout_s=args.saturation_timeout, **divergence)
@@ -185,6 +215,12 @@ async def _fly(args: argparse.Namespace) -> int:
             if args.fast:
                 extra["vehicle"] = f"at {url}, in lockstep as --fast says"
             _preflight(args, vehicle, gain_note, traj, limits, abort, check, control)
+        if isinstance(controller, OnlineTrackingController):
+            controller.start()  # the design process is up before anything is sent
+            stack.callback(controller.close)
+            st = controller.settings
+            extra["online"] = (f"executor {controller.executor}; forgetting {st.forgetting:g}, "
+                               f"re-design every {st.redesign_every_s:g} s")
         flight = Flight(open_transport(args.transport, url), controller, config, log_path=log_path,
                         progress=progress)
         args.summary = flight.summary
@@ -193,6 +229,8 @@ async def _fly(args: argparse.Namespace) -> int:
         def finish(refused: bool) -> None:
             nonlocal plot_error
             summary_extras(args, flight, extra)
+            if isinstance(controller, OnlineTrackingController):
+                extra["online"] = controller.record() if args.json else controller.describe()
             if not refused and args.plot is not None and log_path is not None and Path(log_path).exists():
                 try:
                     plot_flight(log_path, args.plot, title=f"{vehicle.name}: {args.trajectory}")
@@ -290,6 +328,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="yaw-rate setpoint limit, rad/s")
     add_supervision_arguments(f)
     add_gain_check_arguments(f)
+    o = f.add_argument_group("online regulation (--online)")
+    o.add_argument("--online", action="store_true",
+                   help="identify the velocity loops while flying (recursive least squares from the model's "
+                   "coefficients) and re-design the gain on the current polytope; a new gain is blended in "
+                   "only when it and the blend keep the margins (--gain-margin, --delay-margin) there, else "
+                   "the last one stays. Needs a model with setpoints in m/s")
+    o.add_argument("--online-executor", choices=("auto", *EXECUTORS), default="auto",
+                   help="where re-designs run: process (a separate process, off the control path), inline "
+                   "(in the loop: reproducible, for lockstep vehicles); default auto: inline with --fast, "
+                   "else process")
+    d = OnlineSettings()
+    o.add_argument("--forgetting", type=float, default=d.forgetting, metavar="LAMBDA",
+                   help=f"forgetting factor per period, in (0, 1] (default {d.forgetting:g}: a memory of "
+                   "1/(1 - LAMBDA) periods)")
+    o.add_argument("--redesign-every", type=float, default=d.redesign_every_s, metavar="S",
+                   help=f"time between re-designs while tracking, s (default {d.redesign_every_s:g})")
+    o.add_argument("--min-excitation", type=float, default=d.min_excitation, metavar="M_S",
+                   help="an axis learns only while its setpoint's standard deviation over the last "
+                   f"{d.excitation_window_s:g} s is at least this, m/s (default {d.min_excitation:g})")
     f.add_argument("--log", type=Path, metavar="FILE.csv", help="flight log, one row per control period")
     f.add_argument("--plot", type=Path, metavar="FILE.png",
                    help="flight picture: path, altitude, per-axis errors and velocities, phases (PNG)")
@@ -307,6 +364,12 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("laps",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
+    if not 0.0 < args.forgetting <= 1.0:
+        raise ValueError(f"--forgetting must be in (0, 1], got {args.forgetting:g}")
+    for name in ("redesign_every", "min_excitation"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v:g}")
     for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout",
                  "min_altitude", "abort_error", "saturation_timeout", "recovery_timeout",
                  "max_speed", "max_vertical_speed", "max_yaw_rate"):

@@ -148,6 +148,17 @@ class TrackingController:
         s[..., 4:7] += self.origin_ned_m
         return s
 
+    #: Columns a controller adds to the flight log (:meth:`log_values` gives their values each row).
+    log_columns: tuple[str, ...] = ()
+
+    def log_values(self) -> list[float]:
+        """The values of :attr:`log_columns` now (none for this controller)."""
+        return []
+
+    def after_send(self) -> None:
+        """Work of the period that may wait until its setpoint went out (the flight calls it after each
+        send); nothing for this controller."""
+
     def _grid_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` on the control grid, or ``None`` off it.
 

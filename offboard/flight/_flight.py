@@ -602,7 +602,8 @@ class Flight:
             self._phase.value, event, st.mode, int(st.armed), st.landed_state,
             *(f"{v:.6g}" for v in (nan8 if ref is None else ref)),
             *(f"{v:.6g}" for v in (nan8 if meas is None else meas)),
-            *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}"])
+            *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}",
+            *(f"{v:.6g}" for v in self.controller.log_values())])
 
     def _state_row(self, event: str = "") -> None:
         """A row with the latest measured state (no setpoint): events, and periods without setpoints."""
@@ -840,6 +841,7 @@ class Flight:
             self._row(vehicle_s=vehicle_s, t_ref=t_ref, ref=out.reference, meas=measured,
                       setpoint=out.setpoint, saturated=out.saturated, error_m=out.position_error_m,
                       latency_ms=latency)
+            self.controller.after_send()  # after the latency was taken: off the receive-to-send path
             if not fresh:
                 await asyncio.sleep(period / 2)
 
@@ -1035,7 +1037,7 @@ class Flight:
                 reason = exc.strerror or exc
                 raise ValueError(f"cannot write the flight log {self.log_path}: {reason}") from None
             self._writer = csv.writer(self._file)
-            self._writer.writerow(LOG_COLUMNS)
+            self._writer.writerow((*LOG_COLUMNS, *self.controller.log_columns))
         self._start_s = asyncio.get_running_loop().time()
         try:
             self._event("connecting", phase=Phase.CONNECT)

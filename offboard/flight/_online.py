@@ -1,0 +1,239 @@
+"""The tracking controller with online regulation (``offboard fly --online``): it identifies the vehicle's
+velocity loops while it flies and re-designs its gain on the current polytope (:mod:`rrlqr.online`).
+
+Each control period, on the flight's 100 Hz path, only :meth:`OnlineTrackingController.update` runs: the
+setpoint of ``u = u_ff + K x`` with the gain the blend applies now, plus a look at whether a proposal has
+come back. The rest is done after the setpoint went out (:meth:`OnlineTrackingController.after_send`): the
+recursive least-squares step of the period and, every ``redesign_every_s`` of tracking, a proposal
+(:meth:`rrlqr.online.OnlineDesigner.propose`: the polytope of the current estimates, the design, the margin
+check of the gain and of the blend). Where the proposal is computed:
+
+* ``"process"`` (a real-time vehicle): in a separate process, so that the period is never late because of
+  it (the design holds the interpreter for a few hundred ms; a thread would delay the loop by as much). The
+  result is applied in the first period after it arrived.
+* ``"inline"`` (a lockstep vehicle, a simulated campaign): at once, in the period it was asked for. The
+  lockstep vehicle waits for the next setpoint, so nothing is late, and the flight is reproducible.
+
+A refused proposal (no plausible estimate, a design that fails the margins on the current polytope, or a
+blend point that does) leaves the applied gain as it is; the reason is kept and counted. The gains the
+flight starts with were checked before arming as any gain is; each later one passes the same margins on the
+polytope of the moment (:data:`rrlqr.DEFAULT_REQUIREMENTS` or the command line's).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import multiprocessing
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from rrlqr.online import GainBlend, OnlineDesigner, Proposal
+from rrlqr.vehicles import VehicleModel
+from trajectories import Trajectory
+
+from ._controller import ControlOutput, SetpointLimits, TrackingController
+
+__all__ = ["EXECUTORS", "OnlineTrackingController"]
+
+#: Where proposals are computed (module documentation).
+EXECUTORS = ("process", "inline")
+
+_DESIGNER: OnlineDesigner | None = None
+
+
+def _init_worker(designer: OnlineDesigner) -> None:
+    global _DESIGNER
+    _DESIGNER = designer
+
+
+def _propose(thetas: list[np.ndarray], covariances: list[np.ndarray], K: np.ndarray) -> Proposal:
+    assert _DESIGNER is not None
+    p = _DESIGNER.propose(thetas, covariances, K)
+    # the model is not needed back (and is the largest part): its description says what it covered
+    return Proposal(p.accepted, p.reason, p.K, p.K_designed, p.margins, None, p.thetas, p.description, p.step,
+                    p.elapsed_s)
+
+
+class OnlineTrackingController(TrackingController):
+    """:class:`TrackingController` whose gain follows the vehicle (module documentation).
+
+    Parameters
+    ----------
+    vehicle : VehicleModel
+        The model the flight starts from (setpoints in m/s); its structure (order and delay per axis) is
+        what is identified, its design settings what is re-designed with.
+    K : (m, n) array_like
+        The gain applied at the start (checked before arming by the caller).
+    trajectory : Trajectory
+    designer : OnlineDesigner
+        For ``vehicle``, with the requirements every later gain must meet and the online settings.
+    executor : {"process", "inline"}
+        Where proposals are computed (module documentation).
+    limits, origin_ned_m, hold_gain_1_s
+        As :class:`TrackingController`.
+
+    Attributes
+    ----------
+    estimator : rrlqr.online.RecursiveEstimator
+    blend : rrlqr.online.GainBlend
+    proposals : list of (float, Proposal)
+        Every proposal with the trajectory time at which it was applied or refused, s.
+    """
+
+    def __init__(self, vehicle: VehicleModel, K: np.ndarray, trajectory: Trajectory, *,
+                 designer: OnlineDesigner, executor: str = "process", limits: SetpointLimits | None = None,
+                 origin_ned_m: np.ndarray | None = None, hold_gain_1_s: float = 1.0) -> None:
+        super().__init__(vehicle, K, trajectory, limits=limits, origin_ned_m=origin_ned_m,
+                         hold_gain_1_s=hold_gain_1_s)
+        if executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+        if tuple(designer.layout.states) != tuple(self.layout.states):
+            raise ValueError("the designer is for another model's states")
+        self.designer = designer
+        self.settings = designer.settings
+        self.executor = executor
+        self.estimator = designer.estimator()
+        self.blend = GainBlend(self.K, self.settings.blend_s)
+        self.proposals: list[tuple[float, Proposal]] = []
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self._pending: concurrent.futures.Future[Proposal] | None = None
+        self._t = -math.inf  # trajectory time of the latest tracking period
+        self._tracking = False
+        self._v_now: np.ndarray | None = None
+        self._sp_prev: np.ndarray | None = None  # the setpoint (model axes) sent in the period before
+        self._sp_now: np.ndarray | None = None
+        self._next_design_t = self.settings.redesign_every_s
+
+    # -- the process that computes proposals -----------------------------------------------------------------
+    def start(self) -> None:
+        """Start the design process (``"process"``) and wait until it has computed one proposal (its start-up
+        and imports are then done before the flight, not in it). Idempotent; ``"inline"``: nothing."""
+        if self.executor != "process" or self._pool is not None:
+            return
+        ctx = multiprocessing.get_context("forkserver")
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(self.designer,))
+        est = self.estimator
+        self._pool.submit(_propose, est.thetas, est.covariances, self.K).result(timeout=60)
+
+    def close(self) -> None:
+        """Stop the design process (a proposal in progress is dropped)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+    # -- the 100 Hz path -------------------------------------------------------------------------------------
+    def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
+        """:meth:`TrackingController.update` with the gain the blend applies at ``t_s`` (s); the estimator
+        learns only while tracking (the trajectory time moving forward)."""
+        t = float(t_s) - self.start_time_s
+        self._tracking = t > self._t
+        if self._tracking:
+            self._t = t
+            if self._pending is not None and self._pending.done():
+                self._apply(t, self._pending)
+            self.K = self.blend.at(t)
+        out = super().update(t_s, measured)
+        if self._tracking:
+            self._v_now = np.asarray(measured, dtype=float)[self._axes]
+            self._sp_prev, self._sp_now = self._sp_now, out.setpoint.as_array()[self._axes]
+        return out
+
+    def _apply(self, t: float, fut: concurrent.futures.Future[Proposal]) -> None:
+        self._pending = None
+        try:
+            p = fut.result()
+        except Exception as exc:  # the process died or raised: the applied gain stays
+            p = Proposal(False, f"the design process failed: {exc!r}", None, None, None, None)
+        self._take(t, p)
+
+    def _take(self, t: float, p: Proposal) -> None:
+        self.proposals.append((t, p))
+        if p.accepted and p.K is not None:
+            self.blend.start(t, p.K, self.blend.at(t))
+
+    # -- after the setpoint went out -------------------------------------------------------------------------
+    def after_send(self) -> None:
+        """The estimator's step of this period and, when due, the next proposal (module documentation)."""
+        if not self._tracking or self._v_now is None or self._sp_prev is None:
+            return
+        self.estimator.update(self._v_now, self._sp_prev)
+        t = self._t
+        if t < self._next_design_t or self._pending is not None or self.blend.fraction(t) < 1.0:
+            return
+        self._next_design_t = t + self.settings.redesign_every_s
+        args = (self.estimator.thetas, self.estimator.covariances, self.blend.target)
+        if self.executor == "inline":
+            self._take(t, self.designer.propose(*args))
+        elif self._pool is not None:
+            self._pending = self._pool.submit(_propose, *args)
+
+    # -- the log and the summary -----------------------------------------------------------------------------
+    @property
+    def log_columns(self) -> tuple[str, ...]:
+        """Columns this controller adds to the flight log: per axis its coefficients, the excitation flag and
+        the prediction error's standard deviation; the proposals so far and accepted; the fraction of the
+        current blend; the applied gain's margins (gain margin low and high, delay margin in periods,
+        spectral radius on the polytope of the last accepted proposal); the applied gain ``K`` by entry."""
+        cols = []
+        for st in self.estimator.structures:
+            cols += [f"online_{st.axis}_theta{i}" for i in range(st.n_coefficients)]
+            cols += [f"online_{st.axis}_excited", f"online_{st.axis}_noise_sd"]
+        cols += ["online_proposals", "online_accepted", "online_blend", "online_gain_margin_low",
+                 "online_gain_margin_high", "online_delay_margin_steps", "online_radius"]
+        lay = self.layout
+        cols += [f"online_K_{i}_{s}" for i in lay.inputs for s in lay.states]
+        return tuple(cols)
+
+    def log_values(self) -> list[float]:
+        """The values of :attr:`log_columns` now."""
+        est = self.estimator
+        vals: list[float] = []
+        for a, th in enumerate(est.thetas):
+            vals += [*map(float, th), float(est.excited[a]), float(est.noise_sd[a])]
+        accepted = [p for _, p in self.proposals if p.accepted]
+        m = accepted[-1].margins if accepted else None
+        vals += [float(len(self.proposals)), float(len(accepted)), self.blend.fraction(self._t)]
+        vals += ([m.gain_margin_low, m.gain_margin_high, float(m.delay_margin_steps), m.spectral_radius]
+                 if m is not None else [math.nan] * 4)
+        vals += [float(v) for v in self.K.ravel()]
+        return vals
+
+    def record(self) -> dict[str, Any]:
+        """What the online regulation did (the summary's ``online``): proposals, accepted, refusals by
+        reason, switches, per axis the last estimate (coefficients and their covariance, static gain, time
+        constant in s) and the updates made, the last
+        accepted gain's margins and the time a proposal took (median and largest, s)."""
+        from rrlqr.identify import static_gain, time_constant_s
+
+        est = self.estimator
+        accepted = [p for _, p in self.proposals if p.accepted]
+        refused = Counter(p.reason.split(":")[0] for _, p in self.proposals if not p.accepted)
+        times = [p.elapsed_s for _, p in self.proposals]
+        axes = {}
+        for a, (st, th, C) in enumerate(zip(est.structures, est.thetas, est.covariances, strict=True)):
+            axes[st.axis] = {"theta": th.tolist(), "covariance": C.tolist(),
+                             "gain": static_gain(th, st.order),
+                             "time_constant_s": time_constant_s(th, st.order, est.dt),
+                             "updates": int(est.updates[a]), "skipped_outliers": int(est.skipped[a]),
+                             "noise_sd": float(est.noise_sd[a])}
+        last = accepted[-1].margins if accepted else None
+        return {"executor": self.executor, "proposals": len(self.proposals), "accepted": len(accepted),
+                "refused": dict(refused), "switches": self.blend.switches, "axes": axes,
+                "last_margins": None if last is None else last.as_dict(),
+                "last_polytope": accepted[-1].description if accepted else None,
+                "proposal_time_s": {"median": float(np.median(times)) if times else None,
+                                    "max": float(max(times)) if times else None}}
+
+    def describe(self) -> str:
+        """One line of :meth:`record` for the text summary."""
+        r = self.record()
+        parts = [f"{r['proposals']} proposal(s), {r['accepted']} accepted, {r['switches']} switch(es)"]
+        if r["refused"]:
+            parts.append("refused: " + ", ".join(f"{k} x{v}" for k, v in r["refused"].items()))
+        parts.append("; ".join(f"{a} gain {d['gain']:.3f} tau {d['time_constant_s']:.3f} s "
+                               f"({d['updates']} updates)" for a, d in r["axes"].items()))
+        return "; ".join(parts)

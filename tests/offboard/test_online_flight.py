@@ -1,0 +1,119 @@
+"""``offboard fly --online``: whole flights against the embedded mock (lockstep unless said), the online
+controller's log, and its refusals."""
+
+import json
+
+import numpy as np
+import pytest
+
+from offboard.cli import main
+from offboard.logs import read_csv_log
+from rrlqr.identify import static_gain, time_constant_s
+from rrlqr.online import OnlineDesigner
+from rrlqr.vehicles import px4
+
+_ROOM = ["--stale-after", "1.0"]  # lockstep on a loaded machine: staleness is judged on the local clock too
+
+#: "It must not make a good case worse": the online RMS on a vehicle that does not change, at most this
+#: share of the fixed gain's.
+CONSTANT_RATIO = 1.10
+
+
+def _fly(capsys, *argv):
+    code = main(["fly", "--fast", "--quiet", "--json", *argv, *_ROOM])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    return json.loads(out.out)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_on_a_vehicle_that_does_not_change_online_is_no_worse(capsys, seed):
+    fixed = _fly(capsys, "--seed", str(seed))
+    online = _fly(capsys, "--seed", str(seed), "--online")
+    r = online["online"]
+    print(f"\nlinear plant, seed {seed}: fixed RMS {fixed['rms_position_error_m']:.4f} m, online "
+          f"{online['rms_position_error_m']:.4f} m; {r['proposals']} proposals, {r['accepted']} accepted")
+    assert online["completed"] and r["executor"] == "inline"
+    assert r["accepted"] >= 1 and r["axes"]["vn"]["updates"] > 500
+    assert online["rms_position_error_m"] <= CONSTANT_RATIO * fixed["rms_position_error_m"]
+
+
+@pytest.mark.slow
+def test_on_the_multirotor_that_does_not_change_online_is_no_worse(capsys):
+    pytest.importorskip("rotorpy")
+    fixed = _fly(capsys, "--plant", "multirotor")
+    online = _fly(capsys, "--plant", "multirotor", "--online")
+    print(f"\nmultirotor: fixed RMS {fixed['rms_position_error_m']:.4f} m, online "
+          f"{online['rms_position_error_m']:.4f} m; {online['online']}")
+    assert online["completed"]
+    assert online["rms_position_error_m"] <= CONSTANT_RATIO * fixed["rms_position_error_m"]
+
+
+#: chi-square 95 % point with 2 degrees of freedom (a first-order axis has two coefficients).
+CHI2_95_2 = 5.991
+
+
+def test_hovering_does_not_move_the_estimates_beyond_their_confidence(capsys):
+    """A hover's setpoint carries no information once the entry transient is over: at most the first
+    second's correction is learned from, and every estimate ends inside the 95 % region of the prior (the
+    model's nominal) and of its own final covariance about the start."""
+    s = _fly(capsys, "--online", "--trajectory", "hover", "--period", "8")
+    r = s["online"]
+    assert s["completed"] and r["proposals"] >= 5
+    d = OnlineDesigner(px4())
+    for st, th0, C0 in zip(d.structures, d.theta0, d.covariance0, strict=True):
+        a = r["axes"][st.axis]
+        dev = np.array(a["theta"]) - th0
+        prior = float(dev @ np.linalg.solve(C0, dev))
+        final = float(dev @ np.linalg.solve(np.array(a["covariance"]), dev))
+        print(f"{st.axis}: {a['updates']} updates, gain {a['gain']:.4f} (start {static_gain(th0, 1):.4f}), "
+              f"tau {a['time_constant_s']:.4f} s (start {time_constant_s(th0, 1, 0.01):.4f}); Mahalanobis^2 "
+              f"prior {prior:.3g}, final {final:.3g}")
+        assert a["updates"] <= 100  # about the entry's first second at 100 Hz, nothing after it
+        assert prior < CHI2_95_2 and final < CHI2_95_2
+
+
+def test_the_log_records_the_online_regulation_and_identify_reads_it(capsys, tmp_path):
+    log = tmp_path / "online.csv"
+    s = _fly(capsys, "--online", "--log", str(log))
+    assert s["completed"]
+    header = log.read_text().splitlines()[0].split(",")
+    for col in ("online_vn_theta0", "online_vn_theta1", "online_vn_excited", "online_proposals",
+                "online_accepted", "online_blend", "online_gain_margin_low", "online_delay_margin_steps",
+                "online_radius", "online_K_sp_vn_north"):
+        assert col in header
+    rows = [dict(zip(header, line.split(","), strict=True)) for line in log.read_text().splitlines()[1:]]
+    track = [r for r in rows if r["phase"] == "track"]
+    accepted = [float(r["online_accepted"]) for r in rows if r["online_accepted"] != "nan"]
+    # counted as the flight goes (a row shows the proposals made before it), the last row all of them
+    assert accepted == sorted(accepted) and accepted[-1] == s["online"]["accepted"] >= 1
+    # the applied gain's position entry moves when a proposal is blended in, and stays finite
+    k = np.array([float(r["online_K_sp_vn_north"]) for r in track])
+    assert np.all(np.isfinite(k)) and np.ptp(k) > 0
+    series = read_csv_log(log)
+    assert len(series.time_s) > 1000
+    code = main(["identify", str(log), "--axes", "north,east", "--format", "json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert set(json.loads(out.out)["identification"]["axes"]) == {"vn", "ve"}
+
+
+@pytest.mark.slow
+def test_in_real_time_the_design_runs_in_its_own_process(capsys):
+    code = main(["fly", "--online", "--quiet", "--json", "--trajectory", "hover", "--period", "4"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    s = json.loads(out.out)
+    r = s["online"]
+    assert s["completed"] and r["executor"] == "process" and r["proposals"] >= 1 and not r["refused"]
+
+
+@pytest.mark.parametrize(("argv", "words"), [
+    (["--online", "--forgetting", "0"], "--forgetting"),
+    (["--online", "--redesign-every", "-1"], "--redesign-every"),
+    (["--online", "--model", "quadrotor"], "setpoints in m/s"),
+])
+def test_bad_online_input_is_one_line_and_exit_2(capsys, argv, words):
+    code = main(["fly", "--fast", "--quiet", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err and len(err.strip().splitlines()) == 1
