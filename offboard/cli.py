@@ -182,14 +182,14 @@ async def _fly(args: argparse.Namespace) -> int:
     size = f"--size-x {args.size_x:g}, --size-y {args.size_y:g}, " if args.trajectory == "figure8" else ""
     fence.check_trajectory(traj, f"the {args.trajectory} trajectory ({size}--altitude {args.altitude:g})")
     limits = SetpointLimits(args.max_speed, args.max_vertical_speed, args.max_yaw_rate)
-    notes = [model_note] if model_note is not None and args.gain is None else []
-    check = gain_check(args, vehicle, K, what=f"the gain {gain_note}", weights=weights, mu=mu, covers=covers,
-                       notes=notes)
     controller = (TrackingController(vehicle, K, traj, limits=limits) if designer is None else
                   OnlineTrackingController(vehicle, K, traj, designer=designer, limits=limits,
                                            executor=_online_executor(args)))
     controller.check_limits()
     control = describe_control(controller)
+    notes = [model_note] if model_note is not None and args.gain is None else []
+    check = gain_check(args, vehicle, K, what=f"the gain {gain_note}", weights=weights, mu=mu, covers=covers,
+                       notes=notes)
     gain_note = "; ".join([gain_note, *notes])
     abort = AbortLimits(min_altitude_m=args.min_altitude, abort_error_m=args.abort_error,
                         saturation_timeout_s=args.saturation_timeout, **divergence)
