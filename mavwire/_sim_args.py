@@ -14,7 +14,7 @@ import re
 
 from rrlqr.validation import unknown_choice
 
-__all__ = ["AIRFRAMES", "AUTOPILOTS", "PLANTS", "add_plant_arguments", "plant_kind"]
+__all__ = ["AIRFRAMES", "AUTOPILOTS", "CHANGE_KEYS", "PLANTS", "add_plant_arguments", "plant_kind"]
 
 #: The built-in plants: the uncertain model itself, and a rigid-body multirotor (extra ``sim``).
 PLANTS = ("linear", "multirotor")
@@ -22,6 +22,11 @@ PLANTS = ("linear", "multirotor")
 AIRFRAMES = ("px4-sih", "hummingbird", "crazyflie")
 #: Autopilot styles of the multirotor plant.
 AUTOPILOTS = ("px4", "pid")
+#: The keys of ``--change`` per built-in plant (their meaning and checks: :mod:`sitl_mock._changes`).
+CHANGE_KEYS: dict[str, tuple[str, ...]] = {
+    "multirotor": ("mass_scale", "thrust_scale", "drag_scale", "motor_tau_scale", "wind"),
+    "linear": ("alpha",),
+}
 
 _DOTTED = r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*"
 _FACTORY = re.compile(rf"^{_DOTTED}:{_DOTTED}$")
@@ -64,9 +69,10 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     ----------
     parser : argparse.ArgumentParser
         Gets ``--plant``, ``--airframe``, ``--mass-scale``, ``--drag-scale``, ``--motor-tau-scale``,
-        ``--thrust-scale``, ``--wind`` and ``--autopilot``; read them back with
-        :func:`sitl_mock.plant_options_from_args`. A misspelt ``--plant`` gets the closest built-in plant
-        suggested; a :class:`rrlqr.cli.OneLineParser` does the same for ``--autopilot``, and
+        ``--thrust-scale``, ``--wind``, ``--autopilot`` and ``--change`` (repeatable, a list of
+        ``T:KEY=VALUE[,KEY=VALUE...]`` specs or None, checked by :class:`sitl_mock.PlantOptions`); read them
+        back with :func:`sitl_mock.plant_options_from_args`. A misspelt ``--plant`` gets the closest
+        built-in plant suggested; a :class:`rrlqr.cli.OneLineParser` does the same for ``--autopilot``, and
         :func:`sitl_mock.PlantOptions` for ``--airframe``.
     """
     g = parser.add_argument_group("plant (what the mock vehicle flies)")
@@ -87,3 +93,12 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--autopilot", choices=AUTOPILOTS, default="px4",
                    help="multirotor velocity loops: px4 (PX4's cascade, hover thrust feed-forward) or pid "
                         "(derivative on the error, the vertical integrator carries the weight)")
+    g.add_argument("--change", action="append", default=None, metavar="T:KEY=VALUE[,KEY=VALUE...]",
+                   help="change the vehicle in flight (repeatable): from T s after the vehicle was first "
+                        "armed, on its own clock (simulated time, lockstep or real time), at the first step "
+                        "at or after T, the true KEY becomes VALUE; the autopilot keeps the nominal "
+                        "parameters. multirotor keys: " + ", ".join(CHANGE_KEYS["multirotor"][:-1])
+                        + " (factors > 0 on the NOMINAL airframe, replacing --mass-scale etc., not "
+                        "multiplying them), wind (as --wind takes it); linear keys: alpha (A1,...,AV, the "
+                        "polytope point held from then on). E.g. 20:mass_scale=0.7 (a dropped payload), "
+                        "30:thrust_scale=0.8,wind=constant:3,0,0")

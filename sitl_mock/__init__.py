@@ -22,6 +22,10 @@ its motion is ``x_{k+1} = F(alpha_k) x_k + G(alpha_k) u_k`` stepped by :meth:`rr
   ``sim``); ``plant="package.module:factory"`` (``sitl-mock --plant package.module:factory``) or
   ``MockVehicle(config, plant=...)`` a plant of your own (an object, or a :data:`PlantFactory` called with
   a :class:`PlantContext`). Every plant gets the same modes, rules, failsafes and landing detector.
+* Changes in flight: ``PlantOptions(changes=...)`` (``--change T:KEY=VALUE``, :func:`parse_change`,
+  :class:`VehicleChange`) make the true vehicle of a built-in plant differ from the nominal one from ``T`` s
+  after arming on (:mod:`sitl_mock._changes`); the plant lists them in ``applied_changes`` and the mock
+  announces them in STATUSTEXT.
 
 >>> from sitl_mock import MockConfig, MockVehicle                    # doctest: +SKIP
 >>> async with MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast")) as vehicle:
@@ -45,6 +49,7 @@ from mavwire import (
 )
 
 from ._alpha import AlphaSource, FixedAlpha, RandomAlpha, ScriptedAlpha, parse_alpha
+from ._changes import CHANGE_KEYS, VehicleChange, parse_change
 from ._clock import Lockstep, RealTime
 from ._config import MockConfig
 from ._limits import Limits
@@ -65,6 +70,7 @@ from ._vehicle import (
 __all__ = [
     "AIRFRAMES",
     "AUTOPILOTS",
+    "CHANGE_KEYS",
     "LOCKSTEP_MARK",
     "PLANTS",
     "AlphaSource",
@@ -95,6 +101,7 @@ __all__ = [
     "StepResult",
     "StreamFramer",
     "Truth",
+    "VehicleChange",
     "add_plant_arguments",
     "create_link",
     "link_pair",
@@ -102,6 +109,7 @@ __all__ = [
     "make_plant",
     "mode_from_px4",
     "parse_alpha",
+    "parse_change",
     "parse_position_target",
     "parse_url",
     "plant_options_from_args",

@@ -1,13 +1,15 @@
 """The linear plant: the uncertain polytopic model itself, the mock's default physics.
 
 ``s_{k+1} = F(alpha_k) s_k + G(alpha_k) u_k`` stepped by :meth:`rrlqr.PolytopicModel.step`, behind the
-internal modes' position P loop (see :class:`LinearPlant`). The model's state need not be the 8-state
+internal modes' position P loop (see :class:`LinearPlant`). A scheduled change (``--change T:alpha=...``)
+fixes ``alpha`` from ``T`` s after arming on. The model's state need not be the 8-state
 vehicle layout: an ``output`` matrix maps it to the reported state.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -15,7 +17,8 @@ import numpy as np
 from rrlqr import PolytopicModel
 from rrlqr.vehicles import Layout, VehicleModel
 
-from ._alpha import AlphaSource
+from ._alpha import AlphaSource, parse_alpha
+from ._changes import ChangeSchedule, VehicleChange, check_changes
 from ._limits import Limits
 from ._plant import GROUND_TOLERANCE_M, PlantSetpoint, StepResult, resting_on_ground, wrap_angle
 
@@ -71,13 +74,22 @@ class LinearPlant:
     process_noise : (8,) or (n,) ndarray
         Per-state standard deviation of the noise added to the model state after each step; an (8,) one
         for a model with another layout applies to the states it reports (``output.T @ noise``).
+    changes : sequence of VehicleChange or str
+        Changes in flight (``--change T:alpha=A1,...,AV``; :mod:`sitl_mock._changes`): from ``T`` s after
+        the first arming (the plant's steps times ``dt``) the model flies the fixed polytope point given,
+        in place of ``alpha``, as ``--alpha fixed:A1,...,AV`` would.
+
+    Attributes
+    ----------
+    alpha_source : AlphaSource
+        Where the simplex points come from now (``alpha``, or the fixed point of the last change applied).
     """
 
     kind = "linear"
 
     def __init__(self, vehicle: VehicleModel, alpha: AlphaSource, *, limits: Limits,
                  process_noise: np.ndarray, rng: np.random.Generator, model: PolytopicModel | None = None,
-                 output: Any = None) -> None:
+                 output: Any = None, changes: Sequence[VehicleChange | str] = ()) -> None:
         if model is None and output is None and vehicle.layout != Layout.default():
             vehicle, output = vehicle.completed()
             noise = np.asarray(process_noise, dtype=float)
@@ -90,6 +102,8 @@ class LinearPlant:
                              f"m = {self.model.m}, dt = {self.model.dt:g} s")
         self.dt = float(vehicle.dt)
         self.alpha_source = alpha
+        changes = check_changes(changes, self.kind)
+        self._schedule = ChangeSchedule(changes)
         self.limits = limits
         self._noise = np.asarray(process_noise, dtype=float)
         self._rng = rng
@@ -114,6 +128,23 @@ class LinearPlant:
         self.applied = np.zeros(4)
         self.u = np.zeros(4)
         self._ff, self._kv = self._velocity_loop_gains()
+        for change in changes:  # a point of the wrong size is refused now, not in flight
+            self._fixed_alpha(change)
+
+    def _fixed_alpha(self, change: VehicleChange) -> AlphaSource:
+        """The fixed point ``change`` sets, for this model's vertices."""
+        weights = ",".join(repr(float(w)) for w in change.values["alpha"])  # type: ignore[union-attr]
+        try:
+            return parse_alpha(f"fixed:{weights}", self.model.V)
+        except ValueError as exc:
+            where = repr(change.spec) if change.spec else f"at {change.time_s:g} s"
+            raise ValueError(f"--change {where}: {exc}") from None
+
+    @property
+    def applied_changes(self) -> list[tuple[float, dict[str, Any]]]:
+        """The changes applied so far: (s after the first arming, at the start of the step it took effect
+        in; its values) per change, in order."""
+        return self._schedule.applied
 
     def _velocity_loop_gains(self) -> tuple[np.ndarray, np.ndarray]:
         ff, kv = np.ones(4), np.zeros(4)
@@ -157,7 +188,8 @@ class LinearPlant:
         dt : float
             Must be the model's sample time, s.
         armed : bool
-            Disarmed on the ground: all velocities are held at zero.
+            Disarmed on the ground: all velocities are held at zero. The first armed step starts the clock of
+            the scheduled changes (at 0 s); those due at the start of this step are applied before it.
 
         Returns
         -------
@@ -165,6 +197,8 @@ class LinearPlant:
         """
         if not math.isclose(dt, self.dt, rel_tol=1e-9, abs_tol=0.0):
             raise ValueError(f"the linear plant steps at its model's dt = {self.dt:g} s, not {dt:g} s")
+        for change in self._schedule.due(armed, self.dt):
+            self.alpha_source = self._fixed_alpha(change)
         sp = self.limits.clamp(self.command(setpoint))
         u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)

@@ -90,12 +90,18 @@ wind of MEAN m/s toward north with Dryden turbulence (MIL-F-8785C low-altitude f
 ``sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4``), from shaping filters discretized exactly and
 driven by a seeded generator. (rotorpy's own ``DrydenGust`` imports torch and draws from numpy's global
 generator, so it is not used.)
+
+Changes in flight (``--change T:KEY=VALUE``, :mod:`sitl_mock._changes`): from ``T`` s after the first
+arming the true airframe's ``mass_scale``, ``thrust_scale``, ``drag_scale`` or ``motor_tau_scale``
+(relative to the nominal airframe) or the ``wind`` become the values given, at the start of the first step
+at or after ``T``; the controller keeps the nominal airframe, as a real autopilot would.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +111,7 @@ from rotorpy.wind.default_winds import ConstantWind
 
 from rrlqr import read_mapping
 
+from ._changes import ChangeSchedule, VehicleChange, check_changes
 from ._plant import PlantSetpoint, StepResult, resting_on_ground, wrap_angle
 from ._plant_options import AIRFRAMES, AUTOPILOTS, check_airframe, check_autopilot, parse_wind
 
@@ -150,6 +157,11 @@ def _presets() -> dict[str, dict[str, Any]]:
     return {"px4-sih": sih, "hummingbird": dict(hummingbird), "crazyflie": dict(crazyflie)}
 
 
+#: The factors of :func:`load_airframe` on the nominal parameters, all 1 (the true airframe is the nominal).
+NOMINAL_SCALES: dict[str, float] = {"mass_scale": 1.0, "drag_scale": 1.0, "motor_tau_scale": 1.0,
+                                    "thrust_scale": 1.0}
+
+
 @dataclass(frozen=True, eq=False)
 class Airframe:
     """A multirotor's parameters in rotorpy's form, nominal (what the controller knows) and true (flown).
@@ -159,11 +171,33 @@ class Airframe:
     name : str
     nominal, true : dict
         rotorpy ``quad_params`` dictionaries (SI units; rotorpy's body frame).
+    scales : dict of str to float
+        The factors that make ``true`` of ``nominal`` (the keywords of :func:`load_airframe`, dimensionless).
     """
 
     name: str
     nominal: dict[str, Any]
     true: dict[str, Any]
+    scales: dict[str, float] = field(default_factory=lambda: dict(NOMINAL_SCALES))
+
+    def rescaled(self, **scales: float) -> Airframe:
+        """The same nominal airframe with other factors for the true one (those not given are kept).
+
+        The factors replace the current ones, relative to the nominal parameters: ``mass_scale=0.7`` is a
+        true mass of 0.7 times the nominal, whatever it was.
+
+        Parameters
+        ----------
+        **scales : float
+            ``mass_scale``, ``drag_scale``, ``motor_tau_scale``, ``thrust_scale`` (> 0), as for
+            :func:`load_airframe`.
+        """
+        unknown = set(scales) - set(NOMINAL_SCALES)
+        if unknown:
+            raise ValueError(f"unknown airframe scale {', '.join(sorted(unknown))} (choose among "
+                             f"{', '.join(NOMINAL_SCALES)})")
+        new = {**self.scales, **scales}
+        return Airframe(self.name, self.nominal, _scaled(self.nominal, **new), new)
 
 
 def _read_airframe_file(path: Path) -> dict[str, Any]:
@@ -226,14 +260,22 @@ def load_airframe(spec: str, *, mass_scale: float = 1.0, drag_scale: float = 1.0
         raise ValueError(f"airframe {spec}: num_rotors, rotor_pos and rotor_directions disagree")
     if int(params["num_rotors"]) != 4:
         raise ValueError(f"airframe {spec}: rotorpy's allocation needs 4 rotors, got {params['num_rotors']}")
+    scales = {"mass_scale": mass_scale, "drag_scale": drag_scale, "motor_tau_scale": motor_tau_scale,
+              "thrust_scale": thrust_scale}
+    name = spec if spec in presets else Path(spec).stem
+    return Airframe(name, params, _scaled(params, **scales), scales)
+
+
+def _scaled(params: dict[str, Any], *, mass_scale: float, drag_scale: float, motor_tau_scale: float,
+            thrust_scale: float) -> dict[str, Any]:
+    """The true parameters: ``params`` (nominal) with the factors of :func:`load_airframe` applied."""
     true = dict(params)
     true["mass"] = params["mass"] * mass_scale
     for key in ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z"):
         true[key] = params.get(key, 0.0) * drag_scale
     true["tau_m"] = params["tau_m"] * motor_tau_scale
     true["k_eta"] = params["k_eta"] * thrust_scale
-    name = spec if spec in presets else Path(spec).stem
-    return Airframe(name, params, true)
+    return true
 
 
 class DrydenWind:
@@ -432,22 +474,31 @@ class MultirotorPlant:
     autopilot : {"px4", "pid"}
         The velocity loops in front of the attitude loop: PX4's (default) or the ``pid`` style (see the
         module documentation).
+    changes : sequence of VehicleChange or str
+        Changes of the true vehicle in flight (``--change``; :mod:`sitl_mock._changes`): from ``T`` s after
+        the first arming (the plant's steps times ``dt``) the true airframe gets the ``*_scale`` factors
+        given (relative to the nominal airframe, :meth:`Airframe.rescaled`) and the wind the ``wind`` spec
+        given; the controller keeps the nominal airframe.
 
     Attributes
     ----------
     saturated_steps : int
         Steps in which a rotor command was clipped at the rotor speed limits.
+    airframe : Airframe
+        The nominal airframe and the true one flown now (after the changes applied so far).
     """
 
     kind = "multirotor"
 
     def __init__(self, airframe: Airframe, *, dt: float, limits: Any, wind: str = "none",
                  rng: np.random.Generator | None = None, aero: bool = True,
-                 attitude_substeps: int = 1, autopilot: str = "px4") -> None:
+                 attitude_substeps: int = 1, autopilot: str = "px4",
+                 changes: Sequence[VehicleChange | str] = ()) -> None:
         self.autopilot = check_autopilot(autopilot)
         self.airframe = airframe
         self.dt = float(dt)
         self.limits = limits
+        self._schedule = ChangeSchedule(check_changes(changes, self.kind))
         self.body = _RigidBody(airframe.true, aero=aero)
         nominal = Multirotor(airframe.nominal, aero=aero, enable_ground=False)
         self._k_eta_nom = float(nominal.k_eta)
@@ -482,17 +533,8 @@ class MultirotorPlant:
             raise ValueError(f"attitude_substeps must be an integer >= 1, got {attitude_substeps!r}")
         # the attitude loop runs at 100 Hz or faster whatever the control period
         self.substeps = max(attitude_substeps, math.ceil(self.dt / _ATTITUDE_PERIOD_S - 1e-9))
-        kind, nums = parse_wind(wind)
-        self.wind_kind = kind
-        self._wind_const = np.zeros(3)
-        self._dryden: DrydenWind | None = None
-        if kind == "constant":
-            w = ConstantWind(*_ned(np.asarray(nums)))  # rotorpy's world frame
-            self._wind_const = _ned(np.asarray(w.update(0.0, np.zeros(3)), dtype=float))
-        elif kind == "dryden":
-            self._dryden = DrydenWind((nums[0], 0.0, 0.0), self.dt,
-                                      rng if rng is not None else np.random.default_rng(0))
-        self.wind_ned = self._wind_const.copy()
+        self._wind_rng = rng if rng is not None else np.random.default_rng(0)
+        self._set_wind(wind)
         # rigid body: on the ground, level, yaw 0, motors at rest
         self._s = [0.0] * 9 + [1.0] + [0.0] * 3
         self._rotor = [0.0] * n_rot
@@ -506,6 +548,35 @@ class MultirotorPlant:
         self.thrust_sp = np.zeros(3)
         self._reset_controller()
         self._publish(np.zeros(3))
+
+    def _set_wind(self, spec: str) -> None:
+        """Blow ``spec`` (``none``, ``constant:N,E,D``, ``dryden:MEAN_M_S``) from now on."""
+        kind, nums = parse_wind(spec)
+        self.wind_kind = kind
+        self._wind_const = np.zeros(3)
+        self._dryden: DrydenWind | None = None
+        if kind == "constant":
+            w = ConstantWind(*_ned(np.asarray(nums)))  # rotorpy's world frame
+            self._wind_const = _ned(np.asarray(w.update(0.0, np.zeros(3)), dtype=float))
+        elif kind == "dryden":
+            self._dryden = DrydenWind((nums[0], 0.0, 0.0), self.dt, self._wind_rng)
+        self.wind_ned = self._wind_const.copy()
+
+    # --- changes in flight ------------------------------------------------------------------------------
+    @property
+    def applied_changes(self) -> list[tuple[float, dict[str, Any]]]:
+        """The changes applied so far: (s after the first arming, at the start of the step it took effect
+        in; its values) per change, in order."""
+        return self._schedule.applied
+
+    def _apply(self, change: VehicleChange) -> None:
+        values = change.values
+        scales = {k: float(v) for k, v in values.items() if k in NOMINAL_SCALES}  # the rest: wind
+        if scales:  # the true rigid body changes; the controller's nominal one does not
+            self.airframe = self.airframe.rescaled(**scales)
+            self.body = _RigidBody(self.airframe.true, aero=self.body.aero)
+        if "wind" in values:
+            self._set_wind(str(values["wind"]))
 
     # --- controller -----------------------------------------------------------------------------------
     def _reset_controller(self) -> None:
@@ -683,7 +754,9 @@ class MultirotorPlant:
         dt : float
             Period, s; must be the plant's ``dt`` (the controller's filters are set for it).
         armed : bool
-            Unused beyond ``setpoint is None`` (a disarmed vehicle has no setpoint).
+            Starts the clock of the scheduled changes (the first armed step is at 0 s); beyond that a
+            disarmed vehicle is ``setpoint is None``. The changes due (at or before the clock at the start
+            of this step) are applied before it.
 
         Returns
         -------
@@ -692,6 +765,8 @@ class MultirotorPlant:
         """
         if not math.isclose(dt, self.dt, rel_tol=1e-9, abs_tol=0.0):
             raise ValueError(f"the multirotor plant was set up for dt = {self.dt:g} s, not {dt:g} s")
+        for change in self._schedule.due(armed, self.dt):
+            self._apply(change)
         old_v = self.state[0:3].copy()
         if self._dryden is not None:
             self.wind_ned = self._dryden.update()

@@ -167,6 +167,10 @@ class Plant(Protocol):
     u : (k,) ndarray
         The plant's own input in the last step (the model input of the linear plant; the rotor commands as
         fractions of the largest rotor speed for the multirotor); :attr:`sitl_mock.Truth.u`.
+
+    Optionally, ``applied_changes``: a list of ``(time_s, {key: value})``, the changes of the vehicle the
+    plant made in flight (``time_s`` in s after arming); the mock announces each new entry in a STATUSTEXT
+    after the step (the built-in plants' scheduled changes, :mod:`sitl_mock._changes`).
     """
 
     kind: str

@@ -1,19 +1,21 @@
 """Which plant the mock flies: :class:`PlantOptions`, their checks, and the command line's options read back.
 
 The options themselves are declared by :func:`mavwire.add_plant_arguments` (``--plant``, ``--airframe``,
-the scalings, ``--wind``, ``--autopilot``), shared by ``sitl-mock`` and the ground station's commands that
-embed a mock; :func:`plant_options_from_args` turns them into :class:`PlantOptions`.
+the scalings, ``--wind``, ``--autopilot``, ``--change``), shared by ``sitl-mock`` and the ground station's
+commands that embed a mock; :func:`plant_options_from_args` turns them into :class:`PlantOptions`.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 from mavwire import AIRFRAMES, AUTOPILOTS, PLANTS, plant_kind
 from rrlqr.validation import as_positive_scalar, unknown_choice
+
+from ._changes import VehicleChange, check_changes
+from ._wind import parse_wind
 
 __all__ = ["AIRFRAMES", "AUTOPILOTS", "PLANTS", "PlantOptions", "check_airframe", "check_autopilot",
            "parse_wind", "plant_options_from_args"]
@@ -43,6 +45,12 @@ class PlantOptions:
     autopilot : {"px4", "pid"}
         The multirotor's velocity loops: ``px4`` (default), PX4's cascade with hover thrust feed-forward, or
         ``pid``, PID loops with the derivative on the error and the weight carried by the vertical integrator.
+    changes : tuple of VehicleChange or str
+        Scheduled changes of the true vehicle in flight (``--change``), as ``T:KEY=VALUE[,KEY=VALUE...]``
+        specs or :class:`sitl_mock.VehicleChange`; ``T`` in seconds after the first arming, keys per plant
+        in :mod:`sitl_mock._changes` (multirotor: ``mass_scale``, ``thrust_scale``, ``drag_scale``,
+        ``motor_tau_scale``, ``wind``; linear: ``alpha``). Read back as a tuple of
+        :class:`sitl_mock.VehicleChange`.
     """
 
     kind: str = "linear"
@@ -54,6 +62,7 @@ class PlantOptions:
     wind: str = "none"
     attitude_substeps: int = 1
     autopilot: str = "px4"
+    changes: tuple[VehicleChange | str, ...] = ()
 
     def __post_init__(self) -> None:
         try:
@@ -70,10 +79,11 @@ class PlantOptions:
         parse_wind(self.wind)
         if not isinstance(self.attitude_substeps, int) or not 1 <= self.attitude_substeps <= 20:
             raise ValueError(f"attitude_substeps must be an integer in 1..20, got {self.attitude_substeps!r}")
-        defaults = {f.name: f.default for f in fields(self) if f.name != "kind"}
+        defaults = {f.name: f.default for f in fields(self) if f.name not in ("kind", "changes")}
         if self.kind != "multirotor" and any(getattr(self, k) != v for k, v in defaults.items()):
             raise ValueError("airframe, scalings, wind and autopilot apply to the multirotor plant "
                              "(plant 'multirotor')")
+        object.__setattr__(self, "changes", check_changes(self.changes, self.kind))
 
     @property
     def factory(self) -> str | None:
@@ -109,27 +119,6 @@ def check_autopilot(name: str) -> str:
     return name
 
 
-def parse_wind(spec: str) -> tuple[str, tuple[float, ...]]:
-    """``none``, ``constant:N,E,D`` (m/s) or ``dryden:MEAN_M_S`` -> (kind, numbers).
-
-    Raises
-    ------
-    ValueError
-        Another form, non-finite numbers or a negative mean speed.
-    """
-    text = spec.strip() if isinstance(spec, str) else ""
-    kind, _, rest = text.partition(":")
-    try:
-        nums = tuple(float(v) for v in rest.split(",")) if rest else ()
-    except ValueError:
-        nums = (math.nan,)
-    ok = ((kind == "none" and not rest) or (kind == "constant" and len(nums) == 3)
-          or (kind == "dryden" and len(nums) == 1 and nums[0] >= 0))
-    if not ok or not all(math.isfinite(v) for v in nums):
-        raise ValueError(f"wind must be 'none', 'constant:N,E,D' (m/s) or 'dryden:MEAN_M_S', got {spec!r}")
-    return kind, nums
-
-
 def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
     """The :class:`PlantOptions` of parsed arguments.
 
@@ -145,8 +134,9 @@ def plant_options_from_args(args: argparse.Namespace) -> PlantOptions:
     Raises
     ------
     ValueError
-        A bad value (scale <= 0, wind form), or multirotor options with another ``--plant``.
+        A bad value (scale <= 0, wind form, a ``--change``), or multirotor options with another ``--plant``.
     """
     return PlantOptions(kind=args.plant, airframe=args.airframe, mass_scale=args.mass_scale,
                         drag_scale=args.drag_scale, motor_tau_scale=args.motor_tau_scale,
-                        thrust_scale=args.thrust_scale, wind=args.wind, autopilot=args.autopilot)
+                        thrust_scale=args.thrust_scale, wind=args.wind, autopilot=args.autopilot,
+                        changes=tuple(getattr(args, "change", None) or ()))

@@ -7,6 +7,9 @@
   with a :class:`sitl_mock.PlantContext`; or, in process, a plant object or a factory given to
   ``MockVehicle(config, plant=...)`` (:func:`plant_from`). Either way the result must implement
   :class:`sitl_mock.Plant` (:func:`sitl_mock._plant.check_plant`).
+
+Both built-in plants take the scheduled changes of ``options.changes`` (``--change``,
+:mod:`sitl_mock._changes`); a plant of your own takes none.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from rrlqr.validation import MissingExtraError
 from rrlqr.vehicles import VehicleModel
 
 from ._alpha import AlphaSource
+from ._changes import describe_times
 from ._limits import Limits
 from ._linear import LinearPlant
 from ._plant import Plant, PlantContext, PlantFactory, check_plant
@@ -99,7 +103,8 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
         makes no plant.
     """
     if options.kind == "linear":
-        return LinearPlant(vehicle, alpha, limits=limits, process_noise=process_noise, rng=rng)
+        return LinearPlant(vehicle, alpha, limits=limits, process_noise=process_noise, rng=rng,
+                           changes=options.changes)
     if options.factory is not None:
         context = PlantContext(float(vehicle.dt), limits, vehicle, alpha, wind_rng,
                                np.asarray(process_noise, dtype=float))
@@ -113,17 +118,21 @@ def make_plant(options: PlantOptions, vehicle: VehicleModel, alpha: AlphaSource,
     airframe = load_airframe(options.airframe, mass_scale=options.mass_scale, drag_scale=options.drag_scale,
                              motor_tau_scale=options.motor_tau_scale, thrust_scale=options.thrust_scale)
     return MultirotorPlant(airframe, dt=vehicle.dt, limits=limits, wind=options.wind, rng=wind_rng,
-                           attitude_substeps=options.attitude_substeps, autopilot=options.autopilot)
+                           attitude_substeps=options.attitude_substeps, autopilot=options.autopilot,
+                           changes=options.changes)
 
 
 def describe_plant(plant: Plant, options: PlantOptions | None, vehicle: VehicleModel) -> str:
-    """What flies, for the mock's start line: the model, the multirotor's airframe, or the plant's kind.
+    """What flies, for the mock's start line: the model, the multirotor's airframe, or the plant's kind,
+    and when the scheduled changes come (``--change``).
 
     ``options`` None: a plant given as an object or a factory in process.
     """
+    changes = describe_times(options.changes) if options is not None else ""
+    tail = f", {changes}" if changes else ""
     if options is not None and options.kind == "linear":
-        return f"{vehicle.name} model"
+        return f"{vehicle.name} model{tail}"
     if options is not None and options.kind == "multirotor":
-        return f"multirotor {options.airframe}, wind {options.wind}, {options.autopilot} autopilot"
+        return f"multirotor {options.airframe}, wind {options.wind}, {options.autopilot} autopilot{tail}"
     where = f" from {options.factory}" if options is not None and options.factory else ""
     return f"{plant.kind} plant{where}"

@@ -24,6 +24,10 @@ Landing detection: armed and on the ground (as the plant says, :meth:`~sitl_mock
 built-in plants down within 2 cm of the ground, not climbing) for COM_DISARM_LAND seconds after a flight,
 or COM_DISARM_PRFLT seconds after arming without a takeoff, disarms the vehicle (as PX4 does); after an
 auto-disarm in AUTO.LAND or AUTO.TAKEOFF the mode becomes AUTO.LOITER, so that it can be armed again.
+
+Scheduled changes of the vehicle (``--change``, :mod:`sitl_mock._changes`) are the plant's: after each step
+every change the plant lists as applied (its ``applied_changes``) is announced in a STATUSTEXT (NOTICE),
+``vehicle change at 20.00 s: mass_scale 0.70``, one per key.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ from mavwire import (
 from rrlqr.vehicles import VehicleModel, get_vehicle, vehicle_from_file
 
 from ._alpha import AlphaSource
+from ._changes import change_lines
 from ._limits import Limits
 from ._linear import LinearPlant
 from ._plant import Plant, PlantSetpoint, wrap_angle
@@ -409,6 +414,7 @@ class SimVehicle:
         self._target_yaw = 0.0
         self._ground_since_s: float | None = None
         self._has_flown = False
+        self._changes_announced = 0
 
     # --- what the plant exposes -------------------------------------------------------------------------
     @property
@@ -599,6 +605,7 @@ class SimVehicle:
                 self._say(SEV_CRITICAL, "Physics diverged: velocities reset")
             if result.saturated:
                 self.saturated_steps += 1
+            self._announce_changes()
             s = self.state
             self.k += 1
             self._update_landed(now)
@@ -609,6 +616,15 @@ class SimVehicle:
             if self._keep_history:
                 self.history.append(HistoryEntry(self.time_s, s.copy(), self.u.copy(), self.alpha.copy(),
                                                  self.setpoint.copy()))
+
+    def _announce_changes(self) -> None:
+        """A STATUSTEXT (NOTICE) per key of each scheduled change the plant applied in the last step (a
+        plant's ``applied_changes``, :mod:`sitl_mock._changes`; a plant without one has none)."""
+        applied = getattr(self.plant, "applied_changes", ())
+        for time_s, values in applied[self._changes_announced:]:
+            for line in change_lines(time_s, values):
+                self._say(SEV_NOTICE, line)
+        self._changes_announced = len(applied)
 
     def _supervise(self, now: float) -> None:
         # the offboard-loss failsafe protects a flying vehicle: a disarmed one (on the ground, or falling

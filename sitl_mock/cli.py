@@ -9,6 +9,7 @@ Usage::
               [--plant linear|multirotor|MODULE:FACTORY] [--airframe px4-sih|hummingbird|crazyflie|FILE]
               [--mass-scale X] [--drag-scale X] [--motor-tau-scale X] [--thrust-scale X]
               [--wind none|constant:N,E,D|dryden:M] [--autopilot px4|pid]
+              [--change T:KEY=VALUE[,KEY=VALUE...] ...]
 
 ``--url`` may be repeated (one link each, as PX4's MAVLink instances: e.g. a ground station and an offboard
 computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout://HOST:PORT`` and
@@ -16,6 +17,9 @@ computer), in MAVSDK's forms ``udpin://``, ``udpout://``, ``tcpin://``, ``tcpout
 talks, then runs. Bad input: one line on stderr, exit code 2; a missing optional extra (``--plant
 multirotor`` without ``sim``): exit code 4. ``--plant MODULE:FACTORY`` flies a plant of your own
 (:class:`sitl_mock.Plant`), made by the factory ``FACTORY`` of the importable module ``MODULE``.
+``--change`` (repeatable) changes the true vehicle from ``T`` s after its first arming on (the mock's
+simulated clock): multirotor keys ``mass_scale``, ``thrust_scale``, ``drag_scale``, ``motor_tau_scale``
+(factors on the nominal airframe) and ``wind``, linear key ``alpha`` (:mod:`sitl_mock._changes`).
 """
 
 from __future__ import annotations
@@ -176,7 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 4
     except (ValueError, OSError) as exc:
-        parser.error(name_options(str(exc), _OPTIONS))
+        text = str(exc)  # a message that names its option already (--change ...) is left as it is
+        parser.error(text if text.startswith("--") else name_options(text, _OPTIONS))
     except KeyboardInterrupt:
         pass
     return 0
