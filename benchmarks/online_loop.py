@@ -37,8 +37,8 @@ async def fly(online: bool, seconds: float, plant: str) -> dict:
         ctl.start()
     else:
         ctl = TrackingController(vehicle, K, traj)
-    cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random", speed="realtime",
-                     seed=0, plant=plant)
+    cfg = MockConfig(url="udpin://127.0.0.1:0", model=vehicle, rate_hz=100.0, alpha="random",
+                     speed="realtime", seed=0, plant=plant)
     try:
         async with MockVehicle(cfg) as mock:
             flight = Flight(open_transport("pymavlink", f"udpout://127.0.0.1:{mock.address[1]}"), ctl,
@@ -82,16 +82,17 @@ def main() -> None:
         s = asyncio.run(fly(online, args.seconds, args.plant))
         lat = s["latency_ms"]
         name = "online" if online else "fixed "
-        line = (f"{name}: latency median {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms, "
-                f"missed periods {s['missed_periods']}, RMS {s['rms_position_error_m']:.4f} m")
+        line = (f"{name}: latency median {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max "
+                f"{lat['max']:.3f} ms, missed periods {s['missed_periods']}, RMS "
+                f"{s['rms_position_error_m']:.4f} m")
         if online:
             r = s["online"]
             line += (f"; {r['proposals']} proposals, {r['accepted']} accepted, proposal time median "
                      f"{1e3 * (r['proposal_time_s']['median'] or float('nan')):.0f} ms")
         print(line)
     step_us, propose_ms = update_costs()
-    print(f"one estimator step {step_us:.1f} us (on the loop, after the send); one proposal {propose_ms:.0f} ms "
-          "(in the design process)")
+    print(f"one estimator step {step_us:.1f} us (on the loop, after the send); one proposal "
+          f"{propose_ms:.0f} ms (in the design process)")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,14 @@ from rrlqr.vehicles import (
 )
 
 from .flight._controller import SetpointLimits
-from .flight._flight import ENTRY_RULE, Flight, FlightConfig, FlightSummary
+from .flight._flight import (
+    ENTRY_RULE,
+    RECOVERY_BAND_M,
+    Flight,
+    FlightConfig,
+    FlightSummary,
+    change_response,
+)
 from .flight._gaincheck import GainCheck, check_gain
 from .flight._supervisor import DIVERGENCE_DEFAULT, AbortLimits, Geofence, divergence_limits
 from .transports._transport import check_setpoint_clock
@@ -353,6 +360,32 @@ def summary_extras(args: argparse.Namespace, flight: Flight, extra: dict[str, An
         extra["warning"] = warning
     if (written := written_log(flight, args.log)) is not None:
         extra["log"] = written
+    if change_extra(flight) is not None:
+        extra["vehicle change"] = change_extra(flight, text=not getattr(args, "json", False))
+
+
+#: How the mock announces a scheduled change of the vehicle (``--change``; :mod:`sitl_mock._changes`).
+CHANGE_ANNOUNCEMENT = "vehicle change at "
+
+
+def change_extra(flight: Flight, *, text: bool = True) -> Any:
+    """How tracking answered the first change of the vehicle it announced while tracking (the mock's
+    ``--change``), as a line (``text``) or a dict (:func:`offboard.flight.change_response` and the
+    announcement); ``None`` without one."""
+    said = [(t, msg) for t, _, msg in flight.summary.vehicle_messages
+            if msg.startswith(CHANGE_ANNOUNCEMENT) and math.isfinite(t)]
+    if not said:
+        return None
+    t_change, msg = said[0]
+    r = change_response(*flight.tracking_errors, t_change)
+    if not text:
+        return {"announced": msg, "t_ref_s": t_change, **r}
+    rec = r["recovery_s"]
+    rec_text = ("never left the band" if rec == 0 else "not recovered by the end" if math.isinf(rec)
+                else f"{rec:.2f} s")
+    return (f"{msg!r} at {t_change:.2f} s of the trajectory: RMS before {r['rms_before_m']:.4f} m, after "
+            f"{r['rms_after_m']:.4f} m, max after {r['max_after_m']:.4f} m; back within "
+            f"{RECOVERY_BAND_M * 100:g} cm: {rec_text}")
 
 
 def setpoint_rate_warning(summary: FlightSummary, rate_hz: float) -> str | None:

@@ -9,10 +9,14 @@ flight half, which feeds it each control period and keeps the design off the con
 1. :class:`RecursiveEstimator`: per axis of a vehicle model, the coefficients of its velocity loop (the
    structure :func:`rrlqr.identify.identify` chose: order 1 or 2, delay ``d`` steps)::
 
-       v_{k+1} = a1 v_k [+ a2 v_{k-1}] + b1 u_{k-d} [+ b2 u_{k-d-1}]
+       v_{k+1} = a1 v_k [+ a2 v_{k-1}] + b1 u_{k-d} [+ b2 u_{k-d-1}] + c
 
    by recursive least squares with exponential forgetting ``lambda`` (memory ``1 / (1 - lambda)``
-   periods), started from the model's own coefficients. The **excitation guard**: an axis is updated only
+   periods), started from the model's own coefficients. The offset ``c`` (m/s per period) takes up what the
+   setpoint does not explain and changes slowly: the climb of a vehicle that lost weight while its
+   autopilot's integrator catches up, a steady wind's drag; without it such a disturbance would be read as
+   a change of the loop's gain. It is estimated with the coefficients and left out of the polytope (it is a
+   disturbance, not a property of the loop). The **excitation guard**: an axis is updated only
    while its setpoint's standard deviation over the last ``excitation_window_s`` is at least
    ``min_excitation`` (m/s or rad/s). A setpoint that carries no information (hover, a constant speed)
    then neither moves the estimate nor inflates its covariance (no forgetting without data: the classic
@@ -78,6 +82,8 @@ class OnlineSettings:
         Innovations beyond this many standard deviations are not used.
     noise_sd : float
         The prior's standard deviation of the one-step velocity prediction error, m/s.
+    offset_sd : float
+        The prior's standard deviation of each axis's offset (module documentation), m/s per period.
     confidence : float
         Per-axis probability that the polytope covers the current coefficients.
     max_vertices : int
@@ -99,6 +105,7 @@ class OnlineSettings:
     excitation_window_s: float = 1.0
     outlier_sd: float = 6.0
     noise_sd: float = 0.02
+    offset_sd: float = 0.01
     confidence: float = 0.95
     max_vertices: int = 16
     redesign_every_s: float = 1.0
@@ -112,7 +119,8 @@ class OnlineSettings:
             raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting!r}")
         if not 0.0 < self.confidence < 1.0:
             raise ValueError(f"confidence must be in (0, 1), got {self.confidence!r}")
-        for name in ("min_excitation", "excitation_window_s", "outlier_sd", "noise_sd", "redesign_every_s",
+        for name in ("min_excitation", "excitation_window_s", "outlier_sd", "noise_sd", "offset_sd",
+                     "redesign_every_s",
                      "blend_s", "max_change"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -210,9 +218,9 @@ class RecursiveEstimator:
         self.settings = s = settings or OnlineSettings()
         self.structures = list(structures)
         A = len(structures)
-        self._P = np.zeros((A, 4, 4))
-        self._theta = np.zeros((A, 4))
-        self._mask = np.zeros((A, 4), dtype=bool)
+        # per axis up to 4 coefficients (padded with zeros that stay zero) and, last, the offset
+        self._P = np.zeros((A, 5, 5))
+        self._theta = np.zeros((A, 5))
         lam = s.forgetting
         for a, (st, th, C) in enumerate(zip(structures, theta0, covariance0, strict=True)):
             k = st.n_coefficients
@@ -223,7 +231,7 @@ class RecursiveEstimator:
                                  "numbers")
             self._theta[a, :k] = th
             self._P[a, :k, :k] = 0.5 * (C + C.T) * (1.0 + lam) / s.noise_sd ** 2
-            self._mask[a, :k] = True
+            self._P[a, 4, 4] = s.offset_sd ** 2 * (1.0 + lam) / s.noise_sd ** 2
         self._var = np.full(A, s.noise_sd ** 2)
         self.dt = float(dt)
         # histories, newest last: velocities (3 samples) and setpoints (enough for the longest delay); the
@@ -231,8 +239,9 @@ class RecursiveEstimator:
         depth = max((st.delay_steps + st.order for st in structures), default=1) + 1
         self._vh = np.zeros((3, A))
         self._uh = np.zeros((depth, A))
-        zero = 3 * A + depth * A
-        idx = np.full((A, 4), zero, dtype=int)
+        zero, one = 3 * A + depth * A, 3 * A + depth * A + 1
+        idx = np.full((A, 5), zero, dtype=int)
+        idx[:, 4] = one
         for a, st in enumerate(structures):
             idx[a, 0] = 1 * A + a                              # v_{k-1}: second newest velocity
             c = 1
@@ -282,7 +291,7 @@ class RecursiveEstimator:
                                               >= self.settings.min_excitation ** 2)
         if self.samples < self._needed or not self.excited.any():
             return
-        phi = np.concatenate([self._vh.ravel(), self._uh.ravel(), [0.0]])[self._gather]
+        phi = np.concatenate([self._vh.ravel(), self._uh.ravel(), [0.0, 1.0]])[self._gather]
         lam = self.settings.forgetting
         e = v - (phi * self._theta).sum(axis=1)
         use = self.excited & (e * e <= self.settings.outlier_sd ** 2 * self._var)

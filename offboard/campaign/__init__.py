@@ -20,8 +20,9 @@ than what I would use otherwise? The pieces:
   on the same polytope), all four as velocity setpoints ``u = u_ff + K x``; ``px4`` (position, velocity and
   acceleration setpoints: the autopilot's position loop tracks; on the linear plant that loop is the mock's
   position P loop, ``v = v_ff + 1.0 (p_ref - p)``, documented in :mod:`sitl_mock._vehicle`); ``feedforward``
-  (the reference velocity, no feedback). Gains are designed once, before the flights, and travel inside the
-  flight specs.
+  (the reference velocity, no feedback); ``rrlqr-online`` (opt-in, not in :data:`DEFAULT_CONTROLLERS`:
+  ``rrlqr-closed``'s gain and knobs to start from, identified and re-designed in flight, inline). Gains are
+  designed once, before the flights, and travel inside the flight specs.
 * **A flight** (:func:`run_flight`) is a pure task: a :class:`FlightSpec` in (vehicle, controller, gain,
   trajectory, seeds), a :class:`FlightRecord` out. It runs the same :class:`~offboard.Flight`,
   :class:`~offboard.PymavlinkTransport` and :class:`sitl_mock.MockVehicle` code as ``offboard fly --fast``,
@@ -46,7 +47,7 @@ tracking or holding, or its physics diverged), and the wall time of the flight (
 differs between two runs of one spec).
 """
 
-from ._designs import CONTROLLERS, GAIN_CONTROLLERS, Gains, design_gains
+from ._designs import CONTROLLERS, DEFAULT_CONTROLLERS, GAIN_CONTROLLERS, ONLINE, Gains, design_gains
 from ._executors import default_workers, executor, run_dask, run_local
 from ._family import Family, TrajectorySpec, load_family
 from ._flights import (
@@ -76,10 +77,10 @@ from ._specs import (
 )
 from ._statistics import HOPES, RATIO_TOLERANCE, CampaignResult, summarize
 
-__all__ = ["CONTROLLERS", "EXCITE_AXES", "GAIN_CONTROLLERS", "HOPES", "METRICS", "RATIO_TOLERANCE",
-           "CampaignResult", "ExciteRecord", "ExciteSpec", "Family", "FlightRecord", "FlightSpec", "Gains",
-           "LinearVehicle", "MultirotorVehicle", "TrajectorySpec", "classify", "default_workers",
-           "design_gains", "executor", "family_vehicle", "identify_family", "load_family",
-           "make_excite_specs", "make_specs", "plot_campaign", "run_campaign", "run_dask", "run_excite",
-           "run_flight", "run_local", "sample_multirotor", "sample_vehicle", "split", "summarize", "to_json",
-           "to_text", "vehicle_seed", "worst_flights", "write_csv"]
+__all__ = ["CONTROLLERS", "DEFAULT_CONTROLLERS", "EXCITE_AXES", "GAIN_CONTROLLERS", "HOPES", "METRICS",
+           "ONLINE", "RATIO_TOLERANCE", "CampaignResult", "ExciteRecord", "ExciteSpec", "Family",
+           "FlightRecord", "FlightSpec", "Gains", "LinearVehicle", "MultirotorVehicle", "TrajectorySpec",
+           "classify", "default_workers", "design_gains", "executor", "family_vehicle", "identify_family",
+           "load_family", "make_excite_specs", "make_specs", "plot_campaign", "run_campaign", "run_dask",
+           "run_excite", "run_flight", "run_local", "sample_multirotor", "sample_vehicle", "split",
+           "summarize", "to_json", "to_text", "vehicle_seed", "worst_flights", "write_csv"]

@@ -2,11 +2,14 @@
 
 The robust regulator's two forms (``rrlqr-closed``, ``rrlqr-block``), the nominal LQR and the extended LMI
 are gain controllers, each tuned on the design polytope (:func:`design_gains`); ``px4`` and
-``feedforward`` need no gain.
+``feedforward`` need no gain. ``rrlqr-online`` (:mod:`offboard.flight._online`, inline: a campaign's clock
+is simulated) starts from ``rrlqr-closed``'s gain and re-designs with its knobs as it flies; it is not in
+the default set (:data:`DEFAULT_CONTROLLERS`): each of its flights does about twenty designs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,10 +21,14 @@ from rrlqr.vehicles import VehicleModel
 
 from ._family import Family
 
-__all__ = ["CONTROLLERS", "GAIN_CONTROLLERS", "Gains", "design_gains"]
+__all__ = ["CONTROLLERS", "DEFAULT_CONTROLLERS", "GAIN_CONTROLLERS", "ONLINE", "Gains", "design_gains"]
 
+#: The online regulator: ``rrlqr-closed``'s gain and knobs to start from, re-designed in flight.
+ONLINE = "rrlqr-online"
 #: Controllers a campaign can fly, in table order.
-CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi", "px4", "feedforward")
+CONTROLLERS = ("rrlqr-closed", ONLINE, "rrlqr-block", "lqr", "lmi", "px4", "feedforward")
+#: Those it flies unless told (``--controllers``).
+DEFAULT_CONTROLLERS = tuple(c for c in CONTROLLERS if c != ONLINE)
 #: The controllers that fly a gain ``u = u_ff + K x`` (designed by :func:`design_gains`).
 GAIN_CONTROLLERS = ("rrlqr-closed", "rrlqr-block", "lqr", "lmi")
 
@@ -33,7 +40,8 @@ class Gains:
     ``detail`` says how each was designed (one line per controller); ``position_gains`` the position
     feedback of each on the north axis (1/s, :func:`rrlqr.position_gains`); ``tuned`` whether the knobs were
     chosen by the tuner; ``left_out`` the controllers whose design failed (name -> why; not in ``K``, and
-    not flown).
+    not flown); ``online_vehicle`` the design model with ``rrlqr-closed``'s knobs (form, ``mu``, weights)
+    that ``rrlqr-online`` re-designs with (``None`` when it is not flown).
     """
 
     K: dict[str, tuple[tuple[float, ...], ...]]
@@ -41,6 +49,7 @@ class Gains:
     position_gains: dict[str, float] = field(default_factory=dict)
     tuned: bool = False
     left_out: dict[str, str] = field(default_factory=dict)
+    online_vehicle: VehicleModel | None = None
 
 
 _TUNED_DESIGN = {"rrlqr-closed": "closed", "rrlqr-block": "block", "lqr": "lqr", "lmi": "lmi"}
@@ -71,7 +80,11 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
     K: dict[str, tuple[tuple[float, ...], ...]] = {}
     detail: dict[str, str] = {}
     left_out: dict[str, str] = {}
-    for name in controllers:
+    knobs: dict[str, VehicleModel] = {}
+    wanted = list(controllers)
+    if ONLINE in wanted and "rrlqr-closed" not in wanted:
+        wanted.append("rrlqr-closed")  # the online regulator starts from it
+    for name in wanted:
         if name not in GAIN_CONTROLLERS:
             continue
         gain, note = None, ""
@@ -79,7 +92,7 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
             note = ("not tuned: one SDP per candidate is too slow for a campaign (rrlqr tune --design lmi "
                     "tunes it; on the built-in polytope none of its candidates meets the margins)")
         elif family.tune:
-            gain, note = _tuned_gain(family, vehicle, name)
+            gain, note, knobs[name] = _tuned_gain(family, vehicle, name)
         if gain is None:
             try:
                 untuned, plain = _untuned_gain(family, vehicle, name)
@@ -88,15 +101,32 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
                 detail[name] = f"LEFT OUT, not flown: {exc}"
                 continue
             gain, note = untuned, (f"{plain}; {note}" if note else plain)
+            knobs[name] = dataclasses.replace(vehicle, form="closed", mu=family.mu_closed)
         K[name] = tuple(tuple(float(v) for v in row) for row in np.asarray(gain))
         detail[name] = note
         if progress is not None:
             progress(name)
-    return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune, left_out=left_out)
+    online_vehicle = None
+    if ONLINE in controllers:
+        if "rrlqr-closed" in K:
+            K[ONLINE], online_vehicle = K["rrlqr-closed"], knobs["rrlqr-closed"]
+            detail[ONLINE] = ("starts from rrlqr-closed's gain, re-designs in flight with its knobs (form "
+                              f"closed, mu {online_vehicle.mu:.3g}) on the polytope of its recursive "
+                              "estimates")
+        else:
+            left_out[ONLINE] = "rrlqr-closed, which it starts from, was left out"
+            detail[ONLINE] = f"LEFT OUT, not flown: {left_out[ONLINE]}"
+    if "rrlqr-closed" not in controllers:
+        K.pop("rrlqr-closed", None)
+        detail.pop("rrlqr-closed", None)
+    return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune, left_out=left_out,
+                 online_vehicle=online_vehicle)
 
 
-def _tuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.ndarray | None, str]:
-    """The tuned gain of one controller and its detail line, or ``(None, why)`` when no candidate may fly."""
+def _tuned_gain(family: Family, vehicle: VehicleModel,
+                name: str) -> tuple[np.ndarray | None, str, VehicleModel]:
+    """The tuned gain of one controller, its detail line and the vehicle with the tuned knobs (its form,
+    ``mu`` and weights); ``(None, why, vehicle)`` when no candidate may fly."""
     from rrlqr import UnsafeGainError
     from rrlqr.tuning import tune
 
@@ -104,11 +134,16 @@ def _tuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.nd
         r = tune(vehicle, design=_TUNED_DESIGN[name], trajectory=family.trajectory.build(),
                  limits=family.limits())
     except UnsafeGainError as exc:
-        return None, f"UNTUNED: no tuned candidate meets the margins ({str(exc).split(';')[0]})"
+        return None, f"UNTUNED: no tuned candidate meets the margins ({str(exc).split(';')[0]})", vehicle
     m = r.margins
+    pos_rows = [i for i, p in enumerate(vehicle.layout.parsed) if p.kind == "position"]
+    knobbed = vehicle
+    if r.knobs.mu is not None:
+        knobbed = dataclasses.replace(vehicle, form=_TUNED_DESIGN[name], mu=float(r.knobs.mu),
+                                      beta=r.knobs.beta, weights=r.knobs.weights(vehicle.weights, pos_rows))
     return r.K, (f"tuned ({r.evaluated} candidates): {r.knobs.describe()}; worst RMS on the design polytope "
                  f"{r.criterion_m:.4f} m, gain margin {m.gain_margin:.2f}, delay margin "
-                 f"{m.delay_margin_steps} period(s)")
+                 f"{m.delay_margin_steps} period(s)"), knobbed
 
 
 def _untuned_gain(family: Family, vehicle: VehicleModel, name: str) -> tuple[np.ndarray, str]:

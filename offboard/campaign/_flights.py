@@ -33,7 +33,7 @@ from ..flight._controller import (
 from ..flight._flight import Flight, FlightAborted, FlightConfig, split_entry
 from ..flight._supervisor import AbortLimits
 from ..transports._transport import CommandError, LinkError
-from ._designs import CONTROLLERS, GAIN_CONTROLLERS
+from ._designs import CONTROLLERS, GAIN_CONTROLLERS, ONLINE
 from ._family import Family
 from ._simnet import run_simulated
 from ._specs import ExciteSpec, FlightSpec, LinearVehicle, MultirotorVehicle
@@ -106,6 +106,16 @@ def _controller(spec: FlightSpec) -> TrackingController:
             raise ValueError(f"controller {spec.controller} needs a gain")
         vehicle = spec.design_vehicle if spec.design_vehicle is not None else fam.design_model()
         return TrackingController(vehicle, np.asarray(spec.K), traj, limits=limits)
+    if spec.controller == ONLINE:
+        from rrlqr.online import OnlineDesigner
+
+        from ..flight._online import OnlineTrackingController
+
+        if spec.K is None or spec.design_vehicle is None:
+            raise ValueError(f"controller {ONLINE} needs a gain and the model it re-designs with")
+        vehicle = spec.design_vehicle
+        return OnlineTrackingController(vehicle, np.asarray(spec.K), traj, designer=OnlineDesigner(vehicle),
+                                        executor="inline", limits=limits)
     if spec.controller == "px4":
         return PositionTrackingController(fam.design_model(), traj, limits=limits)
     if spec.controller == "feedforward":

@@ -15,7 +15,7 @@ import numpy as np
 
 from rrlqr.vehicles import VehicleModel
 
-from ._designs import GAIN_CONTROLLERS, Gains
+from ._designs import GAIN_CONTROLLERS, ONLINE, Gains
 from ._family import Family
 
 __all__ = ["ExciteSpec", "FlightSpec", "LinearVehicle", "MultirotorVehicle", "family_vehicle",
@@ -205,8 +205,10 @@ def make_specs(family: Family, gains: Gains, controllers: Sequence[str], *, flig
     for i in range(n_design, flights):
         vehicle = family_vehicle(family, plant, seed, i)
         for c in controllers:
+            own = (gains.online_vehicle if c == ONLINE else design_vehicle if c in GAIN_CONTROLLERS
+                   else None)
             specs.append(FlightSpec(len(specs), c, vehicle, vehicle_seed(seed, i), family, gains.K.get(c),
-                                    link, design_vehicle if c in GAIN_CONTROLLERS else None))
+                                    link, own))
     return specs, n_design
 
 

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ._designs import CONTROLLERS
+from ._designs import CONTROLLERS, DEFAULT_CONTROLLERS, ONLINE
 from ._executors import DASK_CONNECT_TIMEOUT_S, check_scheduler, default_workers, executor, missing_dask_hint
 from ._family import load_family
 from ._output import plot_campaign, to_json, to_text, write_csv
@@ -45,8 +45,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--design-fraction", type=float, default=0.1,
                    help="share of the vehicles used to design the gains (flown and identified on the "
                    "multirotor plant); the rest is held out and scored (default 0.1)")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS),
-                   help=f"comma-separated, from {','.join(CONTROLLERS)} (default all)")
+    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+                   help=f"comma-separated, from {','.join(CONTROLLERS)} (default all but {ONLINE}, the "
+                   "online regulator, whose flights each make about twenty designs)")
     p.add_argument("--family", type=Path, metavar="FILE", help="family file (JSON or TOML)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     p.add_argument("--vertex-cap", type=int, default=None, metavar="V",

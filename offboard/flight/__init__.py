@@ -29,6 +29,7 @@ from ._flight import (
     FlightSummary,
     Phase,
     PilotHandover,
+    change_response,
     split_entry,
 )
 from ._gaincheck import GainCheck, check_gain, declares_uncertainty
@@ -39,5 +40,5 @@ __all__ = ["DIVERGENCE_DEFAULT", "ENTRY_RULE", "LOG_COLUMNS", "LOG_TEXT_COLUMNS"
            "AbortLimits", "ControlOutput", "EchoCheck", "EntrySplit", "Flight", "FlightAborted",
            "FlightConfig", "FlightSummary", "GainCheck", "Geofence", "Phase", "PilotHandover",
            "PositionTrackingController", "ReferenceVelocityController", "SetpointEchoMonitor",
-           "SetpointLimits", "TrackingController", "TrackingMonitor", "check_gain", "declares_uncertainty",
-           "describe_control", "divergence_limits", "plot_flight", "split_entry"]
+           "SetpointLimits", "TrackingController", "TrackingMonitor", "change_response", "check_gain",
+           "declares_uncertainty", "describe_control", "divergence_limits", "plot_flight", "split_entry"]

@@ -217,6 +217,47 @@ def split_entry(t_s: Any, error_m: Any) -> EntrySplit:
     return EntrySplit(k, entry_s, float(e[:max(k, 1)].max()), float(e[k:].max()) if k < e.size else nan)
 
 
+#: The error band of :func:`change_response`'s recovery time, m.
+RECOVERY_BAND_M = 0.05
+
+
+def change_response(t_s: Any, error_m: Any, t_change_s: float, *,
+                    band_m: float = RECOVERY_BAND_M) -> dict[str, float]:
+    """How the tracking error answered a change of the vehicle at trajectory time ``t_change_s`` (s).
+
+    Parameters
+    ----------
+    t_s, error_m : (k,) array_like
+        Trajectory time (s, non-decreasing) and 3-D position error (m) of each tracking sample.
+    t_change_s : float
+        When the vehicle changed, s on the same clock.
+    band_m : float
+        Error band of the recovery, m.
+
+    Returns
+    -------
+    dict
+        ``rms_before_m``, ``rms_after_m``, ``max_after_m`` (m; ``nan`` without samples on that side) and
+        ``recovery_s``: from the change until the error is within ``band_m`` for good (0 when it never left
+        the band, ``inf`` when it was outside at the last sample).
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    e = np.asarray(error_m, dtype=float).reshape(-1)
+    if t.shape != e.shape:
+        raise ValueError(f"t_s and error_m must have the same length, got {t.size} and {e.size}")
+    before, after = e[t < t_change_s], e[t >= t_change_s]
+    nan = float("nan")
+    out = {"rms_before_m": float(np.sqrt(np.mean(before ** 2))) if before.size else nan,
+           "rms_after_m": float(np.sqrt(np.mean(after ** 2))) if after.size else nan,
+           "max_after_m": float(after.max()) if after.size else nan, "recovery_s": nan}
+    if after.size:
+        ta = t[t >= t_change_s]
+        outside = np.flatnonzero(after > band_m)
+        out["recovery_s"] = (0.0 if outside.size == 0 else math.inf if outside[-1] == after.size - 1
+                             else float(ta[outside[-1] + 1] - t_change_s))
+    return out
+
+
 @dataclass(frozen=True)
 class FlightConfig:
     """Settings of one flight.
@@ -352,6 +393,10 @@ class FlightSummary:
         Whether the setpoint echo check was active (``"active: ..."``, with the echoes compared and how
         many matched no setpoint sent) or not (``"inactive: ..."``: no POSITION_TARGET_LOCAL_NED came;
         ``"not run: ..."``: tracking never started).
+    vehicle_messages : list of (float, float, str)
+        What the vehicle said (STATUSTEXT, over a transport that keeps them) while setpoints streamed: the
+        trajectory time when it came (s; ``nan`` outside tracking), the vehicle's clock (s) and the text.
+        Each is also an event row of the log, ``vehicle: TEXT``.
     """
 
     completed: bool = False
@@ -378,6 +423,7 @@ class FlightSummary:
     final_landed_state: str = ""
     armed_at_end: bool = True
     setpoint_echo: str = ""
+    vehicle_messages: list[tuple[float, float, str]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (non-finite numbers as None)."""
@@ -496,6 +542,7 @@ class Flight:
         self._streaming = False
         # what the vehicle did on its own (see _observe, _restart_text, _changed_while_silent)
         self._restarts0 = 0  # restarts the transport had seen before this flight
+        self._texts_seen = 0  # STATUSTEXTs the transport had counted when last looked at
         self._was_armed = False
         self._was_on_ground = True
         self._fall_from_m: float | None = None  # height at which a disarm in the air was seen, m
@@ -506,6 +553,14 @@ class Flight:
         self._silent_state: tuple[str, bool, str] | None = None  # mode, armed, landed as it went silent
 
     # -- helpers ----------------------------------------------------------------------------------------
+    @property
+    def tracking_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Trajectory time (s) and 3-D position error (m) of every tracking period so far."""
+        if not self._errors:
+            return np.zeros(0), np.zeros(0)
+        t, e = np.asarray(self._errors).T
+        return t, e
+
     @property
     def duration_s(self) -> float:
         """Trajectory duration, s."""
@@ -810,6 +865,8 @@ class Flight:
                 self._stream_started_vehicle = vehicle_s
             phase = self._phase
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
+            if self._texts_counted() > self._texts_seen:
+                self._vehicle_texts(vehicle_s, t_ref if phase is Phase.TRACK else math.nan)
             measured = tel.state()
             out = self.controller.update(self.controller.start_time_s + t_ref, measured)
             cause = self._check_fence(tel)
@@ -844,6 +901,21 @@ class Flight:
             self.controller.after_send()  # after the latency was taken: off the receive-to-send path
             if not fresh:
                 await asyncio.sleep(period / 2)
+
+    def _texts_counted(self) -> int:
+        """STATUSTEXTs the transport has received so far (0 for one that does not keep them)."""
+        return int(getattr(self.transport, "counters", {}).get("statustext", 0))
+
+    def _vehicle_texts(self, vehicle_s: float, t_ref: float) -> None:
+        """Record and log what the vehicle said since the last look
+        (:attr:`FlightSummary.vehicle_messages`)."""
+        count = self._texts_counted()
+        kept = list(getattr(self.transport, "statustexts", ()))
+        new = kept[max(0, len(kept) - (count - self._texts_seen)):]
+        self._texts_seen = count
+        for text in new:
+            self.summary.vehicle_messages.append((t_ref, vehicle_s, text))
+            self._event(f"vehicle: {text}")
 
     async def _fresh_after_io(self) -> bool:
         """Whether a fresh sample arrives once the datagrams already received are read.
@@ -1048,6 +1120,7 @@ class Flight:
             await self._first_valid_sample()
             self._stats0 = dict(tr.link_stats)
             self._restarts0 = tr.status.restarts
+            self._texts_seen = self._texts_counted()
             try:
                 async with asyncio.TaskGroup() as tg:
                     streamer = tg.create_task(self._streamer(), name="streamer")

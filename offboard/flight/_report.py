@@ -13,14 +13,16 @@ __all__ = ["flight_figure", "log_entry_split", "plot_flight", "read_log"]
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a flight log CSV (columns :data:`offboard.LOG_COLUMNS`) into arrays by column name."""
+    """Read a flight log CSV into arrays by column name: the columns :data:`offboard.LOG_COLUMNS`, then those
+    the controller added (numbers; e.g. the online regulator's, :mod:`offboard.flight._online`)."""
     with Path(path).open(newline="") as f:
         rows = list(csv.reader(f))
-    if not rows or tuple(rows[0]) != LOG_COLUMNS:
+    if not rows or tuple(rows[0][:len(LOG_COLUMNS)]) != LOG_COLUMNS:
         raise ValueError(f"{path} is not a flight log (unexpected header)")
-    cols = list(zip(*rows[1:], strict=True)) if len(rows) > 1 else [()] * len(LOG_COLUMNS)
+    header = tuple(rows[0])
+    cols = list(zip(*rows[1:], strict=True)) if len(rows) > 1 else [()] * len(header)
     out: dict[str, np.ndarray] = {}
-    for name, values in zip(LOG_COLUMNS, cols, strict=True):
+    for name, values in zip(header, cols, strict=True):
         if name in LOG_TEXT_COLUMNS:
             out[name] = np.asarray(values, dtype=str)
         else:

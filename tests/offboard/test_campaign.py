@@ -16,6 +16,8 @@ import pytest
 from offboard import PositionTargetNed, PositionTrackingController, ReferenceVelocityController
 from offboard.campaign import (
     CONTROLLERS,
+    DEFAULT_CONTROLLERS,
+    ONLINE,
     Family,
     FlightSpec,
     LinearVehicle,
@@ -383,3 +385,18 @@ def test_a_design_that_fails_leaves_its_controller_out_not_the_campaign(monkeypa
     out, err = capsys.readouterr()
     assert code == 0 and "lmi left out (not flown): the extended LMI design failed" in err
     assert json.loads(out.strip().splitlines()[-1])["controllers"] == ["rrlqr-closed"]
+
+
+def test_the_online_regulator_flies_in_a_campaign_from_the_robust_gain_and_its_knobs(family):
+    """``rrlqr-online`` is opt-in, starts from ``rrlqr-closed``'s gain with its knobs, and a flight of it is
+    as reproducible as any (its designs run inline on the simulated clock)."""
+    assert ONLINE not in DEFAULT_CONTROLLERS and ONLINE in CONTROLLERS
+    gains = design_gains(family, [ONLINE])
+    assert set(gains.K) == {ONLINE} and gains.online_vehicle is not None
+    closed = design_gains(family, ["rrlqr-closed"])
+    np.testing.assert_array_equal(np.asarray(gains.K[ONLINE]), np.asarray(closed.K["rrlqr-closed"]))
+    assert gains.online_vehicle.form == "closed"
+    spec = FlightSpec(0, ONLINE, frozen(), 7, family, gains.K[ONLINE], design_vehicle=gains.online_vehicle)
+    a, b = run_flight(spec), run_flight(spec)
+    assert a.outcome == "completed", a.cause
+    assert a.comparable() == b.comparable()

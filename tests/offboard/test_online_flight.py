@@ -117,3 +117,24 @@ def test_bad_online_input_is_one_line_and_exit_2(capsys, argv, words):
     code = main(["fly", "--fast", "--quiet", *argv])
     err = capsys.readouterr().err
     assert code == 2 and words in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("change", ["18:mass_scale=0.7", "18:thrust_scale=0.8"])
+def test_after_the_vehicle_changed_online_flies_better_than_the_fixed_robust_gain(capsys, change):
+    """Mid-flight (two laps of the 8, tracking from about 2.3 s after arming) the multirotor loses 30 % of
+    its mass or 20 % of its thrust while its autopilot keeps the nominal hover thrust: the online regulator
+    completes and its RMS after the change is below the fixed robust gain's (the same gain it started
+    from)."""
+    pytest.importorskip("rotorpy")
+    argv = ["--plant", "multirotor", "--laps", "2", "--change", change]
+    fixed = _fly(capsys, *argv)
+    online = _fly(capsys, *argv, "--online")
+    a, b = fixed["vehicle change"], online["vehicle change"]
+    print(f"\n{change}: fixed robust RMS before {a['rms_before_m']:.4f} m, after {a['rms_after_m']:.4f} m, "
+          f"recovery {a['recovery_s']:.2f} s; online before {b['rms_before_m']:.4f} m, after "
+          f"{b['rms_after_m']:.4f} m, recovery {b['recovery_s']:.2f} s; {online['online']['accepted']} of "
+          f"{online['online']['proposals']} proposals accepted")
+    assert fixed["completed"] and online["completed"]
+    assert 10.0 < a["t_ref_s"] < 20.0 and b["t_ref_s"] == pytest.approx(a["t_ref_s"], abs=0.5)  # mid-flight
+    assert b["rms_after_m"] < a["rms_after_m"]
