@@ -340,8 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "else process")
     d = OnlineSettings()
     o.add_argument("--forgetting", type=float, default=d.forgetting, metavar="LAMBDA",
-                   help=f"forgetting factor per period, in (0, 1] (default {d.forgetting:g}: a memory of "
-                   "1/(1 - LAMBDA) periods)")
+                   help="forgetting factor per period (dimensionless), in (0, 1] (default "
+                   f"{d.forgetting:g}: a memory of 1/(1 - LAMBDA) periods)")
     o.add_argument("--redesign-every", type=float, default=d.redesign_every_s, metavar="S",
                    help=f"time between re-designs while tracking, s (default {d.redesign_every_s:g})")
     o.add_argument("--min-excitation", type=float, default=d.min_excitation, metavar="M_S",

@@ -46,8 +46,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="share of the vehicles used to design the gains (flown and identified on the "
                    "multirotor plant); the rest is held out and scored (default 0.1)")
     p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
-                   help=f"comma-separated, from {','.join(CONTROLLERS)} (default all but {ONLINE}, the "
-                   "online regulator, whose flights each make about twenty designs)")
+                   help=f"comma-separated, from {','.join(CONTROLLERS)} (default "
+                   f"{','.join(DEFAULT_CONTROLLERS)}: all but {ONLINE}, the online regulator, whose "
+                   "flights each make about twenty designs)")
     p.add_argument("--family", type=Path, metavar="FILE", help="family file (JSON or TOML)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     p.add_argument("--vertex-cap", type=int, default=None, metavar="V",

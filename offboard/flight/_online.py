@@ -174,13 +174,15 @@ class OnlineTrackingController(TrackingController):
     # -- the log and the summary -----------------------------------------------------------------------------
     @property
     def log_columns(self) -> tuple[str, ...]:
-        """Columns this controller adds to the flight log: per axis its coefficients, the excitation flag and
-        the prediction error's standard deviation; the proposals so far and accepted; the fraction of the
+        """Columns this controller adds to the flight log: per axis its coefficients and their standard
+        deviations (with the confidence of the settings they give the current polytope), the excitation flag
+        and the prediction error's standard deviation; the proposals so far and accepted; the fraction of the
         current blend; the applied gain's margins (gain margin low and high, delay margin in periods,
         spectral radius on the polytope of the last accepted proposal); the applied gain ``K`` by entry."""
         cols = []
         for st in self.estimator.structures:
             cols += [f"online_{st.axis}_theta{i}" for i in range(st.n_coefficients)]
+            cols += [f"online_{st.axis}_sd{i}" for i in range(st.n_coefficients)]
             cols += [f"online_{st.axis}_excited", f"online_{st.axis}_noise_sd"]
         cols += ["online_proposals", "online_accepted", "online_blend", "online_gain_margin_low",
                  "online_gain_margin_high", "online_delay_margin_steps", "online_radius"]
@@ -192,8 +194,9 @@ class OnlineTrackingController(TrackingController):
         """The values of :attr:`log_columns` now."""
         est = self.estimator
         vals: list[float] = []
-        for a, th in enumerate(est.thetas):
-            vals += [*map(float, th), float(est.excited[a]), float(est.noise_sd[a])]
+        for a, (th, C) in enumerate(zip(est.thetas, est.covariances, strict=True)):
+            vals += [*map(float, th), *map(float, np.sqrt(np.diag(C))), float(est.excited[a]),
+                     float(est.noise_sd[a])]
         accepted = [p for _, p in self.proposals if p.accepted]
         m = accepted[-1].margins if accepted else None
         vals += [float(len(self.proposals)), float(len(accepted)), self.blend.fraction(self._t)]
