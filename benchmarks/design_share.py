@@ -3,7 +3,7 @@ estimate's figures (gain and time constant with their standard deviations, the s
 confidence box in the physical coordinates, what was held for want of resolution), without the scored
 flights. Run by hand (not a test):
 
-    python benchmarks/design_share.py --flights 200 --seed 11 [--tune]
+    python benchmarks/design_share.py --flights 200 --seed 11 [--tune] [--vertex-cap V]
 
 ``--flights`` and ``--seed`` are the campaign's (the design share is ``--design-fraction`` of the vehicles,
 the same vehicles the campaign flies); ``--tune`` designs the gains on the polytope too, as the campaign
@@ -13,6 +13,8 @@ does before its flights.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import time
 
 import numpy as np
 
@@ -31,8 +33,11 @@ def main() -> None:
     p.add_argument("--design-fraction", type=float, default=0.1)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--tune", action="store_true")
+    p.add_argument("--vertex-cap", type=int, default=None, help="the family's identify_max_vertices")
     args = p.parse_args()
     family = load_family(None)
+    if args.vertex_cap is not None:
+        family = dataclasses.replace(family, identify_max_vertices=args.vertex_cap)
     specs = make_excite_specs(family, flights=args.flights, design_fraction=args.design_fraction,
                               seed=args.seed, plant="multirotor")
     records = run_local(specs, workers=args.workers, task=run_excite)
@@ -82,9 +87,11 @@ def main() -> None:
     poly = section["polytope"]
     print(f"polytope: {poly['kind']}, V = {poly['vertices']}, coverage {poly['coverage']}; {poly['covers']}")
     if args.tune:
+        t0 = time.perf_counter()
         gains = design_gains(family, ["rrlqr-closed", "rrlqr-block", "lqr"], vehicle)
         for c, d in gains.detail.items():
             print(f"gain {c}: {d}")
+        print(f"tuned in {time.perf_counter() - t0:.1f} s")
 
 
 if __name__ == "__main__":

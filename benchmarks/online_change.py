@@ -14,10 +14,10 @@ the online regulator starts from the robust gain.
 
 import argparse
 import asyncio
-import math
 
 from offboard import Flight, FlightConfig, TrackingController
-from offboard.flight import PositionTrackingController, change_response
+from offboard._cli_common import change_extra
+from offboard.flight import PositionTrackingController
 from offboard.flight._online import OnlineTrackingController
 from offboard.transports import open_transport
 from rrlqr import design, nominal_lqr
@@ -49,10 +49,8 @@ async def fly(name: str, change: str, laps: int, autopilot: str) -> dict:
         flight = Flight(open_transport("pymavlink", f"udpout://127.0.0.1:{mock.address[1]}"), ctl,
                         FlightConfig(rate_hz=100.0, stale_after_s=1.0, lockstep=True))
         s = await flight.run()
-    said = [t for t, _, msg in s.vehicle_messages if msg.startswith("vehicle change at") and math.isfinite(t)]
-    r = change_response(*flight.tracking_errors, said[0]) if said else {}
-    return {"completed": s.completed, "reason": s.reason, "rms_m": s.rms_position_error_m, "t_change": said,
-            **r}
+    r = change_extra(flight, text=False) or {}
+    return {"completed": s.completed, "reason": s.reason, "rms_m": s.rms_position_error_m, **r}
 
 
 def main() -> None:

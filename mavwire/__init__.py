@@ -36,12 +36,21 @@ from ._constants import (
 from ._intervals import interval_from_request, interval_us, reported_interval_us
 from ._links import Channel, InProcessLink, Link, StreamFramer, create_link, link_pair, reset_parser
 from ._px4 import FlightMode, LandedState, mode_from_custom_mode, mode_from_px4
-from ._sim_args import AIRFRAMES, AUTOPILOTS, CHANGE_KEYS, PLANTS, add_plant_arguments, plant_kind
+from ._sim_args import (
+    AIRFRAMES,
+    AUTOPILOTS,
+    CHANGE_ANNOUNCEMENT,
+    CHANGE_KEYS,
+    PLANTS,
+    add_plant_arguments,
+    plant_kind,
+)
 from ._urls import DEFAULT_BAUD, Endpoint, parse_url
 
 __all__ = [
     "AIRFRAMES",
     "AUTOPILOTS",
+    "CHANGE_ANNOUNCEMENT",
     "CHANGE_KEYS",
     "DEFAULT_BAUD",
     "FORCE_ARM_DISARM",

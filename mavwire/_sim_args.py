@@ -14,7 +14,12 @@ import re
 
 from rrlqr.validation import unknown_choice
 
-__all__ = ["AIRFRAMES", "AUTOPILOTS", "CHANGE_KEYS", "PLANTS", "add_plant_arguments", "plant_kind"]
+__all__ = ["AIRFRAMES", "AUTOPILOTS", "CHANGE_ANNOUNCEMENT", "CHANGE_KEYS", "PLANTS", "add_plant_arguments",
+           "plant_kind"]
+
+#: How the mock vehicle's STATUSTEXT announcing a scheduled change begins (``--change``): the mock writes it
+#: and a flight's summary looks for it.
+CHANGE_ANNOUNCEMENT = "vehicle change at "
 
 #: The built-in plants: the uncertain model itself, and a rigid-body multirotor (extra ``sim``).
 PLANTS = ("linear", "multirotor")

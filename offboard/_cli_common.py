@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from mavwire import CHANGE_ANNOUNCEMENT
 from rrlqr import DEFAULT_REQUIREMENTS, MarginRequirements, UnsafeGainError, load_model_file, read_mapping
 from rrlqr.vehicles import (
     DEFAULT_STATES,
@@ -46,10 +47,10 @@ from .flight._supervisor import DIVERGENCE_DEFAULT, AbortLimits, Geofence, diver
 from .transports._transport import check_setpoint_clock
 
 __all__ = ["EXIT_CODES", "FAST_HELP", "SETPOINT_RATE_LIMIT", "TRANSPORT_HELP", "URL_HELP", "EmbeddedMock",
-           "Progress", "add_gain_check_arguments", "add_supervision_arguments", "check_lockstep", "fly_then",
-           "gain_check", "load_vehicle", "load_vehicle_and_notes", "print_summary", "setpoint_rate_warning",
-           "show_preflight", "start_embedded_mock", "summary_extras", "supervision", "warn_link",
-           "written_log"]
+           "Progress", "add_gain_check_arguments", "add_supervision_arguments", "change_extra",
+           "check_lockstep", "fly_then", "gain_check", "load_vehicle", "load_vehicle_and_notes",
+           "print_summary", "setpoint_rate_warning", "show_preflight", "start_embedded_mock",
+           "summary_extras", "supervision", "warn_link", "written_log"]
 
 
 #: The exit codes of ``offboard fly`` and ``offboard excite`` in words (their ``--help`` shows it).
@@ -362,10 +363,6 @@ def summary_extras(args: argparse.Namespace, flight: Flight, extra: dict[str, An
         extra["log"] = written
     if change_extra(flight) is not None:
         extra["vehicle change"] = change_extra(flight, text=not getattr(args, "json", False))
-
-
-#: How the mock announces a scheduled change of the vehicle (``--change``; :mod:`sitl_mock._changes`).
-CHANGE_ANNOUNCEMENT = "vehicle change at "
 
 
 def change_extra(flight: Flight, *, text: bool = True) -> Any:

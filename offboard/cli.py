@@ -30,8 +30,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import logging
-import math
 import os
 import signal
 import sys
@@ -44,13 +44,13 @@ import numpy as np
 
 from mavwire import add_plant_arguments
 from rrlqr import (
-    DEFAULT_REQUIREMENTS,
     MarginRequirements,
     Weights,
     check_gain_for_model,
     design,
     load_gain,
     read_mapping,
+    tuning_requirements,
 )
 from rrlqr.cli import OneLineParser
 from rrlqr.online import OnlineDesigner, OnlineSettings
@@ -127,13 +127,41 @@ def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
         raise ValueError(f"--gain {path}: {exc}") from None
 
 
+def _online_vehicle(args: argparse.Namespace, vehicle: VehicleModel, weights: Weights | None,
+                    mu: float | None) -> VehicleModel:
+    """The model ``--online`` re-designs with: the gain's own design settings (the model's, or those a
+    ``--gain`` file records; ``ValueError``, exit 2, when the file does not say them)."""
+    if args.gain is None:
+        return vehicle
+    g = load_gain(args.gain)
+    if weights is None or mu is None or g.form not in ("closed", "block"):
+        raise ValueError(f"--online with --gain {args.gain}: the file does not record the design it came "
+                         "from (form, mu, Q and R, as 'rrlqr design --format json' writes them), so the gain "
+                         "cannot be re-designed the same way; leave --gain out to start from the model's own "
+                         "design")
+    return dataclasses.replace(vehicle, weights=weights, mu=float(mu), form=g.form, beta=g.beta)
+
+
 def _online_designer(args: argparse.Namespace, vehicle: VehicleModel) -> OnlineDesigner:
-    """The re-design of ``--online`` with the command line's settings and margins (``ValueError``, exit 2,
-    for a model it cannot follow)."""
-    settings = OnlineSettings(forgetting=args.forgetting, redesign_every_s=args.redesign_every,
-                              min_excitation=args.min_excitation)
-    req = MarginRequirements(args.gain_margin, args.delay_margin, DEFAULT_REQUIREMENTS.sensitivity_peak)
-    return OnlineDesigner(vehicle, requirements=req, settings=settings)
+    """The re-design of ``--online`` with the command line's settings (``ValueError``, exit 2, naming the
+    option, for a bad one or a model it cannot follow). Every re-designed gain keeps ``--gain-margin`` and
+    ``--delay-margin`` (the floor) and what a tuned gain keeps (:func:`rrlqr.tuning_requirements`: gain
+    margin 2, 0.15 s of extra delay), or at least what the gain flying keeps when that is less
+    (:class:`rrlqr.online.OnlineDesigner`)."""
+    try:
+        settings = OnlineSettings(forgetting=args.forgetting, redesign_every_s=args.redesign_every_s,
+                                  min_excitation=args.min_excitation)
+    except ValueError as exc:
+        text = str(exc)
+        for field_name, option in (("redesign_every_s", "--redesign-every"), ("forgetting", "--forgetting"),
+                                   ("min_excitation", "--min-excitation")):
+            text = text.replace(field_name, option)
+        raise ValueError(text) from None
+    tuned = tuning_requirements(vehicle.dt)
+    floor = MarginRequirements(args.gain_margin, args.delay_margin, tuned.sensitivity_peak)
+    target = MarginRequirements(max(args.gain_margin, tuned.gain_margin),
+                                max(args.delay_margin, tuned.delay_margin_steps), tuned.sensitivity_peak)
+    return OnlineDesigner(vehicle, requirements=floor, target=target, settings=settings)
 
 
 def _online_executor(args: argparse.Namespace) -> str:
@@ -176,7 +204,8 @@ async def _fly(args: argparse.Namespace) -> int:
         _check_plot_target(args.plot)
     vehicle, model_note, covers = load_vehicle_and_notes(args.model, args.rate)
     K, gain_note, weights, mu = _gain(args, vehicle)
-    designer = _online_designer(args, vehicle) if args.online else None  # bad input before the gain check
+    designer = (_online_designer(args, _online_vehicle(args, vehicle, weights, mu)) if args.online
+                else None)  # bad input before the gain check
     traj = _trajectory(args)
     fence, divergence = supervision(args)
     size = f"--size-x {args.size_x:g}, --size-y {args.size_y:g}, " if args.trajectory == "figure8" else ""
@@ -216,8 +245,8 @@ async def _fly(args: argparse.Namespace) -> int:
                 extra["vehicle"] = f"at {url}, in lockstep as --fast says"
             _preflight(args, vehicle, gain_note, traj, limits, abort, check, control)
         if isinstance(controller, OnlineTrackingController):
-            controller.start()  # the design process is up before anything is sent
             stack.callback(controller.close)
+            controller.start()  # the design process is up before anything is sent
             st = controller.settings
             extra["online"] = (f"executor {controller.executor}; forgetting {st.forgetting:g}, "
                                f"re-design every {st.redesign_every_s:g} s")
@@ -331,9 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
     o = f.add_argument_group("online regulation (--online)")
     o.add_argument("--online", action="store_true",
                    help="identify the velocity loops while flying (recursive least squares from the model's "
-                   "coefficients) and re-design the gain on the current polytope; a new gain is blended in "
-                   "only when it and the blend keep the margins (--gain-margin, --delay-margin) there, else "
-                   "the last one stays. Needs a model with setpoints in m/s")
+                   "coefficients) and re-design the gain on the current polytope; a new gain is blended in, "
+                   "in steps, only when every step keeps on that polytope --gain-margin, --delay-margin and "
+                   "the margins of a tuned gain (gain margin 2, 0.15 s of extra delay), or at least those of "
+                   "the gain flying when it has less; else the last one stays. Needs a model with setpoints "
+                   "in m/s")
     o.add_argument("--online-executor", choices=("auto", *EXECUTORS), default="auto",
                    help="where re-designs run: process (a separate process, off the control path), inline "
                    "(in the loop: reproducible, for lockstep vehicles); default auto: inline with --fast, "
@@ -342,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--forgetting", type=float, default=d.forgetting, metavar="LAMBDA",
                    help="forgetting factor per period (dimensionless), in (0, 1] (default "
                    f"{d.forgetting:g}: a memory of 1/(1 - LAMBDA) periods)")
-    o.add_argument("--redesign-every", type=float, default=d.redesign_every_s, metavar="S",
+    o.add_argument("--redesign-every", dest="redesign_every_s", type=float, default=d.redesign_every_s,
+                   metavar="S",
                    help=f"time between re-designs while tracking, s (default {d.redesign_every_s:g})")
     o.add_argument("--min-excitation", type=float, default=d.min_excitation, metavar="M_S",
                    help="an axis learns only while its setpoint's standard deviation over the last "
@@ -364,12 +396,6 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("laps",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1")
-    if not 0.0 < args.forgetting <= 1.0:
-        raise ValueError(f"--forgetting must be in (0, 1], got {args.forgetting:g}")
-    for name in ("redesign_every", "min_excitation"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v:g}")
     for name in ("period", "size_x", "size_y", "altitude", "rate", "stale_after", "connect_timeout",
                  "min_altitude", "abort_error", "saturation_timeout", "recovery_timeout",
                  "max_speed", "max_vertical_speed", "max_yaw_rate"):

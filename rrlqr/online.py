@@ -20,10 +20,15 @@ flight half, which feeds it each control period and keeps the design off the con
    while its setpoint's standard deviation over the last ``excitation_window_s`` is at least
    ``min_excitation`` (m/s or rad/s). A setpoint that carries no information (hover, a constant speed)
    then neither moves the estimate nor inflates its covariance (no forgetting without data: the classic
-   covariance wind-up of RLS). An innovation beyond ``outlier_sd`` standard deviations is skipped too.
-   The covariance of an estimate is ``sigma^2 P / (1 + lambda)`` (``sigma^2`` the running variance of the
-   one-step prediction error; the factor is that of exponentially weighted least squares with a stationary
-   regressor), which is the prior's at the start.
+   covariance wind-up of RLS). An innovation beyond ``outlier_sd`` of its standard deviation is skipped as
+   a glitch, unless ``outlier_run`` of them come in a row (then the loop has changed). A missed period or a
+   non-finite value is a gap: the histories start again (:meth:`RecursiveEstimator.gap`).
+   The covariance of an estimate is ``sigma^2 P (1 + lambda^k) / (1 + lambda)`` after ``k`` updates
+   (``sigma^2`` the running variance of the one-step prediction error; the factor is that of exponentially
+   weighted least squares over ``k`` samples with a stationary regressor: 1 for ``lambda = 1``), which is
+   the prior's at the start. Least squares is consistent for disturbances that enter the loop; white noise
+   on the measured velocity of a slow second-order loop biases it (the equation-error bias), and the
+   covariance then understates the error.
 2. :class:`OnlineDesigner`: from the current estimates and their covariances, the polytope of their
    ``confidence`` region (:func:`rrlqr.identify.confidence_polytope`: one estimate per axis, under the
    vertex cap), the model with the vehicle's own states and the coefficients written in
@@ -54,14 +59,17 @@ from ._margins import (
     StabilityMargins,
     UnsafeGainError,
     require_margins,
+    search_bounds,
+    stability_margins,
+    tuning_requirements,
 )
 from ._model import PolytopicModel
 from ._riccati import ConvergenceError, design
 from .identify._polytope import confidence_polytope
-from .identify._realize import AxisStructure
+from .identify._realize import AxisStructure, coefficients_of, polytopic_model
 
 __all__ = ["GainBlend", "OnlineDesigner", "OnlineSettings", "Proposal", "RecursiveEstimator",
-           "axis_structures", "coefficients_of", "with_coefficients"]
+           "axis_structures"]
 
 
 @dataclass(frozen=True)
@@ -79,7 +87,9 @@ class OnlineSettings:
     excitation_window_s : float
         Window of the excitation guard, s.
     outlier_sd : float
-        Innovations beyond this many standard deviations are not used.
+        Innovations beyond this many of their standard deviations are not used ...
+    outlier_run : int
+        ... unless more than this many come in a row.
     noise_sd : float
         The prior's standard deviation of the one-step velocity prediction error, m/s.
     offset_sd : float
@@ -91,11 +101,12 @@ class OnlineSettings:
     redesign_every_s : float
         Time between proposals while tracking, s.
     blend_s : float
-        Time over which the applied gain moves to an accepted one, s.
+        Time over which the applied gain moves to an accepted one, s (in the steps ``blend_checks``).
     max_change : float
         Largest relative change ``||K_new - K|| / ||K||`` (Frobenius) of one switch.
     blend_checks : tuple of float
-        Points ``s`` of the blend ``K + s (K_new - K)`` checked besides ``s = 1``.
+        The steps ``s`` of the blend ``K + s (K_new - K)`` before ``s = 1``: each is checked, and each is
+        flown for ``blend_s / (len(blend_checks) + 1)``; no other gain is.
     margin_points : int
         Simplex sampling density of the margin check (:func:`rrlqr.stability_margins`).
     """
@@ -104,6 +115,7 @@ class OnlineSettings:
     min_excitation: float = 0.05
     excitation_window_s: float = 1.0
     outlier_sd: float = 6.0
+    outlier_run: int = 20
     noise_sd: float = 0.02
     offset_sd: float = 0.01
     confidence: float = 0.95
@@ -111,7 +123,7 @@ class OnlineSettings:
     redesign_every_s: float = 1.0
     blend_s: float = 0.5
     max_change: float = 0.5
-    blend_checks: tuple[float, ...] = (0.5,)
+    blend_checks: tuple[float, ...] = (0.25, 0.5, 0.75)
     margin_points: int = 41
 
     def __post_init__(self) -> None:
@@ -143,37 +155,6 @@ def axis_structures(layout: Any) -> list[AxisStructure]:
         delay = (max(lags) + 1 - order) if lags else 0
         out.append(AxisStructure(a, order, max(delay, 0)))
     return out
-
-
-def _entries(st: AxisStructure, j: int, layout: Any) -> list[tuple[str, int, int]]:
-    """Where each coefficient of axis ``st`` (input ``j``) sits: ``("F" | "G", row, column)``."""
-    v = layout.index(st.axis)
-    where = [("F", v, v)]
-    if st.order == 2:
-        where.append(("F", v, layout.index(f"{st.axis}[-1]")))
-    for jb in range(st.order):
-        lag = st.delay_steps + jb
-        where.append(("G", v, j) if lag == 0 else ("F", v, layout.index(f"sp_{st.axis}[-{lag}]")))
-    return where
-
-
-def coefficients_of(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure],
-                    layout: Any) -> list[np.ndarray]:
-    """Per axis, ``theta = [a1, (a2), b1, (b2)]`` read from ``F (n, n)``, ``G (n, m)``."""
-    mats = {"F": np.asarray(F, dtype=float), "G": np.asarray(G, dtype=float)}
-    return [np.array([mats[k][r, c] for k, r, c in _entries(st, j, layout)])
-            for j, st in enumerate(structures)]
-
-
-def with_coefficients(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure], layout: Any,
-                      thetas: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Copies of ``F (n, n)``, ``G (n, m)`` with each axis's coefficients ``thetas[j]`` written in (every
-    other entry, positions and shift registers, kept)."""
-    mats = {"F": np.array(F, dtype=float), "G": np.array(G, dtype=float)}
-    for j, (st, th) in enumerate(zip(structures, thetas, strict=True)):
-        for (k, r, c), value in zip(_entries(st, j, layout), th, strict=True):
-            mats[k][r, c] = value
-    return mats["F"], mats["G"]
 
 
 def _prior_covariance(model: PolytopicModel, structures: list[AxisStructure], layout: Any,
@@ -230,8 +211,9 @@ class RecursiveEstimator:
                 raise ValueError(f"axis {st.axis}: theta0 must be {k} and covariance0 ({k}, {k}) finite "
                                  "numbers")
             self._theta[a, :k] = th
-            self._P[a, :k, :k] = 0.5 * (C + C.T) * (1.0 + lam) / s.noise_sd ** 2
-            self._P[a, 4, 4] = s.offset_sd ** 2 * (1.0 + lam) / s.noise_sd ** 2
+            # the prior: sigma0^2 P0 f(0) is the covariance given (f of `covariances`, f(0) = 2 / (1 + lam))
+            self._P[a, :k, :k] = 0.5 * (C + C.T) * (1.0 + lam) / (2.0 * s.noise_sd ** 2)
+            self._P[a, 4, 4] = s.offset_sd ** 2 * (1.0 + lam) / (2.0 * s.noise_sd ** 2)
         self._var = np.full(A, s.noise_sd ** 2)
         self.dt = float(dt)
         # histories, newest last: velocities (3 samples) and setpoints (enough for the longest delay); the
@@ -260,15 +242,30 @@ class RecursiveEstimator:
         self._sumsq = np.zeros(A)
         self.updates = np.zeros(A, dtype=int)
         self.skipped = np.zeros(A, dtype=int)
+        self._outlier_run = np.zeros(A, dtype=int)
         self.excited = np.zeros(A, dtype=bool)
         self.samples = 0
+        self.gaps = 0
+
+    def gap(self) -> None:
+        """The samples stop being one period apart (a missed period, a non-finite value): the histories
+        start again, so that no regressor mixes samples across the gap (the estimates are kept)."""
+        self.samples = 0
+        self._filled = 0
+        self._pos = 0
+        self._sum[:] = 0.0
+        self._sumsq[:] = 0.0
+        self.excited[:] = False
+        self.gaps += 1
 
     def update(self, velocity: np.ndarray, previous_setpoint: np.ndarray) -> None:
         """One control period: ``velocity (A,)`` measured now, ``previous_setpoint (A,)`` the setpoints sent
-        one period before (m/s, rad/s; axes in the estimator's order). Non-finite values are ignored."""
+        one period before (m/s, rad/s; axes in the estimator's order). A non-finite value is a gap
+        (:meth:`gap`)."""
         v = np.asarray(velocity, dtype=float)
         u = np.asarray(previous_setpoint, dtype=float)
         if not math.isfinite(float(v @ v) + float(u @ u)):
+            self.gap()
             return
         self.samples += 1
         self._vh[:-1] = self._vh[1:]
@@ -292,18 +289,26 @@ class RecursiveEstimator:
         if self.samples < self._needed or not self.excited.any():
             return
         phi = np.concatenate([self._vh.ravel(), self._uh.ravel(), [0.0, 1.0]])[self._gather]
-        lam = self.settings.forgetting
+        s = self.settings
+        lam = s.forgetting
         e = v - (phi * self._theta).sum(axis=1)
-        use = self.excited & (e * e <= self.settings.outlier_sd ** 2 * self._var)
+        Pphi = (self._P @ phi[:, :, None])[:, :, 0]
+        q = (phi * Pphi).sum(axis=1)
+        # the gate: an innovation beyond outlier_sd of its own standard deviation (noise and estimate) is a
+        # glitch, unless it persists (outlier_run periods in a row: then the loop itself changed)
+        inlier = e * e <= s.outlier_sd ** 2 * self._var * (1.0 + q)
+        self._outlier_run = np.where(self.excited & ~inlier, self._outlier_run + 1, 0)
+        use = self.excited & (inlier | (self._outlier_run > s.outlier_run))
         self.skipped += self.excited & ~use
         if not use.any():
             return
-        Pphi = (self._P @ phi[:, :, None])[:, :, 0]
-        g = Pphi / (lam + (phi * Pphi).sum(axis=1))[:, None]
+        g = Pphi / (lam + q)[:, None]
         w = use[:, None]
         self._theta += np.where(w, g * e[:, None], 0.0)
         self._P = np.where(w[:, :, None], (self._P - g[:, :, None] * Pphi[:, None, :]) / lam, self._P)
-        self._var = np.where(use, lam * self._var + (1.0 - lam) * e * e, self._var)
+        # the running variance: exponential with the forgetting, a plain mean while it has fewer samples
+        rate = np.maximum(1.0 - lam, 1.0 / (self.updates + 2.0))
+        self._var = np.where(use, (1.0 - rate) * self._var + rate * e * e, self._var)
         self.updates += use
         if self.updates.sum() % 256 == 0:  # keep P symmetric against rounding
             self._P = 0.5 * (self._P + np.swapaxes(self._P, 1, 2))
@@ -315,9 +320,11 @@ class RecursiveEstimator:
 
     @property
     def covariances(self) -> list[np.ndarray]:
-        """Per axis, the covariance of the current coefficients, ``sigma^2 P / (1 + lambda)``."""
+        """Per axis, the covariance of the current coefficients, ``sigma^2 P (1 + lambda^k) / (1 + lambda)``
+        after ``k`` updates (module documentation)."""
         lam = self.settings.forgetting
-        return [self._var[a] * self._P[a, :st.n_coefficients, :st.n_coefficients] / (1.0 + lam)
+        f = (1.0 + lam ** self.updates) / (1.0 + lam)
+        return [self._var[a] * f[a] * self._P[a, :st.n_coefficients, :st.n_coefficients]
                 for a, st in enumerate(self.structures)]
 
     @property
@@ -334,7 +341,7 @@ class Proposal:
     Attributes
     ----------
     accepted : bool
-        The target gain and the blend points passed the margin check on the polytope.
+        The target gain and every step of the blend to it passed the margin check on the polytope.
     reason : str
         Why it was refused ("" when accepted).
     K : (m, n) ndarray or None
@@ -352,7 +359,9 @@ class Proposal:
     step : float
         Share of the way to ``K_designed`` that ``K`` goes (1 when the change was within ``max_change``).
     elapsed_s : float
-        CPU-independent wall time the proposal took, s.
+        Wall time the proposal took, s.
+    stages : list of (m, n) ndarray
+        The gains of the blend from the applied one to ``K``, in order, ``K`` last: each was checked.
     """
 
     accepted: bool
@@ -365,6 +374,7 @@ class Proposal:
     description: str = ""
     step: float = 1.0
     elapsed_s: float = 0.0
+    stages: list[np.ndarray] = field(default_factory=list)
 
 
 class OnlineDesigner:
@@ -373,23 +383,33 @@ class OnlineDesigner:
     Parameters
     ----------
     vehicle : rrlqr.vehicles.VehicleModel
-        The model flown (setpoints in m/s): its states, design settings (form, ``mu``, ``beta``, weights:
-        the knobs it was tuned with) and, for the first estimates, its nominal coefficients.
+        The model flown (setpoints in m/s): its states, its design settings (form, ``mu``, ``beta``,
+        weights: the knobs the gain flown at the start was designed with) and, for the first estimates, its
+        nominal coefficients.
     requirements : MarginRequirements, optional
-        What a gain must keep on the current polytope (default :data:`rrlqr.DEFAULT_REQUIREMENTS`).
+        The floor every gain must keep on the current polytope (default :data:`rrlqr.DEFAULT_REQUIREMENTS`,
+        what any gain must keep to fly).
+    target : MarginRequirements, optional
+        What a re-designed gain should keep (default :func:`rrlqr.tuning_requirements` at the vehicle's
+        period: gain margin 2 and 0.15 s of extra delay, what a tuned gain keeps).
+
+    The rule of the switch (**never less robust than what flies**): on the current polytope, each step of a
+    switch must keep the floor and, for the gain margin and the delay margin each, the target or, when
+    the gain applied now keeps less than the target there, at least what the applied gain keeps.
     settings : OnlineSettings, optional
     """
 
     def __init__(self, vehicle: Any, *, requirements: MarginRequirements = DEFAULT_REQUIREMENTS,
-                 settings: OnlineSettings | None = None) -> None:
+                 target: MarginRequirements | None = None, settings: OnlineSettings | None = None) -> None:
         if getattr(vehicle, "input_kind", "m/s") != "m/s":
             raise ValueError(f"online regulation needs a model whose inputs are setpoints in m/s; "
                              f"{vehicle.name!r} takes {vehicle.input_kind} commands")
         self.settings = settings or OnlineSettings()
+        self.dt = float(vehicle.dt)
         self.requirements = requirements
+        self.target = tuning_requirements(self.dt) if target is None else target
         self.layout = vehicle.layout
         self.structures = axis_structures(vehicle.layout)
-        self.dt = float(vehicle.dt)
         self.F0, self.G0 = np.array(vehicle.model.F0), np.array(vehicle.model.G0)
         self.weights = vehicle.weights
         self.form, self.mu, self.beta = vehicle.form, float(vehicle.mu), vehicle.beta
@@ -401,7 +421,8 @@ class OnlineDesigner:
         return RecursiveEstimator(self.structures, self.theta0, self.covariance0, dt=self.dt,
                                   settings=self.settings)
 
-    def polytope(self, thetas: list[np.ndarray], covariances: list[np.ndarray]) -> tuple[PolytopicModel, str]:
+    def polytope(self, thetas: list[np.ndarray],
+                 covariances: list[np.ndarray]) -> tuple[PolytopicModel, str]:
         """The model of the confidence polytope of ``thetas`` (per axis) and what it covers.
 
         Raises ``ValueError`` when an estimate is not a plausible velocity loop (unstable, a time constant
@@ -413,22 +434,29 @@ class OnlineDesigner:
                                   [st.order for st in self.structures], dt=self.dt, confidence=s.confidence,
                                   max_vertices=int(s.max_vertices), method="recursive least squares",
                                   names=[st.axis for st in self.structures])
-        bounds = np.cumsum([0] + [st.n_coefficients for st in self.structures])
+        model = polytopic_model(self.F0, self.G0, self.structures, self.layout, fit.nominal, fit.vertices,
+                                dt=self.dt, name="online")
+        return model, fit.description
 
-        def split(vec: np.ndarray) -> list[np.ndarray]:
-            return [vec[bounds[i]:bounds[i + 1]] for i in range(len(self.structures))]
-
-        F0, G0 = with_coefficients(self.F0, self.G0, self.structures, self.layout, split(fit.nominal))
-        Fv, Gv = [], []
-        for vert in fit.vertices:
-            F, G = with_coefficients(self.F0, self.G0, self.structures, self.layout, split(vert))
-            Fv.append(F - F0)
-            Gv.append(G - G0)
-        return PolytopicModel(F0, G0, Fv, Gv, dt=self.dt, name="online"), fit.description
+    def switch_requirements(self, model: PolytopicModel, K_applied: np.ndarray) -> MarginRequirements:
+        """What each step of a switch away from ``K_applied`` must keep on ``model`` (the rule above)."""
+        floor, target = self.requirements, self.target
+        now = stability_margins(model, K_applied, points=int(self.settings.margin_points),
+                                **search_bounds(target, max_delay_steps=floor.delay_margin_steps,
+                                                max_gain=floor.gain_margin))
+        gm = now.gain_margin if now.stable else 0.0
+        dm = now.delay_margin_steps if now.stable else 0
+        return MarginRequirements(max(floor.gain_margin, min(target.gain_margin, gm)),
+                                  max(floor.delay_margin_steps, min(target.delay_margin_steps, dm)),
+                                  floor.sensitivity_peak)
 
     def propose(self, thetas: list[np.ndarray], covariances: list[np.ndarray],
                 K_applied: np.ndarray) -> Proposal:
-        """The design on the current polytope and whether the switch to it may be made (module docs)."""
+        """The design on the current polytope and whether the switch to it may be made (module docs).
+
+        Never raises for what the estimates are: a polytope that cannot be built, a design that does not
+        converge or a numerical failure is a refused proposal with its reason.
+        """
         t0 = time.perf_counter()
         thetas = [np.asarray(t, dtype=float).copy() for t in thetas]
 
@@ -438,54 +466,55 @@ class OnlineDesigner:
 
         try:
             model, description = self.polytope(thetas, covariances)
-        except ValueError as exc:
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             return refused(f"no polytope: {exc}")
         try:
             K_new = design(model, self.weights, form=self.form, mu=self.mu, beta=self.beta,
                            method="doubling").K
-        except (ConvergenceError, np.linalg.LinAlgError, ValueError) as exc:
+        except (ConvergenceError, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
             return refused(f"no design: {exc}", model=model, description=description)
         K_old = np.asarray(K_applied, dtype=float)
         dK = K_new - K_old
         ratio = float(np.linalg.norm(dK) / max(np.linalg.norm(K_old), 1e-12))
         step = min(1.0, self.settings.max_change / ratio) if ratio > 0 else 1.0
-        target = K_old + step * dK
+        stages = [K_old + s * step * dK for s in (*self.settings.blend_checks, 1.0)]
         margins = None
         try:
-            for s in (*self.settings.blend_checks, 1.0):
-                m = require_margins(model, K_old + s * step * dK, self.requirements,
-                                    what=f"the gain {s:.0%} of the way",
-                                    points=int(self.settings.margin_points))
-                if s == 1.0:
-                    margins = m
+            req = self.switch_requirements(model, K_old)
+            for s, K in zip((*self.settings.blend_checks, 1.0), stages, strict=True):
+                margins = require_margins(model, K, req, what=f"the gain {s:.0%} of the way",
+                                          points=int(self.settings.margin_points))
         except UnsafeGainError as exc:
             return refused(str(exc), model=model, description=description)
-        return Proposal(True, "", target, K_new, margins, model, thetas, description, step,
-                        time.perf_counter() - t0)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            return refused(f"no margins: {exc}", model=model, description=description)
+        return Proposal(True, "", stages[-1], K_new, margins, model, thetas, description, step,
+                        time.perf_counter() - t0, stages)
 
 
 class GainBlend:
-    """The applied gain: linear moves from one accepted gain to the next over ``blend_s``.
+    """The applied gain: from one accepted gain to the next through the checked steps of a proposal.
 
     Parameters
     ----------
     K : (m, n) array_like
         The gain applied at the start.
     blend_s : float
-        Duration of a move, s.
+        Duration of a move, s; its steps share it equally.
     """
 
     def __init__(self, K: np.ndarray, blend_s: float) -> None:
-        self._from = np.array(K, dtype=float)
-        self._to = self._from.copy()
+        self._stages = [np.array(K, dtype=float)]
         self._start = -math.inf
         self.blend_s = float(blend_s)
         self.switches = 0
 
-    def start(self, t_s: float, K_target: np.ndarray, current: np.ndarray) -> None:
-        """Move from ``current`` (the gain applied now) to ``K_target`` from time ``t_s`` on."""
-        self._from = np.array(current, dtype=float)
-        self._to = np.array(K_target, dtype=float)
+    def start(self, t_s: float, stages: list[np.ndarray]) -> None:
+        """Fly ``stages`` (the checked gains of a proposal, its target last) one after the other from time
+        ``t_s`` (s) on."""
+        if not stages:
+            raise ValueError("a move needs at least its target gain")
+        self._stages = [np.array(K, dtype=float) for K in stages]
         self._start = float(t_s)
         self.switches += 1
 
@@ -494,11 +523,11 @@ class GainBlend:
         return float(min(1.0, max(0.0, (t_s - self._start) / self.blend_s)))
 
     def at(self, t_s: float) -> np.ndarray:
-        """The gain applied at time ``t_s`` (s)."""
-        f = self.fraction(t_s)
-        return self._to if f >= 1.0 else self._from + f * (self._to - self._from)
+        """The gain applied at time ``t_s`` (s): the stage the move has reached."""
+        n = len(self._stages)
+        return self._stages[min(n - 1, int(self.fraction(t_s) * n))]
 
     @property
     def target(self) -> np.ndarray:
         """The gain the current move ends at."""
-        return self._to
+        return self._stages[-1]

@@ -44,7 +44,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mavwire import CHANGE_KEYS  # the keys a --change may set, per built-in plant
+from mavwire import CHANGE_ANNOUNCEMENT, CHANGE_KEYS  # the keys a --change may set, per built-in plant
 from rrlqr.validation import as_positive_scalar, check_keys
 
 from ._wind import parse_wind
@@ -219,8 +219,9 @@ def _describe(key: str, value: Any) -> str:
 
 def change_lines(time_s: float, values: dict[str, Any]) -> list[str]:
     """The STATUSTEXT lines announcing a change applied at ``time_s`` (s after arming), one per key (a
-    STATUSTEXT holds 50 characters): ``vehicle change at 20.00 s: mass_scale 0.70``."""
-    return [f"vehicle change at {time_s:.2f} s: {_describe(k, v)}" for k, v in values.items()]
+    STATUSTEXT holds 50 characters: a long value, such as an alpha of many vertices, is cut there):
+    ``vehicle change at 20.00 s: mass_scale 0.70``."""
+    return [f"{CHANGE_ANNOUNCEMENT}{time_s:.2f} s: {_describe(k, v)}" for k, v in values.items()]
 
 
 def describe_times(changes: Sequence[VehicleChange]) -> str:

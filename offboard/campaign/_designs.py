@@ -116,9 +116,9 @@ def design_gains(family: Family, controllers: Sequence[str], vehicle: VehicleMod
         else:
             left_out[ONLINE] = "rrlqr-closed, which it starts from, was left out"
             detail[ONLINE] = f"LEFT OUT, not flown: {left_out[ONLINE]}"
-    if "rrlqr-closed" not in controllers:
-        K.pop("rrlqr-closed", None)
-        detail.pop("rrlqr-closed", None)
+    if "rrlqr-closed" not in controllers:  # designed only for the online regulator to start from
+        for d in (K, detail, left_out):
+            d.pop("rrlqr-closed", None)
     return Gains(K, detail, _north_gains(K, vehicle), tuned=family.tune, left_out=left_out,
                  online_vehicle=online_vehicle)
 

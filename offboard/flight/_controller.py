@@ -155,9 +155,9 @@ class TrackingController:
         """The values of :attr:`log_columns` now (none for this controller)."""
         return []
 
-    def after_send(self) -> None:
+    def after_send(self, fresh: bool = True) -> None:
         """Work of the period that may wait until its setpoint went out (the flight calls it after each
-        send); nothing for this controller."""
+        send; ``fresh``: the period answered a new sample); nothing for this controller."""
 
     def _grid_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` on the control grid, or ``None`` off it.

@@ -50,7 +50,7 @@ import csv
 import logging
 import math
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -512,6 +512,9 @@ class Flight:
                  progress: Callable[[float, float, float], None] | None = None) -> None:
         self.transport = transport
         self.controller = controller
+        # what a controller may add (TrackingController's hooks; any other controller object has none)
+        self._controller_log: Callable[[], Sequence[float]] = getattr(controller, "log_values", tuple)
+        self._after_send: Callable[[bool], None] | None = getattr(controller, "after_send", None)
         self.config = config or FlightConfig()
         self.log_path = None if log_path is None else Path(log_path)
         self.progress = progress
@@ -658,7 +661,7 @@ class Flight:
             *(f"{v:.6g}" for v in (nan8 if ref is None else ref)),
             *(f"{v:.6g}" for v in (nan8 if meas is None else meas)),
             *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}",
-            *(f"{v:.6g}" for v in self.controller.log_values())])
+            *(f"{v:.6g}" for v in self._controller_log())])
 
     def _state_row(self, event: str = "") -> None:
         """A row with the latest measured state (no setpoint): events, and periods without setpoints."""
@@ -843,6 +846,8 @@ class Flight:
             if fresh:
                 self._observe(tel)
             if self._phase.after_tracking:
+                if tel is not None and self._texts_counted() > self._texts_seen:
+                    self._vehicle_texts(tel.vehicle_time_s, math.nan)
                 await self._after_tracking(tel, fresh, now)
                 if not fresh:
                     await asyncio.sleep(period / 2)
@@ -865,8 +870,6 @@ class Flight:
                 self._stream_started_vehicle = vehicle_s
             phase = self._phase
             t_ref = self._t_ref(vehicle_s) if phase is Phase.TRACK else 0.0
-            if self._texts_counted() > self._texts_seen:
-                self._vehicle_texts(vehicle_s, t_ref if phase is Phase.TRACK else math.nan)
             measured = tel.state()
             out = self.controller.update(self.controller.start_time_s + t_ref, measured)
             cause = self._check_fence(tel)
@@ -898,7 +901,10 @@ class Flight:
             self._row(vehicle_s=vehicle_s, t_ref=t_ref, ref=out.reference, meas=measured,
                       setpoint=out.setpoint, saturated=out.saturated, error_m=out.position_error_m,
                       latency_ms=latency)
-            self.controller.after_send()  # after the latency was taken: off the receive-to-send path
+            if self._after_send is not None:  # after the latency was taken: off the receive-to-send path
+                self._after_send(fresh)
+            if self._texts_counted() > self._texts_seen:
+                self._vehicle_texts(vehicle_s, t_ref if phase is Phase.TRACK else math.nan)
             if not fresh:
                 await asyncio.sleep(period / 2)
 
@@ -1109,7 +1115,7 @@ class Flight:
                 reason = exc.strerror or exc
                 raise ValueError(f"cannot write the flight log {self.log_path}: {reason}") from None
             self._writer = csv.writer(self._file)
-            self._writer.writerow((*LOG_COLUMNS, *self.controller.log_columns))
+            self._writer.writerow((*LOG_COLUMNS, *getattr(self.controller, "log_columns", ())))
         self._start_s = asyncio.get_running_loop().time()
         try:
             self._event("connecting", phase=Phase.CONNECT)

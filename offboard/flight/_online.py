@@ -23,8 +23,11 @@ polytope of the moment (:data:`rrlqr.DEFAULT_REQUIREMENTS` or the command line's
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import dataclasses
 import math
 import multiprocessing
+import os
 from collections import Counter
 from typing import Any
 
@@ -47,6 +50,8 @@ _DESIGNER: OnlineDesigner | None = None
 def _init_worker(designer: OnlineDesigner) -> None:
     global _DESIGNER
     _DESIGNER = designer
+    with contextlib.suppress(OSError):
+        os.nice(10)  # below the flight's own process: its period comes first
 
 
 def _propose(thetas: list[np.ndarray], covariances: list[np.ndarray], K: np.ndarray) -> Proposal:
@@ -54,7 +59,7 @@ def _propose(thetas: list[np.ndarray], covariances: list[np.ndarray], K: np.ndar
     p = _DESIGNER.propose(thetas, covariances, K)
     # the model is not needed back (and is the largest part): its description says what it covered
     return Proposal(p.accepted, p.reason, p.K, p.K_designed, p.margins, None, p.thetas, p.description, p.step,
-                    p.elapsed_s)
+                    p.elapsed_s, p.stages)
 
 
 class OnlineTrackingController(TrackingController):
@@ -100,12 +105,15 @@ class OnlineTrackingController(TrackingController):
         self.proposals: list[tuple[float, Proposal]] = []
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
         self._pending: concurrent.futures.Future[Proposal] | None = None
-        self._t = -math.inf  # trajectory time of the latest tracking period
+        self._pending_t = 0.0  # trajectory time the pending proposal was asked for
+        self._t = 0.0  # trajectory time of the latest tracking period (before tracking: 0)
         self._tracking = False
         self._v_now: np.ndarray | None = None
         self._sp_prev: np.ndarray | None = None  # the setpoint (model axes) sent in the period before
         self._sp_now: np.ndarray | None = None
         self._next_design_t = self.settings.redesign_every_s
+        #: Why online regulation stopped in flight ("" while it runs): the applied gain then stays.
+        self.stopped = ""
 
     # -- the process that computes proposals -----------------------------------------------------------------
     def start(self) -> None:
@@ -117,7 +125,12 @@ class OnlineTrackingController(TrackingController):
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(self.designer,))
         est = self.estimator
-        self._pool.submit(_propose, est.thetas, est.covariances, self.K).result(timeout=60)
+        try:
+            self._pool.submit(_propose, est.thetas, est.covariances, self.K).result(timeout=60)
+        except concurrent.futures.TimeoutError:
+            self.close()
+            raise ValueError("the online design process computed no proposal within 60 s: not flying "
+                             "--online on this machine") from None
 
     def close(self) -> None:
         """Stop the design process (a proposal in progress is dropped)."""
@@ -137,28 +150,53 @@ class OnlineTrackingController(TrackingController):
                 self._apply(t, self._pending)
             self.K = self.blend.at(t)
         out = super().update(t_s, measured)
-        if self._tracking:
-            self._v_now = np.asarray(measured, dtype=float)[self._axes]
-            self._sp_prev, self._sp_now = self._sp_now, out.setpoint.as_array()[self._axes]
+        self._v_now = np.asarray(measured, dtype=float)[self._axes]
+        self._sp_prev, self._sp_now = self._sp_now, out.setpoint.as_array()[self._axes]
         return out
 
     def _apply(self, t: float, fut: concurrent.futures.Future[Proposal]) -> None:
         self._pending = None
         try:
             p = fut.result()
-        except Exception as exc:  # the process died or raised: the applied gain stays
-            p = Proposal(False, f"the design process failed: {exc!r}", None, None, None, None)
+        except Exception as exc:  # the process died or raised: the applied gain stays, and so does it
+            self._stop(f"the design process failed: {exc!r}")
+            return
+        if t - self._pending_t > 2.0 * self.settings.redesign_every_s:
+            p = dataclasses.replace(p, accepted=False, reason=f"stale: came back {t - self._pending_t:.2f} s "
+                                    "after it was asked for, on estimates that have moved on")
         self._take(t, p)
 
     def _take(self, t: float, p: Proposal) -> None:
         self.proposals.append((t, p))
-        if p.accepted and p.K is not None:
-            self.blend.start(t, p.K, self.blend.at(t))
+        if p.accepted and p.stages:
+            self.blend.start(t, p.stages)
+
+    def _stop(self, why: str) -> None:
+        """End online regulation for the rest of the flight: the gain applied now stays (a blend in progress
+        finishes through its checked steps)."""
+        self.stopped = why
+        self.proposals.append((self._t, Proposal(False, why, None, None, None, None)))
+        self.close()
 
     # -- after the setpoint went out -------------------------------------------------------------------------
-    def after_send(self) -> None:
-        """The estimator's step of this period and, when due, the next proposal (module documentation)."""
-        if not self._tracking or self._v_now is None or self._sp_prev is None:
+    def after_send(self, fresh: bool = True) -> None:
+        """The estimator's step of this period and, when due, the next proposal (module documentation).
+
+        ``fresh``: the period answered a new sample (a period without one is a gap for the estimator).
+        Nothing raised here reaches the flight: a failure stops online regulation and keeps the gain.
+        """
+        if self.stopped or not self._tracking:
+            return
+        try:
+            self._learn_and_propose(fresh)
+        except Exception as exc:
+            self._stop(f"online regulation failed: {exc!r}")
+
+    def _learn_and_propose(self, fresh: bool) -> None:
+        if not fresh:
+            self.estimator.gap()
+            return
+        if self._v_now is None or self._sp_prev is None:
             return
         self.estimator.update(self._v_now, self._sp_prev)
         t = self._t
@@ -169,6 +207,7 @@ class OnlineTrackingController(TrackingController):
         if self.executor == "inline":
             self._take(t, self.designer.propose(*args))
         elif self._pool is not None:
+            self._pending_t = t
             self._pending = self._pool.submit(_propose, *args)
 
     # -- the log and the summary -----------------------------------------------------------------------------
@@ -178,7 +217,8 @@ class OnlineTrackingController(TrackingController):
         deviations (with the confidence of the settings they give the current polytope), the excitation flag
         and the prediction error's standard deviation; the proposals so far and accepted; the fraction of the
         current blend; the applied gain's margins (gain margin low and high, delay margin in periods,
-        spectral radius on the polytope of the last accepted proposal); the applied gain ``K`` by entry."""
+        spectral radius, of the last accepted proposal's target on its polytope; during a blend the gain
+        flown is one of its checked steps); the applied gain ``K`` by entry."""
         cols = []
         for st in self.estimator.structures:
             cols += [f"online_{st.axis}_theta{i}" for i in range(st.n_coefficients)]
@@ -206,7 +246,9 @@ class OnlineTrackingController(TrackingController):
         return vals
 
     def record(self) -> dict[str, Any]:
-        """What the online regulation did (the summary's ``online``): proposals, accepted, refusals by
+        """What the online regulation did (the summary's ``online``): whether it stopped in flight (why) and
+        whether a proposal was still being computed when the flight ended (dropped); proposals, accepted,
+        refusals by
         reason, switches, per axis the last estimate (coefficients and their covariance, static gain, time
         constant in s) and the updates made, the last
         accepted gain's margins and the time a proposal took (median and largest, s)."""
@@ -224,7 +266,9 @@ class OnlineTrackingController(TrackingController):
                              "updates": int(est.updates[a]), "skipped_outliers": int(est.skipped[a]),
                              "noise_sd": float(est.noise_sd[a])}
         last = accepted[-1].margins if accepted else None
-        return {"executor": self.executor, "proposals": len(self.proposals), "accepted": len(accepted),
+        return {"executor": self.executor, "stopped": self.stopped or None,
+                "pending_at_end": self._pending is not None and not self._pending.done(),
+                "proposals": len(self.proposals), "accepted": len(accepted),
                 "refused": dict(refused), "switches": self.blend.switches, "axes": axes,
                 "last_margins": None if last is None else last.as_dict(),
                 "last_polytope": accepted[-1].description if accepted else None,
@@ -235,6 +279,8 @@ class OnlineTrackingController(TrackingController):
         """One line of :meth:`record` for the text summary."""
         r = self.record()
         parts = [f"{r['proposals']} proposal(s), {r['accepted']} accepted, {r['switches']} switch(es)"]
+        if r["stopped"]:
+            parts.append(f"STOPPED in flight, the gain applied then kept: {r['stopped']}")
         if r["refused"]:
             parts.append("refused: " + ", ".join(f"{k} x{v}" for k, v in r["refused"].items()))
         parts.append("; ".join(f"{a} gain {d['gain']:.3f} tau {d['time_constant_s']:.3f} s "

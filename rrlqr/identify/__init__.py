@@ -69,7 +69,7 @@ from ._fit import (
     time_constant_s,
 )
 from ._polytope import UNRESOLVED_SD, PolytopeFit, coefficient_polytope, confidence_polytope, inside
-from ._realize import AxisStructure, layout_of, realize
+from ._realize import AxisStructure, coefficients_of, layout_of, polytopic_model, realize, with_coefficients
 
 __all__ = [
     "DAMPING_MIN",
@@ -87,6 +87,7 @@ __all__ = [
     "Segment",
     "StructureEstimate",
     "coefficient_polytope",
+    "coefficients_of",
     "confidence_polytope",
     "damping_natural_frequency",
     "estimate_structure",
@@ -97,12 +98,14 @@ __all__ = [
     "inside",
     "layout_of",
     "nrmse_fit_percent",
+    "polytopic_model",
     "realize",
     "resample",
     "simulate",
     "static_gain",
     "step_overshoot_percent",
     "time_constant_s",
+    "with_coefficients",
 ]
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from .._layout import POSITION_OF, Layout
 from .._model import PolytopicModel, Weights
 
-__all__ = ["AxisStructure", "realize"]
+__all__ = ["AxisStructure", "coefficients_of", "polytopic_model", "realize", "with_coefficients"]
 
 
 @dataclass(frozen=True)
@@ -54,24 +54,48 @@ def layout_of(structures: list[AxisStructure]) -> Layout:
     return Layout(tuple(states), tuple(f"sp_{s.axis}" for s in structures))
 
 
+def _entries(st: AxisStructure, j: int, layout: Layout) -> list[tuple[str, int, int]]:
+    """Where each coefficient of axis ``st`` (input ``j``) sits, in ``theta``'s order: ``("F" | "G", row,
+    column)``."""
+    v = layout.index(st.axis)
+    where = [("F", v, v)]
+    if st.order == 2:
+        where.append(("F", v, layout.index(f"{st.axis}[-1]")))
+    for jb in range(st.order):
+        lag = st.delay_steps + jb
+        where.append(("G", v, j) if lag == 0 else ("F", v, layout.index(f"sp_{st.axis}[-{lag}]")))
+    return where
+
+
+def coefficients_of(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure],
+                    layout: Layout) -> list[np.ndarray]:
+    """Per axis, its coefficients ``theta = [a1, (a2), b1, (b2)]`` read from ``F (n, n)``, ``G (n, m)`` (the
+    inverse of :func:`with_coefficients`)."""
+    mats = {"F": np.asarray(F, dtype=float), "G": np.asarray(G, dtype=float)}
+    return [np.array([mats[k][r, c] for k, r, c in _entries(st, j, layout)])
+            for j, st in enumerate(structures)]
+
+
+def with_coefficients(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure], layout: Layout,
+                      thetas: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Copies of ``F (n, n)``, ``G (n, m)`` with each axis's coefficients ``thetas[j]`` written in, every
+    other entry (positions, shift registers) kept."""
+    mats = {"F": np.array(F, dtype=float), "G": np.array(G, dtype=float)}
+    for j, (st, th) in enumerate(zip(structures, thetas, strict=True)):
+        for (k, r, c), value in zip(_entries(st, j, layout), th, strict=True):
+            mats[k][r, c] = value
+    return mats["F"], mats["G"]
+
+
 def _matrices(structures: list[AxisStructure], thetas: list[np.ndarray], dt: float,
               layout: Layout) -> tuple[np.ndarray, np.ndarray]:
     n, m = layout.n, layout.m
     F, G = np.zeros((n, n)), np.zeros((n, m))
     idx = layout.index
-    for j, (s, th) in enumerate(zip(structures, thetas, strict=True)):
+    for j, s in enumerate(structures):
         v = idx(s.axis)
-        a, b = th[: s.order], th[s.order:]
-        F[v, v] = a[0]
         if s.order == 2:
-            F[v, idx(f"{s.axis}[-1]")] = a[1]
             F[idx(f"{s.axis}[-1]"), v] = 1.0
-        for jb, coef in enumerate(b):
-            lag = s.delay_steps + jb
-            if lag == 0:
-                G[v, j] = coef
-            else:
-                F[v, idx(f"sp_{s.axis}[-{lag}]")] = coef
         for lag in range(1, s.delay_steps + s.order):
             row = idx(f"sp_{s.axis}[-{lag}]")
             if lag == 1:
@@ -81,7 +105,30 @@ def _matrices(structures: list[AxisStructure], thetas: list[np.ndarray], dt: flo
         p = idx(POSITION_OF[s.axis])
         F[p, p] = 1.0
         F[p, v] = dt
-    return F, G
+    return with_coefficients(F, G, structures, layout, thetas)
+
+
+def polytopic_model(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure], layout: Layout,
+                    nominal: np.ndarray, vertices: np.ndarray, *, dt: float,
+                    name: str = "identified") -> PolytopicModel:
+    """The polytopic model whose nominal and vertices are ``F (n, n)``, ``G (n, m)`` with the coefficients
+    ``nominal (P,)`` and each row of ``vertices (V, P)`` written in (axes side by side, ``P = sum 2
+    order``; :func:`with_coefficients`)."""
+    bounds = np.cumsum([0] + [s.n_coefficients for s in structures])
+
+    def split(theta: np.ndarray) -> list[np.ndarray]:
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (bounds[-1],):
+            raise ValueError(f"coefficients must have length {bounds[-1]}, got {theta.shape}")
+        return [theta[bounds[i]:bounds[i + 1]] for i in range(len(structures))]
+
+    F0, G0 = with_coefficients(F, G, structures, layout, split(nominal))
+    Fv, Gv = [], []
+    for vert in np.atleast_2d(np.asarray(vertices, dtype=float)):
+        Fi, Gi = with_coefficients(F, G, structures, layout, split(vert))
+        Fv.append(Fi - F0)
+        Gv.append(Gi - G0)
+    return PolytopicModel(F0, G0, Fv, Gv, dt=dt, name=name)
 
 
 def realize(structures: list[AxisStructure], nominal: np.ndarray, vertices: np.ndarray, *, dt: float,
@@ -110,21 +157,9 @@ def realize(structures: list[AxisStructure], nominal: np.ndarray, vertices: np.n
         model's weights extended to the new states.
     """
     layout = layout_of(structures)
-    bounds = np.cumsum([0] + [s.n_coefficients for s in structures])
-
-    def split(theta: np.ndarray) -> list[np.ndarray]:
-        theta = np.asarray(theta, dtype=float)
-        if theta.shape != (bounds[-1],):
-            raise ValueError(f"coefficients must have length {bounds[-1]}, got {theta.shape}")
-        return [theta[bounds[i]:bounds[i + 1]] for i in range(len(structures))]
-
-    F0, G0 = _matrices(structures, split(nominal), dt, layout)
-    Fv, Gv = [], []
-    for vert in np.atleast_2d(np.asarray(vertices, dtype=float)):
-        F, G = _matrices(structures, split(vert), dt, layout)
-        Fv.append(F - F0)
-        Gv.append(G - G0)
-    model = PolytopicModel(F0, G0, Fv, Gv, dt=dt, name=name)
+    zeros = [np.zeros(s.n_coefficients) for s in structures]
+    model = polytopic_model(*_matrices(structures, zeros, dt, layout), structures, layout, nominal, vertices,
+                            dt=dt, name=name)
     q = np.array([40.0 if p.kind == "position" else 1.0 for p in layout.parsed])
     weights = Weights(np.diag(q) * dt, np.eye(layout.m) * dt, np.eye(layout.n))
     return model, layout, weights

@@ -1,6 +1,7 @@
 """``offboard fly --online``: whole flights against the embedded mock (lockstep unless said), the online
 controller's log, and its refusals."""
 
+import csv
 import json
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 
 from offboard.cli import main
 from offboard.logs import read_csv_log
+from rrlqr import design
 from rrlqr.identify import static_gain, time_constant_s
 from rrlqr.online import OnlineDesigner
 from rrlqr.vehicles import px4
@@ -77,12 +79,14 @@ def test_the_log_records_the_online_regulation_and_identify_reads_it(capsys, tmp
     log = tmp_path / "online.csv"
     s = _fly(capsys, "--online", "--log", str(log))
     assert s["completed"]
-    header = log.read_text().splitlines()[0].split(",")
+    with log.open(newline="") as f:
+        header, *lines = list(csv.reader(f))
     for col in ("online_vn_theta0", "online_vn_theta1", "online_vn_excited", "online_proposals",
                 "online_accepted", "online_blend", "online_gain_margin_low", "online_delay_margin_steps",
                 "online_radius", "online_K_sp_vn_north"):
         assert col in header
-    rows = [dict(zip(header, line.split(","), strict=True)) for line in log.read_text().splitlines()[1:]]
+    rows = [dict(zip(header, line, strict=True)) for line in lines]
+    assert any(r["event"].startswith("vehicle: ") for r in rows)  # what the vehicle said, as events
     track = [r for r in rows if r["phase"] == "track"]
     accepted = [float(r["online_accepted"]) for r in rows if r["online_accepted"] != "nan"]
     # counted as the flight goes (a row shows the proposals made before it), the last row all of them
@@ -108,8 +112,21 @@ def test_in_real_time_the_design_runs_in_its_own_process(capsys):
     assert s["completed"] and r["executor"] == "process" and r["proposals"] >= 1 and not r["refused"]
 
 
+def test_a_gain_file_that_does_not_say_its_design_is_not_re_designed(capsys, tmp_path):
+    """--online re-designs with the knobs of the gain flown: a file without them is refused, before
+    anything is flown."""
+    veh = px4()
+    K = design(veh.model, veh.weights, form=veh.form, mu=veh.mu, method="doubling").K
+    path = tmp_path / "gain.json"
+    path.write_text(json.dumps({"K": K.tolist(), "dt": 0.01, "model": "px4"}))
+    code = main(["fly", "--fast", "--quiet", "--online", "--gain", str(path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "does not record the design" in err and len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize(("argv", "words"), [
     (["--online", "--forgetting", "0"], "--forgetting"),
+    (["--online", "--min-excitation", "0"], "--min-excitation"),
     (["--online", "--redesign-every", "-1"], "--redesign-every"),
     (["--online", "--model", "quadrotor"], "setpoints in m/s"),
 ])

@@ -5,17 +5,9 @@ from an independent margin computation."""
 import numpy as np
 import pytest
 
-from rrlqr import DEFAULT_REQUIREMENTS, MarginRequirements, design, stability_margins
-from rrlqr.identify import AxisStructure, realize, static_gain
-from rrlqr.online import (
-    GainBlend,
-    OnlineDesigner,
-    OnlineSettings,
-    RecursiveEstimator,
-    axis_structures,
-    coefficients_of,
-    with_coefficients,
-)
+from rrlqr import DEFAULT_REQUIREMENTS, MarginRequirements, design, stability_margins, tuning_requirements
+from rrlqr.identify import AxisStructure, coefficients_of, realize, static_gain, with_coefficients
+from rrlqr.online import GainBlend, OnlineDesigner, OnlineSettings, RecursiveEstimator, axis_structures
 from rrlqr.vehicles import px4, quadrotor
 
 DT = 0.01
@@ -125,19 +117,46 @@ def test_the_designer_starts_from_the_model_and_its_vertices():
             assert float(dev @ np.linalg.solve(C, dev)) < 2.5 ** 2 * 2
 
 
-def test_an_accepted_proposal_keeps_the_margins_when_checked_independently():
+def test_every_gain_of_an_accepted_proposal_keeps_the_margins_when_checked_independently():
+    """The blend flies only its checked steps; each keeps, on the proposal's polytope, the floor and a tuned
+    gain's margins (0.15 s of extra delay at 100 Hz) or at least the applied gain's there (checked here with
+    the pre-flight density of samples)."""
     veh = px4()
     d = OnlineDesigner(veh)
+    assert d.target == tuning_requirements(0.01) and d.requirements == DEFAULT_REQUIREMENTS
     est = d.estimator()
     K0 = design(veh.model, veh.weights, form=veh.form, mu=veh.mu, method="doubling").K
     p = d.propose(est.thetas, est.covariances, K0)
     assert p.accepted, p.reason
-    m = stability_margins(p.model, p.K, points=201)
-    assert not m.failures(DEFAULT_REQUIREMENTS), m.describe()
+    assert len(p.stages) == 4 and np.array_equal(p.stages[-1], p.K)
+    now = stability_margins(p.model, K0, points=201, max_delay_steps=15)
+    need = min(15, now.delay_margin_steps)
+    print(f"applied gain: delay margin {now.delay_margin_steps} on the proposal's polytope; required {need}")
+    for K in p.stages:
+        m = stability_margins(p.model, K, points=201, max_delay_steps=15)
+        assert not m.failures(DEFAULT_REQUIREMENTS), m.describe()
+        assert m.delay_margin_steps >= need and m.gain_margin >= 2.0
+    b = GainBlend(K0, 0.5)
+    b.start(0.0, p.stages)
+    flown = {tuple(b.at(t).ravel()) for t in np.arange(0.0, 0.6, 0.01)}
+    assert flown == {tuple(K.ravel()) for K in p.stages}
     assert p.model.V >= 2  # one estimate still gives the polytope of its confidence region
     # the designed gain is the library's design on that polytope with the vehicle's knobs
     ref = design(p.model, veh.weights, form=veh.form, mu=veh.mu, method="doubling").K
     np.testing.assert_allclose(p.K_designed, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_a_switch_that_would_fly_a_less_robust_gain_than_the_applied_one_is_refused():
+    """From 0.8 K0, which keeps 15 periods of extra delay on the polytope, the blend toward the design there
+    passes a gain with fewer: refused, the applied gain stays."""
+    veh = px4()
+    d = OnlineDesigner(veh)
+    est = d.estimator()
+    K_applied = 0.8 * design(veh.model, veh.weights, form=veh.form, mu=veh.mu, method="doubling").K
+    model, _ = d.polytope(est.thetas, est.covariances)
+    assert stability_margins(model, K_applied, points=41, max_delay_steps=15).delay_margin_steps >= 15
+    p = d.propose(est.thetas, est.covariances, K_applied)
+    assert not p.accepted and "delay margin" in p.reason and p.K is None
 
 
 def test_a_large_change_is_taken_a_bounded_step_at_a_time():
@@ -164,23 +183,69 @@ def test_an_implausible_estimate_or_a_failing_margin_is_refused():
     p = d.propose(bad, est.covariances, K0)
     assert not p.accepted and p.K is None and p.reason.startswith("no polytope")
     req = MarginRequirements(2.0, 40, DEFAULT_REQUIREMENTS.sensitivity_peak)
-    strict = OnlineDesigner(veh, requirements=req)
+    strict = OnlineDesigner(veh, requirements=req, target=req)
     p = strict.propose(est.thetas, est.covariances, K0)
     assert not p.accepted and "may not fly" in p.reason and "delay margin" in p.reason
 
 
-def test_the_blend_moves_linearly_and_ends_at_the_target():
+def test_the_blend_steps_through_its_stages_and_ends_at_the_target():
     b = GainBlend(np.ones((1, 2)), 0.5)
     np.testing.assert_array_equal(b.at(0.0), np.ones((1, 2)))
-    b.start(1.0, np.full((1, 2), 3.0), b.at(1.0))
-    np.testing.assert_allclose(b.at(1.25), np.full((1, 2), 2.0))
-    np.testing.assert_array_equal(b.at(1.5), np.full((1, 2), 3.0))
+    stages = [np.full((1, 2), v) for v in (1.5, 2.0, 2.5, 3.0)]
+    b.start(1.0, stages)
+    np.testing.assert_array_equal(b.at(1.0), stages[0])
+    np.testing.assert_array_equal(b.at(1.26), stages[2])
+    np.testing.assert_array_equal(b.at(1.5), stages[-1])
+    np.testing.assert_array_equal(b.at(9.0), b.target)
     assert b.fraction(1.1) == pytest.approx(0.2) and b.switches == 1
+    with pytest.raises(ValueError):
+        b.start(2.0, [])
 
 
 def test_a_model_with_normalized_commands_is_refused():
     with pytest.raises(ValueError, match="setpoints in m/s"):
         OnlineDesigner(quadrotor())
+
+
+def test_the_reported_covariance_is_the_spread_of_the_estimates():
+    """Over independent noise seeds, the estimates' spread about the truth matches the covariance the
+    estimator reports (exponentially weighted least squares over a finite number of samples)."""
+    structs = [AxisStructure("vn", 1, 0)]
+    truth = [np.array([0.97, 0.03])]
+    z = []
+    for seed in range(40):
+        rng = np.random.default_rng(100 + seed)
+        u = np.repeat(rng.normal(scale=0.5, size=(40, 1)), 25, axis=0)
+        v = _simulate(truth, structs, u, 0.01, rng)
+        est = RecursiveEstimator(structs, truth, [np.eye(2) * 0.05 ** 2], dt=DT,
+                                 settings=OnlineSettings(forgetting=0.997, noise_sd=0.01))
+        _run(est, v, u)
+        dev = est.thetas[0] - truth[0]
+        z.append(float(dev @ np.linalg.solve(est.covariances[0], dev)))
+    # the squared Mahalanobis distance has mean 2 (two coefficients) when the covariance is right
+    print(f"mean squared Mahalanobis distance {np.mean(z):.2f} (2 expected)")
+    assert 1.3 < np.mean(z) < 2.9
+
+
+def test_a_glitch_is_skipped_a_persistent_change_is_learned_and_a_gap_restarts_the_histories():
+    structs = [AxisStructure("vn", 1, 0)]
+    rng = np.random.default_rng(5)
+    u = np.repeat(rng.normal(scale=0.5, size=(120, 1)), 25, axis=0)
+    est = RecursiveEstimator(structs, [np.array([0.97, 0.03])], [np.eye(2) * 1e-6], dt=DT,
+                             settings=OnlineSettings(noise_sd=0.001))
+    v = _simulate([np.array([0.97, 0.03])], structs, u[:1500], 0.001, rng)
+    v[1000, 0] += 0.5  # one glitch in the telemetry
+    _run(est, v, u[:1500])
+    assert est.skipped[0] >= 1
+    assert static_gain(est.thetas[0], 1) == pytest.approx(1.0, rel=0.02)
+    v2 = _simulate([np.array([0.97, 0.06])], structs, u[1500:], 0.001, rng)  # the gain has doubled
+    _run(est, v2, u[1500:])
+    assert static_gain(est.thetas[0], 1) == pytest.approx(2.0, rel=0.1)
+    n = est.updates[0]
+    est.update(np.array([np.nan]), np.array([0.1]))
+    assert est.gaps == 1 and not est.excited.any()
+    est.update(np.array([0.1]), np.array([0.1]))
+    assert est.updates[0] == n  # the histories and the excitation window fill again first
 
 
 @pytest.mark.parametrize("bad", [{"forgetting": 0.0}, {"forgetting": 1.5}, {"confidence": 1.0},
