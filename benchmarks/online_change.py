@@ -14,10 +14,11 @@ the online regulator starts from the robust gain.
 
 import argparse
 import asyncio
+import contextlib
 
 from offboard import Flight, FlightConfig, TrackingController
 from offboard._cli_common import change_extra
-from offboard.flight import PositionTrackingController
+from offboard.flight import FlightAborted, PositionTrackingController
 from offboard.flight._online import OnlineTrackingController
 from offboard.transports import open_transport
 from rrlqr import design, nominal_lqr
@@ -48,7 +49,9 @@ async def fly(name: str, change: str, laps: int, autopilot: str) -> dict:
     async with MockVehicle(cfg) as mock:
         flight = Flight(open_transport("pymavlink", f"udpout://127.0.0.1:{mock.address[1]}"), ctl,
                         FlightConfig(rate_hz=100.0, stale_after_s=1.0, lockstep=True))
-        s = await flight.run()
+        with contextlib.suppress(FlightAborted):  # an aborted flight is a result: its summary says why
+            await flight.run()
+        s = flight.summary
     r = change_extra(flight, text=False) or {}
     return {"completed": s.completed, "reason": s.reason, "rms_m": s.rms_position_error_m, **r}
 

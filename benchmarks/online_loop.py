@@ -87,8 +87,9 @@ def main() -> None:
                 f"{s['rms_position_error_m']:.4f} m")
         if online:
             r = s["online"]
-            line += (f"; {r['proposals']} proposals, {r['accepted']} accepted, proposal time median "
-                     f"{1e3 * (r['proposal_time_s']['median'] or float('nan')):.0f} ms")
+            median_ms = 1e3 * (r["proposal_time_s"]["median"] or float("nan"))
+            line += (f"; {r['proposals']} proposals, {r['accepted']} accepted (refused: "
+                     f"{r['refused'] or 'none'}), proposal time median {median_ms:.0f} ms")
         print(line)
     step_us, propose_ms = update_costs()
     print(f"one estimator step {step_us:.1f} us (on the loop, after the send); one proposal "

@@ -123,7 +123,7 @@ class OnlineSettings:
     redesign_every_s: float = 1.0
     blend_s: float = 0.5
     max_change: float = 0.5
-    blend_checks: tuple[float, ...] = (0.25, 0.5, 0.75)
+    blend_checks: tuple[float, ...] = (0.5,)
     margin_points: int = 41
 
     def __post_init__(self) -> None:

@@ -8,9 +8,10 @@ recursive least-squares step of the period and, every ``redesign_every_s`` of tr
 (:meth:`rrlqr.online.OnlineDesigner.propose`: the polytope of the current estimates, the design, the margin
 check of the gain and of the blend). Where the proposal is computed:
 
-* ``"process"`` (a real-time vehicle): in a separate process, so that the period is never late because of
-  it (the design holds the interpreter for a few hundred ms; a thread would delay the loop by as much). The
-  result is applied in the first period after it arrived.
+* ``"process"`` (a real-time vehicle): in a separate process at the lowest priority, reached over a pipe
+  (no thread in the flight's process: a proposal holds the interpreter for a few hundred ms, and a thread
+  would delay the loop by as much). The result is applied in the first period after it arrived; one that
+  comes back later than :data:`STALE_PROPOSAL_S` is refused.
 * ``"inline"`` (a lockstep vehicle, a simulated campaign): at once, in the period it was asked for. The
   lockstep vehicle waits for the next setpoint, so nothing is late, and the flight is reproducible.
 
@@ -22,13 +23,13 @@ polytope of the moment (:data:`rrlqr.DEFAULT_REQUIREMENTS` or the command line's
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import dataclasses
 import math
 import multiprocessing
 import os
 from collections import Counter
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -39,27 +40,33 @@ from trajectories import Trajectory
 
 from ._controller import ControlOutput, SetpointLimits, TrackingController
 
-__all__ = ["EXECUTORS", "OnlineTrackingController"]
+__all__ = ["EXECUTORS", "STALE_PROPOSAL_S", "OnlineTrackingController"]
 
 #: Where proposals are computed (module documentation).
 EXECUTORS = ("process", "inline")
+#: A proposal that comes back later than this after it was asked for (s of trajectory time) is refused as
+#: stale: the estimates it was built from are older than the estimator's memory allows to trust.
+STALE_PROPOSAL_S = 5.0
 
-_DESIGNER: OnlineDesigner | None = None
-
-
-def _init_worker(designer: OnlineDesigner) -> None:
-    global _DESIGNER
-    _DESIGNER = designer
+def _design_worker(conn: Connection, designer: OnlineDesigner) -> None:
+    """The design process: one proposal per request read from ``conn`` (``None`` ends it), each answered on
+    ``conn``; at the lowest priority, so that the flight's own process and its period come first."""
     with contextlib.suppress(OSError):
-        os.nice(10)  # below the flight's own process: its period comes first
-
-
-def _propose(thetas: list[np.ndarray], covariances: list[np.ndarray], K: np.ndarray) -> Proposal:
-    assert _DESIGNER is not None
-    p = _DESIGNER.propose(thetas, covariances, K)
-    # the model is not needed back (and is the largest part): its description says what it covered
-    return Proposal(p.accepted, p.reason, p.K, p.K_designed, p.margins, None, p.thetas, p.description, p.step,
-                    p.elapsed_s, p.stages)
+        os.nice(19)
+    while True:
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return
+        if request is None:
+            return
+        try:
+            p = designer.propose(*request)
+            # the model is not needed back (and is the largest part): its description says what it covered
+            p = dataclasses.replace(p, model=None)
+        except Exception as exc:
+            p = Proposal(False, f"the design process failed: {exc!r}", None, None, None, None)
+        conn.send(p)
 
 
 class OnlineTrackingController(TrackingController):
@@ -103,8 +110,11 @@ class OnlineTrackingController(TrackingController):
         self.estimator = designer.estimator()
         self.blend = GainBlend(self.K, self.settings.blend_s)
         self.proposals: list[tuple[float, Proposal]] = []
-        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
-        self._pending: concurrent.futures.Future[Proposal] | None = None
+        # the design process and our end of its pipe: no thread in this process, so nothing here competes
+        # with the flight's loop for the interpreter
+        self._worker: multiprocessing.process.BaseProcess | None = None
+        self._conn: Connection | None = None
+        self._pending = False
         self._pending_t = 0.0  # trajectory time the pending proposal was asked for
         self._t = 0.0  # trajectory time of the latest tracking period (before tracking: 0)
         self._tracking = False
@@ -119,24 +129,36 @@ class OnlineTrackingController(TrackingController):
     def start(self) -> None:
         """Start the design process (``"process"``) and wait until it has computed one proposal (its start-up
         and imports are then done before the flight, not in it). Idempotent; ``"inline"``: nothing."""
-        if self.executor != "process" or self._pool is not None:
+        if self.executor != "process" or self._worker is not None:
             return
         ctx = multiprocessing.get_context("forkserver")
-        self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=1, mp_context=ctx, initializer=_init_worker, initargs=(self.designer,))
+        self._conn, theirs = ctx.Pipe()
+        self._worker = ctx.Process(target=_design_worker, args=(theirs, self.designer), daemon=True,
+                                   name="online-design")
+        self._worker.start()
+        theirs.close()
         est = self.estimator
-        try:
-            self._pool.submit(_propose, est.thetas, est.covariances, self.K).result(timeout=60)
-        except concurrent.futures.TimeoutError:
+        self._conn.send((est.thetas, est.covariances, self.K))
+        if not self._conn.poll(60.0):
             self.close()
             raise ValueError("the online design process computed no proposal within 60 s: not flying "
-                             "--online on this machine") from None
+                             "--online on this machine")
+        self._conn.recv()
 
     def close(self) -> None:
         """Stop the design process (a proposal in progress is dropped)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        conn, worker = self._conn, self._worker
+        self._conn = self._worker = None
+        self._pending = False
+        if conn is not None:
+            with contextlib.suppress(OSError, ValueError):
+                conn.send(None)
+            conn.close()
+        if worker is not None:
+            worker.join(timeout=1.0)
+            if worker.is_alive():
+                worker.kill()
+                worker.join(timeout=1.0)
 
     # -- the 100 Hz path -------------------------------------------------------------------------------------
     def update(self, t_s: float, measured: np.ndarray) -> ControlOutput:
@@ -146,22 +168,23 @@ class OnlineTrackingController(TrackingController):
         self._tracking = t > self._t
         if self._tracking:
             self._t = t
-            if self._pending is not None and self._pending.done():
-                self._apply(t, self._pending)
+            if self._pending and self._conn is not None and self._conn.poll():
+                self._apply(t)
             self.K = self.blend.at(t)
         out = super().update(t_s, measured)
         self._v_now = np.asarray(measured, dtype=float)[self._axes]
         self._sp_prev, self._sp_now = self._sp_now, out.setpoint.as_array()[self._axes]
         return out
 
-    def _apply(self, t: float, fut: concurrent.futures.Future[Proposal]) -> None:
-        self._pending = None
+    def _apply(self, t: float) -> None:
+        self._pending = False
         try:
-            p = fut.result()
-        except Exception as exc:  # the process died or raised: the applied gain stays, and so does it
+            assert self._conn is not None
+            p = self._conn.recv()
+        except Exception as exc:  # the process died: the applied gain stays, and so does it
             self._stop(f"the design process failed: {exc!r}")
             return
-        if t - self._pending_t > 2.0 * self.settings.redesign_every_s:
+        if t - self._pending_t > STALE_PROPOSAL_S:
             p = dataclasses.replace(p, accepted=False, reason=f"stale: came back {t - self._pending_t:.2f} s "
                                     "after it was asked for, on estimates that have moved on")
         self._take(t, p)
@@ -200,15 +223,16 @@ class OnlineTrackingController(TrackingController):
             return
         self.estimator.update(self._v_now, self._sp_prev)
         t = self._t
-        if t < self._next_design_t or self._pending is not None or self.blend.fraction(t) < 1.0:
+        if t < self._next_design_t or self._pending or self.blend.fraction(t) < 1.0:
             return
         self._next_design_t = t + self.settings.redesign_every_s
         args = (self.estimator.thetas, self.estimator.covariances, self.blend.target)
         if self.executor == "inline":
             self._take(t, self.designer.propose(*args))
-        elif self._pool is not None:
+        elif self._conn is not None:
             self._pending_t = t
-            self._pending = self._pool.submit(_propose, *args)
+            self._conn.send(args)
+            self._pending = True
 
     # -- the log and the summary -----------------------------------------------------------------------------
     @property
@@ -267,7 +291,7 @@ class OnlineTrackingController(TrackingController):
                              "noise_sd": float(est.noise_sd[a])}
         last = accepted[-1].margins if accepted else None
         return {"executor": self.executor, "stopped": self.stopped or None,
-                "pending_at_end": self._pending is not None and not self._pending.done(),
+                "pending_at_end": bool(self._pending),
                 "proposals": len(self.proposals), "accepted": len(accepted),
                 "refused": dict(refused), "switches": self.blend.switches, "axes": axes,
                 "last_margins": None if last is None else last.as_dict(),

@@ -128,7 +128,7 @@ def test_every_gain_of_an_accepted_proposal_keeps_the_margins_when_checked_indep
     K0 = design(veh.model, veh.weights, form=veh.form, mu=veh.mu, method="doubling").K
     p = d.propose(est.thetas, est.covariances, K0)
     assert p.accepted, p.reason
-    assert len(p.stages) == 4 and np.array_equal(p.stages[-1], p.K)
+    assert len(p.stages) == len(d.settings.blend_checks) + 1 and np.array_equal(p.stages[-1], p.K)
     now = stability_margins(p.model, K0, points=201, max_delay_steps=15)
     need = min(15, now.delay_margin_steps)
     print(f"applied gain: delay margin {now.delay_margin_steps} on the proposal's polytope; required {need}")
