@@ -361,8 +361,9 @@ def summary_extras(args: argparse.Namespace, flight: Flight, extra: dict[str, An
         extra["warning"] = warning
     if (written := written_log(flight, args.log)) is not None:
         extra["log"] = written
-    if change_extra(flight) is not None:
-        extra["vehicle change"] = change_extra(flight, text=not getattr(args, "json", False))
+    change = change_extra(flight, text=not getattr(args, "json", False))
+    if change is not None:
+        extra["vehicle change"] = change
 
 
 def change_extra(flight: Flight, *, text: bool = True) -> Any:

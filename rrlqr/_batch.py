@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._model import PolytopicModel, Weights
+from ._model import PolytopicModel, Weights, check_same_shape
 from ._riccati import ConvergenceError, Form, RegulatorResult, _check_form, _hat
 from ._validation import as_positive_scalar, read_only
 
@@ -149,32 +149,28 @@ class BatchResult:
 # ---------------------------------------------------------------------------------------------------------
 # Validation: one clear ValueError per bad argument, naming the member.
 # ---------------------------------------------------------------------------------------------------------
+def _one_or_many(value: Any, kind: type, name: str) -> list[Any]:
+    """``[value]`` for one ``kind``, else the non-empty sequence as a list (its items are checked by the
+    caller); ``ValueError`` naming ``name`` otherwise."""
+    if isinstance(value, kind):
+        return [value]
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        raise ValueError(f"{name} must be a {kind.__name__} or a sequence of them, got "
+                         f"{type(value).__name__}")
+    items = list(value)
+    if not items:
+        raise ValueError(f"{name} must hold at least one {kind.__name__}, got an empty sequence")
+    return items
+
+
 def _models(model: Any) -> list[PolytopicModel]:
-    if isinstance(model, PolytopicModel):
-        return [model]
-    if isinstance(model, str | bytes) or not isinstance(model, Sequence):
-        raise ValueError(f"model must be a PolytopicModel or a sequence of them, got {type(model).__name__}")
-    models = list(model)
-    if not models:
-        raise ValueError("model must hold at least one PolytopicModel, got an empty sequence")
-    for i, mk in enumerate(models):
-        if not isinstance(mk, PolytopicModel):
-            raise ValueError(f"model[{i}] must be a PolytopicModel, got {type(mk).__name__}")
-        if (mk.n, mk.m, mk.V) != (models[0].n, models[0].m, models[0].V):
-            raise ValueError(f"model[{i}] has (n, m, V) = {(mk.n, mk.m, mk.V)}, expected "
-                             f"{(models[0].n, models[0].m, models[0].V)} as model[0]")
+    models = _one_or_many(model, PolytopicModel, "model")
+    check_same_shape(models, "model")
     return models
 
 
 def _weights(weights: Any, n: int, m: int) -> list[Weights]:
-    if isinstance(weights, Weights):
-        items = [weights]
-    elif isinstance(weights, str | bytes) or not isinstance(weights, Sequence):
-        raise ValueError(f"weights must be a Weights or a sequence of them, got {type(weights).__name__}")
-    else:
-        items = list(weights)
-        if not items:
-            raise ValueError("weights must hold at least one Weights, got an empty sequence")
+    items = _one_or_many(weights, Weights, "weights")
     for i, w in enumerate(items):
         if not isinstance(w, Weights):
             raise ValueError(f"weights[{i}] must be a Weights, got {type(w).__name__}")

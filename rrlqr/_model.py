@@ -7,6 +7,7 @@ vehicle both call it, so the physics they fly is the physics the gains were desi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from ._validation import as_matrix, as_positive_scalar, as_vertex_stack, read_only
 
-__all__ = ["PolytopicModel", "TimeVaryingModel", "Weights"]
+__all__ = ["PolytopicModel", "TimeVaryingModel", "Weights", "check_same_shape"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,6 +165,17 @@ class PolytopicModel:
         return self.closed_loop(K, np.eye(self.V))
 
 
+def check_same_shape(models: Sequence[Any], name: str) -> None:
+    """``ValueError`` (naming ``name[i]``) unless every item is a :class:`PolytopicModel` with the first
+    one's ``(n, m, V)``."""
+    for i, mk in enumerate(models):
+        if not isinstance(mk, PolytopicModel):
+            raise ValueError(f"{name}[{i}] must be a PolytopicModel, got {type(mk).__name__}")
+        if (mk.n, mk.m, mk.V) != (models[0].n, models[0].m, models[0].V):
+            raise ValueError(f"{name}[{i}] has (n, m, V) = {(mk.n, mk.m, mk.V)}, expected "
+                             f"{(models[0].n, models[0].m, models[0].V)} as {name}[0]")
+
+
 @dataclass(frozen=True, eq=False)
 class TimeVaryingModel:
     """One :class:`PolytopicModel` per step ``k = 0..N-1`` of a finite horizon (all with the same n, m, V)."""
@@ -174,12 +186,7 @@ class TimeVaryingModel:
         models = tuple(self.models)
         if not models:
             raise ValueError("TimeVaryingModel needs at least one step")
-        for k, mk in enumerate(models):
-            if not isinstance(mk, PolytopicModel):
-                raise ValueError(f"models[{k}] must be a PolytopicModel")
-            if (mk.n, mk.m, mk.V) != (models[0].n, models[0].m, models[0].V):
-                raise ValueError(f"models[{k}] has (n, m, V) = {(mk.n, mk.m, mk.V)}, expected "
-                                 f"{(models[0].n, models[0].m, models[0].V)}")
+        check_same_shape(models, "models")
         object.__setattr__(self, "models", models)
 
     @classmethod
