@@ -295,6 +295,8 @@ async def test_close_zeroes_the_setpoint_and_stops_the_resend(vehicle: MockVehic
         start = time.monotonic()
         await link.close()
         assert time.monotonic() - start < 1.0
+        # the zero setpoint close() sends may still be on its way over loopback: let it land, then count
+        await asyncio.sleep(0.05)
         n1 = vehicle.counters["setpoints"]
         await asyncio.sleep(0.3)
         assert vehicle.counters["setpoints"] == n1, "setpoints re-sent after close"
