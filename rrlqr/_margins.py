@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from ._model import PolytopicModel
-from ._stability import simplex_samples
+from ._stability import radii, simplex_samples
 from ._validation import as_matrix
 
 __all__ = ["DEFAULT_REQUIREMENTS", "TUNING_DELAY_S", "MarginRequirements", "StabilityMargins",
@@ -218,7 +218,7 @@ class StabilityMargins:
 
 
 def _radius(A: np.ndarray) -> float:
-    return float(np.abs(np.linalg.eigvals(A)).max()) if A.size else 0.0
+    return float(radii(A).max()) if A.size else 0.0
 
 
 def _delayed_loops(Fa: np.ndarray, Ga: np.ndarray, K: np.ndarray, d: int) -> np.ndarray:
@@ -270,7 +270,7 @@ def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha
     a = simplex_samples(model.V, points) if alpha is None else np.asarray(alpha, dtype=float)
     Fa, Ga = model.matrices(a)
     GK = Ga @ K
-    rad = np.abs(np.linalg.eigvals(Fa + GK)).max(axis=-1)
+    rad = radii(Fa + GK)
     worst = int(np.argmax(rad))
     radius = float(rad[worst])
     dt = float(model.dt)
@@ -280,7 +280,7 @@ def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha
                                 math.inf, dt, float(max_gain))
 
     def stable_at(k: float) -> bool:
-        return bool(np.abs(np.linalg.eigvals(Fa + k * GK)).max() < 1.0)
+        return bool(radii(Fa + k * GK).max() < 1.0)
 
     def edge(inside: float, outside: float) -> float:
         # bisection (geometric when both are positive) between a stable and an unstable factor
@@ -313,7 +313,7 @@ def stability_margins(model: PolytopicModel, K: Any, *, points: int = 201, alpha
     delay = int(max_delay_steps)
     for d in range(1, int(max_delay_steps) + 1):
         A = _delayed_loops(Fa, Ga, K, d)
-        if not np.abs(np.linalg.eigvals(A)).max() < 1.0:
+        if not radii(A).max() < 1.0:
             delay = d - 1
             break
     # sensitivity at the input: S = I + K (zI - Acl)^-1 G, T = I - S

@@ -8,6 +8,10 @@ Table 1); a certificate for time-varying alpha needs a common Lyapunov matrix (s
 the vertices ``(rho' F_i, G_i)`` keeps the closed loop Schur stable over that polytope. Stability need not be
 monotonic in rho, so the search scans a grid first and bisects only inside the first stable-to-unstable
 interval.
+
+Every eigenvalue here (and in the margins and the tuner's screen) comes from :func:`eigenvalues`, which
+splits a stack of matrices into the diagonal blocks of its block-triangular form: the closed loop of a
+vehicle whose axes are decoupled (and its delay chains) is three small eigenproblems, not one large one.
 """
 
 from __future__ import annotations
@@ -16,12 +20,63 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csgraph
 
 from ._model import PolytopicModel, Weights
 from ._riccati import ConvergenceError, Form, Method, design
 from ._validation import as_positive_scalar
 
-__all__ = ["MarginResult", "polytope_eigenvalues", "robustness_margin", "simplex_samples", "spectral_radius"]
+__all__ = ["MarginResult", "eigenvalues", "polytope_eigenvalues", "radii", "robustness_margin",
+           "simplex_samples", "spectral_radius"]
+
+
+#: Entries of a matrix stack below this fraction of its largest entry do not couple its blocks
+#: (:func:`eigenvalues`).
+COUPLING_TOL = 1e-10
+
+
+def _blocks(A: np.ndarray) -> list[np.ndarray]:
+    """Index sets of the diagonal blocks of the block-triangular form of every ``A[..., :, :]`` at once.
+
+    The strongly connected components of the graph with an edge ``i -> j`` wherever any of the matrices
+    has ``|A[..., i, j]|`` above :data:`COUPLING_TOL` times the stack's largest entry: after permuting by
+    them every matrix is block triangular, so its eigenvalues are those of its diagonal blocks. The
+    tolerance drops the round-off couplings a Riccati solver leaves between decoupled axes (about 1e-12
+    of the gain): a backward error of that order, far below what any check here resolves.
+    """
+    N = A.shape[-1]
+    mags = np.abs(A.reshape(-1, N, N))
+    top = float(mags.max(initial=0.0))
+    pattern = np.any(mags > COUPLING_TOL * top, axis=0) if np.isfinite(top) else np.ones((N, N), bool)
+    count, label = csgraph.connected_components(pattern, directed=True, connection="strong")
+    return [np.flatnonzero(label == c) for c in range(count)]
+
+
+def eigenvalues(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a stack of square matrices ``A (..., N, N)``, shape ``(..., N)`` complex.
+
+    The same values as :func:`numpy.linalg.eigvals` (in another order) computed block by block where the
+    stack shares a reducible zero pattern (decoupled axes, delay chains): a closed loop of three decoupled
+    axes costs three small eigenproblems instead of one three times their size.
+    """
+    A = np.asarray(A)
+    blocks = _blocks(A) if A.shape[-1] > 1 else [np.arange(A.shape[-1])]
+    if len(blocks) == 1:
+        return np.linalg.eigvals(A)
+    single = np.concatenate([b for b in blocks if len(b) == 1]).astype(int) if any(
+        len(b) == 1 for b in blocks) else np.zeros(0, dtype=int)
+    parts = [np.linalg.eigvals(A[..., b[:, None], b]) for b in blocks if len(b) > 1]
+    if len(single):  # a 1 x 1 block's eigenvalue is its entry
+        parts.append(A[..., single, single].astype(complex))
+    return np.concatenate(parts, axis=-1)
+
+
+def radii(A: np.ndarray) -> np.ndarray:
+    """Spectral radius of each matrix of ``A (..., N, N)``, shape ``(...)`` (:func:`eigenvalues`)."""
+    A = np.asarray(A)
+    if A.shape[-1] == 0:
+        return np.zeros(A.shape[:-2])
+    return np.abs(eigenvalues(A)).max(axis=-1)
 
 
 def simplex_samples(V: int, points: int = 201, *, seed: int = 0) -> np.ndarray:
@@ -63,7 +118,7 @@ def polytope_eigenvalues(model: PolytopicModel, K: np.ndarray, *, points: int = 
         Explicit simplex points.
     """
     a = simplex_samples(model.V, points) if alpha is None else np.asarray(alpha, dtype=float)
-    return np.linalg.eigvals(model.closed_loop(K, a))
+    return eigenvalues(model.closed_loop(K, a))
 
 
 def spectral_radius(model: PolytopicModel, K: np.ndarray, *, points: int = 201) -> float:

@@ -58,6 +58,7 @@ from ._margins import (
 from ._model import PolytopicModel, Weights
 from ._riccati import design as _design
 from ._riccati import nominal_lqr
+from ._stability import radii
 from ._validation import as_positive_scalar
 
 __all__ = ["DESIGNS", "Candidate", "Knobs", "SetpointLimits", "TuneGrid", "TuneResult", "default_trajectory",
@@ -652,7 +653,7 @@ def _stable(A: np.ndarray) -> np.ndarray:
     """Largest |eigenvalue| over the screen points: ``A (C, S, N, N)`` -> ``(C,)``."""
     with np.errstate(all="ignore"):
         A = np.where(np.isfinite(A), A, 1e6)
-        return np.abs(np.linalg.eigvals(A)).max(axis=(1, 2))
+        return radii(A).max(axis=1)
 
 
 def _screen(model: PolytopicModel, K: np.ndarray, req: MarginRequirements

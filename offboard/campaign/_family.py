@@ -113,7 +113,11 @@ class Family:
     identify_max_order : {1, 2}
     identify_polytope : {"hull", "box"}
     identify_max_vertices : int
-        Identification settings (``offboard identify``).
+        Identification settings (``offboard identify``). The cap is 32, not ``identify``'s 16: the design
+        share pools one confidence region per vehicle, four coefficients per second-order axis, and the hull
+        of twenty such regions has about 40 vertices; cut to 16 by an outer approximation it inflated the
+        north axis's gain range 0.46-1.57 to 0.21-4.42 (200 vehicles, seed 11), and the gains tuned on it
+        gave up position feedback (1.31 against 4.26 1/s at 32).
     """
 
     alpha: Literal["frozen", "switching", "mixed"] = "mixed"
@@ -144,7 +148,7 @@ class Family:
     excite_duration_s: float = 6.0
     identify_max_order: int = 2
     identify_polytope: str = "hull"
-    identify_max_vertices: int = 16
+    identify_max_vertices: int = 32
 
     def __post_init__(self) -> None:
         if self.alpha not in ("frozen", "switching", "mixed"):

@@ -54,7 +54,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--vertex-cap", type=int, default=None, metavar="V",
                    help="largest number of vertices of the identified polytope (multirotor plant; an outer "
                    "approximation keeps any number of estimates covered; default the family's "
-                   "identify_max_vertices, 16)")
+                   "identify_max_vertices, 32)")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, default=None,
                     help=f"local worker processes (default the number of cores, here {default_workers()})")

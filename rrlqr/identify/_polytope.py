@@ -58,7 +58,11 @@ axis:
    simplex) is drawn in the ``phi`` coordinates of the points (a box in the coefficients around a curved
    set would hold unstable models), its corners mapped to the coefficients, and inflated about its centre
    until every extreme point of the set is inside (linear programs): an outer approximation, checked. Only
-   where that fails is the box drawn in the coefficients.
+   where that fails is the box drawn in the coefficients. For ``"hull"`` a third candidate: ``cap`` of the
+   hull's vertices (farthest-point selection), each moved out from their centroid by the least factor that
+   holds every point with the others (one linear program per extreme point; :func:`_supporting_scale`).
+   Of the candidates, after the plausibility clip below, the one that holds the most extreme points, then
+   needs the fewest clipped vertices, then spans the smallest ranges of gain and time constant is kept.
 4. Plausibility: every vertex must be a stable velocity loop with a positive static gain (poles inside the
    circle of radius ``exp(-dt / TAU_MAX_S)``, for order 2 the zero inside the unit circle). A vertex that
    is not is pulled toward the axis's nominal to the farthest plausible point (bisection), and the
@@ -477,22 +481,50 @@ def _spread(verts: np.ndarray, order: int, dt: float) -> float:
     return float(np.ptp(g) + np.ptp(t))
 
 
-def _inflated_hull(region: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
-    """``cap`` of the hull's extreme points (farthest-point selection), inflated about their centroid until
-    they hold every point; None when they do not span the region."""
+def _supporting_scale(kept: np.ndarray, points: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
+    """Per kept vertex, the factor ``s_i >= 1`` by which it is moved away from ``centre`` so that the moved
+    vertices hold every point; None when the kept vertices do not span the points.
+
+    A point ``p`` needs the whole set scaled by ``s_p = min sum(mu)`` over ``mu >= 0`` with
+    ``p - c = sum_i mu_i (v_i - c)`` (a linear program). Scaling only the vertices in the support of that
+    ``mu`` by at least ``s_p`` already holds ``p``: ``p - c = sum_i (mu_i / s_i) s_i (v_i - c)`` with
+    ``sum_i mu_i / s_i <= 1``, and ``c`` stays inside. Moving a vertex outward never loses a point (the
+    old vertex is a convex combination of ``c`` and the moved one), so one pass over the points, each
+    vertex taking the largest ``s_p`` of the points it supports, holds them all, with no vertex moved
+    farther than uniform inflation would move it.
+    """
+    D = (kept - centre).T
+    scale = np.ones(len(kept))
+    for p in points:
+        r = p - centre
+        if not np.any(r):
+            continue
+        res = optimize.linprog(np.ones(D.shape[1]), A_eq=D, b_eq=r, bounds=(0, None), method="highs")
+        if res.status != 0:
+            return None
+        if res.fun > 1.0:
+            used = res.x > 1e-12 * max(1.0, float(res.x.max()))
+            scale[used] = np.maximum(scale[used], res.fun * (1.0 + 1e-9))
+    return scale
+
+
+def _scaled_hull(region: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
+    """``cap`` of the hull's extreme points (farthest-point selection), each moved away from their centroid
+    by the least factor that, with the others, holds every point (:func:`_supporting_scale`); None when they
+    do not span the region."""
     try:
         extreme = region[spatial.ConvexHull(region).vertices]
     except (spatial.QhullError, ValueError):
         return None, ""
     kept = _farthest_points(extreme, cap)
     centre = extreme.mean(axis=0)  # inside the hull, so that the kept points span every direction from it
-    need = max(_scale_needed(p, centre, kept) for p in extreme)
-    if not np.isfinite(need):
+    scale = _supporting_scale(kept, extreme, centre)
+    if scale is None:
         return None, ""
-    grow = max(1.0, need) * (1.0 + 1e-9)
-    return centre + grow * (kept - centre), (f"{cap} of the hull's {len(extreme)} vertices (farthest "
-                                             f"points), inflated {grow:.3g}x about their centroid (outer "
-                                             "approximation)")
+    moved = int(np.sum(scale > 1.0))
+    return centre + scale[:, None] * (kept - centre), (
+        f"{cap} of the hull's {len(extreme)} vertices (farthest points), {moved} of them moved out from "
+        f"their centroid by at most {scale.max():.3g}x to hold every point (outer approximation)")
 
 
 def _check_range(name: str, rng: tuple[float, float]) -> tuple[float, float]:
@@ -599,13 +631,18 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
         if how.startswith(("box", "simplex")):  # over the cap: the best of the outer approximations
             candidates = [(verts, how), _physical_outer(region, cap, int(order), dt, fallback=(verts, how))]
             if kind == "hull":
-                candidates.append(_inflated_hull(region, cap))
+                candidates.append(_scaled_hull(region, cap))
+            try:
+                extreme = region[spatial.ConvexHull(region).vertices]
+            except (spatial.QhullError, ValueError):
+                extreme = region
             scored = []
             for cand, label in candidates:
                 if cand is None:
                     continue
                 clipped, n_bad, least = _clip(cand.copy(), nom, int(order), dt)
-                scored.append(((n_bad, _spread(clipped, int(order), dt)), clipped, label, n_bad, least))
+                lost = sum(not inside(p, clipped, tol=1e-7) for p in extreme)  # the clip can lose points
+                scored.append(((lost, n_bad, _spread(clipped, int(order), dt)), clipped, label, n_bad, least))
             scored.sort(key=lambda t: t[0])
             _, verts, how, bad, scale_min = scored[0]
         else:

@@ -276,3 +276,21 @@ def test_resolved_estimates_are_reported_as_before():
     poly = confidence_polytope([E], [C], [1], dt=DT, labels=[labels])
     assert poly.unresolved == () and "not resolved" not in poly.description
     assert "not a confidence region" not in poly.description
+
+
+def test_supporting_scale_holds_every_point_and_moves_no_vertex_beyond_uniform_inflation():
+    from rrlqr.identify._polytope import _farthest_points, _scale_needed, _supporting_scale
+
+    rng = np.random.default_rng(5)
+    pts = rng.normal(size=(200, 3)) * np.array([1.0, 0.3, 2.0])
+    kept = _farthest_points(pts, 8)
+    centre = pts.mean(axis=0)
+    scale = _supporting_scale(kept, pts, centre)
+    uniform = max(1.0, max(_scale_needed(p, centre, kept) for p in pts))
+    moved = centre + scale[:, None] * (kept - centre)
+    assert all(inside(p, moved, tol=1e-9) for p in pts)
+    assert np.all(scale >= 1.0) and scale.max() <= uniform * (1 + 1e-6)
+    assert np.sum(scale < uniform * (1 - 1e-6)) > 0  # some vertices stay nearer than uniform inflation
+    # kept vertices that do not span the points: no scale
+    flat = np.column_stack([kept[:, :2], np.zeros(len(kept))])
+    assert _supporting_scale(flat, pts, centre) is None

@@ -193,3 +193,73 @@ def test_scan_records_and_progress_estimate():
     assert res.scanned_rho[-1] == pytest.approx(0.8)  # the scan stops at the first unstable point
     totals = {total for _, total in calls}
     assert len(totals) == 1 and res.evaluations <= totals.pop()  # one estimate, an upper bound
+
+
+# --- eigenvalues block by block ---------------------------------------------------------------------------
+def _sorted(ev: np.ndarray) -> np.ndarray:
+    return np.sort_complex(np.round(ev, 10))
+
+
+def test_block_eigenvalues_equal_numpys_on_decoupled_and_triangular_stacks():
+    from rrlqr._stability import _blocks, eigenvalues, radii
+
+    rng = np.random.default_rng(3)
+    sizes = (4, 1, 3)
+    N = sum(sizes)
+    A = np.zeros((5, 2, N, N))
+    start = 0
+    for s in sizes:  # three decoupled diagonal blocks
+        A[..., start:start + s, start:start + s] = rng.normal(size=(5, 2, s, s))
+        start += s
+    perm = rng.permutation(N)  # hidden behind a permutation
+    A = A[..., perm[:, None], perm]
+    assert sorted(len(b) for b in _blocks(A)) == [1, 3, 4]
+    for ev, ref in zip(eigenvalues(A).reshape(-1, N), np.linalg.eigvals(A).reshape(-1, N), strict=True):
+        np.testing.assert_allclose(_sorted(ev), _sorted(ref), atol=1e-9)
+    # a one-way coupling keeps the blocks (block triangular), a two-way one joins them
+    T = A.copy()
+    i, j = perm.tolist().index(0), perm.tolist().index(5)
+    T[..., i, j] = 7.0
+    assert len(_blocks(T)) == 3
+    np.testing.assert_allclose(radii(T), np.abs(np.linalg.eigvals(T)).max(axis=-1), rtol=1e-12)
+    T[..., j, i] = -3.0
+    assert len(_blocks(T)) == 2
+    np.testing.assert_allclose(radii(T), np.abs(np.linalg.eigvals(T)).max(axis=-1), rtol=1e-12)
+
+
+def test_round_off_couplings_do_not_join_blocks_but_real_ones_do():
+    from rrlqr._stability import COUPLING_TOL, _blocks, radii
+
+    A = np.diag([0.5, 0.9])
+    A[0, 1] = A[1, 0] = 0.1 * COUPLING_TOL  # round off: two blocks, radius within the backward error
+    assert len(_blocks(A)) == 2
+    assert abs(radii(A) - np.abs(np.linalg.eigvals(A)).max()) < 1e-12
+    assert len(_blocks(1e6 * A)) == 2  # the tolerance is relative to the matrices' size
+    A[0, 1] = A[1, 0] = 10 * COUPLING_TOL
+    assert len(_blocks(A)) == 1
+
+
+def test_a_stack_with_nan_is_taken_whole():
+    from rrlqr._stability import _blocks
+
+    A = np.diag([0.5, 0.9])
+    A[0, 1] = np.nan
+    assert len(_blocks(A)) == 1
+
+
+def test_the_margins_of_a_decoupled_design_are_those_of_its_axes():
+    """Two identical decoupled axes: the spectral radius and delay margin of the pair are the single
+    axis's (computed without the block split, on the axis alone)."""
+    from rrlqr._margins import _delayed_loops
+    from rrlqr._stability import radii
+
+    F1 = np.array([[1.0, 0.01], [0.0, 0.95]])
+    G1 = np.array([[0.0], [0.05]])
+    K1 = np.array([[-3.0, -4.0]])
+    F = np.kron(np.eye(2), F1)
+    G = np.kron(np.eye(2), G1)
+    K = np.kron(np.eye(2), K1)
+    for d in range(0, 6):
+        whole = radii(_delayed_loops(F, G, K, d) if d else F + G @ K)
+        axis = np.abs(np.linalg.eigvals(_delayed_loops(F1, G1, K1, d) if d else F1 + G1 @ K1)).max()
+        assert abs(whole - axis) < 1e-10, d
