@@ -30,7 +30,7 @@ __all__ = ["MarginResult", "eigenvalues", "polytope_eigenvalues", "radii", "robu
            "simplex_samples", "spectral_radius"]
 
 
-#: Entries of a matrix stack below this fraction of its largest entry do not couple its blocks
+#: Entries of a matrix below this fraction of its largest entry do not couple its blocks
 #: (:func:`eigenvalues`).
 COUPLING_TOL = 1e-10
 
@@ -39,15 +39,19 @@ def _blocks(A: np.ndarray) -> list[np.ndarray]:
     """Index sets of the diagonal blocks of the block-triangular form of every ``A[..., :, :]`` at once.
 
     The strongly connected components of the graph with an edge ``i -> j`` wherever any of the matrices
-    has ``|A[..., i, j]|`` above :data:`COUPLING_TOL` times the stack's largest entry: after permuting by
+    has ``|A[..., i, j]|`` above :data:`COUPLING_TOL` times that matrix's largest entry: after permuting by
     them every matrix is block triangular, so its eigenvalues are those of its diagonal blocks. The
     tolerance drops the round-off couplings a Riccati solver leaves between decoupled axes (about 1e-12
-    of the gain): a backward error of that order, far below what any check here resolves.
+    of the gain): a backward error of that order (for a defective eigenvalue a forward error up to about
+    its square root, 1e-5), below what the checks here resolve (margins to 1e-3). A stack with a
+    non-finite entry is one block (numpy then refuses it as before).
     """
     N = A.shape[-1]
     mags = np.abs(A.reshape(-1, N, N))
-    top = float(mags.max(initial=0.0))
-    pattern = np.any(mags > COUPLING_TOL * top, axis=0) if np.isfinite(top) else np.ones((N, N), bool)
+    if not np.all(np.isfinite(mags)):
+        return [np.arange(N)]
+    top = mags.max(axis=(1, 2), keepdims=True, initial=0.0)  # per matrix: a large one hides no small one's
+    pattern = np.any(mags > COUPLING_TOL * top, axis=0)
     count, label = csgraph.connected_components(pattern, directed=True, connection="strong")
     return [np.flatnonzero(label == c) for c in range(count)]
 
@@ -62,7 +66,7 @@ def eigenvalues(A: np.ndarray) -> np.ndarray:
     A = np.asarray(A)
     blocks = _blocks(A) if A.shape[-1] > 1 else [np.arange(A.shape[-1])]
     if len(blocks) == 1:
-        return np.linalg.eigvals(A)
+        return np.linalg.eigvals(A).astype(complex)
     single = np.concatenate([b for b in blocks if len(b) == 1]).astype(int) if any(
         len(b) == 1 for b in blocks) else np.zeros(0, dtype=int)
     parts = [np.linalg.eigvals(A[..., b[:, None], b]) for b in blocks if len(b) > 1]

@@ -298,22 +298,38 @@ def _outer(points: np.ndarray, cap: int) -> tuple[np.ndarray, str]:
     return c + corners @ B.T, how
 
 
+def _hull_indices(points: np.ndarray) -> np.ndarray | None:
+    """Sorted indices of the extreme points of ``points (N, P)``, found in their principal coordinates (so
+    that a flat set has a hull too); None when qhull fails on a nearly flat set."""
+    c, B = _principal(points)
+    r = B.shape[1]
+    if r == 0:
+        return np.array([0])
+    z = (points - c) @ B
+    if r == 1:
+        return np.unique([int(np.argmin(z[:, 0])), int(np.argmax(z[:, 0]))])
+    try:
+        return np.sort(spatial.ConvexHull(z).vertices)
+    except spatial.QhullError:  # pragma: no cover - nearly flat sets the rank test let through
+        return None
+
+
+def _extreme(points: np.ndarray) -> np.ndarray:
+    """The extreme points of ``points (N, P)`` (all of them when the hull cannot be computed)."""
+    idx = _hull_indices(points)
+    return points if idx is None else points[idx]
+
+
 def _extreme_or_outer(points: np.ndarray, cap: int, kind: str) -> tuple[np.ndarray, str]:
     """The convex hull's vertices of ``points`` if ``kind == "hull"`` and they fit the cap, else
     :func:`_outer`."""
     if kind == "hull":
         c, B = _principal(points)
-        r = B.shape[1]
-        if r == 0:
+        if B.shape[1] == 0:
             return c[None], _POINT
-        z = (points - c) @ B
-        try:
-            idx = (np.array([int(np.argmin(z[:, 0])), int(np.argmax(z[:, 0]))]) if r == 1
-                   else spatial.ConvexHull(z).vertices)
-        except spatial.QhullError:  # pragma: no cover - nearly flat sets the rank test let through
-            idx = None
+        idx = _hull_indices(points)
         if idx is not None and len(idx) <= cap:
-            return points[np.sort(idx)], "hull (exact)"
+            return points[idx], "hull (exact)"
     return _outer(points, cap)
 
 
@@ -439,10 +455,7 @@ def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
     phi = np.array([physical(p, order, dt) for p in region])
     if not np.all(np.isfinite(phi)):
         return fallback
-    try:
-        extreme = region[spatial.ConvexHull(region).vertices]
-    except (spatial.QhullError, ValueError):
-        extreme = region
+    extreme = _extreme(region)
     corners, how = _outer(phi, cap)
     centre = phi.mean(axis=0)
     for k in range(21):
@@ -482,8 +495,10 @@ def _spread(verts: np.ndarray, order: int, dt: float) -> float:
 
 
 def _supporting_scale(kept: np.ndarray, points: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
-    """Per kept vertex, the factor ``s_i >= 1`` by which it is moved away from ``centre`` so that the moved
-    vertices hold every point; None when the kept vertices do not span the points.
+    """Per kept vertex ``kept (V, P)``, the factor ``s_i >= 1`` (shape ``(V,)``) by which it is moved away
+    from ``centre (P,)`` so that the moved vertices hold every one of ``points (M, P)``; None when the kept
+    vertices do not span the points. ``centre`` must lie in the kept vertices' hull (the points' centroid
+    does whenever every point's linear program below is feasible).
 
     A point ``p`` needs the whole set scaled by ``s_p = min sum(mu)`` over ``mu >= 0`` with
     ``p - c = sum_i mu_i (v_i - c)`` (a linear program). Scaling only the vertices in the support of that
@@ -512,10 +527,10 @@ def _scaled_hull(region: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
     """``cap`` of the hull's extreme points (farthest-point selection), each moved away from their centroid
     by the least factor that, with the others, holds every point (:func:`_supporting_scale`); None when they
     do not span the region."""
-    try:
-        extreme = region[spatial.ConvexHull(region).vertices]
-    except (spatial.QhullError, ValueError):
+    idx = _hull_indices(region)
+    if idx is None or len(idx) <= cap:
         return None, ""
+    extreme = region[idx]
     kept = _farthest_points(extreme, cap)
     centre = extreme.mean(axis=0)  # inside the hull, so that the kept points span every direction from it
     scale = _supporting_scale(kept, extreme, centre)
@@ -632,10 +647,7 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
             candidates = [(verts, how), _physical_outer(region, cap, int(order), dt, fallback=(verts, how))]
             if kind == "hull":
                 candidates.append(_scaled_hull(region, cap))
-            try:
-                extreme = region[spatial.ConvexHull(region).vertices]
-            except (spatial.QhullError, ValueError):
-                extreme = region
+            extreme = _extreme(region)
             scored = []
             for cand, label in candidates:
                 if cand is None:

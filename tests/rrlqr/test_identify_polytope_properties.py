@@ -294,3 +294,38 @@ def test_supporting_scale_holds_every_point_and_moves_no_vertex_beyond_uniform_i
     # kept vertices that do not span the points: no scale
     flat = np.column_stack([kept[:, :2], np.zeros(len(kept))])
     assert _supporting_scale(flat, pts, centre) is None
+
+
+def _second_order_estimates(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Second-order loops (natural frequency 2-5 rad/s, damping 0.6-1.2, gain 0.7-1.4) with covariances
+    of a few per cent in the physical coordinates, mapped to the coefficients."""
+    from rrlqr.identify._polytope import coefficients
+
+    rng = np.random.default_rng(seed)
+    E, C = [], []
+    for _ in range(count):
+        wn, zeta = rng.uniform(2, 5), rng.uniform(0.6, 1.2)
+        g, r = rng.uniform(0.7, 1.4), rng.uniform(0.2, 0.8)
+        phi = np.array([math.log(wn * wn), math.log(2 * zeta * wn), math.log(g), math.atanh(r)])
+        J = np.empty((4, 4))
+        for i in range(4):
+            e = np.zeros(4)
+            e[i] = 1e-6
+            J[:, i] = (coefficients(phi + e, 2, DT) - coefficients(phi - e, 2, DT)) / 2e-6
+        E.append(coefficients(phi, 2, DT))
+        C.append(J @ np.diag([0.05, 0.05, 0.03, 0.1]) ** 2 @ J.T)
+    return np.array(E), np.array(C)
+
+
+@pytest.mark.parametrize("cap", [16, 32])
+def test_over_the_cap_every_regions_point_is_held_by_plausible_vertices(cap):
+    from rrlqr.identify._polytope import _plausible, _region_corners
+
+    E, C = _second_order_estimates(20, seed=2)
+    exact = confidence_polytope([E], [C], [2], dt=DT, max_vertices=1000)
+    assert exact.construction[0] == "hull (exact)" and len(exact.vertices) > cap
+    fit = confidence_polytope([E], [C], [2], dt=DT, max_vertices=cap)
+    assert len(fit.vertices) <= cap and "outer approximation" in fit.construction[0]
+    points = np.vstack([_region_corners(th, c, 2, DT, 0.95)[0] for th, c in zip(E, C, strict=True)])
+    assert all(inside(p, fit.vertices, tol=1e-7) for p in points)
+    assert all(_plausible(v, 2, DT) for v in fit.vertices)

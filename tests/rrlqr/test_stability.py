@@ -263,3 +263,27 @@ def test_the_margins_of_a_decoupled_design_are_those_of_its_axes():
         whole = radii(_delayed_loops(F, G, K, d) if d else F + G @ K)
         axis = np.abs(np.linalg.eigvals(_delayed_loops(F1, G1, K1, d) if d else F1 + G1 @ K1)).max()
         assert abs(whole - axis) < 1e-10, d
+
+
+def test_a_large_matrix_in_the_stack_hides_no_small_ones_coupling():
+    from rrlqr._stability import radii
+
+    rotation = np.array([[0.5, 0.9], [-0.9, 0.5]])  # |eig| = 1.03: unstable, through its coupling
+    A = np.stack([rotation, np.diag([1e11, 0.0])])
+    np.testing.assert_allclose(radii(A), np.abs(np.linalg.eigvals(A)).max(axis=-1), rtol=1e-12)
+    assert radii(A)[0] > 1.0
+
+
+def test_eigenvalues_of_empty_and_non_finite_stacks_behave_as_numpys():
+    from rrlqr._stability import eigenvalues, radii
+
+    assert eigenvalues(np.zeros((3, 0, 0))).shape == (3, 0)
+    assert radii(np.zeros((3, 0, 0))).shape == (3,)
+    assert eigenvalues(np.zeros((0, 4, 4))).shape == (0, 4)
+    assert eigenvalues(np.diag([1.0, 2.0])).dtype.kind == "c"
+    A = np.diag([0.5, 0.9, 0.1])
+    A[0, 2] = np.inf
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.eigvals(A)
+    with pytest.raises(np.linalg.LinAlgError):
+        eigenvalues(A)
