@@ -67,9 +67,8 @@ def eigenvalues(A: np.ndarray) -> np.ndarray:
     blocks = _blocks(A) if A.shape[-1] > 1 else [np.arange(A.shape[-1])]
     if len(blocks) == 1:
         return np.linalg.eigvals(A).astype(complex)
-    single = np.concatenate([b for b in blocks if len(b) == 1]).astype(int) if any(
-        len(b) == 1 for b in blocks) else np.zeros(0, dtype=int)
     parts = [np.linalg.eigvals(A[..., b[:, None], b]) for b in blocks if len(b) > 1]
+    single = np.array([b[0] for b in blocks if len(b) == 1], dtype=int)
     if len(single):  # a 1 x 1 block's eigenvalue is its entry
         parts.append(A[..., single, single].astype(complex))
     return np.concatenate(parts, axis=-1)

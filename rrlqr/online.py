@@ -36,9 +36,12 @@ flight half, which feeds it each control period and keeps the design off the con
    ``mu``, ``beta`` and weights: the knobs it was tuned with) by doubling, and the **safe switch**: the new
    gain's change from the applied one is bounded (``max_change``, relative, Frobenius norm; a larger change
    moves that far along the way), and the gain reached and the blend points between the applied gain and
-   it (``blend_checks``) must all be Schur stable with the margins (:func:`rrlqr.require_margins`) on the
-   current polytope. Otherwise the proposal is refused with the reason and the applied gain stays.
-3. :class:`GainBlend`: the applied gain moves linearly to an accepted one over ``blend_s``.
+   it (``blend_checks``) must all be Schur stable with the margins on the current polytope: the floor
+   (``requirements``) always, and the target's (a tuned gain's) as far as the applied gain itself keeps
+   them, never less robust than what flies (:meth:`OnlineDesigner.switch_requirements`). Otherwise the
+   proposal is refused with the reason and the applied gain stays.
+3. :class:`GainBlend`: the applied gain steps through the checked gains of an accepted proposal (and only
+   those) over ``blend_s``.
 
 Units: ``dt`` and times in s; velocities m/s, yaw rates rad/s; gains ``K (m, n)`` as
 :class:`rrlqr.vehicles.VehicleModel` uses them (``u = u_ff + K x``).

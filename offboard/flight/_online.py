@@ -17,8 +17,9 @@ check of the gain and of the blend). Where the proposal is computed:
 
 A refused proposal (no plausible estimate, a design that fails the margins on the current polytope, or a
 blend point that does) leaves the applied gain as it is; the reason is kept and counted. The gains the
-flight starts with were checked before arming as any gain is; each later one passes the same margins on the
-polytope of the moment (:data:`rrlqr.DEFAULT_REQUIREMENTS` or the command line's).
+flight starts with were checked before arming as any gain is; each later one passes, on the polytope of the
+moment, the floor (:data:`rrlqr.DEFAULT_REQUIREMENTS` or the command line's) and a tuned gain's margins as far
+as the applied gain keeps them (:meth:`rrlqr.online.OnlineDesigner.switch_requirements`).
 """
 
 from __future__ import annotations
@@ -113,6 +114,7 @@ class OnlineTrackingController(TrackingController):
         # the design process and our end of its pipe: no thread in this process, so nothing here competes
         # with the flight's loop for the interpreter
         self._worker: multiprocessing.process.BaseProcess | None = None
+        self._dying: multiprocessing.process.BaseProcess | None = None  # killed by _stop, reaped by close
         self._conn: Connection | None = None
         self._pending = False
         self._pending_t = 0.0  # trajectory time the pending proposal was asked for
@@ -145,16 +147,20 @@ class OnlineTrackingController(TrackingController):
                              "--online on this machine")
         self._conn.recv()
 
-    def close(self) -> None:
-        """Stop the design process (a proposal in progress is dropped)."""
-        conn, worker = self._conn, self._worker
-        self._conn = self._worker = None
+    def close(self, *, wait: bool = True) -> None:
+        """Stop the design process (a proposal in progress is dropped). ``wait=False`` (from the 100 Hz
+        path) kills it without waiting; a later ``close()`` reaps it."""
+        conn, worker = self._conn, self._worker if self._worker is not None else self._dying
+        self._conn = self._worker = self._dying = None
         self._pending = False
         if conn is not None:
             with contextlib.suppress(OSError, ValueError):
                 conn.send(None)
             conn.close()
-        if worker is not None:
+        if worker is not None and not wait:
+            worker.kill()
+            self._dying = worker
+        elif worker is not None:
             worker.join(timeout=1.0)
             if worker.is_alive():
                 worker.kill()
@@ -199,7 +205,7 @@ class OnlineTrackingController(TrackingController):
         finishes through its checked steps)."""
         self.stopped = why
         self.proposals.append((self._t, Proposal(False, why, None, None, None, None)))
-        self.close()
+        self.close(wait=False)  # on the 100 Hz path: no join here, the flight's own close() reaps it
 
     # -- after the setpoint went out -------------------------------------------------------------------------
     def after_send(self, fresh: bool = True) -> None:

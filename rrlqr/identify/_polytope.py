@@ -114,14 +114,21 @@ def inside(point: np.ndarray, vertices: np.ndarray, *, tol: float = 1e-9) -> boo
     return False
 
 
-def _scale_needed(point: np.ndarray, center: np.ndarray, vertices: np.ndarray) -> float:
-    """Smallest s with ``point`` in ``center + s (conv(vertices) - center)``; inf if no s does."""
+def _support(point: np.ndarray, center: np.ndarray, vertices: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """Smallest s with ``point`` in ``center + s (conv(vertices) - center)`` and the weights ``mu (V,)``
+    that attain it, ``point - center = sum_i mu_i (v_i - center)``, ``sum(mu) = s`` (a linear program);
+    ``(inf, None)`` if no s does."""
     D = (vertices - center).T  # (P, V)
     r = point - center
-    if np.linalg.norm(r) == 0:
-        return 0.0
+    if not np.any(r):
+        return 0.0, np.zeros(len(vertices))
     res = optimize.linprog(np.ones(D.shape[1]), A_eq=D, b_eq=r, bounds=(0, None), method="highs")
-    return float(res.fun) if res.status == 0 else float("inf")
+    return (float(res.fun), res.x) if res.status == 0 else (float("inf"), None)
+
+
+def _scale_needed(point: np.ndarray, center: np.ndarray, vertices: np.ndarray) -> float:
+    """Smallest s with ``point`` in ``center + s (conv(vertices) - center)``; inf if no s does."""
+    return _support(point, center, vertices)[0]
 
 
 @dataclass(frozen=True)
@@ -446,16 +453,16 @@ def _region_corners(theta: np.ndarray, cov: np.ndarray, order: int, dt: float,
     return _box_corners(theta, cov, confidence)[0], ""
 
 
-def _physical_outer(region: np.ndarray, cap: int, order: int, dt: float,
+def _physical_outer(region: np.ndarray, extreme: np.ndarray, cap: int, order: int, dt: float,
                     fallback: tuple[np.ndarray, str]) -> tuple[np.ndarray, str]:
     """:func:`_outer` in :func:`physical` coordinates, mapped to the coefficients and inflated about its
-    centre until it holds every extreme point of ``region`` (checked by linear programs); ``fallback``
+    centre until it holds every one of ``region``'s extreme points ``extreme`` (checked by linear
+    programs); ``fallback``
     (the outer polytope in the coefficients) when the coordinates are not defined or 20 inflations of 15 %
     do not suffice."""
     phi = np.array([physical(p, order, dt) for p in region])
     if not np.all(np.isfinite(phi)):
         return fallback
-    extreme = _extreme(region)
     corners, how = _outer(phi, cap)
     centre = phi.mean(axis=0)
     for k in range(21):
@@ -508,29 +515,21 @@ def _supporting_scale(kept: np.ndarray, points: np.ndarray, centre: np.ndarray) 
     vertex taking the largest ``s_p`` of the points it supports, holds them all, with no vertex moved
     farther than uniform inflation would move it.
     """
-    D = (kept - centre).T
     scale = np.ones(len(kept))
     for p in points:
-        r = p - centre
-        if not np.any(r):
-            continue
-        res = optimize.linprog(np.ones(D.shape[1]), A_eq=D, b_eq=r, bounds=(0, None), method="highs")
-        if res.status != 0:
+        need, mu = _support(p, centre, kept)
+        if mu is None:
             return None
-        if res.fun > 1.0:
-            used = res.x > 1e-12 * max(1.0, float(res.x.max()))
-            scale[used] = np.maximum(scale[used], res.fun * (1.0 + 1e-9))
+        if need > 1.0:
+            used = mu > 1e-12 * max(1.0, float(mu.max()))
+            scale[used] = np.maximum(scale[used], need * (1.0 + 1e-9))
     return scale
 
 
-def _scaled_hull(region: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
-    """``cap`` of the hull's extreme points (farthest-point selection), each moved away from their centroid
-    by the least factor that, with the others, holds every point (:func:`_supporting_scale`); None when they
-    do not span the region."""
-    idx = _hull_indices(region)
-    if idx is None or len(idx) <= cap:
-        return None, ""
-    extreme = region[idx]
+def _scaled_hull(extreme: np.ndarray, cap: int) -> tuple[np.ndarray | None, str]:
+    """``cap`` of a region's extreme points ``extreme (N, P)``, ``N > cap`` (farthest-point selection),
+    each moved away from their centroid by the least factor that, with the others, holds every point
+    (:func:`_supporting_scale`); None when they do not span the region."""
     kept = _farthest_points(extreme, cap)
     centre = extreme.mean(axis=0)  # inside the hull, so that the kept points span every direction from it
     scale = _supporting_scale(kept, extreme, centre)
@@ -644,10 +643,11 @@ def confidence_polytope(estimates: Sequence[np.ndarray], covariances: Sequence[n
                                for tm in taus])
         verts, how = _extreme_or_outer(region, cap, kind)
         if how.startswith(("box", "simplex")):  # over the cap: the best of the outer approximations
-            candidates = [(verts, how), _physical_outer(region, cap, int(order), dt, fallback=(verts, how))]
-            if kind == "hull":
-                candidates.append(_scaled_hull(region, cap))
             extreme = _extreme(region)
+            candidates = [(verts, how), _physical_outer(region, extreme, cap, int(order), dt,
+                                                        fallback=(verts, how))]
+            if kind == "hull" and len(extreme) > cap:
+                candidates.append(_scaled_hull(extreme, cap))
             scored = []
             for cand, label in candidates:
                 if cand is None:

@@ -87,8 +87,9 @@ def with_coefficients(F: np.ndarray, G: np.ndarray, structures: list[AxisStructu
     return mats["F"], mats["G"]
 
 
-def _matrices(structures: list[AxisStructure], thetas: list[np.ndarray], dt: float,
-              layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+def _structure(structures: list[AxisStructure], dt: float, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """``F (n, n)``, ``G (n, m)`` with the model's fixed entries (history shifts, delay chains, positions
+    integrating velocities, ``dt`` in s) and zeros where the coefficients go (:func:`with_coefficients`)."""
     n, m = layout.n, layout.m
     F, G = np.zeros((n, n)), np.zeros((n, m))
     idx = layout.index
@@ -105,7 +106,7 @@ def _matrices(structures: list[AxisStructure], thetas: list[np.ndarray], dt: flo
         p = idx(POSITION_OF[s.axis])
         F[p, p] = 1.0
         F[p, v] = dt
-    return with_coefficients(F, G, structures, layout, thetas)
+    return F, G
 
 
 def polytopic_model(F: np.ndarray, G: np.ndarray, structures: list[AxisStructure], layout: Layout,
@@ -157,8 +158,7 @@ def realize(structures: list[AxisStructure], nominal: np.ndarray, vertices: np.n
         model's weights extended to the new states.
     """
     layout = layout_of(structures)
-    zeros = [np.zeros(s.n_coefficients) for s in structures]
-    model = polytopic_model(*_matrices(structures, zeros, dt, layout), structures, layout, nominal, vertices,
+    model = polytopic_model(*_structure(structures, dt, layout), structures, layout, nominal, vertices,
                             dt=dt, name=name)
     q = np.array([40.0 if p.kind == "position" else 1.0 for p in layout.parsed])
     weights = Weights(np.diag(q) * dt, np.eye(layout.m) * dt, np.eye(layout.n))

@@ -155,3 +155,26 @@ def test_after_the_vehicle_changed_online_flies_better_than_the_fixed_robust_gai
     assert fixed["completed"] and online["completed"]
     assert 10.0 < a["t_ref_s"] < 20.0 and b["t_ref_s"] == pytest.approx(a["t_ref_s"], abs=0.5)  # mid-flight
     assert b["rms_after_m"] < a["rms_after_m"]
+
+
+def test_a_stop_on_the_control_path_kills_the_design_process_without_waiting_and_close_reaps_it():
+    """``_stop`` runs inside the 100 Hz loop: it must not join the worker (up to 2 s with no setpoint);
+    the process is killed there and reaped by the flight's final ``close``."""
+    from offboard.flight._online import OnlineTrackingController
+    from trajectories import Figure8
+
+    vehicle = px4()
+    K = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, method="doubling").K
+    traj = Figure8(period_s=12.0, amplitude_x_m=2.0, amplitude_y_m=1.0, altitude_m=2.0, laps=1)
+    ctl = OnlineTrackingController(vehicle, K, traj, designer=OnlineDesigner(vehicle), executor="process")
+    joined = []
+    ctl.start()
+    try:
+        worker = ctl._worker
+        original = worker.join
+        worker.join = lambda timeout=None: (joined.append(timeout), original(timeout))[1]
+        ctl._stop("test: online regulation stopped")
+        assert ctl.stopped and not joined and ctl._dying is worker
+    finally:
+        ctl.close()
+    assert joined and ctl._dying is None and not worker.is_alive()
