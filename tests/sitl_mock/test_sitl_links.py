@@ -222,7 +222,9 @@ async def test_a_second_udpin_client_cannot_take_the_first_ones_telemetry() -> N
             print(f"\nflying client's LOCAL_POSITION_NED: {alone:.1f} Hz alone, {shared:.1f} Hz with a "
                   f"second client talking; the second client got {other.received.get(LPN, 0)} of them")
             assert alone == pytest.approx(50.0, rel=0.1)
-            assert shared == pytest.approx(alone, rel=0.1)
+            # the stream taken would fall to the 1 Hz the second client asked for (or to nothing); a loaded
+            # 2-core machine measured 42.7 Hz against 49 Hz alone in real time, which is the stream kept
+            assert shared >= 0.75 * alone
             assert other.received.get(LPN, 0) == 0 and other.received.get("PARAM_VALUE", 0) > 10
             assert other.received.get("AUTOPILOT_VERSION", 0) == 1
         finally:
