@@ -34,7 +34,16 @@ from ._constants import (
     TYPEMASK_FORCE,
 )
 from ._intervals import interval_from_request, interval_us, reported_interval_us
-from ._links import Channel, InProcessLink, Link, StreamFramer, create_link, link_pair, reset_parser
+from ._links import (
+    Channel,
+    InProcessLink,
+    Link,
+    StreamFramer,
+    create_link,
+    link_pair,
+    parse_packet,
+    reset_parser,
+)
 from ._px4 import FlightMode, LandedState, mode_from_custom_mode, mode_from_px4
 from ._sim_args import (
     AIRFRAMES,
@@ -78,6 +87,7 @@ __all__ = [
     "link_pair",
     "mode_from_custom_mode",
     "mode_from_px4",
+    "parse_packet",
     "parse_url",
     "plant_kind",
     "reported_interval_us",

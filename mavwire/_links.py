@@ -41,7 +41,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ._urls import Endpoint, parse_url
 
-__all__ = ["Channel", "InProcessLink", "Link", "StreamFramer", "create_link", "link_pair", "reset_parser"]
+__all__ = ["Channel", "InProcessLink", "Link", "StreamFramer", "create_link", "link_pair", "parse_packet",
+           "reset_parser"]
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +67,22 @@ def reset_parser(mav: mavlink.MAVLink) -> None:
     mav.have_prefix_error = False
 
 
+def parse_packet(mav: mavlink.MAVLink, data: bytes) -> list[Any]:
+    """The messages that ``data`` (a datagram, or bytes of a stream) completes, in order, on a codec with
+    ``robust_parsing`` (its ``BAD_DATA`` chunks included).
+
+    The same as pymavlink's ``parse_buffer`` (``[]`` for its ``None``), without the last call on an empty
+    buffer that it makes to learn that nothing is left: a datagram of one message is parsed once.
+    """
+    m = mav.parse_char(data)
+    if m is None:
+        return []
+    msgs = [m]
+    while mav.buf_len() > 0 and (m := mav.parse_char(b"")) is not None:
+        msgs.append(m)
+    return msgs
+
+
 class StreamFramer:
     """Cut a byte stream into whole MAVLink frames.
 
@@ -88,7 +105,7 @@ class StreamFramer:
     def feed(self, data: bytes) -> list[bytes]:
         """Take the bytes of one read; return the frames (and junk chunks) completed by them, in order."""
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            msgs = parse_packet(self._mav, data)
         except Exception:  # the parser raises on some corrupt input: hand the lot on as junk
             pending = bytes(self._mav.buf[self._mav.buf_index:])
             reset_parser(self._mav)

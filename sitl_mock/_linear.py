@@ -25,7 +25,7 @@ from ._plant import GROUND_TOLERANCE_M, PlantSetpoint, StepResult, resting_on_gr
 __all__ = ["LinearPlant"]
 
 # Position P loop of the linear plant's internal modes, and its velocity loop's slowest time constant.
-_KP_POS = np.array([1.0, 1.0, 1.0])  # 1/s
+_KP_POS = (1.0, 1.0, 1.0)  # 1/s
 _KP_YAW = 1.0  # 1/s
 _TAU_LOOP_S = 0.3
 _STATE_BOUND = 1e9
@@ -120,6 +120,7 @@ class LinearPlant:
             self._output = out
         if self._noise.shape != (n,):
             raise ValueError(f"process_noise must have shape ({n},), got {self._noise.shape}")
+        self._noisy = bool(np.any(self._noise > 0))
         self.k = 0
         self.x = np.zeros(n)
         self.state = np.zeros(8)
@@ -167,16 +168,19 @@ class LinearPlant:
             touching = s[6] >= -GROUND_TOLERANCE_M
             return np.zeros(4) if touching else np.array([0.0, 0.0, self.limits.vertical_m_s, 0.0])
         sp = setpoint
-        v_cmd = np.r_[sp.velocity_m_s, 0.0]
-        use_pos = sp.use_position
-        v_cmd[:3] += np.where(use_pos, _KP_POS * (np.where(use_pos, sp.position_m, 0.0) - s[4:7]), 0.0)
+        # plain floats, element by element: the same arithmetic as the vector form, a third of the time
+        vel, pos = sp.velocity_m_s, sp.position_m
+        v = [float(vel[0]), float(vel[1]), float(vel[2]), 0.0]
+        for i in range(3):
+            p = float(pos[i])
+            v[i] += _KP_POS[i] * (p - float(s[4 + i])) if math.isfinite(p) else 0.0
         if math.isnan(sp.yaw_rad):
-            v_cmd[3] = sp.yaw_rate_rad_s
+            v[3] = sp.yaw_rate_rad_s
         else:
-            v_cmd[3] = _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
+            v[3] = _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
         if math.isfinite(sp.max_up_m_s):
-            v_cmd[2] = max(v_cmd[2], -sp.max_up_m_s)
-        v_cmd = self.limits.clamp(v_cmd)
+            v[2] = max(v[2], -sp.max_up_m_s)
+        v_cmd = self.limits.clamp(v)
         return np.where(sp.direct, v_cmd, self._ff * v_cmd - self._kv * s[0:4])
 
     def step(self, setpoint: PlantSetpoint | None, dt: float, *, armed: bool) -> StepResult:
@@ -202,11 +206,11 @@ class LinearPlant:
         sp = self.limits.clamp(self.command(setpoint))
         u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
-        if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
+        if alpha.shape != (self.model.V,) or not math.isfinite(alpha.sum()):
             raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
         old_x, old = self.x, self.state
         x = self.model.step(old_x, u, alpha)
-        if np.any(self._noise > 0):
+        if self._noisy:
             x = x + self._rng.normal(0.0, 1.0, self.model.n) * self._noise
         s = x if self._output is None else self._output @ x  # the same array for the vehicle layout
         if s[6] >= 0.0:
@@ -214,7 +218,7 @@ class LinearPlant:
             s[2] = min(s[2], 0.0)
             if not armed:
                 s[0:4] = 0.0
-        diverged = bool(not np.all(np.isfinite(x)) or np.max(np.abs(x)) > _STATE_BOUND)
+        diverged = not np.abs(x).max() <= _STATE_BOUND  # NaN compares false: diverged too
         if diverged:
             if self._output is None:
                 x = s = old.copy()

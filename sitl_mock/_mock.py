@@ -226,6 +226,7 @@ class MockVehicle:
         self.alpha_source = parse_alpha(cfg.alpha, model.V, seed=seeds[0])
         self._meas_rng = np.random.default_rng(seeds[2])
         self._meas_noise = cfg.measurement_noise
+        self._meas_noisy = bool(np.any(self._meas_noise > 0))
         self.dt = float(model.dt)
         self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s) if cfg.speed == "fast"
                                             else RealTime(self.dt))
@@ -500,7 +501,7 @@ class MockVehicle:
 
     def _measured(self) -> np.ndarray:
         s = self._sim.state
-        if np.any(self._meas_noise > 0):
+        if self._meas_noisy:
             s = s + self._meas_rng.normal(0.0, 1.0, 8) * self._meas_noise
         return s
 

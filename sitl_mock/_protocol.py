@@ -16,7 +16,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavwire import reset_parser
+from mavwire import parse_packet, reset_parser
 
 __all__ = ["MavlinkEndpoint", "RateLimiter"]
 
@@ -76,7 +76,7 @@ class MavlinkEndpoint:
         """Decode one packet (a datagram, or one re-framed frame of a stream) and dispatch its messages."""
         self.counters["rx_datagrams"] += 1
         try:
-            msgs = self._decoder.parse_buffer(data) or []
+            msgs = parse_packet(self._decoder, data)
             leftover = self._decoder.buf_len()
         except Exception as exc:  # the codec must never take the link down
             msgs, leftover = [], 0

@@ -32,6 +32,7 @@ every change the plant lists as applied (its ``applied_changes``) is announced i
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections import deque
@@ -211,6 +212,36 @@ class SetpointVerdict(NamedTuple):
 _wrap = wrap_angle
 
 
+class _MaskFields(NamedTuple):
+    """The fields a valid type_mask uses: (3,) read-only bool arrays and two flags; ``used`` is the same
+    for position (3), velocity (3), yaw and yaw rate, in that order."""
+
+    use_position: np.ndarray
+    use_velocity: np.ndarray
+    use_acceleration: np.ndarray
+    use_yaw: bool
+    use_yaw_rate: bool
+    used: tuple[bool, ...]
+
+
+@functools.lru_cache(maxsize=64)
+def _mask_fields(mask: int) -> _MaskFields | str:
+    """The fields a type_mask of known bits and no force uses, or why it is refused (one line). A sender
+    streams one mask: each is worked out once."""
+    use_pos, use_vel, use_acc = (np.array([not mask & b for b in bits])
+                                 for bits in (IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCELERATION))
+    use_yaw_rate = not mask & IGNORE_YAW_RATE
+    use_yaw = bool(not mask & IGNORE_YAW and not use_yaw_rate)
+    if np.any(use_acc & ~use_pos & ~use_vel):
+        return "acceleration-only setpoints unsupported"
+    if not (use_pos.any() or use_vel.any() or use_yaw or use_yaw_rate):
+        return "type_mask ignores every field"
+    for a in (use_pos, use_vel, use_acc):
+        a.flags.writeable = False
+    used = (*map(bool, use_pos), *map(bool, use_vel), use_yaw, bool(use_yaw_rate))
+    return _MaskFields(use_pos, use_vel, use_acc, use_yaw, bool(use_yaw_rate), used)
+
+
 def parse_position_target(frame: int, type_mask: int, position: tuple[float, float, float],
                           velocity: tuple[float, float, float], acceleration: tuple[float, float, float],
                           yaw: float, yaw_rate: float, *, current_yaw_rad: float,
@@ -248,18 +279,14 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
         return SetpointVerdict(None, False, "force setpoints unsupported")
     if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
         return SetpointVerdict(None, False, f"frame {frame} unsupported (LOCAL_NED or BODY_NED)")
-    use_pos = np.array([not mask & b for b in IGNORE_POSITION])
-    use_vel = np.array([not mask & b for b in IGNORE_VELOCITY])
-    use_acc = np.array([not mask & b for b in IGNORE_ACCELERATION])
-    use_yaw_rate = not mask & IGNORE_YAW_RATE
-    use_yaw = not mask & IGNORE_YAW and not use_yaw_rate
-    if np.any(use_acc & ~use_pos & ~use_vel):
-        return SetpointVerdict(None, False, "acceleration-only setpoints unsupported")
-    if not (use_pos.any() or use_vel.any() or use_yaw or use_yaw_rate):
-        return SetpointVerdict(None, False, "type_mask ignores every field")
+    fields = _mask_fields(mask)
+    if isinstance(fields, str):
+        return SetpointVerdict(None, False, fields)
+    use_pos, use_vel, use_acc = fields.use_position, fields.use_velocity, fields.use_acceleration
+    use_yaw, use_yaw_rate = fields.use_yaw, fields.use_yaw_rate
     pos = np.asarray(position, dtype=float)
     vel = np.asarray(velocity, dtype=float)
-    used = [*pos[use_pos], *vel[use_vel]] + ([yaw] if use_yaw else []) + ([yaw_rate] if use_yaw_rate else [])
+    used = [float(v) for v, u in zip((*position, *velocity, yaw, yaw_rate), fields.used, strict=True) if u]
     if not all(math.isfinite(v) for v in used):
         return SetpointVerdict(None, False, "non-finite value in a used field")
     if frame == FRAME_BODY_NED:

@@ -19,6 +19,7 @@ yaw rate are clipped. Nothing non-finite ever leaves :meth:`TrackingController.u
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -64,9 +65,10 @@ class ControlOutput:
     saturated: bool
     tracking_error: np.ndarray | None = None
 
-    @property
+    @functools.cached_property
     def position_error_m(self) -> float:
-        """Norm of the position error (north, east, down), m."""
+        """Norm of the position error (north, east, down), m (worked out once: the checks, the summary
+        and the log all ask for it)."""
         e = self.error if self.tracking_error is None else self.tracking_error
         return float(np.linalg.norm(e[4:7]))
 
@@ -127,7 +129,7 @@ class TrackingController:
         self._sp_table = vehicle.feedforward_table(self._table)
         self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
-        self._grid: tuple[tuple[float, ...], np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._grid: tuple[Any, ...] | None = None
         # the model state as one gather from [telemetry rows (H + 1, 8); setpoint rows (H, 4)], flattened:
         # the indices of Layout.form's mapping (telemetry j samples ago is row H - j, a setpoint j ago H - j)
         H = self._H
@@ -159,6 +161,23 @@ class TrackingController:
         """Work of the period that may wait until its setpoint went out (the flight calls it after each
         send; ``fresh``: the period answered a new sample); nothing for this controller."""
 
+    def _evaluated_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` (s), evaluated: the reference now and at its
+        history's lags, the model state of the reference and the feedforward input. One evaluation of the
+        trajectory serves the lags and the preview."""
+        H, dt, m = self._H, self._dt, len(self._axes)
+        lags = t + dt * np.arange(-H, 1)
+        states = self.reference_state(self.start_time_s + np.r_[lags, t + dt * self._preview])
+        refs, ref = states[:H + 1], states[H]
+        sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
+        x_ref = self.layout.form(refs, sp_ref)
+        # feedforward: the inversion itself without history states (exact at any time), else the table
+        if H == 0:
+            u_ff = self.vehicle.inverse_input(x_ref, states[H + 1 + np.arange(m), self._axes])
+        else:
+            u_ff = self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0])
+        return ref.copy(), x_ref, u_ff
+
     def _grid_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` on the control grid, or ``None`` off it.
 
@@ -169,7 +188,10 @@ class TrackingController:
         """
         H, tab = self._H, self._table
         k = round(t / self._dt)
-        if abs(t - k * self._dt) > 1e-9 or k < H or k + self._preview_max >= len(tab):
+        if abs(t - k * self._dt) > 1e-9 or k < H or len(tab) == 0:
+            return None
+        end = len(tab) - 1 - self._preview_max  # the last row whose preview the table holds
+        if k > end and k < len(tab) + H:  # the history or the preview straddles the table's end
             return None
         origin = tuple(map(float, self.origin_ned_m))
         if self._grid is None or self._grid[0] != origin:
@@ -181,8 +203,18 @@ class TrackingController:
                 u_ff = self.vehicle.inverse_input(x_ref, tab[rows, self._axes])
             else:
                 u_ff = self.vehicle.input_from_setpoint(self._sp_table)
-            self._grid = (origin, refs, x_ref, u_ff)
-        _, refs, x_ref, u_ff = self._grid
+            # Past the end every lag and preview of the evaluation falls on the end state, which the
+            # trajectory holds (the table's last row), and the feedforward on the table's last row: the
+            # terms of every later time are the evaluation of that constant reference.
+            end_refs = np.repeat(refs[-1:], H + 1, axis=0)
+            x_end = self.layout.form(end_refs, np.repeat(self._sp_table[-1:], H, axis=0))
+            u_end = (self.vehicle.inverse_input(x_end, refs[-1, self._axes]) if H == 0 else
+                     self.vehicle.input_from_setpoint(self._sp_table[-1]))
+            held = (refs[-1], x_end, u_end)
+            self._grid = (origin, refs, x_ref, u_ff, held)
+        _, refs, x_ref, u_ff, held = self._grid
+        if k > end:
+            return held[0].copy(), held[1], held[2]
         return refs[k].copy(), x_ref[k], u_ff[k]
 
     def _feedforward_setpoints(self, t: np.ndarray) -> np.ndarray:
@@ -241,7 +273,7 @@ class TrackingController:
         s = np.asarray(measured, dtype=float)
         if s.shape != (8,) or not math.isfinite(s @ s):  # a non-finite entry (or one near overflow)
             raise ValueError("measured state must be 8 finite numbers")
-        H, dt = self._H, self._dt
+        H = self._H
         t = float(t_s) - self.start_time_s
         if not self._tel:  # no history yet: the vehicle has been where it is now
             self._tel.extend([s] * (H + 1))
@@ -249,19 +281,7 @@ class TrackingController:
         else:
             self._tel.append(s)
         grid = self._grid_terms(t)
-        if grid is not None:
-            ref, x_ref, u_ff = grid
-        else:
-            lags = t + dt * np.arange(-H, 1)
-            refs = self.reference_state(self.start_time_s + lags)
-            ref = refs[-1]
-            sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
-            x_ref = self.layout.form(refs, sp_ref)
-            fut = self.reference_state(self.start_time_s + t + dt * self._preview)[np.arange(len(self._axes)),
-                                                                                  self._axes]
-            # feedforward: the inversion itself without history states (exact at any time), else the table
-            u_ff = (self.vehicle.inverse_input(x_ref, fut) if H == 0 else
-                    self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0]))
+        ref, x_ref, u_ff = grid if grid is not None else self._evaluated_terms(t)
         history = np.concatenate([*self._tel, *list(self._sent)[-H:]]) if H else s
         x = history[self._gather] - x_ref
         x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
@@ -273,12 +293,12 @@ class TrackingController:
             err = ref[4 + h] - s[4 + h]
             err[h == 3] = wrap_angle(err[h == 3])
             sp[h] = ref[h] + self.hold_gain_1_s * err
-        if not np.all(np.isfinite(sp)):  # pragma: no cover - finite inputs give finite outputs
+        if not math.isfinite(sp.sum()):  # pragma: no cover - finite inputs give finite outputs
             sp = np.zeros(4)
         limited, saturated = self.limits.apply(sp)
         self._sent.append(limited)
         e8 = s - ref
-        e8[7] = float(wrap_angle(e8[7]))
+        e8[7] = (float(e8[7]) + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle of one float
         return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated, e8)
 
 

@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavwire import FlightMode, Link, create_link, interval_us, mode_from_custom_mode
+from mavwire import FlightMode, Link, create_link, interval_us, mode_from_custom_mode, parse_packet
 from mavwire import parse_url as parse_link_url
 
 from ._setpoints import PositionTargetNed, VelocitySetpointNed
@@ -113,6 +113,7 @@ class PymavlinkTransport(Transport):
         self.packet_sink: Any = None
         self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
         self.statustexts: list[str] = []
+        self._handlers: dict[str, Any] = {}  # message type -> its _on_<type> method, or None
 
     # ------------------------------------------------------------------------------------------------
     @property
@@ -195,11 +196,12 @@ class PymavlinkTransport(Transport):
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            msgs = parse_packet(self._mav, data)
         except Exception as exc:  # the codec raises on some corrupt input even when robust
             self.counters["rx_malformed"] += 1
             log.debug("malformed datagram from %s: %s", addr, exc)
             return
+        handlers = self._handlers
         for m in msgs:
             kind = m.get_type()
             if kind == "BAD_DATA":
@@ -210,7 +212,9 @@ class PymavlinkTransport(Transport):
                 self.packet_sink(bytes(m.get_msgbuf()))
             if m.get_srcSystem() == self._target[0] and kind != "HEARTBEAT":
                 self._status.last_message_s = asyncio.get_running_loop().time()
-            handler = getattr(self, f"_on_{kind.lower()}", None)
+            handler = handlers.get(kind)
+            if handler is None and kind not in handlers:  # looked up once per message type
+                handler = handlers[kind] = getattr(self, f"_on_{kind.lower()}", None)
             if handler is not None:
                 handler(m, addr)
 

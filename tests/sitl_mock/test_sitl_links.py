@@ -9,6 +9,7 @@ import pytest
 from conftest import PX4_OFFBOARD, Gcs
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavwire import parse_packet
 from sitl_mock import MockConfig, MockVehicle, StreamFramer, create_link, link_pair
 
 ACCEPTED, DENIED = 0, 2
@@ -38,6 +39,23 @@ def test_a_stream_is_reframed_whatever_the_reads(chunk: int) -> None:
     good = [c for c in out if c in frames]
     assert good == frames  # every frame whole, in order, none lost to the junk
     assert b"".join(out) == stream  # and nothing invented: the junk comes out as junk chunks
+
+
+@pytest.mark.parametrize("case", ["one", "two", "junk first", "truncated", "empty", "one and a half"])
+def test_parse_packet_finds_what_parse_buffer_finds(case: str) -> None:
+    """One parse for a datagram of one message, the same messages as pymavlink's parse_buffer in every case
+    (and the same bytes left waiting in the codec)."""
+    f = _frames(2)
+    data = {"one": f[0], "two": f[0] + f[1], "junk first": b"\x00\x13garbage" + f[2], "truncated": f[1][:7],
+            "empty": b"", "one and a half": f[0] + f[1][:9]}[case]
+    ours, theirs = mavlink.MAVLink(None), mavlink.MAVLink(None)
+    ours.robust_parsing = theirs.robust_parsing = True
+    got, want = parse_packet(ours, data), theirs.parse_buffer(data) or []
+    assert [m.get_msgbuf() for m in got] == [m.get_msgbuf() for m in want]
+    assert [m.get_type() for m in got] == [m.get_type() for m in want]
+    assert ours.buf_len() == theirs.buf_len()
+    if case in ("one", "two"):
+        assert len(got) == (1 if case == "one" else 2) and ours.buf_len() == 0
 
 
 async def test_in_process_pair_carries_bytes_in_order() -> None:
