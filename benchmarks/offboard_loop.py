@@ -28,7 +28,8 @@ async def fly(speed: str, seconds: float, transport: str, *, plant=None,
                      seed=seed, plant="linear" if plant is None else plant)
     async with MockVehicle(cfg) as mock:
         flight = Flight(open_transport(transport, f"udpout://127.0.0.1:{mock.address[1]}"),
-                        TrackingController(vehicle, K, traj), FlightConfig(rate_hz=100.0))
+                        TrackingController(vehicle, K, traj),
+                        FlightConfig(rate_hz=100.0, lockstep=speed == "fast"))
         t0, sim0 = time.perf_counter(), mock.truth().time_s
         summary = await flight.run()
         wall = time.perf_counter() - t0

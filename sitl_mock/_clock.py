@@ -17,7 +17,9 @@ offboard loss timeout, the setpoint-before-offboard rule).
     for ``hold_s`` of wall time (0.5 s by default: the controller stopped, or there is none) does the clock
     step on its own, every ``idle_s`` of wall time (one model period by default), so that a vehicle without
     a controller (arming before the stream, landing, a client that stopped) never runs slower than real time
-    and its failsafes still fire. ``now_s()`` is ``k dt``.
+    and its failsafes still fire. A ``pace`` function may set both from the vehicle's state at every step
+    (the mock: a vehicle that flies itself, in Hold or Land, steps faster than real time). ``now_s()`` is
+    ``k dt``.
 """
 
 from __future__ import annotations
@@ -104,16 +106,22 @@ class Lockstep:
     hold_s : float
         Wall time without a setpoint after which the clock starts stepping by itself, s (the vehicle waits
         that long for a late controller). At least ``idle_s``.
+    pace : callable () -> (hold_s, idle_s), optional
+        Both, for the vehicle's state now (asked before every wait); None: the fixed ones above.
     """
 
     kind = "fast"
+    #: Longest wait, s of wall time, before the pace is asked again.
+    RECHECK_S = 0.05
 
-    def __init__(self, dt: float, *, idle_s: float | None = None, hold_s: float = 0.5) -> None:
+    def __init__(self, dt: float, *, idle_s: float | None = None, hold_s: float = 0.5,
+                 pace: Callable[[], tuple[float, float]] | None = None) -> None:
         self.dt = float(dt)
         self.idle_s = float(dt if idle_s is None else idle_s)
         if not self.idle_s > 0:
             raise ValueError(f"idle_s must be > 0, got {idle_s}")
         self.hold_s = max(float(hold_s), self.idle_s)
+        self._pace = pace if pace is not None else lambda: (self.hold_s, self.idle_s)
         self._k = 0
         self._last_wall: float | None = None
         self._idle = True  # stepping on its own (no setpoint within hold_s)
@@ -139,16 +147,18 @@ class Lockstep:
         if self._last_wall is None:
             self._last_wall = loop.time()
         while True:
-            due = self._last_wall + (self.idle_s if self._idle else self.hold_s)
+            hold_s, idle_s = self._pace()
+            due = self._last_wall + (idle_s if self._idle else hold_s)
             delay = due - loop.time()
             if delay > 0:
-                await asyncio.sleep(delay)
+                # the pace is asked again at least every RECHECK_S: a switch to Hold or Land shortens the wait
+                await asyncio.sleep(min(delay, self.RECHECK_S))
                 continue
             self._idle = True
             self._k += 1
             tick()
             # Drift-free while idle, but never more than one period of backlog (no bursts after a stall).
-            self._last_wall = max(due, loop.time() - self.idle_s)
+            self._last_wall = max(due, loop.time() - idle_s)
 
 
 Clock = RealTime | Lockstep

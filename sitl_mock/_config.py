@@ -75,9 +75,12 @@ class MockConfig:
     speed : {"realtime", "fast"}
         Wall-clock physics or lockstep (see :mod:`sitl_mock._clock`).
     fast_idle_s : float or None
-        Fast mode: wall time per step while the vehicle steps by itself, s (default one model period). It
-        steps by itself only once no setpoint has come for 0.5 s of wall time (or ``fast_idle_s`` if
-        longer): until then it waits for a late controller (see :class:`sitl_mock.Lockstep`).
+        Fast mode: wall time per step while the vehicle steps by itself, s. It steps by itself only once no
+        setpoint has come for 0.5 s of wall time (or ``fast_idle_s`` if longer): until then it waits for a
+        late controller (see :class:`sitl_mock.Lockstep`). Default (None): one model period; and a vehicle
+        that flies itself (armed, in Hold or Land) waits 50 ms, then steps 20 times faster than real time
+        while its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link (so that a
+        ground station's 1 Hz heartbeat always keeps the data link alive).
     process_noise_std : float or 8 floats
         Standard deviation of the noise added to the state after each step, per state (units of the state,
         per step). A single number applies to the four velocity states only. Linear plant only (the

@@ -138,6 +138,8 @@ _FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
 #: POSITION_TARGET_LOCAL_NED every 0.1 s: PX4's default on an onboard link (``mavlink_main.cpp``,
 #: MAVLINK_MODE_ONBOARD: 10 Hz; the SITL offboard port 14540 is such a link).
 _POSITION_TARGET_INTERVAL_S = 0.1
+#: Lockstep: how much faster than real time a vehicle that flies itself (Hold, Land) steps.
+SELF_FLYING_SPEEDUP = 20.0
 
 _INT_PARAM_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
                     mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
@@ -228,8 +230,9 @@ class MockVehicle:
         self._meas_noise = cfg.measurement_noise
         self._meas_noisy = bool(np.any(self._meas_noise > 0))
         self.dt = float(model.dt)
-        self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s) if cfg.speed == "fast"
-                                            else RealTime(self.dt))
+        pace = self._lockstep_pace if cfg.fast_idle_s is None else None
+        self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s, pace=pace)
+                                            if cfg.speed == "fast" else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
                              limits=cfg.limits)
         if plant is None:
@@ -442,6 +445,23 @@ class MockVehicle:
                 with contextlib.suppress(TimeoutError):
                     async with asyncio.timeout(min(delay, 1.0)):
                         await self._schedule_changed.wait()
+
+    def _lockstep_pace(self) -> tuple[float, float]:
+        """The lockstep clock's (hold_s, idle_s) now: wall time without a setpoint before it steps by
+        itself, and wall time per step then.
+
+        A vehicle that flies itself (armed, in Hold or Land) waits 50 ms for a late setpoint and then
+        steps :data:`SELF_FLYING_SPEEDUP` times faster than real time, as long as its clock stays within
+        half of COM_DL_LOSS_T of the last sign of life of a link: the ground station's heartbeat comes once
+        a second of wall time, and the data-link-loss failsafe counts vehicle time, so that a live link is
+        never taken for a lost one. Otherwise (OFFBOARD, whose controller may be late; the ground; a
+        silent link) it waits 0.5 s and steps at real time.
+        """
+        sim = self._sim
+        if (sim.armed and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
+                and sim.datalink_silence_s() < 0.5 * self.params["COM_DL_LOSS_T"]):
+            return 0.05, self.dt / SELF_FLYING_SPEEDUP
+        return 0.5, self.dt
 
     def _send_due(self, now_s: float) -> None:
         encoded: dict[int, Any] = {}  # one estimate per message and instant, whichever links it goes to

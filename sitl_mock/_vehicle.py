@@ -510,6 +510,12 @@ class SimVehicle:
             self._offboard = sp
             self._last_link_s, self._datalink_lost = now, False
 
+    def datalink_silence_s(self) -> float:
+        """Vehicle time since the last sign of life of any link (setpoint or heartbeat), s; 0 before the
+        first (a vehicle that never heard a link has no data link to lose)."""
+        with self._lock:
+            return 0.0 if self._last_link_s is None else self._now() - self._last_link_s
+
     def link_heard(self) -> None:
         """A heartbeat from a ground station or companion arrived: the data link is alive."""
         now = self._now()

@@ -152,7 +152,7 @@ async def _fly_controller(controller: Any, vehicle: LinearVehicle | MultirotorVe
     # tracking starts from a settled hover (within 2 cm of the take-off height), so that the start
     # transient does not depend on how soon the take-off is noticed
     config = FlightConfig(rate_hz=family.rate_hz, takeoff_tolerance_m=_SETTLED_M,
-                          abort=family.abort_limits() if abort is None else abort)
+                          abort=family.abort_limits() if abort is None else abort, lockstep=True)
     async with MockVehicle(_mock_config(vehicle, seed, family, controller.limits)) as mock:
         flight = Flight(PymavlinkTransport(f"udpout://127.0.0.1:{mock.address[1]}"), controller, config,
                         log_path=log_path)

@@ -151,6 +151,27 @@ def test_a_flight_is_a_pure_function_of_its_spec_and_udp_gives_the_same_metrics(
     assert a.rms_position_m > 0.05
 
 
+def test_a_lockstep_flight_holds_on_the_vehicle_clock_and_lands_faster_than_real_time(family, gains,
+                                                                                       tmp_path):
+    """The bring-down of a lockstep flight: Hold lasts hold_before_land_s (1 s) of vehicle time, and the
+    vehicle, flying itself, lands many times faster than the loop's clock runs."""
+    spec = FlightSpec(0, "rrlqr-closed", frozen(), 7, family, gains.K.get("rrlqr-closed"))
+    rec = run_flight(spec, log_path=tmp_path / "flight.csv")
+    assert rec.outcome == "completed", rec.cause
+    with open(tmp_path / "flight.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["vehicle_time_s"] != "nan"]
+
+    def span(phase: str, mode: str) -> tuple[float, float]:
+        got = [r for r in rows if r["phase"] == phase and r["mode"] == mode]
+        return (float(got[-1]["vehicle_time_s"]) - float(got[0]["vehicle_time_s"]),
+                float(got[-1]["time_s"]) - float(got[0]["time_s"]))
+
+    held_vehicle_s, held_loop_s = span("hold", "AUTO.LOITER")
+    assert 0.95 <= held_vehicle_s <= 1.25 and held_loop_s < 0.5
+    land_vehicle_s, land_loop_s = span("land", "AUTO.LAND")
+    assert land_vehicle_s > 1.0 and land_vehicle_s > 10 * land_loop_s, (land_vehicle_s, land_loop_s)
+
+
 def test_a_destabilizing_gain_is_stopped_by_the_supervisor(family):
     K = np.zeros((4, 8))
     K[2, 6] = 3.0  # positive feedback on the height error

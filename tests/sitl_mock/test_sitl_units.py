@@ -306,3 +306,62 @@ async def test_lockstep_waits_for_a_late_controller_then_steps_by_itself() -> No
     await asyncio.sleep(0.1)
     task.cancel()
     assert ticks[0] == 1 and ticks.count(0) >= 5  # it went on by itself once the stream stopped
+
+
+async def test_lockstep_takes_its_pace_from_the_vehicle_and_notices_a_change_within_a_recheck() -> None:
+    """A pace function sets the hold and the idle step; a change during a long hold takes effect within
+    Lockstep.RECHECK_S, not when the old hold ends."""
+    from sitl_mock import Lockstep
+
+    pace = [(30.0, 0.001)]  # waiting 30 s for a late controller
+    clock = Lockstep(0.01, pace=lambda: pace[0])
+    clock.start()
+    ticks: list[int] = []
+    task = asyncio.create_task(clock.run(lambda: ticks.append(0)))
+    clock.external_step(lambda: ticks.append(1))
+    await asyncio.sleep(0.1)
+    assert ticks == [1]
+    pace[0] = (0.001, 0.0005)  # the vehicle flies itself now: 20 steps per 10 ms of wall time
+    await asyncio.sleep(0.3)
+    task.cancel()
+    assert ticks.count(0) >= 40  # more idle steps than real time gives in 0.3 s (30), long before 30 s
+
+
+async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_link_is_alive() -> None:
+    """Armed in Hold or Land the lockstep mock steps 20 times faster than real time; on the ground, in
+    OFFBOARD, or once its clock is half of COM_DL_LOSS_T past the last sign of a link, at real time."""
+    from mavwire import FlightMode
+    from sitl_mock import MockConfig, MockVehicle
+    from sitl_mock._mock import SELF_FLYING_SPEEDUP
+    from sitl_mock._vehicle import parse_position_target
+
+    mock = MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast"))
+    sim, clock = mock._sim, mock._clock
+    dt = mock.dt
+    real, fast = (0.5, dt), (0.05, dt / SELF_FLYING_SPEEDUP)
+    assert mock._lockstep_pace() == real  # disarmed on the ground
+    sim.link_heard()
+    assert sim.arm() == 0 and sim.takeoff(2.0) == 0
+    assert mock._lockstep_pace() == real  # taking off
+    while sim.mode != FlightMode.AUTO_LOITER:
+        clock.external_step(sim.step)
+        sim.link_heard()
+    assert mock._lockstep_pace() == fast  # holding by itself
+    hover = parse_position_target(1, 0b0101_1100_0111, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                  0.0, 0.0, current_yaw_rad=0.0, limits=mock.config.limits).setpoint
+    assert hover is not None  # zero velocity and yaw rate
+    for _ in range(110):  # a second of setpoints: the stream OFFBOARD needs
+        sim.offboard_setpoint(hover)
+        clock.external_step(sim.step)
+    assert sim.set_mode(FlightMode.OFFBOARD) == 0
+    assert mock._lockstep_pace() == real  # a controller flies it: wait for a late one
+    assert sim.set_mode(FlightMode.AUTO_LOITER) == 0 and mock._lockstep_pace() == fast
+    half = 0.5 * mock.params["COM_DL_LOSS_T"]
+    for _ in range(round(half / dt) - 2):
+        clock.external_step(sim.step)
+    assert mock._lockstep_pace() == fast  # heard less than half the data-link-loss time ago
+    for _ in range(3):
+        clock.external_step(sim.step)
+    assert mock._lockstep_pace() == real  # silent for longer: real time, so the failsafe means real silence
+    sim.link_heard()
+    assert sim.land() == 0 and mock._lockstep_pace() == fast
