@@ -414,7 +414,8 @@ async def start_embedded_mock(stack: contextlib.AsyncExitStack, args: argparse.N
 
     The only place of the flying commands that imports :mod:`sitl_mock`, when it is called: a flight over
     ``--url`` loads no mock code. The vehicle accepts at least the setpoints the controller may send
-    (``limits``); in lockstep, once setpoints stop (after tracking), it steps on its own in real time.
+    (``limits``); in lockstep, once setpoints stop (after tracking), it steps on its own, faster than real
+    time while it flies its Hold and Land itself (:class:`sitl_mock.MockConfig`, ``fast_idle_s``).
     Stopped when ``stack`` closes. Returns the URL that reaches it and the summary's line on it (the plant
     it flies, its clock, its alpha).
     """

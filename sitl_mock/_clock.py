@@ -107,7 +107,8 @@ class Lockstep:
         Wall time without a setpoint after which the clock starts stepping by itself, s (the vehicle waits
         that long for a late controller). At least ``idle_s``.
     pace : callable () -> (hold_s, idle_s), optional
-        Both, for the vehicle's state now (asked before every wait); None: the fixed ones above.
+        Both, for the vehicle's state now (asked before every wait, at least every :attr:`RECHECK_S`; the
+        hold is taken as at least the idle step); None: the fixed ones above.
     """
 
     kind = "fast"
@@ -148,6 +149,7 @@ class Lockstep:
             self._last_wall = loop.time()
         while True:
             hold_s, idle_s = self._pace()
+            hold_s = max(hold_s, idle_s)
             due = self._last_wall + (idle_s if self._idle else hold_s)
             delay = due - loop.time()
             if delay > 0:

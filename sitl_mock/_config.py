@@ -77,9 +77,9 @@ class MockConfig:
     fast_idle_s : float or None
         Fast mode: wall time per step while the vehicle steps by itself, s. It steps by itself only once no
         setpoint has come for 0.5 s of wall time (or ``fast_idle_s`` if longer): until then it waits for a
-        late controller (see :class:`sitl_mock.Lockstep`). Default (None): one model period; and a vehicle
-        that flies itself (armed, in Hold or Land) waits 50 ms, then steps 20 times faster than real time
-        while its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link (so that a
+        late controller (see :class:`sitl_mock.Lockstep`). Default (None): one model period; and 1/20 of it
+        for a vehicle that flies itself (armed and in the air, in Hold or Land) while its clock stays within
+        half of COM_DL_LOSS_T of the last sign of life of a link, with COM_DL_LOSS_T at least 4 s (so that a
         ground station's 1 Hz heartbeat always keeps the data link alive).
     process_noise_std : float or 8 floats
         Standard deviation of the noise added to the state after each step, per state (units of the state,

@@ -206,7 +206,7 @@ class LinearPlant:
         sp = self.limits.clamp(self.command(setpoint))
         u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
-        if alpha.shape != (self.model.V,) or not math.isfinite(alpha.sum()):
+        if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
             raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
         old_x, old = self.x, self.state
         x = self.model.step(old_x, u, alpha)

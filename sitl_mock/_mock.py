@@ -38,7 +38,8 @@ telemetry schedule, commands answered on the link they came on.
 
 Time: see :mod:`sitl_mock._clock`. In fast mode every accepted setpoint advances the simulation by one
 model step and the telemetry due at the new simulated time is sent at once; with no setpoint for one model
-period of wall time the vehicle steps by itself. In realtime mode the physics runs on the wall clock and
+period of wall time the vehicle steps by itself (faster than real time once it flies itself in Hold or
+Land: :meth:`MockVehicle._lockstep_pace`). In realtime mode the physics runs on the wall clock and
 telemetry on its own schedule, reporting the latest state.
 """
 
@@ -64,6 +65,7 @@ from mavwire import (
     REALTIME_MARK,
     Channel,
     FlightMode,
+    LandedState,
     Link,
     create_link,
     interval_from_request,
@@ -138,8 +140,10 @@ _FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
 #: POSITION_TARGET_LOCAL_NED every 0.1 s: PX4's default on an onboard link (``mavlink_main.cpp``,
 #: MAVLINK_MODE_ONBOARD: 10 Hz; the SITL offboard port 14540 is such a link).
 _POSITION_TARGET_INTERVAL_S = 0.1
-#: Lockstep: how much faster than real time a vehicle that flies itself (Hold, Land) steps.
+#: Lockstep: how much faster than real time a vehicle that flies itself (Hold, Land) steps, and the shortest
+#: COM_DL_LOSS_T (s) it does so with (a 1 Hz heartbeat must keep the data link alive).
 SELF_FLYING_SPEEDUP = 20.0
+SELF_FLYING_MIN_DL_LOSS_S = 4.0
 
 _INT_PARAM_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
                     mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
@@ -231,6 +235,7 @@ class MockVehicle:
         self._meas_noisy = bool(np.any(self._meas_noise > 0))
         self.dt = float(model.dt)
         pace = self._lockstep_pace if cfg.fast_idle_s is None else None
+        self._flown_offboard = False  # armed and in OFFBOARD since the last arming (the lockstep pace)
         self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s, pace=pace)
                                             if cfg.speed == "fast" else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
@@ -450,17 +455,27 @@ class MockVehicle:
         """The lockstep clock's (hold_s, idle_s) now: wall time without a setpoint before it steps by
         itself, and wall time per step then.
 
-        A vehicle that flies itself (armed, in Hold or Land) waits 50 ms for a late setpoint and then
-        steps :data:`SELF_FLYING_SPEEDUP` times faster than real time, as long as its clock stays within
-        half of COM_DL_LOSS_T of the last sign of life of a link: the ground station's heartbeat comes once
-        a second of wall time, and the data-link-loss failsafe counts vehicle time, so that a live link is
-        never taken for a lost one. Otherwise (OFFBOARD, whose controller may be late; the ground; a
-        silent link) it waits 0.5 s and steps at real time.
+        It always waits 0.5 s of wall time for a late setpoint. Then a vehicle that flies itself after a
+        controller flew it (armed and in the air, in Hold or Land, since OFFBOARD: the bring-down; before
+        the controller's first OFFBOARD nothing changes) steps :data:`SELF_FLYING_SPEEDUP` times faster than
+        real time, as long
+        as its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link and
+        COM_DL_LOSS_T is at least :data:`SELF_FLYING_MIN_DL_LOSS_S`: the ground station's heartbeat comes
+        once a second of wall time and the data-link-loss failsafe counts vehicle time, so that a live link
+        is never taken for a lost one (at most half of COM_DL_LOSS_T plus one second of silence) while a
+        dead one still trips the failsafe. Otherwise (OFFBOARD, whose controller may be late; on the
+        ground, where COM_DISARM_PRFLT counts; a silent link) it steps at real time.
         """
         sim = self._sim
-        if (sim.armed and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
-                and sim.datalink_silence_s() < 0.5 * self.params["COM_DL_LOSS_T"]):
-            return 0.05, self.dt / SELF_FLYING_SPEEDUP
+        loss_s = self.params["COM_DL_LOSS_T"]
+        if not sim.armed:
+            self._flown_offboard = False
+        elif sim.mode == FlightMode.OFFBOARD:
+            self._flown_offboard = True
+        if (self._flown_offboard and sim.armed and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
+                and sim.landed_state != LandedState.ON_GROUND and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
+                and sim.datalink_silence_s() < 0.5 * loss_s):
+            return 0.5, self.dt / SELF_FLYING_SPEEDUP
         return 0.5, self.dt
 
     def _send_due(self, now_s: float) -> None:

@@ -167,16 +167,22 @@ class TrackingController:
         trajectory serves the lags and the preview."""
         H, dt, m = self._H, self._dt, len(self._axes)
         lags = t + dt * np.arange(-H, 1)
-        states = self.reference_state(self.start_time_s + np.r_[lags, t + dt * self._preview])
+        start = self.start_time_s
+        states = self.reference_state(np.r_[start + lags, start + t + dt * self._preview])
         refs, ref = states[:H + 1], states[H]
         sp_ref = self._feedforward_setpoints(lags[:-1]) if H else np.zeros((0, 4))
         x_ref = self.layout.form(refs, sp_ref)
-        # feedforward: the inversion itself without history states (exact at any time), else the table
-        if H == 0:
-            u_ff = self.vehicle.inverse_input(x_ref, states[H + 1 + np.arange(m), self._axes])
-        else:
-            u_ff = self.vehicle.input_from_setpoint(self._feedforward_setpoints(np.array([t]))[0])
+        u_ff = self._feedforward(x_ref, lambda: states[H + 1 + np.arange(m), self._axes],
+                                 lambda: self._feedforward_setpoints(np.array([t]))[0])
         return ref.copy(), x_ref, u_ff
+
+    def _feedforward(self, x_ref: np.ndarray, future: Any, setpoint: Any) -> np.ndarray:
+        """``u_ff (..., m)``: the inversion itself without history states (exact at any time) from the
+        reference model state ``x_ref (..., n)`` and ``future()``, the previewed velocities ``(..., m)``;
+        else the tabulated feedforward setpoint ``setpoint() (..., 4)`` carried into the input."""
+        if self._H == 0:
+            return self.vehicle.inverse_input(x_ref, future())
+        return self.vehicle.input_from_setpoint(setpoint())
 
     def _grid_terms(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(s_ref, x_ref, u_ff)`` at trajectory time ``t`` on the control grid, or ``None`` off it.
@@ -198,18 +204,14 @@ class TrackingController:
             refs = tab.copy()
             refs[:, 4:7] += self.origin_ned_m
             x_ref = self.layout.form_series(refs, self._sp_table)
-            if H == 0:
-                rows = np.minimum(np.arange(len(tab))[:, None] + self._preview, len(tab) - 1)
-                u_ff = self.vehicle.inverse_input(x_ref, tab[rows, self._axes])
-            else:
-                u_ff = self.vehicle.input_from_setpoint(self._sp_table)
+            rows = np.minimum(np.arange(len(tab))[:, None] + self._preview, len(tab) - 1)
+            u_ff = self._feedforward(x_ref, lambda: tab[rows, self._axes], lambda: self._sp_table)
             # Past the end every lag and preview of the evaluation falls on the end state, which the
             # trajectory holds (the table's last row), and the feedforward on the table's last row: the
             # terms of every later time are the evaluation of that constant reference.
             end_refs = np.repeat(refs[-1:], H + 1, axis=0)
             x_end = self.layout.form(end_refs, np.repeat(self._sp_table[-1:], H, axis=0))
-            u_end = (self.vehicle.inverse_input(x_end, refs[-1, self._axes]) if H == 0 else
-                     self.vehicle.input_from_setpoint(self._sp_table[-1]))
+            u_end = self._feedforward(x_end, lambda: refs[-1, self._axes], lambda: self._sp_table[-1])
             held = (refs[-1], x_end, u_end)
             self._grid = (origin, refs, x_ref, u_ff, held)
         _, refs, x_ref, u_ff, held = self._grid
@@ -293,12 +295,12 @@ class TrackingController:
             err = ref[4 + h] - s[4 + h]
             err[h == 3] = wrap_angle(err[h == 3])
             sp[h] = ref[h] + self.hold_gain_1_s * err
-        if not math.isfinite(sp.sum()):  # pragma: no cover - finite inputs give finite outputs
+        if not np.all(np.isfinite(sp)):  # pragma: no cover - finite inputs give finite outputs
             sp = np.zeros(4)
         limited, saturated = self.limits.apply(sp)
         self._sent.append(limited)
         e8 = s - ref
-        e8[7] = (float(e8[7]) + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle of one float
+        e8[7] = wrap_angle(float(e8[7]))
         return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated, e8)
 
 

@@ -478,7 +478,7 @@ class _BringDown:
     deadline: float
     pause_s: float = 0.25
     hold_since: float | None = None
-    hold_since_vehicle_s: float = math.nan  # the vehicle's clock then (latest sample), s
+    hold_since_vehicle_s: float = math.nan  # the vehicle's clock in the first sample after it began, s
     hold_tries: int = 0
     silent_logged: bool = False
     pilot_logged: bool = False
@@ -1378,7 +1378,7 @@ class Flight:
             down.hold_tries += 1
             if await self._attempt("hold", tr.hold, lambda: tr.status.mode == "AUTO.LOITER",
                                    deadline=down.deadline):
-                self._hold_began(down, asyncio.get_running_loop().time())
+                down.hold_since = asyncio.get_running_loop().time()
         else:  # in Hold (or Hold could not be confirmed twice): land
             await self._land_after_hold(down, now)
 
@@ -1390,23 +1390,21 @@ class Flight:
             self._event(f"a pilot flies the vehicle ({self.transport.status.mode}): no command sent")
             down.pilot_logged = True
 
-    def _hold_began(self, down: _BringDown, now: float) -> None:
-        """Note when Hold began: local time ``now`` (s) and the vehicle's clock (its latest sample)."""
-        down.hold_since = now
-        latest = self.transport.latest
-        down.hold_since_vehicle_s = math.nan if latest is None else latest.vehicle_time_s
-
     async def _land_after_hold(self, down: _BringDown, now: float) -> None:
         """Land once the vehicle held for ``hold_before_land_s``, or at once when Hold was not confirmed."""
         tr = self.transport
         mode = tr.status.mode
         if down.hold_since is None:
-            self._hold_began(down, now)
+            down.hold_since = now
             self._event("vehicle in Hold" if mode == "AUTO.LOITER"
                         else f"Hold not confirmed (vehicle reports {mode}): landing")
         held = now - down.hold_since
-        if self.config.lockstep and tr.latest is not None:  # its clock may run ahead of ours: as long on it
-            held = max(held, tr.latest.vehicle_time_s - down.hold_since_vehicle_s)
+        latest = tr.latest
+        if self.config.lockstep and latest is not None and latest.received_s >= down.hold_since:
+            # its clock may run ahead of ours: as long on it, from the first sample of the Hold on
+            if math.isnan(down.hold_since_vehicle_s):
+                down.hold_since_vehicle_s = latest.vehicle_time_s
+            held = max(held, latest.vehicle_time_s - down.hold_since_vehicle_s)
         if held >= self.config.hold_before_land_s or mode != "AUTO.LOITER":
             self._phase = Phase.LAND
             await self._attempt("land", tr.land, lambda: tr.status.mode == "AUTO.LAND"

@@ -16,7 +16,9 @@ __all__ = ["PositionTargetNed", "VelocitySetpointNed", "wrap_angle"]
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap an angle (rad) to [-pi, pi)."""
+    """Wrap an angle (rad) to [-pi, pi): an array for an array, a float for a Python float."""
+    if type(a) is float:  # the same arithmetic on one number, without making an array of it
+        return (a + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 

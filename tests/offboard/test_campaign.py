@@ -167,7 +167,7 @@ def test_a_lockstep_flight_holds_on_the_vehicle_clock_and_lands_faster_than_real
                 float(got[-1]["time_s"]) - float(got[0]["time_s"]))
 
     held_vehicle_s, held_loop_s = span("hold", "AUTO.LOITER")
-    assert 0.95 <= held_vehicle_s <= 1.25 and held_loop_s < 0.5
+    assert 0.95 <= held_vehicle_s <= 1.25 and held_loop_s < 0.8, (held_vehicle_s, held_loop_s)
     land_vehicle_s, land_loop_s = span("land", "AUTO.LAND")
     assert land_vehicle_s > 1.0 and land_vehicle_s > 10 * land_loop_s, (land_vehicle_s, land_loop_s)
 

@@ -132,11 +132,12 @@ def test_the_grid_lookup_is_the_evaluation(make):
     for origin in (np.zeros(3), np.array([0.4, -0.3, -0.2])):
         for c in (looked_up, evaluated):
             c.origin_ned_m = origin
-        for k in (*range(0, 650, 3), 1000, 1001, 5000):  # past the end too (the end state is held)
+        end = len(looked_up._table)  # around the table's end (the rows whose history or preview straddle
+        for k in (*range(0, 650, 3), *range(end - 6, end + 6), 5000):  # it are evaluated) and past it
             s = rng.normal(scale=0.2, size=8)
             hits += looked_up._grid_terms(k * v.dt) is not None
             a, b = looked_up.update(k * v.dt, s), evaluated.update(k * v.dt, s)
             for got, want in ((a.setpoint, b.setpoint), (a.reference, b.reference), (a.error, b.error),
                               (a.u, b.u)):
                 np.testing.assert_allclose(_numbers(got), _numbers(want), rtol=1e-12, atol=1e-14)
-    assert hits > 400  # the look-up served all calls but those before the history fills, past the end too
+    assert hits > 400  # the look-up served all calls but those before the history fills or at the end

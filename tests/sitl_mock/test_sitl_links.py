@@ -50,12 +50,15 @@ def test_parse_packet_finds_what_parse_buffer_finds(case: str) -> None:
             "empty": b"", "one and a half": f[0] + f[1][:9]}[case]
     ours, theirs = mavlink.MAVLink(None), mavlink.MAVLink(None)
     ours.robust_parsing = theirs.robust_parsing = True
+    calls, parse_char = [0], ours.parse_char
+    ours.parse_char = lambda c: (calls.__setitem__(0, calls[0] + 1), parse_char(c))[1]
     got, want = parse_packet(ours, data), theirs.parse_buffer(data) or []
     assert [m.get_msgbuf() for m in got] == [m.get_msgbuf() for m in want]
     assert [m.get_type() for m in got] == [m.get_type() for m in want]
     assert ours.buf_len() == theirs.buf_len()
     if case in ("one", "two"):
         assert len(got) == (1 if case == "one" else 2) and ours.buf_len() == 0
+        assert calls[0] == len(got)  # no last call on an empty buffer
 
 
 async def test_in_process_pair_carries_bytes_in_order() -> None:

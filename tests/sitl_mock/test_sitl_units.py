@@ -328,8 +328,9 @@ async def test_lockstep_takes_its_pace_from_the_vehicle_and_notices_a_change_wit
 
 
 async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_link_is_alive() -> None:
-    """Armed in Hold or Land the lockstep mock steps 20 times faster than real time; on the ground, in
-    OFFBOARD, or once its clock is half of COM_DL_LOSS_T past the last sign of a link, at real time."""
+    """Armed in the air in Hold or Land after OFFBOARD (the bring-down), the lockstep mock steps 20 times
+    faster than real time; on the ground (armed too), before the first OFFBOARD, in OFFBOARD, or once its
+    clock is half of COM_DL_LOSS_T past the last sign of a link, at real time."""
     from mavwire import FlightMode
     from sitl_mock import MockConfig, MockVehicle
     from sitl_mock._mock import SELF_FLYING_SPEEDUP
@@ -338,15 +339,17 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     mock = MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast"))
     sim, clock = mock._sim, mock._clock
     dt = mock.dt
-    real, fast = (0.5, dt), (0.05, dt / SELF_FLYING_SPEEDUP)
+    real, fast = (0.5, dt), (0.5, dt / SELF_FLYING_SPEEDUP)
     assert mock._lockstep_pace() == real  # disarmed on the ground
     sim.link_heard()
-    assert sim.arm() == 0 and sim.takeoff(2.0) == 0
+    assert sim.arm() == 0 and sim.mode == FlightMode.AUTO_LOITER
+    assert mock._lockstep_pace() == real  # armed on the ground: COM_DISARM_PRFLT counts real time
+    assert sim.takeoff(2.0) == 0
     assert mock._lockstep_pace() == real  # taking off
     while sim.mode != FlightMode.AUTO_LOITER:
         clock.external_step(sim.step)
         sim.link_heard()
-    assert mock._lockstep_pace() == fast  # holding by itself
+    assert mock._lockstep_pace() == real  # holding before the controller's OFFBOARD: nothing changes
     hover = parse_position_target(1, 0b0101_1100_0111, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                   0.0, 0.0, current_yaw_rad=0.0, limits=mock.config.limits).setpoint
     assert hover is not None  # zero velocity and yaw rate
