@@ -235,7 +235,6 @@ class MockVehicle:
         self._meas_noisy = bool(np.any(self._meas_noise > 0))
         self.dt = float(model.dt)
         pace = self._lockstep_pace if cfg.fast_idle_s is None else None
-        self._flown_offboard = False  # armed and in OFFBOARD since the last arming (the lockstep pace)
         self._clock: RealTime | Lockstep = (Lockstep(self.dt, idle_s=cfg.fast_idle_s, pace=pace)
                                             if cfg.speed == "fast" else RealTime(self.dt))
         self.params = Params(offboard_loss_timeout_s=cfg.offboard_loss_timeout_s, failsafe=cfg.failsafe,
@@ -466,17 +465,14 @@ class MockVehicle:
         dead one still trips the failsafe. Otherwise (OFFBOARD, whose controller may be late; on the
         ground, where COM_DISARM_PRFLT counts; a silent link) it steps at real time.
         """
-        sim = self._sim
+        sim, clock = self._sim, self._clock
+        assert isinstance(clock, Lockstep)
         loss_s = self.params["COM_DL_LOSS_T"]
-        if not sim.armed:
-            self._flown_offboard = False
-        elif sim.mode == FlightMode.OFFBOARD:
-            self._flown_offboard = True
-        if (self._flown_offboard and sim.armed and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
+        if (sim.armed and sim.flown_offboard and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
                 and sim.landed_state != LandedState.ON_GROUND and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
                 and sim.datalink_silence_s() < 0.5 * loss_s):
-            return 0.5, self.dt / SELF_FLYING_SPEEDUP
-        return 0.5, self.dt
+            return clock.hold_s, clock.idle_s / SELF_FLYING_SPEEDUP
+        return clock.hold_s, clock.idle_s
 
     def _send_due(self, now_s: float) -> None:
         encoded: dict[int, Any] = {}  # one estimate per message and instant, whichever links it goes to

@@ -441,6 +441,8 @@ class SimVehicle:
         self._target_yaw = 0.0
         self._ground_since_s: float | None = None
         self._has_flown = False
+        #: Whether the vehicle flew OFFBOARD since it was last armed (a controller flew it).
+        self.flown_offboard = False
         self._changes_announced = 0
 
     # --- what the plant exposes -------------------------------------------------------------------------
@@ -494,6 +496,8 @@ class SimVehicle:
         if mode != self.mode:
             self.mode = mode
             self.status_changed = True
+        if mode == FlightMode.OFFBOARD and self.armed:
+            self.flown_offboard = True
 
     def _capture_hold(self) -> None:
         self._target_pos = self.state[4:7].copy()
@@ -514,7 +518,10 @@ class SimVehicle:
         """Vehicle time since the last sign of life of any link (setpoint or heartbeat), s; 0 before the
         first (a vehicle that never heard a link has no data link to lose)."""
         with self._lock:
-            return 0.0 if self._last_link_s is None else self._now() - self._last_link_s
+            return self._link_silence(self._now())
+
+    def _link_silence(self, now: float) -> float:
+        return 0.0 if self._last_link_s is None else now - self._last_link_s
 
     def link_heard(self) -> None:
         """A heartbeat from a ground station or companion arrived: the data link is alive."""
@@ -555,6 +562,7 @@ class SimVehicle:
                     self._say(SEV_CRITICAL, "Arming denied: no offboard setpoint stream")
                     return TEMPORARILY_REJECTED
             self.armed = True
+            self.flown_offboard = self.mode == FlightMode.OFFBOARD
             self._has_flown = False
             self._ground_since_s = None
             self._capture_hold()
@@ -698,7 +706,7 @@ class SimVehicle:
         if (action == 0.0 or self._datalink_lost or not self.armed or self._last_link_s is None
                 or self.landed_state == LandedState.ON_GROUND):
             return
-        silence = now - self._last_link_s
+        silence = self._link_silence(now)
         if silence < self.params["COM_DL_LOSS_T"]:
             return
         self._datalink_lost = True
