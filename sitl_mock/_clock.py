@@ -107,8 +107,9 @@ class Lockstep:
         Wall time without a setpoint after which the clock starts stepping by itself, s (the vehicle waits
         that long for a late controller). At least ``idle_s``.
     pace : callable () -> (hold_s, idle_s), optional
-        Both, for the vehicle's state now (asked before every wait, at least every :attr:`RECHECK_S`; the
-        hold is taken as at least the idle step); None: the fixed ones above.
+        Both, for the vehicle's state now (asked before every wait, at least every :attr:`RECHECK_S` and
+        at once on :meth:`repace`; the hold is taken as at least the idle step); None: the fixed ones
+        above.
     """
 
     kind = "fast"
@@ -126,6 +127,7 @@ class Lockstep:
         self._k = 0
         self._last_wall: float | None = None
         self._idle = True  # stepping on its own (no setpoint within hold_s)
+        self._waiting: asyncio.Future[None] | None = None  # the run loop's wait, while it waits
 
     def start(self) -> None:
         """Start the idle timer (call from the event loop)."""
@@ -142,6 +144,11 @@ class Lockstep:
         self._last_wall = asyncio.get_running_loop().time()
         self._idle = False
 
+    def repace(self) -> None:
+        """Ask the pace again now (the vehicle's state changed), not at the end of the current wait."""
+        if self._waiting is not None and not self._waiting.done():
+            self._waiting.set_result(None)
+
     async def run(self, tick: Tick) -> None:
         """Step every ``idle_s`` of wall time once no setpoint came for ``hold_s``, until cancelled."""
         loop = asyncio.get_running_loop()
@@ -153,14 +160,25 @@ class Lockstep:
             due = self._last_wall + (idle_s if self._idle else hold_s)
             delay = due - loop.time()
             if delay > 0:
-                # the pace is asked again at least every RECHECK_S: a switch to Hold or Land shortens the wait
-                await asyncio.sleep(min(delay, self.RECHECK_S))
+                # the pace is asked again after RECHECK_S at the latest, or at once on repace()
+                waiting = self._waiting = loop.create_future()
+                timer = loop.call_later(min(delay, self.RECHECK_S), _wake, waiting)
+                try:
+                    await waiting
+                finally:
+                    timer.cancel()
+                    self._waiting = None
                 continue
             self._idle = True
             self._k += 1
             tick()
             # Drift-free while idle, but never more than one period of backlog (no bursts after a stall).
             self._last_wall = max(due, loop.time() - idle_s)
+
+
+def _wake(waiting: asyncio.Future[None]) -> None:
+    if not waiting.done():
+        waiting.set_result(None)
 
 
 Clock = RealTime | Lockstep

@@ -454,24 +454,28 @@ class MockVehicle:
         """The lockstep clock's (hold_s, idle_s) now: wall time without a setpoint before it steps by
         itself, and wall time per step then.
 
-        It always waits 0.5 s of wall time for a late setpoint. Then a vehicle that flies itself after a
-        controller flew it (armed and in the air, in Hold or Land, since OFFBOARD: the bring-down; before
-        the controller's first OFFBOARD nothing changes) steps :data:`SELF_FLYING_SPEEDUP` times faster than
-        real time, as long
-        as its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link and
-        COM_DL_LOSS_T is at least :data:`SELF_FLYING_MIN_DL_LOSS_S`: the ground station's heartbeat comes
-        once a second of wall time and the data-link-loss failsafe counts vehicle time, so that a live link
-        is never taken for a lost one (at most half of COM_DL_LOSS_T plus one second of silence) while a
-        dead one still trips the failsafe. Otherwise (OFFBOARD, whose controller may be late; on the
-        ground, where COM_DISARM_PRFLT counts; a silent link) it steps at real time.
+        A vehicle that flies itself after a controller flew it (armed, in Hold or Land, since OFFBOARD, in
+        the air or landed from it, where COM_DISARM_LAND counts: the bring-down) follows no setpoint, so it
+        waits for none: it steps
+        :data:`SELF_FLYING_SPEEDUP` times faster than real time at once (a setpoint that still comes steps
+        it too), as long as its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link
+        and COM_DL_LOSS_T is at least :data:`SELF_FLYING_MIN_DL_LOSS_S`: the ground station's heartbeat
+        comes once a second of wall time and the data-link-loss failsafe counts vehicle time, so that a
+        live link is never taken for a lost one (at most half of COM_DL_LOSS_T plus one second of silence)
+        while a dead one still trips the failsafe. Otherwise (OFFBOARD, whose controller may be late;
+        before the controller's first OFFBOARD; on the ground before a take-off, where COM_DISARM_PRFLT
+        counts; disarmed; a silent link) it waits the clock's ``hold_s`` for a late setpoint and then
+        steps at real time.
         """
         sim, clock = self._sim, self._clock
         assert isinstance(clock, Lockstep)
         loss_s = self.params["COM_DL_LOSS_T"]
         if (sim.armed and sim.flown_offboard and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
-                and sim.landed_state != LandedState.ON_GROUND and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
+                and (sim.landed_state != LandedState.ON_GROUND or sim.has_flown)
+                and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
                 and sim.datalink_silence_s() < 0.5 * loss_s):
-            return clock.hold_s, clock.idle_s / SELF_FLYING_SPEEDUP
+            fast = clock.idle_s / SELF_FLYING_SPEEDUP
+            return fast, fast
         return clock.hold_s, clock.idle_s
 
     def _send_due(self, now_s: float) -> None:
@@ -618,6 +622,8 @@ class MockVehicle:
         if changed:
             self._send_message(_ID["HEARTBEAT"])
             self._send_message(_ID["EXTENDED_SYS_STATE"])
+            if isinstance(self._clock, Lockstep):
+                self._clock.repace()  # a new mode or landed state may change the pace
         for severity, text in events:
             logger.info("%s", text)
             self._statustext(severity, text, self._event_limit)

@@ -445,6 +445,12 @@ class SimVehicle:
         self.flown_offboard = False
         self._changes_announced = 0
 
+    @property
+    def has_flown(self) -> bool:
+        """Whether the vehicle left the ground since it was last armed (COM_DISARM_LAND then counts on the
+        ground, not COM_DISARM_PRFLT)."""
+        return self._has_flown
+
     # --- what the plant exposes -------------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:

@@ -128,6 +128,11 @@ class Phase(Enum):
 #: few Hz), s.
 _HEARTBEAT_SETTLE_S = 0.5
 
+#: Longest wait between two looks of the bring-down at the vehicle's state, s; with a lockstep vehicle,
+#: whose clock may run many times faster than ours once it flies itself (in Hold or Land), shorter.
+BRING_DOWN_TURN_S = 0.05
+BRING_DOWN_TURN_LOCKSTEP_S = 0.002
+
 #: Refusals whose cause can pass, retried within ``command_budget_s``: MAV_RESULT_TEMPORARILY_REJECTED (PX4:
 #: "not now", e.g. OFFBOARD before the setpoint stream has lasted long enough), and MAVSDK's local
 #: ``NO_SETPOINT_SET`` (its offboard plugin forgets the setpoint on every heartbeat not in OFFBOARD until
@@ -1320,10 +1325,11 @@ class Flight:
             return True
         await self._next_command(down, now)
         loop = asyncio.get_running_loop()
+        turn = BRING_DOWN_TURN_LOCKSTEP_S if self.config.lockstep else BRING_DOWN_TURN_S
         if self._streaming:
-            await asyncio.sleep(max(0.0, min(0.05, down.deadline - loop.time())))
+            await asyncio.sleep(max(0.0, min(turn, down.deadline - loop.time())))
         else:
-            await self._next_sample(min(0.05, down.deadline - loop.time()))
+            await self._next_sample(min(turn, down.deadline - loop.time()))
         return False
 
     def _telemetry_back(self, down: _BringDown) -> None:

@@ -53,6 +53,8 @@ POSITION_VELOCITY_ACCELERATION_YAW_MASK = 0x0800
 #: samples has restarted; a datagram reordered on the way is late by far less, and comes alone.
 RESTART_CLOCK_BACK_S = 1.0
 RESTART_SAMPLES = 3
+#: Our heartbeat's period, s, on the local clock and on the vehicle's (MAVLink's 1 Hz).
+HEARTBEAT_PERIOD_S = 1.0
 #: Sends of a command (or a parameter) within ``command_timeout_s`` before it counts as unanswered.
 SEND_ATTEMPTS = 5
 
@@ -114,6 +116,7 @@ class PymavlinkTransport(Transport):
         self._takeoff_alt_m: float | None = None  # MIS_TAKEOFF_ALT as the vehicle echoed it
         self.statustexts: list[str] = []
         self._handlers: dict[str, Any] = {}  # message type -> its _on_<type> method, or None
+        self._heartbeat_sent = (-math.inf, math.nan)  # our last heartbeat: local time, the vehicle's, s
 
     # ------------------------------------------------------------------------------------------------
     @property
@@ -188,11 +191,26 @@ class PymavlinkTransport(Transport):
             if self.packet_sink is not None:
                 self.packet_sink(buf)
 
+    def _send_heartbeat(self) -> None:
+        self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                              mavlink2.MAV_STATE_ACTIVE))
+        self._heartbeat_sent = (asyncio.get_running_loop().time(),
+                                math.nan if self._latest is None else self._latest.vehicle_time_s)
+
     async def _heartbeat_loop(self) -> None:
+        """Our heartbeat, once a second on the local clock or the vehicle's, whichever comes first.
+
+        The vehicle's clock (the samples' ``time_boot_ms``, see :meth:`_on_local_position_ned`) keeps the
+        data link of a lockstep vehicle that runs ahead of real time alive: its data-link-loss failsafe counts
+        its own time. On a vehicle in real time the two clocks agree and the heartbeat stays at 1 Hz.
+        """
+        loop = asyncio.get_running_loop()
         while True:
-            self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                  mavlink2.MAV_STATE_ACTIVE))
-            await asyncio.sleep(1.0)
+            wait = self._heartbeat_sent[0] + HEARTBEAT_PERIOD_S - loop.time()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            else:
+                self._send_heartbeat()
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         try:
@@ -265,6 +283,13 @@ class PymavlinkTransport(Transport):
         st = self._status
         self._state_at_latest = (st.armed, st.mode, st.landed_state)
         self._new_sample.set()
+        hb_wall, hb_vehicle = self._heartbeat_sent
+        if hb_vehicle != hb_vehicle:  # no sample had come before our last heartbeat: count from this one
+            self._heartbeat_sent = (hb_wall, t_s)
+        elif t_s - hb_vehicle >= HEARTBEAT_PERIOD_S and self._link_open:
+            # a second of the vehicle's clock: the heartbeat goes once the flight has answered this sample
+            self._heartbeat_sent = (now, t_s)
+            asyncio.get_running_loop().call_soon(self._send_heartbeat)
 
     def _restarted(self, last: Telemetry, clock_back_s: float) -> None:
         """The vehicle rebooted: keep what it said before, and take its new clock (attitude included)."""

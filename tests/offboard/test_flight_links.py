@@ -189,3 +189,43 @@ async def test_a_second_client_on_the_same_udp_port_does_not_disturb_the_flight(
           f"setpoints {s.setpoint_rate_hz:.1f} Hz; the second client received {received['n']} packets")
     assert s.setpoint_rate_hz == pytest.approx(100.0, rel=0.05)
     assert received["n"] > 0  # it was answered, on its own address
+
+
+async def test_our_heartbeat_keeps_pace_with_a_vehicle_clock_that_runs_ahead() -> None:
+    """A lockstep vehicle flying itself runs ahead of real time and counts its data-link-loss timeout on its
+    own clock: the transport's heartbeat comes once a second of that clock too (never once a sample)."""
+    vehicle_end, pilot_end = link_pair()
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    gcs_heartbeats: list[int] = []  # the vehicle's clock (ms) when each of our heartbeats arrived
+    clock_ms = [0]
+
+    def on_packet(data: bytes, channel) -> None:
+        for m in mav.parse_buffer(data) or []:
+            if m.get_type() == "HEARTBEAT" and m.type == mavlink.MAV_TYPE_GCS:
+                gcs_heartbeats.append(clock_ms[0])
+
+    def send(msg) -> None:
+        vehicle_end.send(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+
+    await vehicle_end.open(on_packet)
+    transport = PymavlinkTransport(pilot_end)
+    opening = asyncio.create_task(transport.open(timeout_s=5.0))
+    while not opening.done():  # the vehicle's heartbeat, until the transport has heard it
+        send(mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0))
+        await asyncio.sleep(0.01)
+    await opening
+    try:
+        loop = asyncio.get_running_loop()
+        t0, before = loop.time(), len(gcs_heartbeats)
+        for clock_ms[0] in range(0, 5001, 50):  # 5 s of the vehicle's clock, sent as fast as it goes
+            send(mav.local_position_ned_encode(clock_ms[0], 0.0, 0.0, -2.0, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0)
+        await asyncio.sleep(0.01)
+        wall_s = loop.time() - t0
+        ours = gcs_heartbeats[before:]
+    finally:
+        await transport.close()
+        await vehicle_end.close()
+    print(f"\n{len(ours)} heartbeats in 5 s of the vehicle's clock and {wall_s:.3f} s of ours, at {ours} ms")
+    assert 4 <= len(ours) <= 5 + wall_s  # one per second of its clock (and of ours), not one per sample

@@ -327,11 +327,33 @@ async def test_lockstep_takes_its_pace_from_the_vehicle_and_notices_a_change_wit
     assert ticks.count(0) >= 40  # more idle steps than real time gives in 0.3 s (30), long before 30 s
 
 
+async def test_lockstep_asks_its_pace_again_at_once_when_told_the_vehicle_changed() -> None:
+    """repace() ends the current wait: a new pace takes effect at once, not at the next recheck."""
+    from sitl_mock import Lockstep
+
+    pace = [(30.0, 0.001)]
+    clock = Lockstep(0.01, pace=lambda: pace[0])
+    clock.RECHECK_S = 30.0  # this clock would otherwise look again only after 30 s
+    clock.start()
+    ticks: list[int] = []
+    task = asyncio.create_task(clock.run(lambda: ticks.append(0)))
+    clock.external_step(lambda: ticks.append(1))
+    await asyncio.sleep(0.05)
+    pace[0] = (0.001, 0.001)
+    await asyncio.sleep(0.05)
+    assert ticks == [1]  # the change alone is seen only at the next recheck
+    clock.repace()
+    await asyncio.sleep(0.2)
+    task.cancel()
+    assert ticks.count(0) >= 20  # stepping by itself right after repace()
+
+
 async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_link_is_alive() -> None:
-    """Armed in the air in Hold or Land after OFFBOARD (the bring-down), the lockstep mock steps 20 times
-    faster than real time; on the ground (armed too), before the first OFFBOARD, in OFFBOARD, or once its
-    clock is half of COM_DL_LOSS_T past the last sign of a link, at real time."""
-    from mavwire import FlightMode
+    """Armed in Hold or Land after OFFBOARD, in the air or landed from it (the bring-down), the lockstep
+    mock waits for no setpoint and steps 20 times faster than real time; on the ground before a take-off
+    (armed too), before the first OFFBOARD, in OFFBOARD, disarmed, or once its clock is half of
+    COM_DL_LOSS_T past the last sign of a link, it waits for a late setpoint and steps at real time."""
+    from mavwire import FlightMode, LandedState
     from sitl_mock import MockConfig, MockVehicle
     from sitl_mock._mock import SELF_FLYING_SPEEDUP
     from sitl_mock._vehicle import parse_position_target
@@ -339,7 +361,7 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     mock = MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast"))
     sim, clock = mock._sim, mock._clock
     dt = mock.dt
-    real, fast = (0.5, dt), (0.5, dt / SELF_FLYING_SPEEDUP)
+    real, fast = (0.5, dt), (dt / SELF_FLYING_SPEEDUP, dt / SELF_FLYING_SPEEDUP)
     assert mock._lockstep_pace() == real  # disarmed on the ground
     sim.link_heard()
     assert sim.arm() == 0 and sim.mode == FlightMode.AUTO_LOITER
@@ -368,3 +390,11 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     assert mock._lockstep_pace() == real  # silent for longer: real time, so the failsafe means real silence
     sim.link_heard()
     assert sim.land() == 0 and mock._lockstep_pace() == fast
+    while sim.landed_state != LandedState.ON_GROUND:
+        clock.external_step(sim.step)
+        sim.link_heard()
+    assert sim.armed and mock._lockstep_pace() == fast  # landed: COM_DISARM_LAND counts vehicle time
+    while sim.armed:
+        clock.external_step(sim.step)
+        sim.link_heard()
+    assert mock._lockstep_pace() == real  # disarmed itself: nothing of the flight is left to run fast
