@@ -88,17 +88,18 @@ class SetpointLimits:
 
     def apply(self, sp: np.ndarray) -> tuple[np.ndarray, bool]:
         """Limit a ``(4,)`` setpoint; returns the limited copy and whether anything was limited."""
-        out = np.array(sp, dtype=float)
+        north, east, down, yaw_rate = (float(v) for v in np.asarray(sp, dtype=float))
         saturated = False
-        h = math.hypot(out[0], out[1])
+        h = math.hypot(north, east)
         if h > self.horizontal_speed_m_s:
-            out[:2] *= self.horizontal_speed_m_s / h
+            scale = self.horizontal_speed_m_s / h
+            north, east = north * scale, east * scale
             saturated = True
-        for i, lim in ((2, self.vertical_speed_m_s), (3, self.yaw_rate_rad_s)):
-            if abs(out[i]) > lim:
-                out[i] = math.copysign(lim, out[i])
-                saturated = True
-        return out, saturated
+        if abs(down) > self.vertical_speed_m_s:
+            down, saturated = math.copysign(self.vertical_speed_m_s, down), True
+        if abs(yaw_rate) > self.yaw_rate_rad_s:
+            yaw_rate, saturated = math.copysign(self.yaw_rate_rad_s, yaw_rate), True
+        return np.array([north, east, down, yaw_rate]), saturated
 
 
 @dataclass(frozen=True)

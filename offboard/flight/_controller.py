@@ -69,8 +69,8 @@ class ControlOutput:
     def position_error_m(self) -> float:
         """Norm of the position error (north, east, down), m (worked out once: the checks, the summary
         and the log all ask for it)."""
-        e = self.error if self.tracking_error is None else self.tracking_error
-        return float(np.linalg.norm(e[4:7]))
+        p = (self.error if self.tracking_error is None else self.tracking_error)[4:7]
+        return math.sqrt(p.dot(p))  # numpy's 2-norm of a real vector, without its dispatch
 
 
 class TrackingController:
@@ -109,9 +109,8 @@ class TrackingController:
         self.trajectory = trajectory
         self.limits = limits or SetpointLimits()
         self.hold_gain_1_s = as_positive_scalar("hold_gain_1_s", hold_gain_1_s)
-        self.origin_ned_m = np.zeros(3) if origin_ned_m is None else np.asarray(origin_ned_m, dtype=float)
-        if self.origin_ned_m.shape != (3,) or not np.all(np.isfinite(self.origin_ned_m)):
-            raise ValueError("origin_ned_m must be 3 finite numbers")
+        self._grid: tuple[Any, ...] | None = None
+        self.origin_ned_m = np.zeros(3) if origin_ned_m is None else origin_ned_m
         self.start_time_s = 0.0
         self._axes = lay.axis_indices
         self._held = np.array([i for i in range(4) if i not in self._axes], dtype=int)
@@ -129,13 +128,27 @@ class TrackingController:
         self._sp_table = vehicle.feedforward_table(self._table)
         self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
-        self._grid: tuple[Any, ...] | None = None
+        self._yaw_row = int(self._yaw_rows[0]) if len(self._yaw_rows) == 1 else None
         # the model state as one gather from [telemetry rows (H + 1, 8); setpoint rows (H, 4)], flattened:
         # the indices of Layout.form's mapping (telemetry j samples ago is row H - j, a setpoint j ago H - j)
         H = self._H
         self._gather = np.array([(H - p.lag) * 8 + 4 + p.index if p.kind == "position" else
                                  (H - p.lag) * 8 + p.index if p.kind == "velocity" else
                                  (H + 1) * 8 + (H - p.lag) * 4 + p.index for p in lay.parsed], dtype=int)
+
+    @property
+    def origin_ned_m(self) -> np.ndarray:
+        """``(3,)`` m, added to the trajectory's positions (read-only: assign a new one to move the 8)."""
+        return self._origin
+
+    @origin_ned_m.setter
+    def origin_ned_m(self, value: Any) -> None:
+        origin = np.array(value, dtype=float)
+        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+            raise ValueError("origin_ned_m must be 3 finite numbers")
+        origin.setflags(write=False)
+        self._origin = origin
+        self._grid = None  # the tabulated reference is worked out again around the new origin
 
     # -- the reference ------------------------------------------------------------------------------------
     def reference_state(self, t_s: float | np.ndarray) -> np.ndarray:
@@ -189,7 +202,7 @@ class TrackingController:
 
         The same numbers as :meth:`update`'s evaluation at that time (the reference, the model state of the
         reference with its history, the feedforward input), computed for the whole grid at once when first
-        asked for and again whenever ``origin_ned_m`` changes: the 100 Hz path of a vehicle whose samples
+        asked for and again after ``origin_ned_m`` was set: the 100 Hz path of a vehicle whose samples
         fall on the grid (lockstep, the mock, a vehicle timed at the model's rate) is a look-up.
         """
         H, tab = self._H, self._table
@@ -199,8 +212,7 @@ class TrackingController:
         end = len(tab) - 1 - self._preview_max  # the last row whose preview the table holds
         if k > end and k < len(tab) + H:  # the history or the preview straddles the table's end
             return None
-        origin = tuple(map(float, self.origin_ned_m))
-        if self._grid is None or self._grid[0] != origin:
+        if self._grid is None:
             refs = tab.copy()
             refs[:, 4:7] += self.origin_ned_m
             x_ref = self.layout.form_series(refs, self._sp_table)
@@ -213,8 +225,8 @@ class TrackingController:
             x_end = self.layout.form(end_refs, np.repeat(self._sp_table[-1:], H, axis=0))
             u_end = self._feedforward(x_end, lambda: refs[-1, self._axes], lambda: self._sp_table[-1])
             held = (refs[-1], x_end, u_end)
-            self._grid = (origin, refs, x_ref, u_ff, held)
-        _, refs, x_ref, u_ff, held = self._grid
+            self._grid = (refs, x_ref, u_ff, held)
+        refs, x_ref, u_ff, held = self._grid
         if k > end:
             return held[0].copy(), held[1], held[2]
         return refs[k].copy(), x_ref[k], u_ff[k]
@@ -286,7 +298,10 @@ class TrackingController:
         ref, x_ref, u_ff = grid if grid is not None else self._evaluated_terms(t)
         history = np.concatenate([*self._tel, *list(self._sent)[-H:]]) if H else s
         x = history[self._gather] - x_ref
-        x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
+        if self._yaw_row is not None:  # the usual one heading: wrapped as a number
+            x[self._yaw_row] = wrap_angle(float(x[self._yaw_row]))
+        else:
+            x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
         u = u_ff + self.K @ x
         sp = np.empty(4)
         sp[self._axes] = self.vehicle.setpoint_from_input(u)
@@ -295,13 +310,13 @@ class TrackingController:
             err = ref[4 + h] - s[4 + h]
             err[h == 3] = wrap_angle(err[h == 3])
             sp[h] = ref[h] + self.hold_gain_1_s * err
-        if not np.all(np.isfinite(sp)):  # pragma: no cover - finite inputs give finite outputs
+        if not np.isfinite(sp).all():  # pragma: no cover - finite inputs give finite outputs
             sp = np.zeros(4)
         limited, saturated = self.limits.apply(sp)
         self._sent.append(limited)
         e8 = s - ref
         e8[7] = wrap_angle(float(e8[7]))
-        return ControlOutput(VelocitySetpointNed(*map(float, limited)), ref, x, u, saturated, e8)
+        return ControlOutput(VelocitySetpointNed(*limited.tolist()), ref, x, u, saturated, e8)
 
 
 class ReferenceVelocityController(TrackingController):

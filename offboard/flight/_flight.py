@@ -54,7 +54,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -804,7 +804,10 @@ class Flight:
             self._event(cause, phase=Phase.HOLD)
 
     def _check_tracking(self, tel: Telemetry, out: ControlOutput, vehicle_s: float) -> str | None:
-        """The cause of an abort seen in this sample, or ``None``."""
+        """The cause of an abort seen in this sample (the vehicle's state, the tracking monitor), or ``None``.
+
+        The setpoint echo check is not here: it judges setpoints already sent (:meth:`_check_echo`).
+        """
         st = self.transport.status
         if not st.armed:
             return "vehicle disarmed during tracking (armed state lost)"
@@ -813,13 +816,11 @@ class Flight:
         if st.mode != "OFFBOARD":
             pilot = ", a pilot's mode" if st.mode in PILOT_MODES else ""
             return f"vehicle left OFFBOARD during tracking (now {st.mode}{pilot})"
-        cause = self._check_echo(vehicle_s)
-        if cause is not None:
-            return cause
         return self.monitor.update(vehicle_s, out.position_error_m, out.saturated, self._height_m(tel))
 
     def _check_echo(self, vehicle_s: float) -> str | None:
-        """The setpoint echo check on the newest echo; notes once whether the vehicle streams one."""
+        """The setpoint echo check on the newest echo, against the setpoints sent before this period's;
+        notes once whether the vehicle streams one."""
         echo = getattr(self.transport, "latest_target", None)
         cause = None if echo is None else self.echo.update(echo)
         if not self._echo_noted:
@@ -886,16 +887,16 @@ class Flight:
             if cause is not None:
                 if phase is Phase.TRACK:
                     self._errors.append((t_ref, out.position_error_m))
-                self._end_tracking(cause)
-                with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
-                    await tr.send_velocity(VelocitySetpointNed.zero())
-                raise FlightAborted(cause)
+                await self._abort_tracking(cause)
             if isinstance(out.setpoint, PositionTargetNed):
                 await tr.send_position_target(out.setpoint)
             else:
                 await tr.send_velocity(out.setpoint)
-            self.echo.sent(vehicle_s, out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
+            # The echo check compares what the vehicle follows with the setpoints sent before this one, never
+            # with this one: it runs once this one went out (off the receive-to-send path), in this period.
+            echo_cause = self._check_echo(vehicle_s) if phase is Phase.TRACK else None
+            self.echo.sent(vehicle_s, out.setpoint)
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:
                 self._track_count += 1
@@ -909,12 +910,21 @@ class Flight:
             self._row(vehicle_s=vehicle_s, t_ref=t_ref, ref=out.reference, meas=measured,
                       setpoint=out.setpoint, saturated=out.saturated, error_m=out.position_error_m,
                       latency_ms=latency)
+            if echo_cause is not None:
+                await self._abort_tracking(echo_cause)
             if self._after_send is not None:  # after the latency was taken: off the receive-to-send path
                 self._after_send(fresh)
             if self._texts_counted() > self._texts_seen:
                 self._vehicle_texts(vehicle_s, t_ref if phase is Phase.TRACK else math.nan)
             if not fresh:
                 await asyncio.sleep(period / 2)
+
+    async def _abort_tracking(self, cause: str) -> NoReturn:
+        """End tracking for ``cause``: brake at once, then raise :class:`FlightAborted` (the bring-down)."""
+        self._end_tracking(cause)
+        with contextlib.suppress(Exception):  # the recovery brakes again; the cause must stay
+            await self.transport.send_velocity(VelocitySetpointNed.zero())
+        raise FlightAborted(cause)
 
     def _texts_counted(self) -> int:
         """STATUSTEXTs the transport has received so far (0 for one that does not keep them)."""

@@ -144,6 +144,21 @@ def test_bad_origin_is_refused(origin):
         TrackingController(VEHICLE, K, F8, origin_ned_m=origin)
 
 
+def test_the_origin_is_moved_by_assigning_it_never_in_place():
+    """The tabulated reference follows an assigned origin; changing the array in place is refused (the table
+    would not know)."""
+    c = TrackingController(VEHICLE, K, F8)
+    before = c.update(1.0, c.reference_state(1.0)).reference
+    with pytest.raises(ValueError, match="read-only"):
+        c.origin_ned_m[0] = 5.0
+    c.origin_ned_m = [5.0, 0.0, 0.0]
+    after = c.update(1.01, c.reference_state(1.01)).reference
+    np.testing.assert_allclose(after - c.reference_state(1.01), 0.0, atol=1e-12)
+    assert after[4] - before[4] > 4.9
+    with pytest.raises(ValueError, match="origin_ned_m"):
+        c.origin_ned_m = [0.0, np.inf, 0.0]
+
+
 def test_non_finite_gain_is_refused():
     bad = K.copy()
     bad[0, 0] = np.nan
