@@ -55,7 +55,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import optimize, signal
+
+# scipy.signal and scipy.optimize are imported where they are used: together they take about half a second to
+# import, and every command line imports this module (through the online regulator).
 
 __all__ = ["DAMPING_GRID", "DAMPING_MIN", "TAU_MAX_S", "AxisFit", "NotExcitedError", "StructureEstimate",
            "damping_natural_frequency", "estimate_structure", "fit_axis", "fit_structure", "implausibility",
@@ -116,6 +118,8 @@ def simulate(theta: np.ndarray, order: int, delay_steps: int, u: np.ndarray, y0:
         return np.zeros(0)
     # w_n = y_{n+1} = sum_i a_i w_{n-i} + sum_j b_j u_{n-d-j+1}: a filter of u whose initial conditions
     # are the past outputs (y0) and the past inputs (u[0]).
+    from scipy import signal
+
     num = np.concatenate([np.zeros(delay_steps), b])
     den = np.concatenate([[1.0], -a])
     zi = signal.lfiltic(num, den, y=np.full(order, float(y0)), x=np.full(max(len(num) - 1, 1), u[0]))
@@ -258,6 +262,8 @@ class _Segments:
         self.y_flat = self.Y[self.mask]
 
     def simulate(self, theta: np.ndarray, order: int, delay: int) -> np.ndarray:
+        from scipy import signal
+
         a, b = _split(np.asarray(theta, dtype=float), order)
         num = np.concatenate([np.zeros(delay), b])
         den = np.concatenate([[1.0], -a])
@@ -318,6 +324,8 @@ def _first_order(seg: _Segments, delay: int, dt: float) -> np.ndarray:
 
 
 def _refine(seg: _Segments, theta0: np.ndarray, order: int, delay: int) -> np.ndarray:
+    from scipy import optimize
+
     try:
         sol = optimize.least_squares(seg.residual, theta0, args=(order, delay), method="lm", max_nfev=200,
                                      x_scale="jac")

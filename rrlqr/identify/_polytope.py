@@ -84,9 +84,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy import optimize, spatial, stats
 
 from ._fit import TAU_MAX_S, _stable, static_gain, time_constant_s
+
+# scipy.optimize, .spatial and .stats are imported where they are used: they take a good part of a second to
+# import, and every command line imports this module (through the online regulator).
 
 __all__ = ["UNRESOLVED_SD", "PolytopeFit", "coefficient_polytope", "coefficients", "confidence_polytope",
            "inside", "physical"]
@@ -101,6 +103,8 @@ UNRESOLVED_SD = 0.5
 
 def inside(point: np.ndarray, vertices: np.ndarray, *, tol: float = 1e-9) -> bool:
     """Whether ``point (P,)`` is a convex combination of ``vertices (V, P)`` (linear feasibility)."""
+    from scipy import optimize
+
     V = np.asarray(vertices, dtype=float)
     p = np.asarray(point, dtype=float)
     scale = max(1.0, float(np.abs(V).max(initial=0.0)))
@@ -118,6 +122,8 @@ def _support(point: np.ndarray, center: np.ndarray, vertices: np.ndarray) -> tup
     """Smallest s with ``point`` in ``center + s (conv(vertices) - center)`` and the weights ``mu (V,)``
     that attain it, ``point - center = sum_i mu_i (v_i - center)``, ``sum(mu) = s`` (a linear program);
     ``(inf, None)`` if no s does."""
+    from scipy import optimize
+
     D = (vertices - center).T  # (P, V)
     r = point - center
     if not np.any(r):
@@ -308,6 +314,8 @@ def _outer(points: np.ndarray, cap: int) -> tuple[np.ndarray, str]:
 def _hull_indices(points: np.ndarray) -> np.ndarray | None:
     """Sorted indices of the extreme points of ``points (N, P)``, found in their principal coordinates (so
     that a flat set has a hull too); None when qhull fails on a nearly flat set."""
+    from scipy import spatial
+
     c, B = _principal(points)
     r = B.shape[1]
     if r == 0:
@@ -404,6 +412,8 @@ def _box_corners(centre: np.ndarray, cov: np.ndarray, confidence: float,
     whose standard deviation is at most ``max_sd`` (the others held at ``centre``), holding the
     coordinates along them of a Gaussian ``N(centre, cov)`` with probability ``confidence``:
     ``(2^r, P)``, and the standard deviations of the directions held (largest first)."""
+    from scipy import stats
+
     w, U = np.linalg.eigh(0.5 * (cov + cov.T))
     sd = np.sqrt(np.clip(w, 0.0, None))
     boxed = sd <= max_sd
