@@ -115,6 +115,9 @@ class Lockstep:
     kind = "fast"
     #: Longest wait, s of wall time, before the pace is asked again.
     RECHECK_S = 0.05
+    #: Wall time, s, the event loop's timers are good to (epoll waits in whole milliseconds): an idle step
+    #: shorter than this is kept on schedule by running the steps missed since the last wake-up.
+    TIMER_RESOLUTION_S = 0.002
 
     def __init__(self, dt: float, *, idle_s: float | None = None, hold_s: float = 0.5,
                  pace: Callable[[], tuple[float, float]] | None = None) -> None:
@@ -172,8 +175,9 @@ class Lockstep:
             self._idle = True
             self._k += 1
             tick()
-            # Drift-free while idle, but never more than one period of backlog (no bursts after a stall).
-            self._last_wall = max(due, loop.time() - idle_s)
+            # Drift-free while idle, but never more backlog than one period or TIMER_RESOLUTION_S, whichever
+            # is longer (no bursts after a stall; the loop's timers wake no finer than that)
+            self._last_wall = max(due, loop.time() - max(idle_s, self.TIMER_RESOLUTION_S))
 
 
 def _wake(waiting: asyncio.Future[None]) -> None:

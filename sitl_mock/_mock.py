@@ -455,14 +455,14 @@ class MockVehicle:
         itself, and wall time per step then.
 
         A vehicle that flies itself after a controller flew it (armed, in Hold or Land, since OFFBOARD, in
-        the air or landed from it, where COM_DISARM_LAND counts: the bring-down) follows no setpoint, so it
-        waits for none: it steps
-        :data:`SELF_FLYING_SPEEDUP` times faster than real time at once (a setpoint that still comes steps
-        it too), as long as its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link
-        and COM_DL_LOSS_T is at least :data:`SELF_FLYING_MIN_DL_LOSS_S`: the ground station's heartbeat
-        comes once a second of wall time and the data-link-loss failsafe counts vehicle time, so that a
-        live link is never taken for a lost one (at most half of COM_DL_LOSS_T plus one second of silence)
-        while a dead one still trips the failsafe. Otherwise (OFFBOARD, whose controller may be late;
+        the air or landed from it, where COM_DISARM_LAND counts: the bring-down) follows no setpoint: it
+        waits one model period of wall time for one (a stream that goes on still steps it, in lockstep),
+        not 0.5 s, and then steps :data:`SELF_FLYING_SPEEDUP` times faster than real time, as long as its
+        clock stays within half of COM_DL_LOSS_T of the last sign of life of a link and COM_DL_LOSS_T is at
+        least :data:`SELF_FLYING_MIN_DL_LOSS_S`: a ground station's heartbeat may come once a second of wall
+        time and the data-link-loss failsafe counts vehicle time, so that a live link is never taken for a
+        lost one (at most half of COM_DL_LOSS_T plus one second of silence) while a dead one still trips
+        the failsafe. Otherwise (OFFBOARD, whose controller may be late;
         before the controller's first OFFBOARD; on the ground before a take-off, where COM_DISARM_PRFLT
         counts; disarmed; a silent link) it waits the clock's ``hold_s`` for a late setpoint and then
         steps at real time.
@@ -474,8 +474,7 @@ class MockVehicle:
                 and (sim.landed_state != LandedState.ON_GROUND or sim.has_flown)
                 and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
                 and sim.datalink_silence_s() < 0.5 * loss_s):
-            fast = clock.idle_s / SELF_FLYING_SPEEDUP
-            return fast, fast
+            return clock.idle_s, clock.idle_s / SELF_FLYING_SPEEDUP
         return clock.hold_s, clock.idle_s
 
     def _send_due(self, now_s: float) -> None:

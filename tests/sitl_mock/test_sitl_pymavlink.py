@@ -163,9 +163,19 @@ async def test_offboard_loss_triggers_the_failsafe(gcs: Gcs, failsafe: str, plan
         await asyncio.sleep(0.02)
         t_last = gcs.last_answered_ms / 1000.0  # type: ignore[attr-defined]
         expected = FlightMode.AUTO_LOITER if failsafe == "hold" else FlightMode.AUTO_LAND
-        hb = await gcs.wait_for("HEARTBEAT", lambda m: m.custom_mode != FlightMode.OFFBOARD.custom_mode,
-                                timeout=3.0)
-        t_failsafe = vehicle.truth().time_s
+        before_ms: list[int] = []
+
+        def left_offboard(m) -> bool:
+            if m.custom_mode == FlightMode.OFFBOARD.custom_mode:
+                return False
+            # the mode change's heartbeat goes out before that step's telemetry: the latest sample is the
+            # step before (the vehicle flies on at its own pace once in Hold or Land, so its clock now says
+            # nothing)
+            before_ms.append(gcs.latest["LOCAL_POSITION_NED"].time_boot_ms)
+            return True
+
+        hb = await gcs.wait_for("HEARTBEAT", left_offboard, timeout=3.0)
+        t_failsafe = before_ms[0] / 1000.0 + vehicle.dt
         assert hb.custom_mode == expected.custom_mode and hb.base_mode & ARMED
         # loss detected at the first step more than COM_OF_LOSS_T after the last setpoint (read a step late)
         assert 1.0 < t_failsafe - t_last <= 1.0 + 0.04, (t_last, t_failsafe)

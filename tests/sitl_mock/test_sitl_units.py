@@ -350,7 +350,8 @@ async def test_lockstep_asks_its_pace_again_at_once_when_told_the_vehicle_change
 
 async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_link_is_alive() -> None:
     """Armed in Hold or Land after OFFBOARD, in the air or landed from it (the bring-down), the lockstep
-    mock waits for no setpoint and steps 20 times faster than real time; on the ground before a take-off
+    mock waits one model period for a setpoint and then steps 20 times faster than real time; on the ground
+    before a take-off
     (armed too), before the first OFFBOARD, in OFFBOARD, disarmed, or once its clock is half of
     COM_DL_LOSS_T past the last sign of a link, it waits for a late setpoint and steps at real time."""
     from mavwire import FlightMode, LandedState
@@ -361,7 +362,7 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     mock = MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast"))
     sim, clock = mock._sim, mock._clock
     dt = mock.dt
-    real, fast = (0.5, dt), (dt / SELF_FLYING_SPEEDUP, dt / SELF_FLYING_SPEEDUP)
+    real, fast = (0.5, dt), (dt, dt / SELF_FLYING_SPEEDUP)
     assert mock._lockstep_pace() == real  # disarmed on the ground
     sim.link_heard()
     assert sim.arm() == 0 and sim.mode == FlightMode.AUTO_LOITER
