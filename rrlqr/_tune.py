@@ -88,7 +88,13 @@ class SetpointLimits:
 
     def apply(self, sp: np.ndarray) -> tuple[np.ndarray, bool]:
         """Limit a ``(4,)`` setpoint; returns the limited copy and whether anything was limited."""
-        north, east, down, yaw_rate = (float(v) for v in np.asarray(sp, dtype=float))
+        limited, saturated = self.limit(*np.asarray(sp, dtype=float).tolist())
+        return np.array(limited), saturated
+
+    def limit(self, north: float, east: float, down: float,
+              yaw_rate: float) -> tuple[tuple[float, float, float, float], bool]:
+        """:meth:`apply` on the four numbers (m/s, m/s, m/s, rad/s) of one setpoint: the limited ones and
+        whether anything was limited."""
         saturated = False
         h = math.hypot(north, east)
         if h > self.horizontal_speed_m_s:
@@ -99,7 +105,7 @@ class SetpointLimits:
             down, saturated = math.copysign(self.vertical_speed_m_s, down), True
         if abs(yaw_rate) > self.yaw_rate_rad_s:
             yaw_rate, saturated = math.copysign(self.yaw_rate_rad_s, yaw_rate), True
-        return np.array([north, east, down, yaw_rate]), saturated
+        return (north, east, down, yaw_rate), saturated
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,8 @@ class TrackingController:
         self.origin_ned_m = np.zeros(3) if origin_ned_m is None else origin_ned_m
         self.start_time_s = 0.0
         self._axes = lay.axis_indices
-        self._held = np.array([i for i in range(4) if i not in self._axes], dtype=int)
+        self._axes_list = [int(i) for i in self._axes]
+        self._held_list = [i for i in range(4) if i not in self._axes_list]  # held in position, not modelled
         self._yaw_rows = lay.yaw_rows()
         self._H = lay.history
         self._preview = vehicle.relative_degrees
@@ -303,20 +304,21 @@ class TrackingController:
         else:
             x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
         u = u_ff + self.K @ x
-        sp = np.empty(4)
-        sp[self._axes] = self.vehicle.setpoint_from_input(u)
-        if len(self._held):
-            h = self._held
-            err = ref[4 + h] - s[4 + h]
-            err[h == 3] = wrap_angle(err[h == 3])
-            sp[h] = ref[h] + self.hold_gain_1_s * err
-        if not np.isfinite(sp).all():  # pragma: no cover - finite inputs give finite outputs
-            sp = np.zeros(4)
-        limited, saturated = self.limits.apply(sp)
-        self._sent.append(limited)
+        # the setpoint as four plain numbers: on the 100 Hz path numpy's per-call cost on 4-vectors is most
+        # of the work (the same arithmetic, element by element)
+        sp = [0.0] * 4
+        for axis, v in zip(self._axes_list, self.vehicle.setpoint_from_input(u).tolist(), strict=True):
+            sp[axis] = v
+        for axis in self._held_list:  # position hold on the axes the model leaves out
+            err = float(ref[4 + axis] - s[4 + axis])
+            sp[axis] = float(ref[axis]) + self.hold_gain_1_s * (wrap_angle(err) if axis == 3 else err)
+        if not all(map(math.isfinite, sp)):  # pragma: no cover - finite inputs give finite outputs
+            sp = [0.0] * 4
+        limited, saturated = self.limits.limit(*sp)
+        self._sent.append(np.array(limited))
         e8 = s - ref
         e8[7] = wrap_angle(float(e8[7]))
-        return ControlOutput(VelocitySetpointNed(*limited.tolist()), ref, x, u, saturated, e8)
+        return ControlOutput(VelocitySetpointNed(*limited), ref, x, u, saturated, e8)
 
 
 class ReferenceVelocityController(TrackingController):
