@@ -467,6 +467,7 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     AG = np.empty((n, 2 * n))  # [A_k, G_k], the right-hand side of each step's solve
     eye = _eye(n)
     tol2 = tol * tol
+    bound = float(Hr.dot(Hr))  # at least ||H_k||_F^2
     gesv, isfinite = _gesv, math.isfinite
     for _ in range(max_iter):
         W = Gk.dot(Hk)
@@ -478,17 +479,24 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
             X = np.linalg.solve(W, AG)         # numpy's outcome for a singular or non-finite W
         V1 = X[:, :n]
         AkT = Ak.T
-        D = AkT.dot(Hk.dot(V1))                # H_{k+1} - H_k = A_k^T H_k V1
-        S[...] = D.T
-        S += D
-        S *= 0.5
-        Hk += S
+        D = AkT.dot(Hk.dot(V1))                # H_{k+1} - H_k = A_k^T H_k V1 (symmetric but for rounding)
+        Hk += D
         Dr = D.reshape(-1)
-        num, den = Dr.dot(Dr), Hr.dot(Hr)
-        if not isfinite(num + den):
+        num = Dr.dot(Dr)
+        if not isfinite(num):
             break
-        if num <= tol2 * den:
-            return Hk                          # (G_{k+1} and A_{k+1} are not needed)
+        # ||H_{k+1}|| <= ||H_k|| + ||D||: the norm itself is worked out only once the change could pass the
+        # test against that bound
+        bound = (math.sqrt(bound) + math.sqrt(num)) ** 2
+        if num <= tol2 * bound:
+            bound = Hr.dot(Hr)
+            if not isfinite(bound):
+                break
+            if num <= tol2 * bound:
+                S[...] = Hk.T                  # (G_{k+1} and A_{k+1} are not needed)
+                S += Hk
+                S *= 0.5
+                return S
         Gk += Ak.dot(X[:, n:]).dot(AkT)        # G_{k+1} = G_k + A_k V2 A_k^T
         Ak = Ak.dot(V1)                        # A_{k+1} = A_k V1
     raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "

@@ -98,12 +98,16 @@ def as_vertex_stack(name: str, value: Any, *, shape: tuple[int, int]) -> np.ndar
     return np.stack(mats)
 
 
+#: Refused where a number is asked for, although ``float()`` takes them.
+_NOT_NUMBERS = (bool, str, bytes)
+
+
 def as_positive_scalar(name: str, value: Any, *, greater_than: float = 0.0) -> float:
     """A finite number strictly greater than ``greater_than``, as float; ``ValueError`` naming ``name``.
 
     Booleans and strings are refused (``True`` is not a time constant, ``"1"`` is not a number).
     """
-    if not isinstance(value, bool | str | bytes):
+    if not isinstance(value, _NOT_NUMBERS):
         try:
             x = float(value)
         except (TypeError, ValueError):
