@@ -38,18 +38,18 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from mavwire import add_plant_arguments
 from rrlqr import (
+    GainFile,
     MarginRequirements,
     Weights,
     check_gain_for_model,
     design,
     load_gain,
-    read_mapping,
     tuning_requirements,
 )
 from rrlqr.cli import OneLineParser
@@ -99,47 +99,54 @@ from .transports import CommandError, LinkError, open_transport, parse_url
 __all__ = ["EXIT_CODES", "build_parser", "describe_control", "load_vehicle", "main"]
 
 
-def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> tuple[np.ndarray, str, Weights | None,
-                                                                     float | None]:
-    """The gain, where it comes from, and the weights and ``mu`` it was designed with (``None``: unknown)."""
+class _FlownGain(NamedTuple):
+    """The gain to fly, where it comes from, and the design it came from (``None``: not recorded)."""
+
+    K: np.ndarray
+    note: str
+    weights: Weights | None
+    mu: float | None
+    form: str | None
+    beta: float | None
+
+
+def _gain(args: argparse.Namespace, vehicle: VehicleModel) -> _FlownGain:
+    """The gain (designed at start-up, or ``--gain``'s file, read once) and the design it came from."""
     if args.gain is None:
         r = design(vehicle.model, vehicle.weights, form=vehicle.form, mu=vehicle.mu, beta=vehicle.beta,
                    method="doubling")
         note = f"designed at start-up ({vehicle.form} form, mu {vehicle.mu:g})"
-        return r.K, note, vehicle.weights, vehicle.mu
+        return _FlownGain(r.K, note, vehicle.weights, vehicle.mu, vehicle.form, vehicle.beta)
     g = load_gain(args.gain)
     check_gain_for_model(g, vehicle.model, source=f"--gain {args.gain}")
-    return g.K, f"from {args.gain}", _gain_file_weights(args.gain, vehicle), g.mu
+    weights = _gain_file_weights(g, args.gain, vehicle)
+    return _FlownGain(g.K, f"from {args.gain}", weights, g.mu, g.form, g.beta)
 
 
-def _gain_file_weights(path: Path, vehicle: VehicleModel) -> Weights | None:
-    """The weights a gain file says it was designed with (``Q`` and ``R``, at the top level or under
-    ``weights``), or ``None`` when it does not say."""
-    data = read_mapping(path)
-    section = data.get("weights") if isinstance(data.get("weights"), dict) else data
-    if "Q" not in section or "R" not in section:
+def _gain_file_weights(g: GainFile, path: Path, vehicle: VehicleModel) -> Weights | None:
+    """The weights a gain file says it was designed with (:attr:`rrlqr.GainFile.Q` and ``R``), checked
+    against the model's sizes, or ``None`` when it does not say."""
+    if g.Q is None or g.R is None:
         return None
     n, m = vehicle.model.n, vehicle.model.m
     try:
-        return Weights(as_matrix("Q", section["Q"], shape=(n, n)), as_matrix("R", section["R"], shape=(m, m)),
-                       np.eye(n))
+        return Weights(as_matrix("Q", g.Q, shape=(n, n)), as_matrix("R", g.R, shape=(m, m)), np.eye(n))
     except ValueError as exc:
         raise ValueError(f"--gain {path}: {exc}") from None
 
 
-def _online_vehicle(args: argparse.Namespace, vehicle: VehicleModel, weights: Weights | None,
-                    mu: float | None) -> VehicleModel:
+def _online_vehicle(args: argparse.Namespace, vehicle: VehicleModel, gain: _FlownGain) -> VehicleModel:
     """The model ``--online`` re-designs with: the gain's own design settings (the model's, or those a
     ``--gain`` file records; ``ValueError``, exit 2, when the file does not say them)."""
     if args.gain is None:
         return vehicle
-    g = load_gain(args.gain)
-    if weights is None or mu is None or g.form not in ("closed", "block"):
+    if gain.weights is None or gain.mu is None or gain.form not in ("closed", "block"):
         raise ValueError(f"--online with --gain {args.gain}: the file does not record the design it came "
-                         "from (form, mu, Q and R, as 'rrlqr design --format json' writes them), so the gain "
-                         "cannot be re-designed the same way; leave --gain out to start from the model's own "
-                         "design")
-    return dataclasses.replace(vehicle, weights=weights, mu=float(mu), form=g.form, beta=g.beta)
+                         "from (form, mu, Q and R, as 'rrlqr design --format json' and 'rrlqr tune --output' "
+                         "write them), so the gain cannot be re-designed the same way; leave --gain out to "
+                         "start from the model's own design")
+    return dataclasses.replace(vehicle, weights=gain.weights, mu=float(gain.mu), form=gain.form,
+                               beta=gain.beta)
 
 
 def _online_designer(args: argparse.Namespace, vehicle: VehicleModel) -> OnlineDesigner:
@@ -203,8 +210,9 @@ async def _fly(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _check_plot_target(args.plot)
     vehicle, model_note, covers = load_vehicle_and_notes(args.model, args.rate)
-    K, gain_note, weights, mu = _gain(args, vehicle)
-    designer = (_online_designer(args, _online_vehicle(args, vehicle, weights, mu)) if args.online
+    gain = _gain(args, vehicle)
+    K, gain_note, weights, mu = gain.K, gain.note, gain.weights, gain.mu
+    designer = (_online_designer(args, _online_vehicle(args, vehicle, gain)) if args.online
                 else None)  # bad input before the gain check
     traj = _trajectory(args)
     fence, divergence = supervision(args)

@@ -24,11 +24,11 @@ every file of settings (:func:`rrlqr.validation.check_keys`).
 
 Gain file (JSON): the object printed by ``rrlqr design --format json`` (keys ``K``, ``P``, ``L``,
 ``iterations``, ``residual``, ``spectral_radius``, ``form``, ``mu``, ``beta``, ``dt``, ``model``,
-``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, ``margins`` (the gain's
-:meth:`rrlqr.StabilityMargins.as_dict` over the polytope it was designed for), and ``K_sequence`` for finite
-horizons) or written by ``rrlqr tune --output`` (the same keys, plus ``knobs``: the tuned knobs, weights
-and criterion), read back by :func:`load_gain`. Files without ``margins`` or ``knobs`` (older ones) are
-read all the same.
+``model_sha256``, ``n``, ``m``, ``rho``, ``states``, ``inputs``, ``Q`` and ``R`` (the weights it was
+designed with), ``margins`` (the gain's :meth:`rrlqr.StabilityMargins.as_dict` over the polytope it was
+designed for), and ``K_sequence`` for finite horizons) or written by ``rrlqr tune --output`` (the same
+keys but ``Q`` and ``R``, plus ``knobs``: the tuned knobs, weights and criterion), read back by
+:func:`load_gain`. Files without ``margins``, ``knobs`` or weights (older ones) are read all the same.
 """
 
 from __future__ import annotations
@@ -231,7 +231,9 @@ class GainFile:
     """A gain read back from a gain file: ``K (m, n)``, its sample time and provenance.
 
     ``margins`` and ``knobs`` are the file's sections of those names (``None`` when absent): the margins
-    recorded when the gain was written, and the knobs ``rrlqr tune`` chose.
+    recorded when the gain was written, and the knobs ``rrlqr tune`` chose. ``Q`` and ``R`` are the weights
+    the gain was designed with, when the file records them (``None`` otherwise; shapes as written, checked
+    by whoever re-designs with them).
     """
 
     K: np.ndarray
@@ -246,6 +248,20 @@ class GainFile:
     inputs: tuple[str, ...] = ()
     margins: dict[str, Any] | None = None
     knobs: dict[str, Any] | None = None
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
+
+
+def _gain_weights(data: Mapping[str, Any], path: str | Path) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``Q`` and ``R`` of a gain file: at the top level (``rrlqr design``), in a ``weights`` section, or in
+    ``knobs`` (``rrlqr tune``); ``(None, None)`` when it records neither."""
+    for section in (data, data.get("weights"), data.get("knobs")):
+        if isinstance(section, Mapping) and "Q" in section and "R" in section:
+            try:
+                return as_matrix("Q", section["Q"]), as_matrix("R", section["R"])
+            except ValueError as exc:
+                raise ValueError(f"{path}: {exc}") from None
+    return None, None
 
 
 def load_gain(path: str | Path) -> GainFile:
@@ -266,11 +282,12 @@ def load_gain(path: str | Path) -> GainFile:
     for key in ("margins", "knobs"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"{path}: '{key}' must be an object")
+    Q, R = _gain_weights(data, path)
     try:
         return GainFile(K, float(dt), str(data.get("model", Path(path).stem)), data.get("model_sha256"),
                         data.get("form"), None if data.get("mu") is None else float(data["mu"]),
                         None if beta is None else float(beta), None if rho is None else float(rho), **labels,
-                        margins=data.get("margins"), knobs=data.get("knobs"))
+                        margins=data.get("margins"), knobs=data.get("knobs"), Q=Q, R=R)
     except (TypeError, ValueError):
         raise ValueError(f"{path}: dt, mu, beta and rho must be numbers") from None
 

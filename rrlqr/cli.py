@@ -290,6 +290,8 @@ def _design_payload(args: argparse.Namespace) -> dict[str, Any]:
         "format": "rrlqr-gain", "version": 1, "model": st.label, "model_sha256": model_digest(st.model),
         "n": st.model.n, "m": st.model.m, "dt": st.model.dt, "form": st.form, "mu": st.mu, "beta": st.beta,
         "rho": args.rho, "states": list(st.states), "inputs": list(st.inputs),
+        # the weights it was designed with: what a re-design of the same gain needs (offboard fly --online)
+        "Q": _rows(np.asarray(st.weights.Q)), "R": _rows(np.asarray(st.weights.R)),
     }
     if args.horizon is not None:
         if args.horizon < 1:
@@ -537,9 +539,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
                "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
                "inputs": list(g.inputs)}
-    for key in ("margins", "knobs"):  # carried over when the gain file records them
+    for key in ("margins", "knobs", "Q", "R"):  # carried over when the gain file records them
         if getattr(g, key) is not None:
-            payload[key] = getattr(g, key)
+            payload[key] = getattr(g, key) if key in ("margins", "knobs") else _rows(getattr(g, key))
     _write(payload, args.format, args.output, args.prefix)
     return 0
 

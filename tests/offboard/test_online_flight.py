@@ -112,6 +112,22 @@ def test_in_real_time_the_design_runs_in_its_own_process(capsys):
     assert s["completed"] and r["executor"] == "process" and r["proposals"] >= 1 and not r["refused"]
 
 
+def test_a_gain_written_by_rrlqr_design_is_re_designed_online(capsys, tmp_path):
+    """The file ``rrlqr design --format json`` writes records its design (form, mu, Q and R): ``--online``
+    takes it and re-designs from it."""
+    from rrlqr.cli import main as rrlqr_main
+
+    path = tmp_path / "gain.json"
+    assert rrlqr_main(["design", "--example", "px4", "--format", "json", "--output", str(path)]) == 0
+    capsys.readouterr()
+    code = main(["fly", "--fast", "--quiet", "--json", "--online", "--gain", str(path),
+                 "--trajectory", "hover", "--period", "4"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    s = json.loads(out.out)
+    assert s["completed"] and s["online"]["proposals"] >= 1, s["online"]
+
+
 def test_a_gain_file_that_does_not_say_its_design_is_not_re_designed(capsys, tmp_path):
     """--online re-designs with the knobs of the gain flown: a file without them is refused, before
     anything is flown."""

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrlqr import design, examples
+from rrlqr import design, examples, load_gain
 from rrlqr.cli import c_prefix, gain_digest, main
 
 
@@ -39,6 +39,29 @@ def test_design_json_has_the_documented_keys(capsys):
     K = np.array(out["K"])
     assert K.shape == (4, 8) and np.abs(K - examples.K_PAPER_QUADROTOR).max() < 1.0
     assert out["spectral_radius"] < 1.0 and out["form"] == "closed" and out["mu"] == 1e10
+
+
+def test_a_gain_file_records_the_weights_it_was_designed_with(tmp_path, capsys):
+    """``rrlqr design`` writes Q and R; load_gain reads them back from there, from a ``weights`` section or
+    from a tuned file's ``knobs``; export carries them; a file without them gives None."""
+    gain = tmp_path / "gain.json"
+    assert main(["design", "--example", "quadrotor", "--format", "json", "--output", str(gain)]) == 0
+    ex = examples.quadrotor()
+    g = load_gain(gain)
+    np.testing.assert_array_equal(g.Q, ex.weights.Q)
+    np.testing.assert_array_equal(g.R, ex.weights.R)
+    data = json.loads(gain.read_text())
+    Q, R = data.pop("Q"), data.pop("R")
+    for where in ("weights", "knobs"):
+        other = tmp_path / f"{where}.json"
+        other.write_text(json.dumps({**data, where: {"Q": Q, "R": R}}))
+        np.testing.assert_array_equal(load_gain(other).Q, ex.weights.Q)
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(data))
+    assert load_gain(bare).Q is None and load_gain(bare).R is None
+    assert main(["export", str(gain), "--format", "json"]) == 0
+    exported = json.loads(capsys.readouterr().out)
+    assert exported["Q"] == Q and exported["R"] == R
 
 
 def test_design_horizon_gives_the_sequence(capsys):
