@@ -450,8 +450,8 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     terminal cost, so it converges quadratically to the stabilizing solution.
     """
     # Every operand of a product below is C- or F-contiguous (numpy copies any other view before calling
-    # BLAS, and adds views of mixed layout slowly), the sums are done in place, and ``S[...] = D.T`` then
-    # ``S += D`` is numpy's cheapest ``D + D^T`` on small arrays.
+    # BLAS, and adds views of mixed layout slowly), the sums are done in place, and ``S[...] = X.T`` then
+    # ``S += X`` is numpy's cheapest ``X + X^T`` on small arrays.
     n = d.A.shape[0]
     Ak = d.A
     Gk = d.B.dot(_solve(d.R, d.B.T))
@@ -462,7 +462,7 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     Hk = np.empty((n, n))
     Hk[...] = d.Q.T
     Hk += d.Q
-    Hk *= 0.5  # exactly symmetric, and so is every H_k below: H_k + (D + D^T) / 2
+    Hk *= 0.5  # symmetric; each increment D is symmetric but for rounding, so H_k is symmetrized at the end
     Hr = Hk.reshape(-1)  # a view: H_k raveled, updated with it
     AG = np.empty((n, 2 * n))  # [A_k, G_k], the right-hand side of each step's solve
     eye = _eye(n)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections.abc import Callable
 
 __all__ = ["Clock", "Lockstep", "RealTime"]
@@ -131,6 +132,9 @@ class Lockstep:
         self._last_wall: float | None = None
         self._idle = True  # stepping on its own (no setpoint within hold_s)
         self._waiting: asyncio.Future[None] | None = None  # the run loop's wait, while it waits
+        self._setpoint_wall: float | None = None
+        #: Wall time between the last two setpoints, s (inf before the second): how the stream is paced.
+        self.setpoint_gap_s = math.inf
 
     def start(self) -> None:
         """Start the idle timer (call from the event loop)."""
@@ -144,7 +148,10 @@ class Lockstep:
         """Run one step now (a setpoint arrived) and restart the idle timer."""
         self._k += 1
         tick()
-        self._last_wall = asyncio.get_running_loop().time()
+        now = asyncio.get_running_loop().time()
+        if self._setpoint_wall is not None:
+            self.setpoint_gap_s = now - self._setpoint_wall
+        self._setpoint_wall = self._last_wall = now
         self._idle = False
 
     def repace(self) -> None:

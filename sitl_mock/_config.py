@@ -77,10 +77,11 @@ class MockConfig:
     fast_idle_s : float or None
         Fast mode: wall time per step while the vehicle steps by itself, s. It steps by itself only once no
         setpoint has come for 0.5 s of wall time (or ``fast_idle_s`` if longer): until then it waits for a
-        late controller (see :class:`sitl_mock.Lockstep`). Default (None): one model period; and 1/20 of it
-        for a vehicle that flies itself (armed and in the air, in Hold or Land) while its clock stays within
-        half of COM_DL_LOSS_T of the last sign of life of a link, with COM_DL_LOSS_T at least 4 s (so that a
-        ground station's 1 Hz heartbeat always keeps the data link alive).
+        late controller (see :class:`sitl_mock.Lockstep`). Default (None): one model period; and 1/20 of it,
+        after a wait of twice the last gap between setpoints (one period to 0.5 s), for a vehicle that flies
+        itself after a controller flew it (armed, in Hold or Land after OFFBOARD, in the air or landed from
+        it) while its clock stays within half of COM_DL_LOSS_T of the last sign of life of a link, with
+        COM_DL_LOSS_T at least 4 s (see :meth:`sitl_mock.MockVehicle._lockstep_pace`).
     process_noise_std : float or 8 floats
         Standard deviation of the noise added to the state after each step, per state (units of the state,
         per step). A single number applies to the four velocity states only. Linear plant only (the

@@ -144,6 +144,10 @@ _POSITION_TARGET_INTERVAL_S = 0.1
 #: COM_DL_LOSS_T (s) it does so with (a 1 Hz heartbeat must keep the data link alive).
 SELF_FLYING_SPEEDUP = 20.0
 SELF_FLYING_MIN_DL_LOSS_S = 4.0
+#: Lockstep: how far (s of its clock) past the last sign of life of a link a vehicle that flies itself runs
+#: ahead of real time: a client that sends its heartbeat once a second of the vehicle's clock (ours does)
+#: keeps it fast, and is never more than this behind the vehicle (its commands answered in time).
+SELF_FLYING_LEAD_S = 1.5
 
 _INT_PARAM_TYPES = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8,
                     mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16,
@@ -456,16 +460,18 @@ class MockVehicle:
 
         A vehicle that flies itself after a controller flew it (armed, in Hold or Land, since OFFBOARD, in
         the air or landed from it, where COM_DISARM_LAND counts: the bring-down) follows no setpoint: it
-        waits one model period of wall time for one (a stream that goes on still steps it, in lockstep),
-        not 0.5 s, and then steps :data:`SELF_FLYING_SPEEDUP` times faster than real time, as long as its
-        clock stays within half of COM_DL_LOSS_T of the last sign of life of a link and COM_DL_LOSS_T is at
-        least :data:`SELF_FLYING_MIN_DL_LOSS_S`: a ground station's heartbeat may come once a second of wall
-        time and the data-link-loss failsafe counts vehicle time, so that a live link is never taken for a
-        lost one (at most half of COM_DL_LOSS_T plus one second of silence) while a dead one still trips
-        the failsafe. Otherwise (OFFBOARD, whose controller may be late;
-        before the controller's first OFFBOARD; on the ground before a take-off, where COM_DISARM_PRFLT
-        counts; disarmed; a silent link) it waits the clock's ``hold_s`` for a late setpoint and then
-        steps at real time.
+        waits for one twice the wall time between the last two setpoints (at least one model period, at most
+        the usual 0.5 s: a stream that goes on keeps it in lockstep, one that stopped is not waited for),
+        and then steps :data:`SELF_FLYING_SPEEDUP` times faster than real time, as long as its
+        clock stays within :data:`SELF_FLYING_LEAD_S` (and half of COM_DL_LOSS_T) of the last sign of life of
+        a link and COM_DL_LOSS_T is at least :data:`SELF_FLYING_MIN_DL_LOSS_S`. A ground station's
+        heartbeat may come once a second of wall time and the data-link-loss failsafe counts vehicle time,
+        so that a live link is never taken for a lost one (at most half of COM_DL_LOSS_T plus one second of
+        silence) while a dead one still trips the failsafe; and a client that reads the telemetry slower
+        than the vehicle sends it falls at most that far behind (its commands are answered in time).
+        Otherwise (OFFBOARD, whose controller may be late; before the controller's first OFFBOARD; on the
+        ground before a take-off, where COM_DISARM_PRFLT counts; disarmed; a silent link) it waits the
+        clock's ``hold_s`` for a late setpoint and then steps at real time.
         """
         sim, clock = self._sim, self._clock
         assert isinstance(clock, Lockstep)
@@ -473,8 +479,10 @@ class MockVehicle:
         if (sim.armed and sim.flown_offboard and sim.mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND)
                 and (sim.landed_state != LandedState.ON_GROUND or sim.has_flown)
                 and loss_s >= SELF_FLYING_MIN_DL_LOSS_S
-                and sim.datalink_silence_s() < 0.5 * loss_s):
-            return clock.idle_s, clock.idle_s / SELF_FLYING_SPEEDUP
+                and sim.datalink_silence_s() < min(0.5 * loss_s, SELF_FLYING_LEAD_S)):
+            # a stream that goes on keeps it in lockstep: twice its last gap, one period at least
+            hold = min(clock.hold_s, max(clock.idle_s, 2.0 * clock.setpoint_gap_s))
+            return hold, clock.idle_s / SELF_FLYING_SPEEDUP
         return clock.hold_s, clock.idle_s
 
     def _send_due(self, now_s: float) -> None:

@@ -62,7 +62,7 @@ from rrlqr.validation import as_positive_scalar
 from rrlqr.vehicles import STATE_LABELS
 
 from ..transports._setpoints import PositionTargetNed, VelocitySetpointNed
-from ..transports._transport import CommandError, LinkError, Telemetry, Transport
+from ..transports._transport import CommandError, LinkError, TargetEcho, Telemetry, Transport
 from ._controller import ControlOutput, TrackingController
 from ._echo import EchoCheck, SetpointEchoMonitor
 from ._supervisor import AbortLimits, Geofence, TrackingMonitor, stale_sample
@@ -818,10 +818,9 @@ class Flight:
             return f"vehicle left OFFBOARD during tracking (now {st.mode}{pilot})"
         return self.monitor.update(vehicle_s, out.position_error_m, out.saturated, self._height_m(tel))
 
-    def _check_echo(self, vehicle_s: float) -> str | None:
-        """The setpoint echo check on the newest echo, against the setpoints sent before this period's;
-        notes once whether the vehicle streams one."""
-        echo = getattr(self.transport, "latest_target", None)
+    def _check_echo(self, vehicle_s: float, echo: TargetEcho | None) -> str | None:
+        """The setpoint echo check on ``echo`` (the newest before this period's send), against the setpoints
+        sent before this period's; notes once whether the vehicle streams one."""
         cause = None if echo is None else self.echo.update(echo)
         if not self._echo_noted:
             if self.echo.active:
@@ -888,14 +887,17 @@ class Flight:
                 if phase is Phase.TRACK:
                     self._errors.append((t_ref, out.position_error_m))
                 await self._abort_tracking(cause)
+            # The echo check compares what the vehicle followed, as the newest echo before this send shows,
+            # with the setpoints sent before this one: it runs once this one went out (off the receive-to-send
+            # path), in this period. A transport whose send waits (MAVSDK) may meanwhile receive an echo of
+            # this very setpoint, which is left to the next period's check.
+            echo = getattr(tr, "latest_target", None)
             if isinstance(out.setpoint, PositionTargetNed):
                 await tr.send_position_target(out.setpoint)
             else:
                 await tr.send_velocity(out.setpoint)
             latency = (loop.time() - tel.received_s) * 1e3 if fresh else float("nan")
-            # The echo check compares what the vehicle follows with the setpoints sent before this one, never
-            # with this one: it runs once this one went out (off the receive-to-send path), in this period.
-            echo_cause = self._check_echo(vehicle_s) if phase is Phase.TRACK else None
+            echo_cause = self._check_echo(vehicle_s, echo) if phase is Phase.TRACK else None
             self.echo.sent(vehicle_s, out.setpoint)
             self.summary.setpoints_sent += 1
             if phase is Phase.TRACK:

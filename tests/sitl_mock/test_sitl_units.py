@@ -352,11 +352,11 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     """Armed in Hold or Land after OFFBOARD, in the air or landed from it (the bring-down), the lockstep
     mock waits one model period for a setpoint and then steps 20 times faster than real time; on the ground
     before a take-off
-    (armed too), before the first OFFBOARD, in OFFBOARD, disarmed, or once its clock is half of
-    COM_DL_LOSS_T past the last sign of a link, it waits for a late setpoint and steps at real time."""
+    (armed too), before the first OFFBOARD, in OFFBOARD, disarmed, or once its clock is 1.5 s (or half of
+    COM_DL_LOSS_T) past the last sign of a link, it waits for a late setpoint and steps at real time."""
     from mavwire import FlightMode, LandedState
     from sitl_mock import MockConfig, MockVehicle
-    from sitl_mock._mock import SELF_FLYING_SPEEDUP
+    from sitl_mock._mock import SELF_FLYING_LEAD_S, SELF_FLYING_SPEEDUP
     from sitl_mock._vehicle import parse_position_target
 
     mock = MockVehicle(MockConfig(url="udpin://127.0.0.1:0", speed="fast"))
@@ -369,9 +369,12 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     assert mock._lockstep_pace() == real  # armed on the ground: COM_DISARM_PRFLT counts real time
     assert sim.takeoff(2.0) == 0
     assert mock._lockstep_pace() == real  # taking off
-    while sim.mode != FlightMode.AUTO_LOITER:
+    for _ in range(round(30.0 / dt)):
+        if sim.mode == FlightMode.AUTO_LOITER:
+            break
         clock.external_step(sim.step)
         sim.link_heard()
+    assert sim.mode == FlightMode.AUTO_LOITER
     assert mock._lockstep_pace() == real  # holding before the controller's OFFBOARD: nothing changes
     hover = parse_position_target(1, 0b0101_1100_0111, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                   0.0, 0.0, current_yaw_rad=0.0, limits=mock.config.limits).setpoint
@@ -382,20 +385,29 @@ async def test_a_lockstep_vehicle_that_flies_itself_runs_fast_only_while_its_lin
     assert sim.set_mode(FlightMode.OFFBOARD) == 0
     assert mock._lockstep_pace() == real  # a controller flies it: wait for a late one
     assert sim.set_mode(FlightMode.AUTO_LOITER) == 0 and mock._lockstep_pace() == fast
-    half = 0.5 * mock.params["COM_DL_LOSS_T"]
-    for _ in range(round(half / dt) - 2):
+    gap = clock.setpoint_gap_s
+    clock.setpoint_gap_s = 0.2  # a stream of setpoints 0.2 s apart that goes on: waited for, twice its gap
+    assert mock._lockstep_pace() == (0.4, fast[1])
+    clock.setpoint_gap_s = gap
+    lead = min(0.5 * mock.params["COM_DL_LOSS_T"], SELF_FLYING_LEAD_S)
+    for _ in range(round(lead / dt) - 2):
         clock.external_step(sim.step)
-    assert mock._lockstep_pace() == fast  # heard less than half the data-link-loss time ago
+    assert mock._lockstep_pace() == fast  # heard within the lead (and half the data-link-loss time)
     for _ in range(3):
         clock.external_step(sim.step)
     assert mock._lockstep_pace() == real  # silent for longer: real time, so the failsafe means real silence
     sim.link_heard()
     assert sim.land() == 0 and mock._lockstep_pace() == fast
-    while sim.landed_state != LandedState.ON_GROUND:
+    for _ in range(round(30.0 / dt)):
+        if sim.landed_state == LandedState.ON_GROUND:
+            break
         clock.external_step(sim.step)
         sim.link_heard()
-    assert sim.armed and mock._lockstep_pace() == fast  # landed: COM_DISARM_LAND counts vehicle time
-    while sim.armed:
+    assert sim.landed_state == LandedState.ON_GROUND and sim.armed
+    assert mock._lockstep_pace() == fast  # landed: COM_DISARM_LAND counts vehicle time
+    for _ in range(round(30.0 / dt)):
+        if not sim.armed:
+            break
         clock.external_step(sim.step)
         sim.link_heard()
-    assert mock._lockstep_pace() == real  # disarmed itself: nothing of the flight is left to run fast
+    assert not sim.armed and mock._lockstep_pace() == real  # disarmed itself: nothing left to run fast
