@@ -115,7 +115,6 @@ class TrackingController:
         self._axes = lay.axis_indices
         self._axes_list = [int(i) for i in self._axes]
         self._held_list = [i for i in range(4) if i not in self._axes_list]  # held in position, not modelled
-        self._yaw_rows = lay.yaw_rows()
         self._H = lay.history
         self._preview = vehicle.relative_degrees
         self._preview_max = int(self._preview.max(initial=0))
@@ -129,7 +128,7 @@ class TrackingController:
         self._sp_table = vehicle.feedforward_table(self._table)
         self._tel: deque[np.ndarray] = deque(maxlen=self._H + 1)
         self._sent: deque[np.ndarray] = deque(maxlen=max(self._H, 1))
-        self._yaw_row = int(self._yaw_rows[0]) if len(self._yaw_rows) == 1 else None
+        self._yaw_row_list = [int(r) for r in lay.yaw_rows()]  # the headings of x, wrapped one by one
         # the model state as one gather from [telemetry rows (H + 1, 8); setpoint rows (H, 4)], flattened:
         # the indices of Layout.form's mapping (telemetry j samples ago is row H - j, a setpoint j ago H - j)
         H = self._H
@@ -299,10 +298,8 @@ class TrackingController:
         ref, x_ref, u_ff = grid if grid is not None else self._evaluated_terms(t)
         history = np.concatenate([*self._tel, *list(self._sent)[-H:]]) if H else s
         x = history[self._gather] - x_ref
-        if self._yaw_row is not None:  # the usual one heading: wrapped as a number
-            x[self._yaw_row] = wrap_angle(float(x[self._yaw_row]))
-        else:
-            x[self._yaw_rows] = wrap_angle(x[self._yaw_rows])
+        for r in self._yaw_row_list:  # as numbers: numpy's per-call cost is most of the work on one entry
+            x[r] = wrap_angle(float(x[r]))
         u = u_ff + self.K @ x
         # the setpoint as four plain numbers: on the 100 Hz path numpy's per-call cost on 4-vectors is most
         # of the work (the same arithmetic, element by element)

@@ -284,7 +284,7 @@ class PymavlinkTransport(Transport):
         self._state_at_latest = (st.armed, st.mode, st.landed_state)
         self._new_sample.set()
         hb_wall, hb_vehicle = self._heartbeat_sent
-        if hb_vehicle != hb_vehicle:  # no sample had come before our last heartbeat: count from this one
+        if math.isnan(hb_vehicle):  # no sample had come before our last heartbeat: count from this one
             self._heartbeat_sent = (hb_wall, t_s)
         elif t_s - hb_vehicle >= HEARTBEAT_PERIOD_S and self._link_open:
             # a second of the vehicle's clock: the heartbeat goes once the flight has answered this sample
