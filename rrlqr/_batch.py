@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._model import PolytopicModel, Weights, check_same_shape
-from ._riccati import ConvergenceError, Form, RegulatorResult, _check_form, _hat
+from ._riccati import QUADRATIC_DROP2, ConvergenceError, Form, RegulatorResult, _check_form, _hat
 from ._validation import as_positive_scalar, read_only
 
 __all__ = ["BatchConvergenceError", "BatchMethod", "BatchResult", "design_many"]
@@ -313,6 +313,7 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
         idx, AG, Hk = idx[keep], AG[keep], Hk[keep]
     eye = np.eye(n)
     tol2 = tol * tol
+    prev = np.full(len(idx), np.inf)  # ||D_{k-1}||_F^2 of each member still running
     for k in range(1, max_iter + 1):
         if not len(idx):
             break
@@ -324,7 +325,10 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
         num = np.einsum("bij,bij->b", D, D)
         den = np.einsum("bij,bij->b", Hk, Hk)
         finite = np.isfinite(num + den)
-        done = finite & (num <= tol2 * den)
+        drop = num / prev
+        left = np.where((drop > 0.0) & (drop <= QUADRATIC_DROP2), num * drop * drop, num)
+        prev = num
+        done = finite & (left <= tol2 * den)
         stop = done | ~finite
         if stop.any():
             H_out[idx[done]] = Hk[done]
@@ -334,7 +338,7 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
                 status[idx[singular]] = _SINGULAR
             steps[idx[stop]] = k
             keep = ~stop
-            idx, AG, Hk, X = idx[keep], AG[keep], Hk[keep], X[keep]
+            idx, AG, Hk, X, prev = idx[keep], AG[keep], Hk[keep], X[keep], prev[keep]
         Ak, Gk = AG[..., :n], AG[..., n:]    # the members still running:
         AkT = _T(Ak)
         Gk += (Ak @ X[..., n:]) @ AkT        # G_{k+1} = G_k + A_k V2 A_k^T
@@ -393,19 +397,17 @@ def _iterate(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, Pt0:
 
 
 def _final_step(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, K2: np.ndarray,
-                s: np.ndarray, P: np.ndarray, m: int):
-    """One step of the form's map at ``P`` (unscaled), batched: ``L, K, P1`` and the relative residual."""
-    sc = s[:, None, None]
-    Pt = sc * P
+                Pt: np.ndarray, m: int):
+    """One step of the form's map at the scaled ``P_tilde = s P``, batched: ``L, K`` and the relative
+    residual (which does not depend on the scale)."""
     BtP = _T(Bm) @ Pt
     Kb, _ = _solve(Rd + BtP @ Bm, BtP @ A)
     Kb = -Kb
     Acl = A + Bm @ Kb
     Pn = Qd + _T(Kb) @ (Rd @ Kb) + _T(Acl) @ (Pt @ Acl)
-    P1 = _sym(Pn) / sc
-    D = P1 - P
+    D = _sym(Pn) - Pt
     num = np.sqrt(np.einsum("bij,bij->b", D, D))
-    den = np.maximum(np.sqrt(np.einsum("bij,bij->b", P, P)), _TINY)
+    den = np.maximum(np.sqrt(np.einsum("bij,bij->b", Pt, Pt)), _TINY)
     return Acl, Kb[:, :m] - K2, num / den
 
 
@@ -429,7 +431,7 @@ def _design_arrays(F0: np.ndarray, G0: np.ndarray, Fv: np.ndarray, Gv: np.ndarra
             iterations = steps
         P = Pt / s[:, None, None]
         # L = A + B Kb, as design() reports it (for the block form it includes the fictitious input)
-        L, K, residual = _final_step(A, Bm, Qd, Rd, K2, s, P, m)
+        L, K, residual = _final_step(A, Bm, Qd, Rd, K2, Pt, m)
     residual = np.where(status == _CONVERGED, residual, np.inf)
     finite = np.isfinite(residual) & np.isfinite(K).all(axis=(1, 2)) & np.isfinite(L).all(axis=(1, 2))
     ok = finite & (residual <= residual_tol)
@@ -589,6 +591,6 @@ def _lqr_many(F0: np.ndarray, G0: np.ndarray, Q: np.ndarray, R: np.ndarray,
         A = np.broadcast_to(F0, (B, n, n))
         Gm = G0[None]
         H, status, _ = _doubling(A, Gm, Q, R, _DOUBLING_TOL, _DOUBLING_STEPS)
-        _, K, residual = _final_step(A, Gm, Q, R, np.zeros((1, m, n)), np.ones(B), H, m)
+        _, K, residual = _final_step(A, Gm, Q, R, np.zeros((1, m, n)), H, m)
     ok = (status == _CONVERGED) & np.isfinite(K).all(axis=(1, 2)) & (residual <= residual_tol)
     return K, ok

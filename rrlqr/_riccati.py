@@ -45,7 +45,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
@@ -143,6 +143,10 @@ _geqrf = _lapack.dgeqrf
 _trtrs = _lapack.dtrtrs
 _potrf = _lapack.dpotrf
 _TINY = np.finfo(float).tiny
+#: The doubling is taken to be in its quadratic regime once the Frobenius norm of a step's change is below
+#: this fraction of the one before (``QUADRATIC_DROP2`` is its square, on squared norms).
+QUADRATIC_DROP = 1e-2
+QUADRATIC_DROP2 = QUADRATIC_DROP ** 2
 
 
 def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -206,9 +210,9 @@ def _hat(model: PolytopicModel) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------------------------
 # The scaled Riccati data shared by the closed-form recursion and both DAREs.
 # ---------------------------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class _Data:
-    """Riccati data of one step, scaled by ``s``: ``P_tilde = s P``.
+class _Data(NamedTuple):
+    """Riccati data of one step, scaled by ``s``: ``P_tilde = s P`` (a named tuple: built once per design, and
+    a tuple is built faster than a frozen dataclass).
 
     ``A (n, n)``, ``B (n, p)``, ``Q (n, n)``, ``R (p, p)`` define ``P = Q + A^T P A - A^T P B (R + B^T P B)^-1
     B^T P A``; the gain on the model's input is ``K = Kb[:m] - K2`` with ``Kb = -(R + B^T P B)^-1 B^T P A``.
@@ -448,6 +452,13 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     ``W = I + G_k H_k``, ``A_{k+1} = A_k W^-1 A_k``, ``G_{k+1} = G_k + A_k W^-1 G_k A_k^T``,
     ``H_{k+1} = H_k + A_k^T H_k W^-1 A_k``. ``H_k`` is the Riccati recursion after ``2^k`` steps from zero
     terminal cost, so it converges quadratically to the stabilizing solution.
+
+    It stops when the relative change of ``H`` is at most ``tol``, or when the change that the next step
+    would make is: once a step's change has fallen by more than :data:`QUADRATIC_DROP` from the one before,
+    the iteration is in its quadratic regime (the error of ``H_k`` decays as ``r^(2^k)``, Chu et al., sec. 4),
+    where the next change is about ``||D_k|| (||D_k|| / ||D_{k-1}||)^2`` and is the error left in ``H_{k+1}``.
+    That saves the last step, whose change is below the rounding of ``H``; the caller checks the result
+    by its own residual all the same.
     """
     # Every operand of a product below is C- or F-contiguous (numpy copies any other view before calling
     # BLAS, and adds views of mixed layout slowly), the sums are done in place, and ``S[...] = X.T`` then
@@ -468,6 +479,7 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     eye = _eye(n)
     tol2 = tol * tol
     bound = float(Hr.dot(Hr))  # at least ||H_k||_F^2
+    prev = math.inf  # ||D_{k-1}||_F^2
     gesv, isfinite = _gesv, math.isfinite
     for _ in range(max_iter):
         W = Gk.dot(Hk)
@@ -488,11 +500,14 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
         # ||H_{k+1}|| <= ||H_k|| + ||D||: the norm itself is worked out only once the change could pass the
         # test against that bound
         bound = (math.sqrt(bound) + math.sqrt(num)) ** 2
-        if num <= tol2 * bound:
+        drop = num / prev
+        left = num * drop * drop if 0.0 < drop <= QUADRATIC_DROP2 else num  # the change still to come
+        prev = num
+        if left <= tol2 * bound:
             bound = Hr.dot(Hr)
             if not isfinite(bound):
                 break
-            if num <= tol2 * bound:
+            if left <= tol2 * bound:
                 S[...] = Hk.T                  # (G_{k+1} and A_{k+1} are not needed)
                 S += Hk
                 S *= 0.5
@@ -561,25 +576,27 @@ def design(model: PolytopicModel, weights: Weights, *, form: Form = "closed", mu
     if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
         raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
     max_iter = int(max_iter)
-    d, step = _setup(model, weights, form, mu, beta_f)
+    d = _data(model, np.asarray(weights.Q), np.asarray(weights.R), form, mu, beta_f)
     iterations = 0
     with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected, not warned about
         if method == "iterate":
             Pt, iterations, _ = _iterate_scaled(d, d.s * np.asarray(weights.P0), tol, max_iter)
-            P = Pt / d.s
         elif method == "doubling":
-            P = _doubling(d) / d.s
+            Pt = _doubling(d)
         else:
             try:
                 Pt = sla.solve_discrete_are(d.A, d.B, d.Q, d.R)
             except (np.linalg.LinAlgError, ValueError) as exc:
                 raise ConvergenceError(f"the DARE of Theorem 2 has no stabilizing solution: {exc}",
                                        iterations=0, residual=float("inf")) from None
-            P = 0.5 * (Pt + Pt.T) / d.s
-        L, K, P1 = step(P)
-    residual = _rel(P1, P)
+            Pt = _symmetrized(Pt)
+        # the form's own map at the converged P, on the scaled data like every step (the relative residual
+        # does not depend on the scale)
+        Kb, L, Pt1 = _data_step(d, Pt)
+    residual = _rel(Pt1, Pt)
     if not math.isfinite(residual):
         raise ConvergenceError("the Riccati solution is not finite", iterations=iterations, residual=residual)
+    K, P = Kb[:model.m] - d.K2, Pt / d.s
     return RegulatorResult(K, P, L, iterations, residual, form, method, mu, beta_f)
 
 

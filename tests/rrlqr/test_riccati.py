@@ -445,3 +445,36 @@ def test_failures_of_the_direct_solvers_report_no_iterations():
     with pytest.raises(ConvergenceError) as info:
         design(bad, w, form="closed", mu=1.0, method="doubling")
     assert "doubling" in str(info.value)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 8), m=st.integers(1, 3), radius=st.floats(0.5, 1.2),
+       authority=st.sampled_from([1e-2, 0.1, 1.0]), seed=st.integers(0, 2**31 - 1))
+def test_the_doublings_early_stop_leaves_no_more_than_its_tolerance(n, m, radius, authority, seed):
+    """The doubling may stop a step early in its quadratic regime: that step must change P by no more than
+    the tolerance, which the plain rule (stop once a change is within tol) shows by taking it.
+
+    Weak control (``authority``) and open loops near the unit circle give slow, nearly marginal closed loops,
+    where a wrongly assumed quadratic regime would stop far from the solution; scipy's DARE is the reference.
+    """
+    from unittest import mock
+
+    from rrlqr import _riccati
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    A *= radius / np.abs(np.linalg.eigvals(A)).max()
+    B = authority * rng.normal(size=(n, m))
+    C = rng.normal(size=(n, n))
+    Q, R = C @ C.T / n + 1e-3 * np.eye(n), np.eye(m)
+    d = _riccati._Data(A, B, Q, R, np.zeros((m, n)), 1.0, m)
+    try:
+        ref = sla.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return  # no stabilizing solution to compare with
+    early = _riccati._doubling(d)
+    with mock.patch.object(_riccati, "QUADRATIC_DROP2", 0.0):  # never take the quadratic regime for granted
+        plain = _riccati._doubling(d)
+    size = np.linalg.norm(plain)
+    assert np.linalg.norm(early - plain) <= 1e-12 * size
+    assert np.linalg.norm(early - ref) <= 1e-7 * size  # scipy's own accuracy on these, not ours
