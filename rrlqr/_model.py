@@ -7,6 +7,7 @@ vehicle both call it, so the physics they fly is the physics the gains were desi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -141,18 +142,28 @@ class PolytopicModel:
         Returns
         -------
         (..., n) ndarray
-            ``x_{k+1}``. Computed as ``F0 x + G0 u + sum_i alpha_i (F_i x + G_i u)`` so that the cost is
-            linear in V and independent of the batch layout.
+            ``x_{k+1}``. Computed as ``F0 x + G0 u + sum_i alpha_i (F_i x + G_i u)``, every vertex in one
+            product, so that the cost is linear in V and independent of the batch layout.
         """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         a = np.asarray(alpha, dtype=float)
-        n, V = self.n, self.V
-        nominal = x @ self.F0.T + u @ self.G0.T
-        # (..., V, n): the perturbation of every vertex (one product for all of them), weighted by alpha.
-        per_vertex = (x @ self.F.reshape(V * n, n).T + u @ self.G.reshape(V * n, self.m).T)
-        per_vertex = per_vertex.reshape(*per_vertex.shape[:-1], V, n)
-        return nominal + (a[..., :, None] * per_vertex).sum(axis=-2)
+        FT, GT = self._stacked_transposed
+        per = x @ FT + u @ GT  # (..., (V + 1) n): F0 x + G0 u, then F_i x + G_i u of every vertex
+        if per.ndim == 1 and a.ndim == 1:  # one state (a simulated vehicle's step): the same sums, 1-D
+            per = per.reshape(self.V + 1, self.n)
+            return per[0] + a.dot(per[1:])
+        per = per.reshape(*per.shape[:-1], self.V + 1, self.n)
+        return per[..., 0, :] + (a[..., None, :] @ per[..., 1:, :])[..., 0, :]
+
+    @functools.cached_property
+    def _stacked_transposed(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[F0; F_1; ...; F_V]^T`` (n, (V + 1) n) and ``[G0; G_1; ...; G_V]^T`` (m, (V + 1) n), read-only:
+        :meth:`step`'s products with every vertex at once (built on first use; the model is immutable)."""
+        n, m, V = self.n, self.m, self.V
+        F = np.concatenate((self.F0[None], self.F)).reshape((V + 1) * n, n)
+        G = np.concatenate((self.G0[None], self.G)).reshape((V + 1) * n, m)
+        return read_only(np.ascontiguousarray(F.T)), read_only(np.ascontiguousarray(G.T))
 
     def closed_loop(self, K: Any, alpha: Any) -> np.ndarray:
         """Closed-loop matrices ``F(alpha) + G(alpha) K`` for ``u = K x``, shape ``(..., n, n)``."""

@@ -43,10 +43,14 @@ class Limits:
         The horizontal speed is scaled down to its limit (direction kept); the vertical speed and the yaw
         rate are clipped.
         """
-        sp = np.array(sp, dtype=float)
-        h = math.hypot(sp[0], sp[1])
+        return np.array(self.clamp_values(np.asarray(sp, dtype=float).tolist()))
+
+    def clamp_values(self, sp: list[float]) -> list[float]:
+        """:meth:`clamp` on four plain numbers (the same arithmetic), as a new list."""
+        vn, ve, vd, rate = sp
+        h = math.hypot(vn, ve)
         if h > self.horizontal_m_s:
-            sp[:2] *= self.horizontal_m_s / h
-        sp[2] = min(max(sp[2], -self.vertical_m_s), self.vertical_m_s)
-        sp[3] = min(max(sp[3], -self.yaw_rate_rad_s), self.yaw_rate_rad_s)
-        return sp
+            scale = self.horizontal_m_s / h
+            vn, ve = vn * scale, ve * scale
+        return [vn, ve, min(max(vd, -self.vertical_m_s), self.vertical_m_s),
+                min(max(rate, -self.yaw_rate_rad_s), self.yaw_rate_rad_s)]

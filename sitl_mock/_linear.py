@@ -128,7 +128,11 @@ class LinearPlant:
         self.alpha = np.full(self.model.V, 1.0 / self.model.V)
         self.applied = np.zeros(4)
         self.u = np.zeros(4)
-        self._ff, self._kv = self._velocity_loop_gains()
+        ff, kv = self._velocity_loop_gains()
+        self._ff, self._kv = ff.tolist(), kv.tolist()
+        gain = np.broadcast_to(np.asarray(self.vehicle.input_gain, dtype=float), (4,))
+        self._input_map = tuple((int(i), float(gain[j]))
+                                for j, i in enumerate(self.vehicle.layout.axis_indices))
         for change in changes:  # a point of the wrong size is refused now, not in flight
             self._fixed_alpha(change)
 
@@ -163,12 +167,15 @@ class LinearPlant:
 
     def command(self, setpoint: PlantSetpoint | None) -> np.ndarray:
         """The velocity setpoint (4,) (vn, ve, vd m/s, yaw rate rad/s) the model gets for ``setpoint``."""
+        return np.array(self._command(setpoint))
+
+    def _command(self, setpoint: PlantSetpoint | None) -> list[float]:
+        # plain floats, element by element: the same arithmetic as the vector form, a third of the time
         s = self.state
         if setpoint is None:
             touching = s[6] >= -GROUND_TOLERANCE_M
-            return np.zeros(4) if touching else np.array([0.0, 0.0, self.limits.vertical_m_s, 0.0])
+            return [0.0, 0.0, 0.0 if touching else self.limits.vertical_m_s, 0.0]
         sp = setpoint
-        # plain floats, element by element: the same arithmetic as the vector form, a third of the time
         vel, pos = sp.velocity_m_s, sp.position_m
         v = [float(vel[0]), float(vel[1]), float(vel[2]), 0.0]
         for i in range(3):
@@ -180,8 +187,9 @@ class LinearPlant:
             v[3] = _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
         if math.isfinite(sp.max_up_m_s):
             v[2] = max(v[2], -sp.max_up_m_s)
-        v_cmd = self.limits.clamp(v)
-        return np.where(sp.direct, v_cmd, self._ff * v_cmd - self._kv * s[0:4])
+        v = self.limits.clamp_values(v)
+        direct, ff, kv = sp.direct, self._ff, self._kv
+        return [v[i] if direct[i] else ff[i] * v[i] - kv[i] * float(s[i]) for i in range(4)]
 
     def step(self, setpoint: PlantSetpoint | None, dt: float, *, armed: bool) -> StepResult:
         """One model step toward ``setpoint`` (None: disarmed).
@@ -203,10 +211,11 @@ class LinearPlant:
             raise ValueError(f"the linear plant steps at its model's dt = {self.dt:g} s, not {dt:g} s")
         for change in self._schedule.due(armed, self.dt):
             self.alpha_source = self._fixed_alpha(change)
-        sp = self.limits.clamp(self.command(setpoint))
-        u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
+        sp = self.limits.clamp_values(self._command(setpoint))
+        # the vehicle's input_from_setpoint on plain numbers: its axes of the setpoint times its input gains
+        u = np.array([sp[i] * g for i, g in self._input_map])
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
-        if alpha.shape != (self.model.V,) or not np.all(np.isfinite(alpha)):
+        if alpha.shape != (self.model.V,) or not np.isfinite(alpha).all():
             raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
         old_x, old = self.x, self.state
         x = self.model.step(old_x, u, alpha)
@@ -218,7 +227,7 @@ class LinearPlant:
             s[2] = min(s[2], 0.0)
             if not armed:
                 s[0:4] = 0.0
-        diverged = not np.abs(x).max() <= _STATE_BOUND  # NaN compares false: diverged too
+        diverged = not -_STATE_BOUND <= x.min() <= x.max() <= _STATE_BOUND  # NaN compares false: diverged
         if diverged:
             if self._output is None:
                 x = s = old.copy()
@@ -227,7 +236,7 @@ class LinearPlant:
                 x, s = old_x.copy(), old.copy()
         self.x, self.state = x, s
         self.accel_ned = (s[0:3] - old[0:3]) / self.dt
-        self.alpha, self.applied, self.u = alpha, sp, u
+        self.alpha, self.applied, self.u = alpha, np.array(sp), u
         self.k += 1
         return StepResult(diverged)
 

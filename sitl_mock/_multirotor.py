@@ -278,6 +278,11 @@ def _scaled(params: dict[str, Any], *, mass_scale: float, drag_scale: float, mot
     return true
 
 
+def _dot(a: list[float], b: list[float]) -> float:
+    """``sum_i a_i b_i`` of two short lists of numbers, in order."""
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
 class DrydenWind:
     """Dryden turbulence about a mean wind, MIL-F-8785C low-altitude forms (see the module documentation).
 
@@ -329,17 +334,24 @@ class DrydenWind:
             scale = sigma / math.sqrt(var) if var > 0 and sigma > 0 else 0.0
             Lq = np.linalg.cholesky(Qd + 1e-300 * np.eye(n))
             x0 = np.linalg.cholesky(P + 1e-300 * np.eye(n)) @ rng.standard_normal(n)  # stationary start
-            self._filters.append([Ad, Lq, C[0] * scale, x0])
+            self._filters.append([Ad.tolist(), Lq.tolist(), (C[0] * scale).tolist(), x0.tolist()])
+        self._size = sum(len(f[3]) for f in self._filters)
+        self._mean = self.mean.tolist()
 
     def update(self) -> np.ndarray:
         """The wind for the next step, NED, m/s (3,)."""
-        out = self.mean.copy()
-        for i, filt in enumerate(self._filters):
+        # one draw for the three filters (the generator's stream is the same as one draw per filter), and
+        # their one- and two-state products as plain numbers
+        z = self._rng.standard_normal(self._size).tolist()
+        j, wind = 0, []
+        for mean, filt in zip(self._mean, self._filters, strict=True):
             Ad, Lq, c, x = filt
-            x = Ad @ x + Lq @ self._rng.standard_normal(x.shape[0])
+            w = z[j:j + len(x)]
+            j += len(x)
+            x = [_dot(row, x) + _dot(lrow, w) for row, lrow in zip(Ad, Lq, strict=True)]
             filt[3] = x
-            out[i] += float(c @ x)
-        return out
+            wind.append(mean + _dot(c, x))
+        return np.array(wind)
 
 
 def _ned(v: np.ndarray) -> np.ndarray:
@@ -518,7 +530,7 @@ class MultirotorPlant:
         # torque, is a small fraction of its roll authority), PX4's MC_YAW_P as the angle gain.
         self.kd_yaw = 0.25 * self.kd_att
         self.kp_yaw = p["MC_YAW_P"] * self.kd_yaw
-        self._gain_pos = np.array([p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"]])
+        self._gain_pos = (float(p["MPC_XY_P"]), float(p["MPC_XY_P"]), float(p["MPC_Z_P"]))
         self._gain_vel_p = (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"])
         self._gain_vel_i = (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"])
         self._gain_vel_d = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
@@ -588,17 +600,19 @@ class MultirotorPlant:
         self._pid_der = [0.0, 0.0, 0.0]
         self._yaw_sp = float(self.state[7])
 
-    def _velocity_setpoint(self, sp: PlantSetpoint) -> tuple[np.ndarray, float]:
-        s = self.state
-        use_pos = sp.use_position
-        vel = np.array(sp.velocity_m_s, dtype=float)
-        vel += np.where(use_pos, self._gain_pos * (np.where(use_pos, sp.position_m, 0.0) - s[4:7]), 0.0)
+    def _velocity_setpoint(self, sp: PlantSetpoint) -> tuple[list[float], float]:
+        # plain numbers, element by element: the vector form's arithmetic in a fraction of its time
+        here, gain = self.state[4:7].tolist(), self._gain_pos
+        vel = [v + (gain[i] * (p - here[i]) if math.isfinite(p) else 0.0)
+               for i, (v, p) in enumerate(zip(np.asarray(sp.velocity_m_s, dtype=float).tolist(),
+                                              np.asarray(sp.position_m, dtype=float).tolist(), strict=True))]
         if math.isfinite(sp.max_up_m_s):
             vel[2] = max(vel[2], -sp.max_up_m_s)
         lim = self.limits
         h = math.hypot(vel[0], vel[1])
         if h > lim.horizontal_m_s:
-            vel[:2] *= lim.horizontal_m_s / h
+            scale = lim.horizontal_m_s / h
+            vel[0], vel[1] = vel[0] * scale, vel[1] * scale
         vel[2] = min(max(vel[2], -lim.vertical_m_s), lim.vertical_m_s)
         if math.isnan(sp.yaw_rad):
             rate = sp.yaw_rate_rad_s
@@ -781,7 +795,8 @@ class MultirotorPlant:
             R_d, thrust_n, rate = None, 0.0, 0.0
         else:
             vel_sp, rate = self._velocity_setpoint(setpoint)
-            acc_ff = np.clip(np.asarray(setpoint.acceleration_m_s2, dtype=float), -_ACC_FF_MAX, _ACC_FF_MAX)
+            acc_ff = [min(max(a, -_ACC_FF_MAX), _ACC_FF_MAX)
+                      for a in np.asarray(setpoint.acceleration_m_s2, dtype=float).tolist()]
             thr = (self._thrust_vector(vel_sp, acc_ff) if self.autopilot == "px4"
                    else self._thrust_vector_pid(vel_sp, acc_ff))
             self._yaw_sp = wrap_angle(self._yaw_sp + rate * self.dt)

@@ -214,7 +214,8 @@ _wrap = wrap_angle
 
 class _MaskFields(NamedTuple):
     """The fields a valid type_mask uses: (3,) read-only bool arrays and two flags; ``used`` is the same
-    for position (3), velocity (3), yaw and yaw rate, in that order."""
+    for position (3), velocity (3), yaw and yaw rate, in that order, and ``used_acceleration`` for the
+    acceleration (3), as plain bools."""
 
     use_position: np.ndarray
     use_velocity: np.ndarray
@@ -222,6 +223,7 @@ class _MaskFields(NamedTuple):
     use_yaw: bool
     use_yaw_rate: bool
     used: tuple[bool, ...]
+    used_acceleration: tuple[bool, bool, bool]
 
 
 @functools.lru_cache(maxsize=64)
@@ -239,7 +241,8 @@ def _mask_fields(mask: int) -> _MaskFields | str:
     for a in (use_pos, use_vel, use_acc):
         a.flags.writeable = False
     used = (*map(bool, use_pos), *map(bool, use_vel), use_yaw, bool(use_yaw_rate))
-    return _MaskFields(use_pos, use_vel, use_acc, use_yaw, bool(use_yaw_rate), used)
+    return _MaskFields(use_pos, use_vel, use_acc, use_yaw, bool(use_yaw_rate), used,
+                       tuple(map(bool, use_acc)))  # type: ignore[arg-type]
 
 
 def parse_position_target(frame: int, type_mask: int, position: tuple[float, float, float],
@@ -284,28 +287,31 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
         return SetpointVerdict(None, False, fields)
     use_pos, use_vel, use_acc = fields.use_position, fields.use_velocity, fields.use_acceleration
     use_yaw, use_yaw_rate = fields.use_yaw, fields.use_yaw_rate
-    pos = np.asarray(position, dtype=float)
-    vel = np.asarray(velocity, dtype=float)
     used = [float(v) for v, u in zip((*position, *velocity, yaw, yaw_rate), fields.used, strict=True) if u]
     if not all(math.isfinite(v) for v in used):
         return SetpointVerdict(None, False, "non-finite value in a used field")
+    # plain numbers until the arrays are made: a fifth of the time of the same steps on (3,) arrays
+    used_pos, used_vel = fields.used[0:3], fields.used[3:6]
+    pos = [float(v) if u else 0.0 for v, u in zip(position, used_pos, strict=True)]
+    vn, ve, vd = (float(v) if u else 0.0 for v, u in zip(velocity, used_vel, strict=True))
     if frame == FRAME_BODY_NED:
-        if use_pos.any() or use_yaw:
+        if any(used_pos) or use_yaw:
             return SetpointVerdict(None, False, "BODY_NED accepts velocity and yaw rate only")
         c, s = math.cos(current_yaw_rad), math.sin(current_yaw_rad)
-        vel = np.array([c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]])
-    vel = np.where(use_vel, vel, 0.0)
-    pos = np.where(use_pos, pos, 0.0)
+        vn, ve = c * vn - s * ve, s * vn + c * ve  # the fields given, rotated: NED axes not used stay 0
+        vn, ve = (vn if used_vel[0] else 0.0), (ve if used_vel[1] else 0.0)
     reasons = []
-    h = math.hypot(vel[0], vel[1])
+    h = math.hypot(vn, ve)
     if h > limits.horizontal_m_s:
-        vel[:2] *= limits.horizontal_m_s / h
+        scale = limits.horizontal_m_s / h
+        vn, ve = vn * scale, ve * scale
         reasons.append("horizontal speed")
-    if abs(vel[2]) > limits.vertical_m_s:
-        vel[2] = math.copysign(limits.vertical_m_s, vel[2])
+    if abs(vd) > limits.vertical_m_s:
+        vd = math.copysign(limits.vertical_m_s, vd)
         reasons.append("vertical speed")
-    if np.any(np.abs(pos) > limits.position_m):
-        pos = np.clip(pos, -limits.position_m, limits.position_m)
+    bound = limits.position_m
+    if any(abs(p) > bound for p in pos):
+        pos = [min(max(p, -bound), bound) for p in pos]
         reasons.append("position")
     rate = None
     if use_yaw_rate:
@@ -314,16 +320,16 @@ def parse_position_target(frame: int, type_mask: int, position: tuple[float, flo
             rate = math.copysign(limits.yaw_rate_rad_s, rate)
             reasons.append("yaw rate")
     acc = None
-    if use_acc.any():
+    if any(fields.used_acceleration):
         acc = np.where(use_acc, np.nan_to_num(np.asarray(acceleration, dtype=float), nan=0.0, posinf=0.0,
                                               neginf=0.0), 0.0)
         if frame == FRAME_BODY_NED:
             acc = np.array([c * acc[0] - s * acc[1], s * acc[0] + c * acc[1], acc[2]])
-    sp = OffboardSetpoint(use_vel, vel, use_pos, pos, _wrap(float(yaw)) if use_yaw else None, rate, acc)
-    for a in (sp.use_velocity, sp.velocity_ned_m_s, sp.use_position, sp.position_ned_m,
-              sp.acceleration_ned_m_s2):
-        if a is not None:
-            a.flags.writeable = False
+        acc.flags.writeable = False
+    vel_a, pos_a = np.array((vn, ve, vd)), np.array(pos)
+    vel_a.flags.writeable = False
+    pos_a.flags.writeable = False
+    sp = OffboardSetpoint(use_vel, vel_a, use_pos, pos_a, _wrap(float(yaw)) if use_yaw else None, rate, acc)
     return SetpointVerdict(sp, bool(reasons), ", ".join(reasons))
 
 
@@ -749,18 +755,20 @@ class SimVehicle:
             return None
         if self.mode == FlightMode.OFFBOARD and self._offboard is not None:
             sp = self._offboard
-            direct = np.ones(4, dtype=bool)
-            direct[:3] = ~(sp.use_position & ~sp.use_velocity)
+            use_pos, use_vel = sp.use_position.tolist(), sp.use_velocity.tolist()
             if sp.yaw_rate_rad_s is not None:
                 yaw, rate = math.nan, sp.yaw_rate_rad_s
             elif sp.yaw_rad is not None:
                 yaw, rate = sp.yaw_rad, 0.0
-                direct[3] = False
             else:
                 yaw, rate = math.nan, 0.0
+            # an axis with a position and no velocity is flown by the position loop, the rest directly
+            direct = np.array([not (p and not v) for p, v in zip(use_pos, use_vel, strict=True)]
+                              + [math.isnan(yaw)])
+            target = sp.position_ned_m.tolist()
+            pos = np.array([x if p else math.nan for x, p in zip(target, use_pos, strict=True)])
             acc = np.zeros(3) if sp.acceleration_ned_m_s2 is None else sp.acceleration_ned_m_s2
-            return PlantSetpoint(np.where(sp.use_position, sp.position_ned_m, math.nan), sp.velocity_ned_m_s,
-                                 acc, yaw, rate, direct)
+            return PlantSetpoint(pos, sp.velocity_ned_m_s, acc, yaw, rate, direct)
         hold = PlantSetpoint.hold(self._target_pos, self._target_yaw)
         if self.mode == FlightMode.AUTO_TAKEOFF:
             return PlantSetpoint(hold.position_m, hold.velocity_m_s, hold.acceleration_m_s2, hold.yaw_rad,

@@ -62,8 +62,10 @@ class _SimulatedSelector(selectors.BaseSelector):
         return self._real.modify(fileobj, events, data)
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        if timeout == 0:  # callbacks are ready: the descriptors (only the loop's own wake-up pipe, with no
+            return []     # threads) are polled when they are done, before the clock moves
         ready = self._real.select(0)
-        if ready or timeout == 0:
+        if ready:
             return ready
         if timeout is None:
             raise SimulationDeadlock("the simulated loop has nothing to run and nothing scheduled")

@@ -661,13 +661,16 @@ class Flight:
         loop_now = asyncio.get_running_loop().time()
         st = self.transport.status
         nan8 = (math.nan,) * 8
-        sp = (math.nan,) * 4 if setpoint is None else tuple(setpoint.as_array())
+        # the fields a log keeps of any setpoint (as_array's), and plain numbers: formatting numpy's scalars
+        # one by one takes twice as long
+        sp = ((math.nan,) * 4 if setpoint is None else
+              (setpoint.north_m_s, setpoint.east_m_s, setpoint.down_m_s, setpoint.yaw_rate_rad_s))
         self.log_rows += 1
         self._writer.writerow([
             f"{loop_now - self._start_s:.6f}", f"{time.time():.6f}", f"{vehicle_s:.4f}", f"{t_ref:.4f}",
             self._phase.value, event, st.mode, int(st.armed), st.landed_state,
-            *(f"{v:.6g}" for v in (nan8 if ref is None else ref)),
-            *(f"{v:.6g}" for v in (nan8 if meas is None else meas)),
+            *(f"{v:.6g}" for v in (nan8 if ref is None else np.asarray(ref).tolist())),
+            *(f"{v:.6g}" for v in (nan8 if meas is None else np.asarray(meas).tolist())),
             *(f"{v:.6g}" for v in sp), int(saturated), f"{error_m:.6g}", f"{latency_ms:.4f}",
             *(f"{v:.6g}" for v in self._controller_log())])
 
