@@ -543,6 +543,7 @@ class Flight:
         self._tracking_ended_s: float | None = None  # local time when tracking stopped
         self._setpoints_stopped = False
         self._commanded = False  # something that moves the vehicle was sent
+        self._unanswered: set[str] = set()  # commands of the bring-down whose last try went unanswered
         self._bring_down_failed = False
         self._stats0 = {"duplicates": 0, "reordered": 0}
         self._writer: Any = None
@@ -1521,17 +1522,22 @@ class Flight:
         end = math.inf if deadline is None else deadline
         self._commanded = True
         heard = self._live()
-        acked, why = False, ""
+        acked, why, repeat = False, "", name in self._unanswered
         try:
             async with asyncio.timeout(max(0.0, min(cfg.command_timeout_s, end - loop.time()))):
                 await send()
             acked = True
         except CommandError as exc:
             why = "no answer" if exc.result == "TIMEOUT" else f"refused: {exc.result}"
+            repeat = repeat or exc.sends > 1
             log.info("%s: %s", name, exc)
         except (LinkError, TimeoutError) as exc:
             why = "no answer"
             log.info("%s: %s", name, exc or "timed out")
+        if why == "no answer":
+            self._unanswered.add(name)
+        else:
+            self._unanswered.discard(name)
         ok = await self._until(lambda: done() and self._state_current(),
                                max(0.0, min(cfg.confirm_wait_s, end - loop.time())))
         state = _state_text(self.transport)
@@ -1541,8 +1547,16 @@ class Flight:
         elif ok and acked:
             self._event(f"{name} confirmed by the vehicle")
         elif ok:
-            whose = ("it changed while the link was down: its own failsafe" if not heard
-                     else "its own failsafe or another client's command")
+            if not heard:
+                whose = "it changed while the link was down: its own failsafe"
+            elif why == "no answer":
+                whose = (f"its answer to our {name} may have been lost, or its own failsafe or another "
+                         "client's command did it")
+            elif repeat:  # the refusal answered a repeat of a command whose first answer never came
+                whose = (f"it may have done our {name} sent before, whose answer was lost, and refused the "
+                         "repeat; or its own failsafe or another client's command did it")
+            else:
+                whose = "its own failsafe or another client's command"
             self._event(f"the vehicle reports {state}, but our {name} was not acknowledged ({why}): {whose}")
         else:
             self._event(f"{name} not confirmed (vehicle reports {state})")

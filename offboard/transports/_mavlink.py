@@ -344,16 +344,19 @@ class PymavlinkTransport(Transport):
         self._returned = self._latest
         return self._latest
 
-    async def _answered(self, name: str, answer: asyncio.Future[_T], send: Callable[[int], None]) -> _T:
+    async def _answered(self, name: str, answer: asyncio.Future[_T],
+                        send: Callable[[int], None]) -> tuple[_T, int]:
         """Send (``send(attempt)``, attempt 0, 1, ...) until ``answer`` is set: :data:`SEND_ATTEMPTS` sends
-        within ``command_timeout_s``, so that a lossy link gets several chances; then CommandError TIMEOUT."""
+        within ``command_timeout_s``, so that a lossy link gets several chances; then CommandError TIMEOUT.
+        Returns the answer and how many sends it took."""
         for attempt in range(SEND_ATTEMPTS):
             send(attempt)
             try:
-                return await asyncio.wait_for(asyncio.shield(answer), self._command_timeout_s / SEND_ATTEMPTS)
+                wait_s = self._command_timeout_s / SEND_ATTEMPTS
+                return await asyncio.wait_for(asyncio.shield(answer), wait_s), attempt + 1
             except TimeoutError:
                 continue
-        raise CommandError(name, "TIMEOUT")
+        raise CommandError(name, "TIMEOUT", sends=SEND_ATTEMPTS)
 
     async def _command(self, name: str, command: int, *params: float) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
@@ -361,12 +364,12 @@ class PymavlinkTransport(Transport):
         fut: asyncio.Future[int] = loop.create_future()
         self._acks[command] = fut
         try:
-            result = await self._answered(name, fut, lambda confirmation: self._send(
+            result, sends = await self._answered(name, fut, lambda confirmation: self._send(
                 self._mav.command_long_encode(*self._target, command, confirmation, *p)))
         finally:
             self._acks.pop(command, None)
         if result != mavlink2.MAV_RESULT_ACCEPTED:
-            raise CommandError(name, _RESULTS.get(result, str(result)))
+            raise CommandError(name, _RESULTS.get(result, str(result)), sends=sends)
 
     async def set_mode(self, mode: FlightMode) -> None:
         """Request a PX4 mode (DO_SET_MODE, custom main and sub mode); wait until the heartbeat shows it.
@@ -401,7 +404,7 @@ class PymavlinkTransport(Transport):
         fut: asyncio.Future[float] = asyncio.get_running_loop().create_future()
         self._param_waits[name] = fut
         try:
-            echoed = await self._answered(f"set parameter {name}", fut, lambda _: self._send(
+            echoed, _ = await self._answered(f"set parameter {name}", fut, lambda _: self._send(
                 self._mav.param_set_encode(*self._target, name.encode(), float(value),
                                            mavlink2.MAV_PARAM_TYPE_REAL32)))
         finally:

@@ -29,13 +29,18 @@ class LinkError(RuntimeError):
 
 
 class CommandError(RuntimeError):
-    """A command was rejected (``result`` names the MAV_RESULT) or was not acknowledged in time."""
+    """A command was rejected (``result`` names the MAV_RESULT) or was not acknowledged in time.
 
-    def __init__(self, command: str, result: str, detail: str = "") -> None:
+    ``sends`` is how many times the command went out before the answer (1 when not known): a refusal of a
+    repeat may be the vehicle refusing what it already did on an earlier send whose answer was lost.
+    """
+
+    def __init__(self, command: str, result: str, detail: str = "", *, sends: int = 1) -> None:
         text = f"{command} {'timed out' if result == 'TIMEOUT' else 'rejected: ' + result}"
         super().__init__(f"{text} ({detail})" if detail else text)
         self.command = command
         self.result = result
+        self.sends = sends
 
 
 @dataclass(frozen=True)

@@ -389,3 +389,46 @@ async def test_no_sample_is_used_before_the_first_attitude():
 async def test_cli_bad_log_path_is_one_line():
     code, _, err = await run_cli("fly", "--fast", "--quiet", "--log", "/nonexistent-dir/x.csv")
     assert code == 2 and "cannot write the flight log" in err and len(_errors(err)) == 1
+
+
+class LandAnswerLost(PymavlinkTransport):
+    """A land whose answer is lost. ``late``: the first land goes unanswered and does nothing yet; the
+    vehicle carries it out while refusing the repeat (as a vehicle refuses a land it already does).
+    Otherwise the first land is carried out at once, its answer lost."""
+
+    late = False
+    lands = 0
+
+    async def land(self) -> None:
+        self.lands += 1
+        if not self.late and self.lands == 1:
+            await super().land()
+        elif self.late and self.lands == 2:
+            self.carried_out = asyncio.ensure_future(super().land())
+            raise CommandError("land", "DENIED")
+        elif self.lands > 1:
+            raise CommandError("land", "DENIED")
+        raise CommandError("land", "TIMEOUT", sends=3)
+
+
+@pytest.mark.parametrize("late", [False, True], ids=["answer-lost", "repeat-refused"])
+async def test_a_land_whose_answer_was_lost_is_not_called_another_clients(late, tmp_path):
+    """The vehicle lands on our land, whose answer is lost: the flight says the answer may have been lost,
+    or that a refused repeat may be the vehicle refusing what it already does; never plainly someone
+    else's command, and never "confirmed"."""
+    short = Figure8(period_s=4.0, amplitude_x_m=0.5, amplitude_y_m=0.25, altitude_m=2.0, laps=1)
+    async with MockVehicle(mock_config()) as mock:
+        tr = LandAnswerLost(f"udpout://127.0.0.1:{mock.address[1]}")
+        tr.late = late
+        flight = Flight(tr, TrackingController(VEHICLE, K, short), FlightConfig(recovery_timeout_s=10.0),
+                        log_path=tmp_path / "f.csv")
+        await asyncio.wait_for(flight.run(), 60)
+        truth = mock.truth()
+    assert truth.landed_state == "ON_GROUND" and not truth.armed
+    events = [r["event"] for r in read_rows(tmp_path / "f.csv") if r["event"]]
+    said = [e for e in events if "but our land was not acknowledged" in e]
+    assert len(said) == 1, events
+    why = ("(refused: DENIED): it may have done our land sent before, whose answer was lost, and refused the "
+           "repeat" if late else "(no answer): its answer to our land may have been lost")
+    assert why in said[0] and said[0].endswith("or its own failsafe or another client's command did it"), said
+    assert "land confirmed by the vehicle" not in events

@@ -109,3 +109,29 @@ async def test_reordered_and_duplicated_telemetry_never_runs_the_reference_clock
     assert all(b >= a for a, b in itertools.pairwise(vehicle))
     # duplicates are not taken as new samples: no more setpoints than control periods
     assert summary.setpoint_rate_hz < 102.0
+
+
+class FirstCommandLost(PymavlinkTransport):
+    """Drops the first transmission of every COMMAND_LONG (confirmation 0), as a lossy uplink might."""
+
+    def _send(self, msg):
+        if msg.get_type() == "COMMAND_LONG" and msg.confirmation == 0 and self.drop_first:
+            return
+        super()._send(msg)
+
+
+@pytest.mark.parametrize("drop_first", [False, True])
+async def test_a_refusal_says_how_many_sends_it_answered(drop_first):
+    """A land on the ground is refused (DENIED, disarmed): the error says it answered the first send, or the
+    repeat when the first was lost; a repeat's refusal may be the vehicle refusing what it already did."""
+    cfg = MockConfig(url="udpin://127.0.0.1:0", model=VEHICLE, rate_hz=50.0, speed="fast")
+    async with MockVehicle(cfg) as mock:
+        tr = FirstCommandLost(f"udpout://127.0.0.1:{mock.address[1]}", command_timeout_s=1.5)
+        tr.drop_first = drop_first
+        await tr.open(timeout_s=10)
+        try:
+            with pytest.raises(CommandError) as info:
+                await tr.land()
+        finally:
+            await tr.close()
+    assert info.value.result == "DENIED" and info.value.sends == (2 if drop_first else 1)
