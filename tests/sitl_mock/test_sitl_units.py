@@ -319,6 +319,41 @@ async def test_lockstep_waits_for_a_late_controller_then_steps_by_itself() -> No
     assert ticks[0] == 1 and ticks.count(0) >= 5  # it went on by itself once the stream stopped
 
 
+def test_an_idle_lockstep_clock_catches_up_a_stall_by_at_most_its_timer_resolution() -> None:
+    """Idle steps shorter than the loop's timers (0.5 ms against 2 ms) are kept on schedule by running the
+    ones missed since the last wake-up, but a stall of 10 ms is caught up by 2 ms at most, never by a burst
+    of all 20 steps it missed. On the simulated loop, whose clock moves only when the test moves it."""
+    from offboard.campaign._simnet import run_simulated
+    from sitl_mock import Lockstep
+
+    idle_s = 0.0005
+    stall_s = 0.010
+
+    async def fly() -> list[float]:
+        loop = asyncio.get_running_loop()
+        clock = Lockstep(0.01, idle_s=idle_s, hold_s=idle_s)
+        clock.start()
+        times: list[float] = []
+
+        def tick() -> None:
+            times.append(loop.time())
+            if len(times) == 10:
+                loop._clock[0] += stall_s  # this step took 10 ms of wall time
+
+        task = asyncio.create_task(clock.run(tick))
+        while len(times) < 60:
+            await asyncio.sleep(idle_s)
+        task.cancel()
+        return times
+
+    times = run_simulated(fly())
+    after = times[10:]
+    burst = sum(1 for t in after if math.isclose(t, after[0], abs_tol=1e-12))  # run at once after the stall
+    assert burst == round(Lockstep.TIMER_RESOLUTION_S / idle_s), (burst, after[:8])  # 4, not 20 (or 1)
+    gaps = np.diff(after[burst:burst + 20])
+    np.testing.assert_allclose(gaps, idle_s, rtol=1e-6)  # then on schedule again, one step per idle_s
+
+
 async def test_lockstep_takes_its_pace_from_the_vehicle_and_notices_a_change_within_a_recheck() -> None:
     """A pace function sets the hold and the idle step; a change during a long hold takes effect within
     Lockstep.RECHECK_S, not when the old hold ends."""
