@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._model import PolytopicModel, Weights, check_same_shape
-from ._riccati import QUADRATIC_DROP2, ConvergenceError, Form, RegulatorResult, _check_form, _hat
+from ._riccati import ERROR_BOUND_SHARE, ConvergenceError, Form, RegulatorResult, _check_form, _hat
 from ._validation import as_positive_scalar, read_only
 
 __all__ = ["BatchConvergenceError", "BatchMethod", "BatchResult", "design_many"]
@@ -313,7 +313,7 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
         idx, AG, Hk = idx[keep], AG[keep], Hk[keep]
     eye = np.eye(n)
     tol2 = tol * tol
-    prev = np.full(len(idx), np.inf)  # ||D_{k-1}||_F^2 of each member still running
+    a_stop = ERROR_BOUND_SHARE * tol / np.sqrt(n)  # the error bound of rrlqr._riccati._doubling
     for k in range(1, max_iter + 1):
         if not len(idx):
             break
@@ -325,10 +325,8 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
         num = np.einsum("bij,bij->b", D, D)
         den = np.einsum("bij,bij->b", Hk, Hk)
         finite = np.isfinite(num + den)
-        drop = num / prev
-        left = np.where((drop > 0.0) & (drop <= QUADRATIC_DROP2), num * drop * drop, num)
-        prev = num
-        done = finite & (left <= tol2 * den)
+        A_next = AG[..., :n] @ X[..., :n]    # A_{k+1} = A_k V1
+        done = finite & ((num <= tol2 * den) | (np.einsum("bij,bij->b", A_next, A_next) <= a_stop))
         stop = done | ~finite
         if stop.any():
             H_out[idx[done]] = Hk[done]
@@ -338,11 +336,11 @@ def _doubling(A: np.ndarray, Bm: np.ndarray, Qd: np.ndarray, Rd: np.ndarray, tol
                 status[idx[singular]] = _SINGULAR
             steps[idx[stop]] = k
             keep = ~stop
-            idx, AG, Hk, X, prev = idx[keep], AG[keep], Hk[keep], X[keep], prev[keep]
+            idx, AG, Hk, X, A_next = idx[keep], AG[keep], Hk[keep], X[keep], A_next[keep]
         Ak, Gk = AG[..., :n], AG[..., n:]    # the members still running:
         AkT = _T(Ak)
         Gk += (Ak @ X[..., n:]) @ AkT        # G_{k+1} = G_k + A_k V2 A_k^T
-        Ak[...] = Ak @ X[..., :n]            # A_{k+1} = A_k V1
+        Ak[...] = A_next
     return H_out, status, steps
 
 

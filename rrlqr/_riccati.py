@@ -143,10 +143,9 @@ _geqrf = _lapack.dgeqrf
 _trtrs = _lapack.dtrtrs
 _potrf = _lapack.dpotrf
 _TINY = np.finfo(float).tiny
-#: The doubling is taken to be in its quadratic regime once the Frobenius norm of a step's change is below
-#: this fraction of the one before (``QUADRATIC_DROP2`` is its square, on squared norms).
-QUADRATIC_DROP = 1e-2
-QUADRATIC_DROP2 = QUADRATIC_DROP ** 2
+#: The doubling stops once ``sqrt(n) ||A_{k+1}||_F^2`` is at most this share of its tolerance (its error
+#: bound, :func:`_doubling`); 0 leaves only the rule on the change of ``H``.
+ERROR_BOUND_SHARE = 0.5
 
 
 def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -453,12 +452,12 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     ``H_{k+1} = H_k + A_k^T H_k W^-1 A_k``. ``H_k`` is the Riccati recursion after ``2^k`` steps from zero
     terminal cost, so it converges quadratically to the stabilizing solution.
 
-    It stops when the relative change of ``H`` is at most ``tol``, or when the change that the next step
-    would make is: once a step's change has fallen by more than :data:`QUADRATIC_DROP` from the one before,
-    the iteration is in its quadratic regime (the error of ``H_k`` decays as ``r^(2^k)``, Chu et al., sec. 4),
-    where the next change is about ``||D_k|| (||D_k|| / ||D_{k-1}||)^2`` and is the error left in ``H_{k+1}``.
-    That saves the last step, whose change is below the rounding of ``H``; the caller checks the result
-    by its own residual all the same.
+    It stops when the relative change of ``H`` is at most ``tol``, or when the error left in ``H_{k+1}`` is
+    bounded by ``tol``: the doubling's error is ``X - H_k = A_k^T X (I + G_k X)^-1 A_k``, at most
+    ``||A_k||^2 ||X||`` (Chu, Fan and Lin, sec. 3; Lin and Xu, SIAM J. Matrix Anal. Appl. 28 (2006)), so
+    ``sqrt(n) ||A_{k+1}||_F^2 <= tol / 2`` (:data:`ERROR_BOUND_SHARE`) leaves a relative Frobenius error of at
+    most ``tol``. That saves the last step, whose change is below the rounding of ``H``, and unlike any
+    extrapolation from the changes alone it cannot be fooled by a slow mode of small cost.
     """
     # Every operand of a product below is C- or F-contiguous (numpy copies any other view before calling
     # BLAS, and adds views of mixed layout slowly), the sums are done in place, and ``S[...] = X.T`` then
@@ -479,7 +478,7 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
     eye = _eye(n)
     tol2 = tol * tol
     bound = float(Hr.dot(Hr))  # at least ||H_k||_F^2
-    prev = math.inf  # ||D_{k-1}||_F^2
+    a_stop = ERROR_BOUND_SHARE * tol / math.sqrt(n)  # ||A_{k+1}||_F^2 at most this: H_{k+1} is within tol
     gesv, isfinite = _gesv, math.isfinite
     for _ in range(max_iter):
         W = Gk.dot(Hk)
@@ -500,20 +499,19 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
         # ||H_{k+1}|| <= ||H_k|| + ||D||: the norm itself is worked out only once the change could pass the
         # test against that bound
         bound = (math.sqrt(bound) + math.sqrt(num)) ** 2
-        drop = num / prev
-        left = num * drop * drop if 0.0 < drop <= QUADRATIC_DROP2 else num  # the change still to come
-        prev = num
-        if left <= tol2 * bound:
+        A_next = Ak.dot(V1)                    # A_{k+1} = A_k V1
+        Ar = A_next.reshape(-1)
+        if num <= tol2 * bound or Ar.dot(Ar) <= a_stop:
             bound = Hr.dot(Hr)
             if not isfinite(bound):
                 break
-            if left <= tol2 * bound:
-                S[...] = Hk.T                  # (G_{k+1} and A_{k+1} are not needed)
+            if num <= tol2 * bound or Ar.dot(Ar) <= a_stop:
+                S[...] = Hk.T                  # (G_{k+1} is not needed)
                 S += Hk
                 S *= 0.5
                 return S
         Gk += Ak.dot(X[:, n:]).dot(AkT)        # G_{k+1} = G_k + A_k V2 A_k^T
-        Ak = Ak.dot(V1)                        # A_{k+1} = A_k V1
+        Ak = A_next
     raise ConvergenceError("the doubling iteration for the DARE of Theorem 2 did not converge "
                            "(no stabilizing solution?)", iterations=max_iter, residual=float("inf"))
 

@@ -1531,9 +1531,12 @@ class Flight:
             why = "no answer" if exc.result == "TIMEOUT" else f"refused: {exc.result}"
             repeat = repeat or exc.sends > 1
             log.info("%s: %s", name, exc)
-        except (LinkError, TimeoutError) as exc:
+        except LinkError as exc:  # not sent (the link is closed or not open): nothing of ours to answer
+            why = "not sent"
+            log.info("%s: %s", name, exc)
+        except TimeoutError:
             why = "no answer"
-            log.info("%s: %s", name, exc or "timed out")
+            log.info("%s: timed out", name)
         if why == "no answer":
             self._unanswered.add(name)
         else:

@@ -451,11 +451,11 @@ def test_failures_of_the_direct_solvers_report_no_iterations():
 @given(n=st.integers(2, 8), m=st.integers(1, 3), radius=st.floats(0.5, 1.2),
        authority=st.sampled_from([1e-2, 0.1, 1.0]), seed=st.integers(0, 2**31 - 1))
 def test_the_doublings_early_stop_leaves_no_more_than_its_tolerance(n, m, radius, authority, seed):
-    """The doubling may stop a step early in its quadratic regime: that step must change P by no more than
-    the tolerance, which the plain rule (stop once a change is within tol) shows by taking it.
+    """The doubling may stop a step early, on its error bound ``||A_{k+1}||^2``: that step must change P by
+    no more than the tolerance, which the plain rule (stop once a change is within tol) shows by taking it.
 
-    Weak control (``authority``) and open loops near the unit circle give slow, nearly marginal closed loops,
-    where a wrongly assumed quadratic regime would stop far from the solution; scipy's DARE is the reference.
+    Weak control (``authority``) and open loops near the unit circle give slow, nearly marginal closed loops;
+    scipy's DARE is the reference.
     """
     from unittest import mock
 
@@ -473,8 +473,23 @@ def test_the_doublings_early_stop_leaves_no_more_than_its_tolerance(n, m, radius
     except (np.linalg.LinAlgError, ValueError):
         return  # no stabilizing solution to compare with
     early = _riccati._doubling(d)
-    with mock.patch.object(_riccati, "QUADRATIC_DROP2", 0.0):  # never take the quadratic regime for granted
+    with mock.patch.object(_riccati, "ERROR_BOUND_SHARE", 0.0):  # only the rule on the change of H
         plain = _riccati._doubling(d)
     size = np.linalg.norm(plain)
     assert np.linalg.norm(early - plain) <= 1e-12 * size
     assert np.linalg.norm(early - ref) <= 1e-7 * size  # scipy's own accuracy on these, not ours
+
+
+def test_a_slow_mode_of_small_cost_does_not_stop_the_doubling_early():
+    """A fast mode of large cost beside a slow one (0.9999) of tiny cost: the change of P collapses once the
+    fast mode has converged, while the slow one is still far from it. A stop extrapolated from the changes
+    alone returned P[1, 1] = 3.2e-9 against the DARE's 5.0e-7; the error bound does not stop there."""
+    from rrlqr import design_many
+
+    model = PolytopicModel(np.diag([2.0, 0.9999]), [[1.0], [0.0]], [np.diag([0.01, 0.0])], [[[0.0], [0.0]]])
+    w = Weights(np.diag([1.0, 1e-10]), np.eye(1), np.eye(2))
+    ref = design(model, w, form="closed", mu=10.0, method="dare")
+    one = design(model, w, form="closed", mu=10.0, method="doubling")
+    many = design_many(model, w, mu=[10.0], form="closed")
+    for P in (one.P, many.P[0]):
+        np.testing.assert_allclose(P, ref.P, rtol=1e-6, atol=1e-6 * abs(ref.P[1, 1]))
