@@ -501,11 +501,12 @@ def _doubling(d: _Data, tol: float = 1e-13, max_iter: int = 64) -> np.ndarray:
         bound = (math.sqrt(bound) + math.sqrt(num)) ** 2
         A_next = Ak.dot(V1)                    # A_{k+1} = A_k V1
         Ar = A_next.reshape(-1)
-        if num <= tol2 * bound or Ar.dot(Ar) <= a_stop:
+        within = Ar.dot(Ar) <= a_stop          # the error bound: H_{k+1} is within tol
+        if within or num <= tol2 * bound:
             bound = Hr.dot(Hr)
             if not isfinite(bound):
                 break
-            if num <= tol2 * bound or Ar.dot(Ar) <= a_stop:
+            if within or num <= tol2 * bound:
                 S[...] = Hk.T                  # (G_{k+1} is not needed)
                 S += Hk
                 S *= 0.5

@@ -539,9 +539,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
     payload = {"model": g.model, "form": g.form, "mu": g.mu, "beta": g.beta, "dt": g.dt, "K": _rows(g.K),
                "model_sha256": g.model_sha256, "rho": g.rho, "states": list(g.states),
                "inputs": list(g.inputs)}
-    for key in ("margins", "knobs", "Q", "R"):  # carried over when the gain file records them
-        if getattr(g, key) is not None:
-            payload[key] = getattr(g, key) if key in ("margins", "knobs") else _rows(getattr(g, key))
+    # carried over when the gain file records them
+    sections = {"margins": g.margins, "knobs": g.knobs}
+    weights = {"Q": g.Q, "R": g.R}
+    payload.update({key: value for key, value in sections.items() if value is not None})
+    payload.update({key: _rows(value) for key, value in weights.items() if value is not None})
     _write(payload, args.format, args.output, args.prefix)
     return 0
 

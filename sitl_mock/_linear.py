@@ -130,9 +130,6 @@ class LinearPlant:
         self.u = np.zeros(4)
         ff, kv = self._velocity_loop_gains()
         self._ff, self._kv = ff.tolist(), kv.tolist()
-        gain = np.broadcast_to(np.asarray(self.vehicle.input_gain, dtype=float), (4,))
-        self._input_map = tuple((int(i), float(gain[j]))
-                                for j, i in enumerate(self.vehicle.layout.axis_indices))
         for change in changes:  # a point of the wrong size is refused now, not in flight
             self._fixed_alpha(change)
 
@@ -176,18 +173,8 @@ class LinearPlant:
             touching = s[6] >= -GROUND_TOLERANCE_M
             return [0.0, 0.0, 0.0 if touching else self.limits.vertical_m_s, 0.0]
         sp = setpoint
-        vel, pos = sp.velocity_m_s, sp.position_m
-        v = [float(vel[0]), float(vel[1]), float(vel[2]), 0.0]
-        for i in range(3):
-            p = float(pos[i])
-            v[i] += _KP_POS[i] * (p - float(s[4 + i])) if math.isfinite(p) else 0.0
-        if math.isnan(sp.yaw_rad):
-            v[3] = sp.yaw_rate_rad_s
-        else:
-            v[3] = _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
-        if math.isfinite(sp.max_up_m_s):
-            v[2] = max(v[2], -sp.max_up_m_s)
-        v = self.limits.clamp_values(v)
+        rate = sp.yaw_rate_rad_s if math.isnan(sp.yaw_rad) else _KP_YAW * wrap_angle(sp.yaw_rad - float(s[7]))
+        v = self.limits.clamp_values([*sp.velocity_toward(s[4:7].tolist(), _KP_POS), rate])
         direct, ff, kv = sp.direct, self._ff, self._kv
         return [v[i] if direct[i] else ff[i] * v[i] - kv[i] * float(s[i]) for i in range(4)]
 
@@ -211,9 +198,8 @@ class LinearPlant:
             raise ValueError(f"the linear plant steps at its model's dt = {self.dt:g} s, not {dt:g} s")
         for change in self._schedule.due(armed, self.dt):
             self.alpha_source = self._fixed_alpha(change)
-        sp = self.limits.clamp_values(self._command(setpoint))
-        # the vehicle's input_from_setpoint on plain numbers: its axes of the setpoint times its input gains
-        u = np.array([sp[i] * g for i, g in self._input_map])
+        sp = np.array(self.limits.clamp_values(self._command(setpoint)))
+        u = np.asarray(self.vehicle.input_from_setpoint(sp), dtype=float)
         alpha = np.asarray(self.alpha_source(self.k, self.k * self.dt), dtype=float)
         if alpha.shape != (self.model.V,) or not np.isfinite(alpha).all():
             raise ValueError(f"alpha source returned {alpha!r}, expected {self.model.V} finite weights")
@@ -236,7 +222,7 @@ class LinearPlant:
                 x, s = old_x.copy(), old.copy()
         self.x, self.state = x, s
         self.accel_ned = (s[0:3] - old[0:3]) / self.dt
-        self.alpha, self.applied, self.u = alpha, np.array(sp), u
+        self.alpha, self.applied, self.u = alpha, sp, u
         self.k += 1
         return StepResult(diverged)
 

@@ -602,23 +602,12 @@ class MultirotorPlant:
 
     def _velocity_setpoint(self, sp: PlantSetpoint) -> tuple[list[float], float]:
         # plain numbers, element by element: the vector form's arithmetic in a fraction of its time
-        here, gain = self.state[4:7].tolist(), self._gain_pos
-        vel = [v + (gain[i] * (p - here[i]) if math.isfinite(p) else 0.0)
-               for i, (v, p) in enumerate(zip(np.asarray(sp.velocity_m_s, dtype=float).tolist(),
-                                              np.asarray(sp.position_m, dtype=float).tolist(), strict=True))]
-        if math.isfinite(sp.max_up_m_s):
-            vel[2] = max(vel[2], -sp.max_up_m_s)
-        lim = self.limits
-        h = math.hypot(vel[0], vel[1])
-        if h > lim.horizontal_m_s:
-            scale = lim.horizontal_m_s / h
-            vel[0], vel[1] = vel[0] * scale, vel[1] * scale
-        vel[2] = min(max(vel[2], -lim.vertical_m_s), lim.vertical_m_s)
+        vel = sp.velocity_toward(self.state[4:7].tolist(), self._gain_pos)
         if math.isnan(sp.yaw_rad):
             rate = sp.yaw_rate_rad_s
         else:
             rate = sp.yaw_rate_rad_s + PX4_DEFAULTS["MC_YAW_P"] * wrap_angle(sp.yaw_rad - self._yaw_sp)
-        rate = min(max(rate, -lim.yaw_rate_rad_s), lim.yaw_rate_rad_s)
+        *vel, rate = self.limits.clamp_values([*vel, rate])
         return vel, rate
 
     def _thrust_vector(self, vel_sp: np.ndarray, acc_ff: np.ndarray) -> tuple[float, float, float]:

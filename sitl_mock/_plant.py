@@ -121,6 +121,18 @@ class PlantSetpoint:
         """(3,) bool: axes with a position target."""
         return np.isfinite(self.position_m)
 
+    def velocity_toward(self, here_m: list[float], gains_1_s: tuple[float, float, float]) -> list[float]:
+        """The velocity a position loop asks for, 3 plain numbers (m/s, NED): the setpoint's velocity plus
+        ``gains_1_s`` (1/s) times the way from ``here_m`` (3 numbers, m) to the position, on the axes with a
+        position; the climb limited to :attr:`max_up_m_s`."""
+        vel = [v + (g * (p - x) if math.isfinite(p) else 0.0)
+               for v, p, x, g in zip(np.asarray(self.velocity_m_s, dtype=float).tolist(),
+                                     np.asarray(self.position_m, dtype=float).tolist(), here_m, gains_1_s,
+                                     strict=True)]
+        if math.isfinite(self.max_up_m_s):
+            vel[2] = max(vel[2], -self.max_up_m_s)
+        return vel
+
 
 class StepResult(NamedTuple):
     """What one plant step reports to the state machine.
