@@ -30,14 +30,19 @@ def _fly(capsys, *argv):
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_on_a_vehicle_that_does_not_change_online_is_no_worse(capsys, seed):
-    fixed = _fly(capsys, "--seed", str(seed))
-    online = _fly(capsys, "--seed", str(seed), "--online")
-    r = online["online"]
-    print(f"\nlinear plant, seed {seed}: fixed RMS {fixed['rms_position_error_m']:.4f} m, online "
-          f"{online['rms_position_error_m']:.4f} m; {r['proposals']} proposals, {r['accepted']} accepted")
-    assert online["completed"] and r["executor"] == "inline"
-    assert r["accepted"] >= 1 and r["axes"]["vn"]["updates"] > 500
-    assert online["rms_position_error_m"] <= CONSTANT_RATIO * fixed["rms_position_error_m"]
+    """Two flights of each, compared on their mean RMS: a lockstep flight over a real socket is not
+    repeatable to the bit (the take-off steps on the wall clock), and one flight's RMS moved by up to 18 %
+    between identical runs (0.0076-0.0090 m, seed 2), more than the margin compared here."""
+    fixed = [_fly(capsys, "--seed", str(seed)) for _ in range(2)]
+    online = [_fly(capsys, "--seed", str(seed), "--online") for _ in range(2)]
+    rms_fixed = float(np.mean([f["rms_position_error_m"] for f in fixed]))
+    rms_online = float(np.mean([f["rms_position_error_m"] for f in online]))
+    print(f"\nlinear plant, seed {seed}: fixed RMS {rms_fixed:.4f} m, online {rms_online:.4f} m (means of 2)")
+    for flight in online:
+        r = flight["online"]
+        assert flight["completed"] and r["executor"] == "inline"
+        assert r["accepted"] >= 1 and r["axes"]["vn"]["updates"] > 500
+    assert rms_online <= CONSTANT_RATIO * rms_fixed
 
 
 @pytest.mark.slow
